@@ -1,0 +1,151 @@
+//! Every derivative of the RK4 discretisation and of the event functions
+//! against central finite differences, on systems with non-zero second
+//! derivatives in every block.
+
+use hybrid_core::numdiff::check_system;
+use hybrid_core::systems::{BouncingBall, LinearReset};
+use hybrid_core::{HybridSystem, Rk4, Scalar};
+use nalgebra::{SMatrix, SVector, vector};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A nonlinear system whose flow, cost, constraints, guard and reset all have
+/// non-zero mixed second derivatives.
+struct Twisty;
+
+impl HybridSystem<3, 2> for Twisty {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 3>, u: &SVector<S, 2>) -> SVector<S, 3> {
+        SVector::from([
+            x[1] + u[1] * x[2],
+            -x[0].sin() + u[0] * x[2].cos() + x[1] * u[1],
+            u[0] * u[1] - x[2] * x[2] * 0.3 + x[0] * x[1],
+        ])
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 3>) -> S {
+        x[0] * x[0] - x[1] * 0.5 + x[2].sin()
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 3>) -> SVector<S, 3> {
+        SVector::from([x[1] * x[2], x[0].cos(), x[2] * 0.5 + x[0] * x[1]])
+    }
+    fn running_cost<S: Scalar>(&self, x: &SVector<S, 3>, u: &SVector<S, 2>) -> S {
+        u[0] * u[0] + x[0] * x[0] * u[1] + x[1].sin() * x[2] + u[0] * u[1] * x[2]
+    }
+    fn impact_cost<S: Scalar>(&self, x: &SVector<S, 3>) -> S {
+        x[0] * x[1] + x[2].exp()
+    }
+    fn discount_rate(&self) -> f64 {
+        0.7
+    }
+    fn num_path_constraints(&self) -> usize {
+        2
+    }
+    fn path_constraints<S: Scalar>(&self, x: &SVector<S, 3>, u: &SVector<S, 2>, out: &mut [S]) {
+        out[0] = x[0] * u[0] - x[1].cos();
+        out[1] = u[1] * u[1] * x[2] - 1.0;
+    }
+}
+
+fn random_vec<const N: usize>(rng: &mut ChaCha8Rng, s: f64) -> SVector<f64, N> {
+    SVector::from_fn(|_, _| rng.gen_range(-s..s))
+}
+
+#[test]
+fn nonlinear_system_derivatives_match_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for substeps in [1, 3] {
+        let rk4 = Rk4::new(substeps);
+        for _ in 0..20 {
+            let x = random_vec::<3>(&mut rng, 1.0);
+            let u = random_vec::<2>(&mut rng, 1.0);
+            let w = random_vec::<3>(&mut rng, 1.0);
+            let dt = rng.gen_range(0.01..0.3);
+            let rep = check_system(&Twisty, &rk4, &x, &u, dt, &w, 0.8, &[0.3, -1.2]);
+            rep.assert_ok(1e-6);
+        }
+    }
+}
+
+#[test]
+fn full_second_derivative_tensors_are_consistent_with_contractions() {
+    let rk4 = Rk4::new(2);
+    let x = vector![0.3, -0.2, 0.5];
+    let u = vector![0.1, 0.7];
+    let mut data = rk4.create_data::<3, 2>();
+    rk4.linearize(&Twisty, &x, &u, 0.1, &mut data);
+    let full = rk4.second_derivatives(&Twisty, &data);
+    let w = vector![0.4, -1.1, 2.0];
+    let mut h = hybrid_core::StepHessian::default();
+    rk4.hessian(&Twisty, &data, &w, 0.5, &mut h);
+    let mut xx = full.lxx * 0.5;
+    let mut xu = full.lxu * 0.5;
+    let mut uu = full.luu * 0.5;
+    for i in 0..3 {
+        xx += full.fxx[i] * w[i];
+        xu += full.fxu[i] * w[i];
+        uu += full.fuu[i] * w[i];
+    }
+    assert!((xx - h.blocks.xx).amax() < 1e-12);
+    assert!((xu - h.blocks.xu).amax() < 1e-12);
+    assert!((uu - h.blocks.uu).amax() < 1e-12);
+    // and the full tensors themselves against finite differences of F_x
+    let fd = hybrid_core::numdiff::jacobian(
+        |z| {
+            let mut d = rk4.create_data::<3, 2>();
+            rk4.linearize(&Twisty, &SVector::from_fn(|i, _| z[i]), &u, 0.1, &mut d);
+            d.fx.row(1).iter().copied().collect()
+        },
+        x.as_slice(),
+        1e-5,
+    );
+    let exact = nalgebra::DMatrix::from_fn(3, 3, |i, j| full.fxx[1][(i, j)]);
+    assert!(hybrid_core::numdiff::relative_error(&exact, &fd, 1e-8) < 1e-6);
+}
+
+#[test]
+fn toy_systems_pass_the_checker() {
+    let rk4 = Rk4::new(4);
+    let ball = BouncingBall { discount: 0.5, impact_weight: 0.1, ..Default::default() };
+    check_system(&ball, &rk4, &vector![0.7, -1.0], &vector![2.0], 0.05, &vector![1.0, -0.5], 1.0, &[]).assert_ok(1e-6);
+
+    let lin = LinearReset::<2, 1> {
+        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
+        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+        reset: SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, -0.5),
+        guard_normal: vector![1.0, 0.0],
+        guard_offset: 0.0,
+        q: SMatrix::<f64, 2, 2>::identity(),
+        r: SMatrix::<f64, 1, 1>::new(0.1),
+        p: SMatrix::<f64, 2, 2>::identity() * 0.3,
+        discount: 0.5,
+    };
+    check_system(&lin, &rk4, &vector![0.3, 0.2], &vector![-0.4], 0.1, &vector![1.0, 2.0], 1.0, &[]).assert_ok(1e-6);
+}
+
+#[test]
+fn rk4_is_fourth_order_and_cost_is_the_discounted_integral() {
+    // xdot = -x, c = x^2: x(t) = x0 e^-t, l = x0^2 (1 - e^-(2+beta) dt) / (2 + beta)
+    let lin = LinearReset::<1, 1> {
+        a: SMatrix::<f64, 1, 1>::new(-1.0),
+        b: SMatrix::<f64, 1, 1>::new(0.0),
+        reset: SMatrix::<f64, 1, 1>::identity(),
+        guard_normal: vector![1.0],
+        guard_offset: 0.0,
+        q: SMatrix::<f64, 1, 1>::identity(),
+        r: SMatrix::<f64, 1, 1>::new(0.0),
+        p: SMatrix::<f64, 1, 1>::zeros(),
+        discount: 0.5,
+    };
+    let dt = 0.8;
+    let exact_x = (-dt as f64).exp();
+    let exact_l = (1.0 - (-(2.5) * dt as f64).exp()) / 2.5;
+    let mut errs = Vec::new();
+    for n in [1, 2, 4, 8] {
+        let (x, l) = Rk4::new(n).step_f64(&lin, &vector![1.0], &vector![0.0], dt);
+        errs.push(((x[0] - exact_x).abs(), (l - exact_l).abs()));
+    }
+    for w in errs.windows(2) {
+        // halving h divides the error by about 2^4 = 16
+        assert!(w[0].0 / w[1].0 > 12.0, "state error ratio {:?}", errs);
+        assert!(w[0].1 / w[1].1 > 12.0, "cost error ratio {:?}", errs);
+    }
+}
