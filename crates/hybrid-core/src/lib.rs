@@ -19,6 +19,8 @@
 //! * [`events`]: exact derivatives of the guard, the reset map and the impact cost;
 //! * [`ad`]: the automatic-differentiation passes behind the defaults;
 //! * [`numdiff`]: the finite-difference checker every model's tests call;
+//! * [`SimulationModel`]: optional hooks (external forces, failure detection,
+//!   event reports, recorded outputs) for the `sim` crate;
 //! * [`systems`]: two tiny hybrid systems (a bouncing ball, a linear system
 //!   with a linear reset) that prove the abstraction is not tied to the biped.
 //!
@@ -40,12 +42,14 @@ pub mod events;
 pub mod numdiff;
 mod rk4;
 mod scalar;
+mod simulation;
 mod system;
 pub mod systems;
 
 pub use ad::HessianBlocks;
 pub use rk4::{Rk4, StepData, StepHessian, StepSecondDerivatives};
 pub use scalar::{NotPositiveDefinite, Scalar, ldl_factor, ldl_solve, spd_solve};
+pub use simulation::{EventReport, SimulationModel};
 pub use system::{HybridSystem, StageFirstOrder, StageWeights};
 
 /// Re-exported so that downstream crates name the same versions.

@@ -117,7 +117,12 @@ pub struct StepHessian<const NX: usize, const NU: usize> {
 
 impl<const NX: usize, const NU: usize> Default for StepHessian<NX, NU> {
     fn default() -> Self {
-        Self { blocks: HessianBlocks::zeros(), xdt: SVector::zeros(), udt: SVector::zeros(), dtdt: 0.0 }
+        Self {
+            blocks: HessianBlocks::zeros(),
+            xdt: SVector::zeros(),
+            udt: SVector::zeros(),
+            dtdt: 0.0,
+        }
     }
 }
 
@@ -184,7 +189,11 @@ impl Rk4 {
             let mut k = [SVector::<S, NX>::zeros(); 4];
             let mut acc = S::zero();
             for i in 0..4 {
-                let y = if i == 0 { xs } else { xs + k[i - 1] * (h * C[i]) };
+                let y = if i == 0 {
+                    xs
+                } else {
+                    xs + k[i - 1] * (h * C[i])
+                };
                 k[i] = sys.flow(&y, u);
                 let e = (h * (-beta * (j as f64 + C[i]))).exp();
                 acc += e * sys.running_cost(&y, u) * MW[i];
@@ -194,6 +203,31 @@ impl Rk4 {
             cost += acc * (h / 6.0);
         }
         (xs, cost)
+    }
+
+    /// The state part of the step only, `F(x, u, dt)` (no cost quadrature):
+    /// what a simulator needs.
+    pub fn step_state<Sys, S, const NX: usize, const NU: usize>(
+        &self,
+        sys: &Sys,
+        x: &SVector<S, NX>,
+        u: &SVector<S, NU>,
+        dt: S,
+    ) -> SVector<S, NX>
+    where
+        Sys: HybridSystem<NX, NU>,
+        S: Scalar,
+    {
+        let h = dt / self.substeps as f64;
+        let mut xs = *x;
+        for _ in 0..self.substeps {
+            let k1 = sys.flow(&xs, u);
+            let k2 = sys.flow(&(xs + k1 * (h * 0.5)), u);
+            let k3 = sys.flow(&(xs + k2 * (h * 0.5)), u);
+            let k4 = sys.flow(&(xs + k3 * h), u);
+            xs += (k1 + (k2 + k3) * S::from(2.0) + k4) * (h / 6.0);
+        }
+        xs
     }
 
     /// The f64 step without derivatives.
@@ -222,7 +256,11 @@ impl Rk4 {
     ) where
         Sys: HybridSystem<NX, NU>,
     {
-        assert_eq!(data.stages.len(), 4 * self.substeps, "StepData was made for another Rk4");
+        assert_eq!(
+            data.stages.len(),
+            4 * self.substeps,
+            "StepData was made for another Rk4"
+        );
         let beta = sys.discount_rate();
         let n = self.substeps as f64;
         let h = dt / n;
@@ -267,7 +305,11 @@ impl Rk4 {
                 let e = (-beta * kappa * dt).exp();
                 let m6 = MW[i] / (6.0 * n);
                 let bk = beta * kappa;
-                st.rho = [m6 * dt * e, m6 * e * (1.0 - bk * dt), m6 * e * (-bk) * (2.0 - bk * dt)];
+                st.rho = [
+                    m6 * dt * e,
+                    m6 * e * (1.0 - bk * dt),
+                    m6 * e * (-bk) * (2.0 - bk * dt),
+                ];
 
                 cost += st.rho[0] * st.d.c;
                 lx += st.yx.tr_mul(&st.d.cx) * st.rho[0];
@@ -349,7 +391,11 @@ impl Rk4 {
                     add_dt_row(out, &rx, &ru, rd);
                 }
                 let wc = w_l * st.rho[0];
-                let weights = StageWeights { flow: kbar, cost: wc, path: &[] };
+                let weights = StageWeights {
+                    flow: kbar,
+                    cost: wc,
+                    path: &[],
+                };
                 sys.stage_hessian(&st.y, u, &weights, &mut hs);
                 sandwich(out, st, &hs);
                 if w_l != 0.0 {
@@ -357,7 +403,12 @@ impl Rk4 {
                     let gx = st.yx.tr_mul(&st.d.cx);
                     let gu = st.yu.tr_mul(&st.d.cx) + st.d.cu;
                     let gd = st.d.cx.dot(&st.ydt);
-                    add_dt_row(out, &(gx * (w_l * st.rho[1])), &(gu * (w_l * st.rho[1])), gd * w_l * st.rho[1]);
+                    add_dt_row(
+                        out,
+                        &(gx * (w_l * st.rho[1])),
+                        &(gu * (w_l * st.rho[1])),
+                        gd * w_l * st.rho[1],
+                    );
                     out.dtdt += w_l * st.rho[2] * st.d.c;
                 }
                 let ybar = st.d.fx.tr_mul(&kbar) + st.d.cx * wc;
@@ -391,7 +442,14 @@ impl Rk4 {
             fuu[i] = hh.blocks.uu;
         }
         self.hessian(sys, data, &SVector::zeros(), 1.0, &mut hh);
-        StepSecondDerivatives { fxx, fxu, fuu, lxx: hh.blocks.xx, lxu: hh.blocks.xu, luu: hh.blocks.uu }
+        StepSecondDerivatives {
+            fxx,
+            fxu,
+            fuu,
+            lxx: hh.blocks.xx,
+            lxu: hh.blocks.xu,
+            luu: hh.blocks.uu,
+        }
     }
 }
 

@@ -92,15 +92,22 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
     /// Flow, running cost and their first derivatives at one point.
     ///
     /// Default: two `DualVec` passes. Override with analytic derivatives for speed.
-    fn stage_first_order(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, out: &mut StageFirstOrder<NX, NU>)
-    where
+    fn stage_first_order(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        out: &mut StageFirstOrder<NX, NU>,
+    ) where
         Self: Sized,
     {
         let fc = FlowAndCost { sys: self };
         let mut val = [0.0; MAX_OUTPUTS];
         let mut jx = [0.0; MAX_OUTPUTS * 16];
         let mut ju = [0.0; MAX_OUTPUTS * 16];
-        assert!(NX + 1 <= MAX_OUTPUTS && NX <= 16 && NU <= 16, "the default derivative hooks support NX, NU <= 16");
+        assert!(
+            (NX + 1) * NX.max(NU) <= MAX_OUTPUTS * 16,
+            "the default first-order hook supports (NX + 1) * max(NX, NU) <= 1024"
+        );
         ad::jacobian(&fc, x, u, &mut val, &mut jx, &mut ju);
         for i in 0..NX {
             out.f[i] = val[i];
@@ -140,8 +147,14 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
 
     /// Path constraints and their Jacobians: `jx[i * NX + j] = d b_i / d x_j`,
     /// `ju[i * NU + j] = d b_i / d u_j`. Default: num-dual.
-    fn path_jacobian(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, b: &mut [f64], jx: &mut [f64], ju: &mut [f64])
-    where
+    fn path_jacobian(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        b: &mut [f64],
+        jx: &mut [f64],
+        ju: &mut [f64],
+    ) where
         Self: Sized,
     {
         ad::jacobian(&PathFn { sys: self }, x, u, b, jx, ju);
@@ -162,7 +175,11 @@ pub struct StageWeights<'a, const NX: usize> {
 impl<const NX: usize> StageWeights<'_, NX> {
     /// Weights that select only the path constraints.
     pub fn path_only(path: &[f64]) -> StageWeights<'_, NX> {
-        StageWeights { flow: SVector::zeros(), cost: 0.0, path }
+        StageWeights {
+            flow: SVector::zeros(),
+            cost: 0.0,
+            path,
+        }
     }
 }
 
@@ -200,7 +217,9 @@ struct FlowAndCost<'a, Sys> {
     sys: &'a Sys,
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU> for FlowAndCost<'_, Sys> {
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU>
+    for FlowAndCost<'_, Sys>
+{
     fn len(&self) -> usize {
         NX + 1
     }
@@ -216,7 +235,9 @@ struct WeightedStage<'a, 'w, Sys, const NX: usize> {
     weights: &'a StageWeights<'w, NX>,
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, NU> for WeightedStage<'_, '_, Sys, NX> {
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, NU>
+    for WeightedStage<'_, '_, Sys, NX>
+{
     fn eval<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> S {
         let w = self.weights;
         let f = self.sys.flow(x, u);
@@ -247,7 +268,9 @@ struct PathFn<'a, Sys> {
     sys: &'a Sys,
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU> for PathFn<'_, Sys> {
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU>
+    for PathFn<'_, Sys>
+{
     fn len(&self) -> usize {
         self.sys.num_path_constraints()
     }

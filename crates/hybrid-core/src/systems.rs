@@ -3,7 +3,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::{HybridSystem, Scalar};
+use crate::{HybridSystem, Scalar, SimulationModel};
 
 /// A ball bouncing on the ground with an actuated vertical acceleration.
 ///
@@ -27,7 +27,13 @@ pub struct BouncingBall {
 
 impl Default for BouncingBall {
     fn default() -> Self {
-        Self { gravity: 9.81, restitution: 0.8, control_weight: 1.0, impact_weight: 0.0, discount: 0.0 }
+        Self {
+            gravity: 9.81,
+            restitution: 0.8,
+            control_weight: 1.0,
+            impact_weight: 0.0,
+            discount: 0.0,
+        }
     }
 }
 
@@ -58,6 +64,8 @@ impl HybridSystem<2, 1> for BouncingBall {
         out[0] = x[1];
     }
 }
+
+impl SimulationModel<2, 1> for BouncingBall {}
 
 /// A linear system with a linear reset and a quadratic cost:
 /// `xdot = A x + B u`, guard `g(x) = n . x - d`, reset `x+ = R x-`,
@@ -135,3 +143,5 @@ fn quad<S: Scalar, const N: usize>(m: &SMatrix<f64, N, N>, v: &SVector<S, N>) ->
     }
     s
 }
+
+impl<const NX: usize, const NU: usize> SimulationModel<NX, NU> for LinearReset<NX, NU> {}

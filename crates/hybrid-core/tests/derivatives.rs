@@ -104,8 +104,22 @@ fn full_second_derivative_tensors_are_consistent_with_contractions() {
 #[test]
 fn toy_systems_pass_the_checker() {
     let rk4 = Rk4::new(4);
-    let ball = BouncingBall { discount: 0.5, impact_weight: 0.1, ..Default::default() };
-    check_system(&ball, &rk4, &vector![0.7, -1.0], &vector![2.0], 0.05, &vector![1.0, -0.5], 1.0, &[]).assert_ok(1e-6);
+    let ball = BouncingBall {
+        discount: 0.5,
+        impact_weight: 0.1,
+        ..Default::default()
+    };
+    check_system(
+        &ball,
+        &rk4,
+        &vector![0.7, -1.0],
+        &vector![2.0],
+        0.05,
+        &vector![1.0, -0.5],
+        1.0,
+        &[],
+    )
+    .assert_ok(1e-6);
 
     let lin = LinearReset::<2, 1> {
         a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
@@ -118,7 +132,17 @@ fn toy_systems_pass_the_checker() {
         p: SMatrix::<f64, 2, 2>::identity() * 0.3,
         discount: 0.5,
     };
-    check_system(&lin, &rk4, &vector![0.3, 0.2], &vector![-0.4], 0.1, &vector![1.0, 2.0], 1.0, &[]).assert_ok(1e-6);
+    check_system(
+        &lin,
+        &rk4,
+        &vector![0.3, 0.2],
+        &vector![-0.4],
+        0.1,
+        &vector![1.0, 2.0],
+        1.0,
+        &[],
+    )
+    .assert_ok(1e-6);
 }
 
 #[test]
@@ -135,9 +159,9 @@ fn rk4_is_fourth_order_and_cost_is_the_discounted_integral() {
         p: SMatrix::<f64, 1, 1>::zeros(),
         discount: 0.5,
     };
-    let dt = 0.8;
-    let exact_x = (-dt as f64).exp();
-    let exact_l = (1.0 - (-(2.5) * dt as f64).exp()) / 2.5;
+    let dt: f64 = 0.8;
+    let exact_x = (-dt).exp();
+    let exact_l = (1.0 - (-2.5 * dt).exp()) / 2.5;
     let mut errs = Vec::new();
     for n in [1, 2, 4, 8] {
         let (x, l) = Rk4::new(n).step_f64(&lin, &vector![1.0], &vector![0.0], dt);

@@ -1,0 +1,257 @@
+//! Parameters of the robot (Table 1), of the cost (Table 2) and of the
+//! contact, each a serde struct whose `Default` is the paper's value.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+
+/// One rigid link of the robot (Table 1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Link {
+    /// Mass [kg].
+    pub mass: f64,
+    /// Moment of inertia about the link's own centre of mass [kg m^2].
+    pub inertia: f64,
+    /// Length [m].
+    pub length: f64,
+    /// Distance of the centre of mass from the proximal joint [m] (the knee
+    /// for a calf, the hip for a thigh and for the torso; SPEC section 2).
+    pub com: f64,
+}
+
+/// The robot's physical parameters; `Default` is Table 1 with g = 9.81 m/s^2.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BipedParams {
+    /// Calf (shank): default 6.90 kg, 0.15 kg m^2, 0.38 m, COM 0.24 m from the knee.
+    pub calf: Link,
+    /// Thigh: default 5.68 kg, 0.10 kg m^2, 0.39 m, COM 0.19 m from the hip.
+    pub thigh: Link,
+    /// Torso: default 50.00 kg, 1.50 kg m^2, 0.80 m, COM 0.29 m above the hip.
+    pub torso: Link,
+    /// Gravity [m/s^2], default 9.81.
+    pub gravity: f64,
+}
+
+impl Default for BipedParams {
+    fn default() -> Self {
+        Self {
+            calf: Link {
+                mass: 6.90,
+                inertia: 0.15,
+                length: 0.38,
+                com: 0.24,
+            },
+            thigh: Link {
+                mass: 5.68,
+                inertia: 0.10,
+                length: 0.39,
+                com: 0.19,
+            },
+            torso: Link {
+                mass: 50.00,
+                inertia: 1.50,
+                length: 0.80,
+                com: 0.29,
+            },
+            gravity: 9.81,
+        }
+    }
+}
+
+fn check(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), Error> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            reason,
+        })
+    }
+}
+
+impl BipedParams {
+    /// Total mass [kg] (75.16 for Table 1).
+    pub fn total_mass(&self) -> f64 {
+        2.0 * self.calf.mass + 2.0 * self.thigh.mass + self.torso.mass
+    }
+
+    /// Refuses non-finite, non-positive or geometrically impossible values,
+    /// naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        for (prefix, l) in [
+            ("calf", &self.calf),
+            ("thigh", &self.thigh),
+            ("torso", &self.torso),
+        ] {
+            let names: [&'static str; 4] = match prefix {
+                "calf" => ["calf.mass", "calf.inertia", "calf.length", "calf.com"],
+                "thigh" => ["thigh.mass", "thigh.inertia", "thigh.length", "thigh.com"],
+                _ => ["torso.mass", "torso.inertia", "torso.length", "torso.com"],
+            };
+            check(
+                names[0],
+                l.mass,
+                l.mass > 0.0,
+                "must be a positive number of kg",
+            )?;
+            check(
+                names[1],
+                l.inertia,
+                l.inertia > 0.0,
+                "must be a positive number of kg m^2",
+            )?;
+            check(
+                names[2],
+                l.length,
+                l.length > 0.0,
+                "must be a positive number of m",
+            )?;
+            check(
+                names[3],
+                l.com,
+                l.com >= 0.0 && l.com <= l.length,
+                "must lie on the link, in [0, length] m",
+            )?;
+        }
+        check(
+            "gravity",
+            self.gravity,
+            self.gravity > 0.0,
+            "must be a positive number of m/s^2",
+        )
+    }
+}
+
+/// Weights of the running and impact costs (Table 2, SPEC section 6).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostWeights {
+    /// Diagonal of `W_u`, default (1e-2, 1e-3, 1e-3, 1e-3, 1e-3).
+    pub torque: [f64; 5],
+    /// `w_v`, hip speed error, default 1e2.
+    pub speed: f64,
+    /// `w_r`, horizontal ground reaction force, default 1e-6.
+    pub ground_force: f64,
+    /// `w_c`, swing foot clearance below `h_d`, default 1e4.
+    pub clearance: f64,
+    /// `h_d` [m], desired clearance, default 0.05.
+    pub clearance_height: f64,
+    /// `w_t`, torso angular velocity, default 10.
+    pub torso_rate: f64,
+    /// `w_I`, swing foot horizontal velocity at impact, default 1e-1.
+    pub impact: f64,
+    /// `beta` [1/s], discount rate, default 0.5.
+    pub discount: f64,
+    /// `v_d` [m/s], desired walking speed, default 0.5.
+    pub desired_speed: f64,
+}
+
+impl Default for CostWeights {
+    fn default() -> Self {
+        Self {
+            torque: [1e-2, 1e-3, 1e-3, 1e-3, 1e-3],
+            speed: 1e2,
+            ground_force: 1e-6,
+            clearance: 1e4,
+            clearance_height: 0.05,
+            torso_rate: 10.0,
+            impact: 1e-1,
+            discount: 0.5,
+            desired_speed: 0.5,
+        }
+    }
+}
+
+impl CostWeights {
+    /// Refuses negative or non-finite weights, naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        for (i, w) in self.torque.iter().enumerate() {
+            const NAMES: [&str; 5] = [
+                "torque[0]",
+                "torque[1]",
+                "torque[2]",
+                "torque[3]",
+                "torque[4]",
+            ];
+            check(NAMES[i], *w, *w > 0.0, "torque weights must be positive")?;
+        }
+        check("speed", self.speed, self.speed >= 0.0, "must be >= 0")?;
+        check(
+            "ground_force",
+            self.ground_force,
+            self.ground_force >= 0.0,
+            "must be >= 0",
+        )?;
+        check(
+            "clearance",
+            self.clearance,
+            self.clearance >= 0.0,
+            "must be >= 0",
+        )?;
+        check(
+            "clearance_height",
+            self.clearance_height,
+            self.clearance_height >= 0.0,
+            "must be >= 0 m",
+        )?;
+        check(
+            "torso_rate",
+            self.torso_rate,
+            self.torso_rate >= 0.0,
+            "must be >= 0",
+        )?;
+        check("impact", self.impact, self.impact >= 0.0, "must be >= 0")?;
+        check(
+            "discount",
+            self.discount,
+            self.discount > 0.0,
+            "must be > 0 1/s (the infinite-horizon cost needs discounting)",
+        )?;
+        check(
+            "desired_speed",
+            self.desired_speed,
+            self.desired_speed.abs() < 5.0,
+            "must be a speed in (-5, 5) m/s",
+        )
+    }
+}
+
+/// Contact limits of the stance foot (SPEC section 7).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactParams {
+    /// Static friction coefficient `mu`, default 0.8.
+    pub friction: f64,
+    /// Half length of the foot support region [m]: `|x_cop| <= this`, default 0.1.
+    pub cop_limit: f64,
+}
+
+impl Default for ContactParams {
+    fn default() -> Self {
+        Self {
+            friction: 0.8,
+            cop_limit: 0.1,
+        }
+    }
+}
+
+impl ContactParams {
+    /// Refuses non-positive or non-finite values, naming the field.
+    pub fn validate(&self) -> Result<(), Error> {
+        check(
+            "friction",
+            self.friction,
+            self.friction > 0.0,
+            "must be > 0",
+        )?;
+        check(
+            "cop_limit",
+            self.cop_limit,
+            self.cop_limit > 0.0,
+            "must be > 0 m",
+        )
+    }
+}

@@ -1,0 +1,476 @@
+//! The biped as a [`HybridSystem`] and a [`SimulationModel`].
+
+use nalgebra::{SMatrix, SVector};
+
+use hybrid_core::{
+    EventReport, HessianBlocks, HybridSystem, Scalar, SimulationModel, StageFirstOrder,
+    StageWeights,
+};
+
+use crate::Biped;
+use crate::expansion::{Expansion, ForceFunctional, NZ, to_joint_gradient, to_joint_hessian};
+use crate::model::{self, NQ};
+
+/// Number of path constraints (SPEC section 7, see the crate docs for the order).
+pub const NUM_PATH: usize = 5;
+
+impl Biped {
+    /// Directions `gamma` of the force functionals of the path constraints
+    /// and the coefficient of `u1` in each.
+    fn path_rows(&self) -> [(ForceFunctional, f64); NUM_PATH] {
+        let (n, t) = self.ground_frame();
+        let mu = self.contact.friction;
+        let d = self.contact.cop_limit;
+        let f = |gh: f64, gv: f64| ForceFunctional { gh, gv };
+        [
+            (f(-n[0], -n[1]), 0.0),
+            (f(t[0] - mu * n[0], t[1] - mu * n[1]), 0.0),
+            (f(-t[0] - mu * n[0], -t[1] - mu * n[1]), 0.0),
+            (f(-d * n[0], -d * n[1]), 1.0),
+            (f(-d * n[0], -d * n[1]), -1.0),
+        ]
+    }
+
+    fn swing_height<S: Scalar>(&self, th: &[S; NQ]) -> S {
+        let p = self.chain().point(&self.chain().swing_foot, th);
+        p[1] - p[0] * self.tan_slope
+    }
+
+    fn expansion(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>) -> Expansion {
+        let (th, om) = model::absolute_state(x);
+        let tau = model::torques_to_absolute(u.as_slice());
+        Expansion::new(self.chain(), &th, &om, &tau)
+    }
+
+    /// Running cost value, its gradient over z = (theta, omega, tau) without
+    /// the torque term, and the pieces the Hessian needs.
+    fn cost_terms(&self, e: &Expansion) -> CostTerms {
+        let ch = self.chain();
+        let w = &self.cost;
+        let mut val = 0.0;
+        let mut grad = [0.0; NZ];
+        // hip speed
+        let lh = &ch.hip;
+        let mut vh = 0.0;
+        let mut gvh = [0.0; NZ];
+        for k in 0..NQ {
+            vh -= lh[k] * e.cth[k] * e.om[k];
+            gvh[k] = lh[k] * e.sth[k] * e.om[k];
+            gvh[NQ + k] = -lh[k] * e.cth[k];
+        }
+        let ev = vh - w.desired_speed;
+        val += w.speed * ev * ev;
+        for j in 0..NZ {
+            grad[j] += 2.0 * w.speed * ev * gvh[j];
+        }
+        // horizontal ground force
+        let fh = ForceFunctional { gh: 1.0, gv: 0.0 };
+        let f1h = fh.value(ch, e);
+        let gf = fh.gradient(ch, e);
+        val += w.ground_force * f1h * f1h;
+        for j in 0..NZ {
+            grad[j] += 2.0 * w.ground_force * f1h * gf[j];
+        }
+        // swing foot clearance
+        let l2 = &ch.swing_foot;
+        let mut hgt = 0.0;
+        let mut gh = [0.0; NZ];
+        for k in 0..NQ {
+            hgt += l2[k] * (e.cth[k] + self.tan_slope * e.sth[k]);
+            gh[k] = l2[k] * (-e.sth[k] + self.tan_slope * e.cth[k]);
+        }
+        let dc = (hgt - w.clearance_height).min(0.0);
+        val += w.clearance * dc * dc;
+        for j in 0..NZ {
+            grad[j] += 2.0 * w.clearance * dc * gh[j];
+        }
+        // torso angular velocity
+        let wt = e.om[2];
+        val += w.torso_rate * wt * wt;
+        grad[NQ + 2] += 2.0 * w.torso_rate * wt;
+        CostTerms {
+            val,
+            grad,
+            ev,
+            gvh,
+            f1h,
+            gf,
+            dc,
+            gh,
+        }
+    }
+}
+
+struct CostTerms {
+    val: f64,
+    grad: [f64; NZ],
+    ev: f64,
+    gvh: [f64; NZ],
+    f1h: f64,
+    gf: [f64; NZ],
+    dc: f64,
+    gh: [f64; NZ],
+}
+
+fn add_outer(out: &mut [[f64; NZ]; NZ], w: f64, a: &[f64; NZ]) {
+    if w == 0.0 {
+        return;
+    }
+    for i in 0..NZ {
+        if a[i] == 0.0 {
+            continue;
+        }
+        let wa = w * a[i];
+        for j in 0..NZ {
+            out[i][j] += wa * a[j];
+        }
+    }
+}
+
+impl HybridSystem<10, 5> for Biped {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> SVector<S, 10> {
+        let (th, om) = model::absolute_state(x);
+        let tau = model::torques_to_absolute(u.as_slice());
+        let al = self.chain().accel_abs(&th, &om, &tau);
+        let a = model::to_relative(&al);
+        SVector::from_fn(|i, _| if i < 5 { x[5 + i] } else { a[i - 5] })
+    }
+
+    /// Swing-foot height above the ground line, `p2v - p2h tan(alpha)`.
+    fn guard<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
+        let th = model::to_absolute(&x.as_slice()[..5]);
+        self.swing_height(&th)
+    }
+
+    fn reset<S: Scalar>(&self, x: &SVector<S, 10>) -> SVector<S, 10> {
+        self.impact_map(x).x_plus
+    }
+
+    /// SPEC section 6: `u^T W_u u + w_v (p3h_dot - v_d)^2 + w_r f1h^2 +
+    /// w_c min(0, height - h_d)^2 + w_t (qdot1 + qdot2 + qdot3)^2`.
+    fn running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
+        let w = &self.cost;
+        let ch = self.chain();
+        let (th, om) = model::absolute_state(x);
+        let mut c = S::zero();
+        for i in 0..5 {
+            c += u[i] * u[i] * w.torque[i];
+        }
+        let vh = ch.point_velocity(&ch.hip, &th, &om)[0] - w.desired_speed;
+        c += vh * vh * w.speed;
+        let tau = model::torques_to_absolute(u.as_slice());
+        let al = ch.accel_abs(&th, &om, &tau);
+        let f1 = ch.ground_force(&th, &om, &al);
+        c += f1[0] * f1[0] * w.ground_force;
+        let d = self.swing_height(&th) - w.clearance_height;
+        if d.re() < 0.0 {
+            c += d * d * w.clearance;
+        }
+        c += om[2] * om[2] * w.torso_rate;
+        c
+    }
+
+    /// `w_I (p2h_dot)^2` at the pre-impact state.
+    fn impact_cost<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
+        let (th, om) = model::absolute_state(x);
+        let v = self
+            .chain()
+            .point_velocity(&self.chain().swing_foot, &th, &om);
+        v[0] * v[0] * self.cost.impact
+    }
+
+    fn discount_rate(&self) -> f64 {
+        self.cost.discount
+    }
+
+    fn guard_enabled(&self, x: &SVector<f64, 10>) -> bool {
+        self.kinematics(x).swing_foot.pos[0] > 0.0
+    }
+
+    fn num_path_constraints(&self) -> usize {
+        NUM_PATH
+    }
+
+    fn path_constraints<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+        let ch = self.chain();
+        let (th, om) = model::absolute_state(x);
+        let tau = model::torques_to_absolute(u.as_slice());
+        let al = ch.accel_abs(&th, &om, &tau);
+        let f1 = ch.ground_force(&th, &om, &al);
+        for (i, (g, cu)) in self.path_rows().iter().enumerate() {
+            out[i] = f1[0] * g.gh + f1[1] * g.gv + u[0] * *cu;
+        }
+    }
+
+    fn num_node_constraints(&self) -> usize {
+        1
+    }
+
+    /// The swing foot stays above the ground: `-height <= 0`.
+    fn node_constraints<S: Scalar>(&self, x: &SVector<S, 10>, out: &mut [S]) {
+        out[0] = -self.guard(x);
+    }
+
+    fn num_impact_constraints(&self) -> usize {
+        2
+    }
+
+    /// `gdot <= 0` (moving down through the ground line) and `-p2h <= 0` (ahead).
+    fn impact_constraints<S: Scalar>(&self, x: &SVector<S, 10>, out: &mut [S]) {
+        let (th, om) = model::absolute_state(x);
+        let ch = self.chain();
+        let v = ch.point_velocity(&ch.swing_foot, &th, &om);
+        let p = ch.point(&ch.swing_foot, &th);
+        out[0] = v[1] - v[0] * self.tan_slope;
+        out[1] = -p[0];
+    }
+
+    fn stage_first_order(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        out: &mut StageFirstOrder<10, 5>,
+    ) {
+        let e = self.expansion(x, u);
+        // alpha_z J (rows of the Jacobian over (q, v, u)), then a = T^{-1} alpha
+        let mut rows = [[0.0; NZ]; NQ];
+        for k in 0..NQ {
+            rows[k] = to_joint_gradient(&e.dalpha[k]);
+        }
+        let a = model::to_relative(&e.alpha);
+        out.fx = SMatrix::zeros();
+        out.fu = SMatrix::zeros();
+        for i in 0..5 {
+            out.f[i] = x[5 + i];
+            out.f[5 + i] = a[i];
+            out.fx[(i, 5 + i)] = 1.0;
+            for j in 0..NZ {
+                let v = if i == 0 {
+                    rows[0][j]
+                } else {
+                    rows[i][j] - rows[i - 1][j]
+                };
+                if j < 10 {
+                    out.fx[(5 + i, j)] = v;
+                } else {
+                    out.fu[(5 + i, j - 10)] = v;
+                }
+            }
+        }
+        let ct = self.cost_terms(&e);
+        let g = to_joint_gradient(&ct.grad);
+        let mut c = ct.val;
+        for i in 0..5 {
+            c += self.cost.torque[i] * u[i] * u[i];
+        }
+        out.c = c;
+        for j in 0..10 {
+            out.cx[j] = g[j];
+        }
+        for j in 0..5 {
+            out.cu[j] = g[10 + j] + 2.0 * self.cost.torque[j] * u[j];
+        }
+    }
+
+    fn stage_hessian(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        weights: &StageWeights<'_, 10>,
+        out: &mut HessianBlocks<10, 5>,
+    ) {
+        let ch = self.chain();
+        let e = self.expansion(x, u);
+        let mut h = [[0.0; NZ]; NZ];
+        // flow: mu_a . a = (T^{-T} mu_a) . alpha
+        let mu_a: [f64; NQ] = std::array::from_fn(|i| weights.flow[5 + i]);
+        let mut mu = model::torques_to_absolute(&mu_a);
+        let wc = weights.cost;
+        if wc != 0.0 {
+            let w = &self.cost;
+            let ct = self.cost_terms(&e);
+            // hip speed: 2 w_v (g g^T + e H), H diagonal blocks
+            add_outer(&mut h, 2.0 * wc * w.speed, &ct.gvh);
+            let lh = &ch.hip;
+            for k in 0..NQ {
+                let s = 2.0 * wc * w.speed * ct.ev;
+                h[k][k] += s * lh[k] * e.cth[k] * e.om[k];
+                h[k][NQ + k] += s * lh[k] * e.sth[k];
+                h[NQ + k][k] += s * lh[k] * e.sth[k];
+            }
+            // w_r f1h^2
+            let fh = ForceFunctional { gh: 1.0, gv: 0.0 };
+            add_outer(&mut h, 2.0 * wc * w.ground_force, &ct.gf);
+            let lam = 2.0 * wc * w.ground_force * ct.f1h;
+            fh.add_direct_hessian(ch, &e, lam, &mut h);
+            let fa = fh.alpha_coefficients(ch, &e);
+            for k in 0..NQ {
+                mu[k] += lam * fa[k];
+            }
+            // clearance
+            if ct.dc < 0.0 {
+                add_outer(&mut h, 2.0 * wc * w.clearance, &ct.gh);
+                let l2 = &ch.swing_foot;
+                for k in 0..NQ {
+                    h[k][k] += 2.0
+                        * wc
+                        * w.clearance
+                        * ct.dc
+                        * l2[k]
+                        * (-e.cth[k] - self.tan_slope * e.sth[k]);
+                }
+            }
+            h[NQ + 2][NQ + 2] += 2.0 * wc * w.torso_rate;
+        }
+        if !weights.path.is_empty() {
+            for (i, (g, _)) in self.path_rows().iter().enumerate() {
+                let lam = weights.path[i];
+                if lam != 0.0 {
+                    g.add_direct_hessian(ch, &e, lam, &mut h);
+                    let fa = g.alpha_coefficients(ch, &e);
+                    for k in 0..NQ {
+                        mu[k] += lam * fa[k];
+                    }
+                }
+            }
+        }
+        e.add_contracted_hessian(ch, &mu, &mut h);
+        let hq = to_joint_hessian(&h);
+        for i in 0..10 {
+            for j in 0..10 {
+                out.xx[(i, j)] = hq[i][j];
+            }
+            for j in 0..5 {
+                out.xu[(i, j)] = hq[i][10 + j];
+            }
+        }
+        for i in 0..5 {
+            for j in 0..5 {
+                out.uu[(i, j)] = hq[10 + i][10 + j];
+            }
+            out.uu[(i, i)] += 2.0 * wc * self.cost.torque[i];
+        }
+    }
+
+    fn path_jacobian(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        b: &mut [f64],
+        jx: &mut [f64],
+        ju: &mut [f64],
+    ) {
+        let ch = self.chain();
+        let e = self.expansion(x, u);
+        for (i, (g, cu)) in self.path_rows().iter().enumerate() {
+            b[i] = g.value(ch, &e) + cu * u[0];
+            let gr = to_joint_gradient(&g.gradient(ch, &e));
+            jx[i * 10..(i + 1) * 10].copy_from_slice(&gr[..10]);
+            ju[i * 5..(i + 1) * 5].copy_from_slice(&gr[10..]);
+            ju[i * 5] += cu;
+        }
+    }
+}
+
+impl SimulationModel<10, 5> for Biped {
+    /// The flow under a force `(F_h, F_v)` [N] on the hip: `u + J_hip^T F`.
+    fn forced_flow(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        force: &[f64; 2],
+    ) -> SVector<f64, 10> {
+        if force[0] == 0.0 && force[1] == 0.0 {
+            return self.flow(x, u);
+        }
+        let q: [f64; 5] = std::array::from_fn(|i| x[i]);
+        self.flow(x, &(u + self.hip_force_to_joints(&q, force)))
+    }
+
+    /// SPEC section 10: hip below 0.5 m, torso |phi3| > 1.2 rad, a knee on
+    /// the ground, or a non-finite state.
+    fn failure(&self, x: &SVector<f64, 10>) -> Option<&'static str> {
+        if !x.iter().all(|v| v.is_finite()) {
+            return Some("non-finite state");
+        }
+        let k = self.kinematics(x);
+        if self.height_above_ground(&k.hip.pos) < 0.5 {
+            return Some("hip below 0.5 m above the ground");
+        }
+        let phi3 = x[0] + x[1] + x[2];
+        if phi3.abs() > 1.2 {
+            return Some("torso pitched beyond 1.2 rad");
+        }
+        if self.height_above_ground(&k.stance_knee.pos) <= 0.0 {
+            return Some("stance knee touched the ground");
+        }
+        if self.height_above_ground(&k.swing_knee.pos) <= 0.0 {
+            return Some("swing knee touched the ground");
+        }
+        None
+    }
+
+    fn event_report(&self, x_minus: &SVector<f64, 10>) -> EventReport {
+        let imp = self.impact(x_minus);
+        let k = self.kinematics(x_minus);
+        EventReport {
+            impulse: imp.impulse.to_vec(),
+            violations: imp.violations.iter().map(|v| v.name()).collect(),
+            frame_shift: k.swing_foot.pos,
+        }
+    }
+
+    fn output_names(&self) -> &'static [&'static str] {
+        &[
+            "f1h",
+            "f1v",
+            "f_normal",
+            "f_tangential",
+            "cop",
+            "com_x",
+            "com_y",
+            "com_vx",
+            "com_vy",
+            "hip_x",
+            "hip_vx",
+        ]
+    }
+
+    fn outputs(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        force: &[f64; 2],
+        out: &mut [f64],
+    ) {
+        let ue = if force[0] == 0.0 && force[1] == 0.0 {
+            *u
+        } else {
+            let q: [f64; 5] = std::array::from_fn(|i| x[i]);
+            u + self.hip_force_to_joints(&q, force)
+        };
+        // The ground force balances the hip force too; the stance ankle torque is u1 alone.
+        let mut c = self.contact(x, &ue);
+        c.force[0] -= force[0];
+        c.force[1] -= force[1];
+        let (n, t) = self.ground_frame();
+        c.normal = c.force[0] * n[0] + c.force[1] * n[1];
+        c.tangential = c.force[0] * t[0] + c.force[1] * t[1];
+        c.cop = u[0] / c.normal;
+        let k = self.kinematics(x);
+        let vals = [
+            c.force[0],
+            c.force[1],
+            c.normal,
+            c.tangential,
+            c.cop,
+            k.com.pos[0],
+            k.com.pos[1],
+            k.com.vel[0],
+            k.com.vel[1],
+            k.hip.pos[0],
+            k.hip.vel[0],
+        ];
+        out[..vals.len()].copy_from_slice(&vals);
+    }
+}

@@ -1,0 +1,62 @@
+//! Shared fixtures: random states in the walking range and an AD-only twin.
+#![allow(dead_code)]
+
+use biped5::Biped;
+use hybrid_core::{HybridSystem, Scalar};
+use nalgebra::SVector;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+/// A random state near walking postures.
+pub fn random_state(rng: &mut ChaCha8Rng) -> SVector<f64, 10> {
+    let q = [
+        rng.gen_range(-0.5..0.5),
+        rng.gen_range(0.05..1.2),
+        rng.gen_range(-0.6..0.6),
+        rng.gen_range(-0.8..0.8),
+        rng.gen_range(-1.2..-0.05),
+    ];
+    SVector::from_fn(|i, _| {
+        if i < 5 {
+            q[i]
+        } else {
+            rng.gen_range(-2.0..2.0)
+        }
+    })
+}
+
+/// A random torque.
+pub fn random_control(rng: &mut ChaCha8Rng) -> SVector<f64, 5> {
+    SVector::from_fn(|_, _| rng.gen_range(-80.0..80.0))
+}
+
+/// The biped with only its generic methods: every derivative hook takes the
+/// num-dual default, so it is an independent reference for the analytic hooks.
+pub struct AdBiped(pub Biped);
+
+impl HybridSystem<10, 5> for AdBiped {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> SVector<S, 10> {
+        self.0.flow(x, u)
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
+        self.0.guard(x)
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 10>) -> SVector<S, 10> {
+        self.0.reset(x)
+    }
+    fn running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
+        self.0.running_cost(x, u)
+    }
+    fn impact_cost<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
+        self.0.impact_cost(x)
+    }
+    fn discount_rate(&self) -> f64 {
+        self.0.discount_rate()
+    }
+    fn num_path_constraints(&self) -> usize {
+        self.0.num_path_constraints()
+    }
+    fn path_constraints<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+        self.0.path_constraints(x, u, out)
+    }
+}

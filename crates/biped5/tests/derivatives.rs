@@ -1,0 +1,120 @@
+//! The biped's analytic derivative hooks against num-dual (exact) and
+//! against central finite differences, at many random states.
+
+mod common;
+
+use biped5::Biped;
+use common::{AdBiped, random_control, random_state};
+use hybrid_core::numdiff::check_system;
+use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageFirstOrder, StageWeights};
+use nalgebra::SVector;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn robots() -> Vec<Biped> {
+    let flat = Biped::default();
+    vec![
+        flat.clone(),
+        flat.with_slope(0.17).unwrap(),
+        flat.with_slope(-0.1).unwrap(),
+    ]
+}
+
+#[test]
+fn analytic_hooks_equal_automatic_differentiation() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for robot in robots() {
+        let ad = AdBiped(robot.clone());
+        for _ in 0..40 {
+            let x = random_state(&mut rng);
+            let u = random_control(&mut rng);
+            let mut a = StageFirstOrder::default();
+            let mut b = StageFirstOrder::default();
+            robot.stage_first_order(&x, &u, &mut a);
+            ad.stage_first_order(&x, &u, &mut b);
+            let scale = b.fx.amax().max(b.fu.amax());
+            assert!((a.f - b.f).amax() < 1e-10 * b.f.amax().max(1.0));
+            assert!(
+                (a.fx - b.fx).amax() < 1e-10 * scale,
+                "fx {}",
+                (a.fx - b.fx).amax()
+            );
+            assert!((a.fu - b.fu).amax() < 1e-10 * scale);
+            assert!((a.c - b.c).abs() < 1e-10 * b.c.abs().max(1.0));
+            assert!(
+                (a.cx - b.cx).amax() < 1e-9 * b.cx.amax().max(1.0),
+                "cx {} vs {}",
+                a.cx,
+                b.cx
+            );
+            assert!((a.cu - b.cu).amax() < 1e-9 * b.cu.amax().max(1.0));
+
+            let mu = SVector::<f64, 10>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
+            let path: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let w = StageWeights {
+                flow: mu,
+                cost: rng.gen_range(0.1..2.0),
+                path: &path,
+            };
+            let mut ha = HessianBlocks::zeros();
+            let mut hb = HessianBlocks::zeros();
+            robot.stage_hessian(&x, &u, &w, &mut ha);
+            ad.stage_hessian(&x, &u, &w, &mut hb);
+            let scale = hb.xx.amax().max(hb.xu.amax()).max(hb.uu.amax());
+            assert!(
+                (ha.xx - hb.xx).amax() < 1e-9 * scale,
+                "xx diff {} scale {}",
+                (ha.xx - hb.xx).amax(),
+                scale
+            );
+            assert!(
+                (ha.xu - hb.xu).amax() < 1e-9 * scale,
+                "xu diff {}",
+                (ha.xu - hb.xu).amax()
+            );
+            assert!(
+                (ha.uu - hb.uu).amax() < 1e-9 * scale,
+                "uu diff {}",
+                (ha.uu - hb.uu).amax()
+            );
+
+            let mut ba = [0.0; 5];
+            let mut jxa = [0.0; 50];
+            let mut jua = [0.0; 25];
+            let mut bb = [0.0; 5];
+            let mut jxb = [0.0; 50];
+            let mut jub = [0.0; 25];
+            robot.path_jacobian(&x, &u, &mut ba, &mut jxa, &mut jua);
+            ad.path_jacobian(&x, &u, &mut bb, &mut jxb, &mut jub);
+            for i in 0..5 {
+                assert!((ba[i] - bb[i]).abs() < 1e-9 * bb[i].abs().max(1.0));
+            }
+            let sc = jxb
+                .iter()
+                .chain(jub.iter())
+                .fold(0.0f64, |m, v| m.max(v.abs()));
+            for (p, q) in jxa.iter().zip(jxb.iter()).chain(jua.iter().zip(jub.iter())) {
+                assert!((p - q).abs() < 1e-9 * sc);
+            }
+        }
+    }
+}
+
+#[test]
+fn every_derivative_matches_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for robot in robots() {
+        for substeps in [1, 4] {
+            let rk4 = Rk4::new(substeps);
+            for _ in 0..12 {
+                let x = random_state(&mut rng);
+                let u = random_control(&mut rng);
+                let mu = SVector::<f64, 10>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
+                let path: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                let dt = rng.gen_range(0.005..0.03);
+                let rep = check_system(&robot, &rk4, &x, &u, dt, &mu, 0.7, &path);
+                rep.assert_ok(1e-6);
+            }
+        }
+    }
+}

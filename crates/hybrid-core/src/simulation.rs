@@ -1,0 +1,63 @@
+//! Optional hooks a model offers to a simulator: external forces, failure
+//! detection, event reports and recorded outputs. The `sim` crate drives any
+//! [`SimulationModel`]; the defaults make every [`HybridSystem`] one.
+
+use nalgebra::SVector;
+
+use crate::HybridSystem;
+
+/// What a model reports about one event (impact) at the pre-event state.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EventReport {
+    /// The impulse of the event, if the model has one (e.g. the ground impulse on the foot).
+    pub impulse: Vec<f64>,
+    /// Named violations of the event's admissibility conditions (empty: admissible).
+    pub violations: Vec<&'static str>,
+    /// Displacement of the model's reference frame at the event (for a walker:
+    /// the new stance foot in the old step frame), used to track world positions.
+    pub frame_shift: [f64; 2],
+}
+
+/// A [`HybridSystem`] that a simulator can drive with disturbances, stop when
+/// it fails, and record outputs of.
+pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU> {
+    /// The flow under an external force `force` (model-defined meaning, e.g.
+    /// a horizontal and vertical force on the hip). Default: the force is ignored.
+    fn forced_flow(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &[f64; 2],
+    ) -> SVector<f64, NX> {
+        let _ = force;
+        self.flow(x, u)
+    }
+
+    /// The reason the state is a failure (a fall), if it is one. Default: none.
+    fn failure(&self, x: &SVector<f64, NX>) -> Option<&'static str> {
+        let _ = x;
+        None
+    }
+
+    /// The report of an event at the pre-event state `x_minus`. Default: empty.
+    fn event_report(&self, x_minus: &SVector<f64, NX>) -> EventReport {
+        let _ = x_minus;
+        EventReport::default()
+    }
+
+    /// Names of the outputs [`Self::outputs`] writes.
+    fn output_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+
+    /// Outputs to record at `(x, u)` under the external force `force`, one per name.
+    fn outputs(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &[f64; 2],
+        out: &mut [f64],
+    ) {
+        let _ = (x, u, force, out);
+    }
+}
