@@ -174,26 +174,12 @@ impl Chain {
 
     /// Position of a point with coefficients `l` (step frame, stance ankle at the origin).
     pub fn point<S: Scalar>(&self, l: &[f64; NQ], th: &[S; NQ]) -> [S; 2] {
-        let mut p = [S::zero(); 2];
-        for k in 0..NQ {
-            if l[k] != 0.0 {
-                p[0] -= th[k].sin() * l[k];
-                p[1] += th[k].cos() * l[k];
-            }
-        }
-        p
+        point(l, &Trig::new(th))
     }
 
     /// Velocity of a point with coefficients `l`.
     pub fn point_velocity<S: Scalar>(&self, l: &[f64; NQ], th: &[S; NQ], om: &[S; NQ]) -> [S; 2] {
-        let mut v = [S::zero(); 2];
-        for k in 0..NQ {
-            if l[k] != 0.0 {
-                v[0] -= th[k].cos() * om[k] * l[k];
-                v[1] -= th[k].sin() * om[k] * l[k];
-            }
-        }
-        v
+        point_velocity(l, &Trig::new(th), om)
     }
 
     /// Ground reaction force on the stance foot, `f1 = (sum m_i xddot_ci, sum m_i (yddot_ci + g))`.
@@ -207,6 +193,30 @@ impl Chain {
         }
         f
     }
+}
+
+/// Position `sum_k l_k d(theta_k)` of a point with coefficients `l`.
+pub fn point<S: Scalar>(l: &[f64; NQ], t: &Trig<S>) -> [S; 2] {
+    let mut p = [S::zero(); 2];
+    for k in 0..NQ {
+        if l[k] != 0.0 {
+            p[0] -= t.s[k] * l[k];
+            p[1] += t.c[k] * l[k];
+        }
+    }
+    p
+}
+
+/// Velocity of a point with coefficients `l`.
+pub fn point_velocity<S: Scalar>(l: &[f64; NQ], t: &Trig<S>, om: &[S; NQ]) -> [S; 2] {
+    let mut v = [S::zero(); 2];
+    for k in 0..NQ {
+        if l[k] != 0.0 {
+            v[0] -= t.c[k] * om[k] * l[k];
+            v[1] -= t.s[k] * om[k] * l[k];
+        }
+    }
+    v
 }
 
 /// `theta = T q`: absolute segment angles from relative joint angles.
@@ -259,13 +269,17 @@ pub fn absolute_state<S: Scalar>(x: &SVector<S, 10>) -> ([S; NQ], [S; NQ]) {
 
 /// Sines and cosines of the absolute angles; those of their differences
 /// follow by the addition theorems (5 `sin_cos` instead of 25 calls).
-struct Trig<S> {
-    s: [S; NQ],
-    c: [S; NQ],
+#[derive(Debug, Clone, Copy)]
+pub struct Trig<S> {
+    /// sin(theta_k)
+    pub s: [S; NQ],
+    /// cos(theta_k)
+    pub c: [S; NQ],
 }
 
 impl<S: Scalar> Trig<S> {
-    fn new(th: &[S; NQ]) -> Self {
+    /// Evaluates the sines and cosines.
+    pub fn new(th: &[S; NQ]) -> Self {
         let mut s = [S::zero(); NQ];
         let mut c = [S::zero(); NQ];
         for k in 0..NQ {

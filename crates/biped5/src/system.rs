@@ -32,7 +32,7 @@ impl Biped {
     }
 
     fn swing_height<S: Scalar>(&self, th: &[S; NQ]) -> S {
-        let p = self.chain().point(&self.chain().swing_foot, th);
+        let p = model::point(&self.chain().swing_foot, &model::Trig::new(th));
         p[1] - p[0] * self.tan_slope
     }
 
@@ -393,18 +393,19 @@ impl SimulationModel<10, 5> for Biped {
         if !x.iter().all(|v| v.is_finite()) {
             return Some("non-finite state");
         }
-        let k = self.kinematics(x);
-        if self.height_above_ground(&k.hip.pos) < 0.5 {
+        let ch = self.chain();
+        let tr = model::Trig::new(&model::to_absolute(&x.as_slice()[..5]));
+        if self.height_above_ground(&model::point(&ch.hip, &tr)) < 0.5 {
             return Some("hip below 0.5 m above the ground");
         }
         let phi3 = x[0] + x[1] + x[2];
         if phi3.abs() > 1.2 {
             return Some("torso pitched beyond 1.2 rad");
         }
-        if self.height_above_ground(&k.stance_knee.pos) <= 0.0 {
+        if self.height_above_ground(&model::point(&ch.stance_knee, &tr)) <= 0.0 {
             return Some("stance knee touched the ground");
         }
-        if self.height_above_ground(&k.swing_knee.pos) <= 0.0 {
+        if self.height_above_ground(&model::point(&ch.swing_knee, &tr)) <= 0.0 {
             return Some("swing knee touched the ground");
         }
         None

@@ -1,1 +1,544 @@
-//! (to be filled)
+//! # sim
+//!
+//! A fixed-step RK4 simulator for any [`hybrid_core::SimulationModel`]
+//! (SPEC section 10).
+//!
+//! * Steps of `dt` (default 1 ms); the policy is evaluated at the start of
+//!   each step and its torque held (zero-order hold).
+//! * Event location: when the guard goes from positive to non-positive
+//!   inside a step (and the model's `guard_enabled` holds at the crossing),
+//!   the crossing time is located by bisection on `s -> g(RK4(x, u, s))` to
+//!   [`SimSettings::event_tolerance`] (1e-10 s), the reset is applied there,
+//!   the policy is evaluated again at the post-event state (the old torque
+//!   is in the old coordinates), and the rest of the step is integrated. An
+//!   event exactly at a step boundary is taken once: a crossing needs a
+//!   strictly positive guard at the start of a (sub)step.
+//! * External pushes ([`Push`]) act through the model's `forced_flow`; a
+//!   step is split at the start and end of every push, so the applied
+//!   impulse is exact up to the integration error.
+//! * The run stops early with a named reason when the model reports a
+//!   failure (a fall), or when no event happened for
+//!   [`SimSettings::max_time_without_event`].
+//! * Inadmissible events are recorded with the model's named violations.
+//!
+//! ```
+//! use hybrid_core::systems::BouncingBall;
+//! use sim::{Simulator, SimSettings, ZeroControl};
+//! use nalgebra::vector;
+//!
+//! let ball = BouncingBall::default();
+//! let sim = Simulator::new(&ball, SimSettings::default()).unwrap();
+//! let run = sim.run(&mut ZeroControl, &vector![1.0, 0.0], 1.0, &[]);
+//! // dropped from 1 m it lands at sqrt(2 / g)
+//! let t1 = (2.0f64 / ball.gravity).sqrt();
+//! assert!((run.events[0].time - t1).abs() < 1e-9);
+//! ```
+
+use nalgebra::SVector;
+use serde::Serialize;
+
+use hybrid_core::{Rk4, SimulationModel};
+
+/// Errors of this crate (misuse only: a fall is an [`Outcome`], not an error).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A setting is outside its allowed range.
+    #[error("invalid simulator setting `{name}` = {value}: {reason}")]
+    InvalidSetting {
+        /// Name of the setting.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is allowed.
+        reason: &'static str,
+    },
+}
+
+/// Simulator settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSettings {
+    /// Step [s], default 1e-3.
+    pub dt: f64,
+    /// Event location tolerance [s], default 1e-10.
+    pub event_tolerance: f64,
+    /// Stop with a failure when no event happened for this long [s], default 2.0.
+    /// (Not a failure for systems without events: set it to infinity.)
+    pub max_time_without_event: f64,
+    /// Record the state, control and outputs at every step (default true);
+    /// false keeps only the events, the outcome and the integrals (for sweeps).
+    pub record: bool,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        Self {
+            dt: 1e-3,
+            event_tolerance: 1e-10,
+            max_time_without_event: 2.0,
+            record: true,
+        }
+    }
+}
+
+impl SimSettings {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), Error> {
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.1) {
+            return Err(Error::InvalidSetting {
+                name: "dt",
+                value: self.dt,
+                reason: "must be in (0, 0.1] s",
+            });
+        }
+        if !(self.event_tolerance > 0.0 && self.event_tolerance < self.dt) {
+            return Err(Error::InvalidSetting {
+                name: "event_tolerance",
+                value: self.event_tolerance,
+                reason: "must be in (0, dt) s",
+            });
+        }
+        if !(self.max_time_without_event > 0.0) {
+            return Err(Error::InvalidSetting {
+                name: "max_time_without_event",
+                value: self.max_time_without_event,
+                reason: "must be > 0 s (may be infinite)",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What a policy knows besides time and state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolicyContext {
+    /// Time since the last event (or since the start) [s].
+    pub time_since_event: f64,
+    /// Number of events so far.
+    pub events: usize,
+}
+
+/// A feedback law: state and time in, controls out.
+pub trait Policy<const NX: usize, const NU: usize> {
+    /// The control to hold from time `t` at state `x`.
+    fn control(&mut self, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU>;
+}
+
+/// Zero control (a passive system).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ZeroControl;
+
+impl<const NX: usize, const NU: usize> Policy<NX, NU> for ZeroControl {
+    fn control(
+        &mut self,
+        _t: f64,
+        _x: &SVector<f64, NX>,
+        _ctx: &PolicyContext,
+    ) -> SVector<f64, NU> {
+        SVector::zeros()
+    }
+}
+
+/// An open-loop control sequence, `u_k` held on `[k dt, (k+1) dt)`; the last
+/// one is held after the end.
+#[derive(Debug, Clone)]
+pub struct OpenLoop<const NU: usize> {
+    /// Interval of the sequence [s].
+    pub dt: f64,
+    /// The controls.
+    pub controls: Vec<SVector<f64, NU>>,
+}
+
+impl<const NX: usize, const NU: usize> Policy<NX, NU> for OpenLoop<NU> {
+    fn control(&mut self, t: f64, _x: &SVector<f64, NX>, _ctx: &PolicyContext) -> SVector<f64, NU> {
+        let k = ((t / self.dt + 1e-9).floor() as usize).min(self.controls.len().saturating_sub(1));
+        self.controls.get(k).copied().unwrap_or_else(SVector::zeros)
+    }
+}
+
+/// A linear feedback `u = u_ref - K (x - x_ref)`.
+#[derive(Debug, Clone)]
+pub struct LinearFeedback<const NX: usize, const NU: usize> {
+    /// Reference state.
+    pub x_ref: SVector<f64, NX>,
+    /// Feedforward control.
+    pub u_ref: SVector<f64, NU>,
+    /// Gain.
+    pub gain: nalgebra::SMatrix<f64, NU, NX>,
+}
+
+impl<const NX: usize, const NU: usize> Policy<NX, NU> for LinearFeedback<NX, NU> {
+    fn control(&mut self, _t: f64, x: &SVector<f64, NX>, _ctx: &PolicyContext) -> SVector<f64, NU> {
+        self.u_ref - self.gain * (x - self.x_ref)
+    }
+}
+
+/// A constant external force on the model over `[start, start + duration)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct Push {
+    /// Start time [s].
+    pub start: f64,
+    /// Duration [s].
+    pub duration: f64,
+    /// Force (model-defined, for the biped the hip force (F_h, F_v) [N]).
+    pub force: [f64; 2],
+}
+
+impl Push {
+    /// A horizontal push of `impulse` [N s] spread over `duration` [s].
+    pub fn horizontal(start: f64, duration: f64, impulse: f64) -> Self {
+        Self {
+            start,
+            duration,
+            force: [impulse / duration, 0.0],
+        }
+    }
+}
+
+/// One event of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventRecord<const NX: usize> {
+    /// Time of the event [s].
+    pub time: f64,
+    /// State before the event.
+    pub x_minus: [f64; NX],
+    /// State after the event.
+    pub x_plus: [f64; NX],
+    /// The model's impulse.
+    pub impulse: Vec<f64>,
+    /// Named admissibility violations (empty: admissible).
+    pub violations: Vec<&'static str>,
+    /// World position of the reference point (stance ankle) after the event.
+    pub stance_position: [f64; 2],
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum Outcome {
+    /// The run reached its duration.
+    Completed,
+    /// The model failed (fell) at `time` for `reason`.
+    Failed {
+        /// Time of the failure [s].
+        time: f64,
+        /// The named reason.
+        reason: String,
+    },
+}
+
+impl Outcome {
+    /// Whether the run completed.
+    pub fn survived(&self) -> bool {
+        matches!(self, Outcome::Completed)
+    }
+    /// The failure reason, if any.
+    pub fn reason(&self) -> Option<&str> {
+        match self {
+            Outcome::Completed => None,
+            Outcome::Failed { reason, .. } => Some(reason),
+        }
+    }
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct Run<const NX: usize, const NU: usize> {
+    /// Sample times (step starts, and the final time).
+    pub times: Vec<f64>,
+    /// States at the sample times.
+    pub states: Vec<SVector<f64, NX>>,
+    /// Controls held from the sample times.
+    pub controls: Vec<SVector<f64, NU>>,
+    /// Model outputs at the samples, row-major (`outputs[k * names.len() + i]`).
+    pub outputs: Vec<f64>,
+    /// Names of the outputs.
+    pub output_names: &'static [&'static str],
+    /// World position of the stance ankle at the samples.
+    pub stance_positions: Vec<[f64; 2]>,
+    /// Events.
+    pub events: Vec<EventRecord<NX>>,
+    /// How the run ended.
+    pub outcome: Outcome,
+    /// Final time [s].
+    pub final_time: f64,
+    /// Final state.
+    pub final_state: SVector<f64, NX>,
+    /// Integral of `u^T u dt` over the run (exact for the held controls).
+    pub torque_cost: f64,
+    /// Largest `|u_i|` applied.
+    pub peak_control: f64,
+}
+
+impl<const NX: usize, const NU: usize> Run<NX, NU> {
+    /// The column of one named output over the samples.
+    pub fn output(&self, name: &str) -> Option<Vec<f64>> {
+        let n = self.output_names.len();
+        let i = self.output_names.iter().position(|s| *s == name)?;
+        Some(
+            (0..self.times.len())
+                .map(|k| self.outputs[k * n + i])
+                .collect(),
+        )
+    }
+
+    /// Every named violation of every event, with its time.
+    pub fn contact_violations(&self) -> Vec<(f64, &'static str)> {
+        self.events
+            .iter()
+            .flat_map(|e| e.violations.iter().map(move |v| (e.time, *v)))
+            .collect()
+    }
+}
+
+/// The simulator of a model.
+#[derive(Debug, Clone)]
+pub struct Simulator<'a, Sys> {
+    sys: &'a Sys,
+    settings: SimSettings,
+    rk4: Rk4,
+}
+
+impl<'a, Sys> Simulator<'a, Sys> {
+    /// A simulator with validated settings.
+    pub fn new(sys: &'a Sys, settings: SimSettings) -> Result<Self, Error> {
+        settings.validate()?;
+        Ok(Self {
+            sys,
+            settings,
+            rk4: Rk4::new(1),
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &SimSettings {
+        &self.settings
+    }
+}
+
+struct State<const NX: usize> {
+    x: SVector<f64, NX>,
+    t: f64,
+    last_event: f64,
+    events: usize,
+    stance: [f64; 2],
+}
+
+impl<Sys> Simulator<'_, Sys> {
+    /// Simulates from `x0` at `t = 0` for `duration` seconds under `policy`
+    /// and the external `pushes`.
+    pub fn run<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        x0: &SVector<f64, NX>,
+        duration: f64,
+        pushes: &[Push],
+    ) -> Run<NX, NU>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU>,
+    {
+        let dt = self.settings.dt;
+        let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
+        let names = self.sys.output_names();
+        let nout = names.len();
+        let cap = if self.settings.record { steps + 1 } else { 0 };
+        let mut run = Run {
+            times: Vec::with_capacity(cap),
+            states: Vec::with_capacity(cap),
+            controls: Vec::with_capacity(cap),
+            outputs: Vec::with_capacity(cap * nout),
+            output_names: names,
+            stance_positions: Vec::with_capacity(cap),
+            events: Vec::new(),
+            outcome: Outcome::Completed,
+            final_time: 0.0,
+            final_state: *x0,
+            torque_cost: 0.0,
+            peak_control: 0.0,
+        };
+        let mut st = State {
+            x: *x0,
+            t: 0.0,
+            last_event: 0.0,
+            events: 0,
+            stance: [0.0, 0.0],
+        };
+        let mut outbuf = vec![0.0; nout];
+        if let Some(reason) = self.sys.failure(&st.x) {
+            run.outcome = Outcome::Failed {
+                time: 0.0,
+                reason: reason.to_string(),
+            };
+            return run;
+        }
+        for k in 0..steps {
+            let t0 = k as f64 * dt;
+            let t1 = ((k + 1) as f64 * dt).min(duration);
+            st.t = t0;
+            let ctx = PolicyContext {
+                time_since_event: t0 - st.last_event,
+                events: st.events,
+            };
+            let mut u = policy.control(t0, &st.x, &ctx);
+            if self.settings.record {
+                let f = push_force(pushes, t0);
+                self.sys.outputs(&st.x, &u, &f, &mut outbuf);
+                run.times.push(t0);
+                run.states.push(st.x);
+                run.controls.push(u);
+                run.outputs.extend_from_slice(&outbuf);
+                run.stance_positions.push(st.stance);
+            }
+            // integrate [t0, t1] piecewise between push boundaries and events
+            let mut g0 = self.sys.guard(&st.x);
+            while st.t < t1 - 1e-15 {
+                let tb = next_boundary(pushes, st.t, t1);
+                let force = push_force(pushes, st.t);
+                let h = tb - st.t;
+                let x_end = self.step(&st.x, &u, &force, h);
+                let g1 = self.sys.guard(&x_end);
+                let mut advanced = false;
+                if g0 > 0.0 && g1 <= 0.0 {
+                    let s = self.locate(&st.x, &u, &force, h);
+                    let xm = self.step(&st.x, &u, &force, s);
+                    if self.sys.guard_enabled(&xm) {
+                        run.torque_cost += u.norm_squared() * s;
+                        run.peak_control = run.peak_control.max(u.amax());
+                        let report = self.sys.event_report(&xm);
+                        let xp = self.sys.reset(&xm);
+                        st.stance = [
+                            st.stance[0] + report.frame_shift[0],
+                            st.stance[1] + report.frame_shift[1],
+                        ];
+                        st.t += s;
+                        st.last_event = st.t;
+                        st.events += 1;
+                        run.events.push(EventRecord {
+                            time: st.t,
+                            x_minus: std::array::from_fn(|i| xm[i]),
+                            x_plus: std::array::from_fn(|i| xp[i]),
+                            impulse: report.impulse,
+                            violations: report.violations,
+                            stance_position: st.stance,
+                        });
+                        st.x = xp;
+                        g0 = self.sys.guard(&st.x);
+                        let ctx = PolicyContext {
+                            time_since_event: 0.0,
+                            events: st.events,
+                        };
+                        u = policy.control(st.t, &st.x, &ctx);
+                        advanced = true;
+                    }
+                }
+                if !advanced {
+                    run.torque_cost += u.norm_squared() * h;
+                    run.peak_control = run.peak_control.max(u.amax());
+                    st.x = x_end;
+                    st.t = tb;
+                    g0 = g1;
+                }
+                if let Some(reason) = self.sys.failure(&st.x) {
+                    let time = st.t;
+                    return self.finish(
+                        run,
+                        st,
+                        Outcome::Failed {
+                            time,
+                            reason: reason.to_string(),
+                        },
+                    );
+                }
+            }
+            st.t = t1;
+            if st.t - st.last_event > self.settings.max_time_without_event {
+                let reason = format!("no impact for {} s", self.settings.max_time_without_event);
+                let time = st.t;
+                return self.finish(run, st, Outcome::Failed { time, reason });
+            }
+        }
+        self.finish(run, st, Outcome::Completed)
+    }
+
+    fn finish<const NX: usize, const NU: usize>(
+        &self,
+        mut run: Run<NX, NU>,
+        st: State<NX>,
+        outcome: Outcome,
+    ) -> Run<NX, NU>
+    where
+        Sys: SimulationModel<NX, NU>,
+    {
+        run.outcome = outcome;
+        run.final_time = st.t;
+        run.final_state = st.x;
+        run
+    }
+
+    fn step<const NX: usize, const NU: usize>(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &[f64; 2],
+        h: f64,
+    ) -> SVector<f64, NX>
+    where
+        Sys: SimulationModel<NX, NU>,
+    {
+        if force[0] == 0.0 && force[1] == 0.0 {
+            return self.rk4.step_state(self.sys, x, u, h);
+        }
+        let f = |y: &SVector<f64, NX>| self.sys.forced_flow(y, u, force);
+        let k1 = f(x);
+        let k2 = f(&(x + k1 * (0.5 * h)));
+        let k3 = f(&(x + k2 * (0.5 * h)));
+        let k4 = f(&(x + k3 * h));
+        x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
+    }
+
+    /// Bisection on `s -> g(RK4(x, u, s))` over `(0, h]`, to the tolerance.
+    fn locate<const NX: usize, const NU: usize>(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &[f64; 2],
+        h: f64,
+    ) -> f64
+    where
+        Sys: SimulationModel<NX, NU>,
+    {
+        let (mut a, mut b) = (0.0, h);
+        while b - a > self.settings.event_tolerance {
+            let m = 0.5 * (a + b);
+            if self.sys.guard(&self.step(x, u, force, m)) > 0.0 {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        b
+    }
+}
+
+fn push_force(pushes: &[Push], t: f64) -> [f64; 2] {
+    let mut f = [0.0, 0.0];
+    for p in pushes {
+        if t >= p.start - 1e-12 && t < p.start + p.duration - 1e-12 {
+            f[0] += p.force[0];
+            f[1] += p.force[1];
+        }
+    }
+    f
+}
+
+fn next_boundary(pushes: &[Push], t: f64, t1: f64) -> f64 {
+    let mut tb = t1;
+    for p in pushes {
+        for b in [p.start, p.start + p.duration] {
+            if b > t + 1e-12 && b < tb {
+                tb = b;
+            }
+        }
+    }
+    tb
+}
