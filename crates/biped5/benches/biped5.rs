@@ -20,9 +20,7 @@ fn bench(c: &mut Criterion) {
     let (x, u) = fixture();
     let rk4 = Rk4::new(1);
     let dt = 0.01;
-    c.bench_function("flow f(x,u) f64", |b| {
-        b.iter(|| robot.flow(black_box(&x), black_box(&u)))
-    });
+    c.bench_function("flow f(x,u) f64", |b| b.iter(|| robot.flow(black_box(&x), black_box(&u))));
     c.bench_function("rk4 step f64 (state and cost)", |b| {
         b.iter(|| rk4.step_f64(&robot, black_box(&x), black_box(&u), dt))
     });
@@ -45,15 +43,12 @@ fn bench(c: &mut Criterion) {
             black_box(h.blocks.xx[(1, 2)])
         })
     });
-    c.bench_function(
-        "rk4 step + first + all second derivatives (F_xx, F_xu, F_uu, l_zz)",
-        |b| {
-            b.iter(|| {
-                rk4.linearize(&robot, black_box(&x), black_box(&u), dt, &mut data);
-                black_box(rk4.second_derivatives(&robot, &data).fxx[3][(1, 2)])
-            })
-        },
-    );
+    c.bench_function("rk4 step + first + all second derivatives (F_xx, F_xu, F_uu, l_zz)", |b| {
+        b.iter(|| {
+            rk4.linearize(&robot, black_box(&x), black_box(&u), dt, &mut data);
+            black_box(rk4.second_derivatives(&robot, &data).fxx[3][(1, 2)])
+        })
+    });
 }
 
 criterion_group!(benches, bench);

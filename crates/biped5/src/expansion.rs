@@ -83,8 +83,7 @@ impl Expansion {
         }
         let mut ldl = m;
         // A o C is a Gram matrix plus a positive diagonal: positive definite.
-        ldl_factor(&mut ldl)
-            .expect("the mass matrix of a chain with positive inertias is positive definite");
+        ldl_factor(&mut ldl).expect("the mass matrix of a chain with positive inertias is positive definite");
         let mut alpha = r;
         ldl_solve(&ldl, &mut alpha);
 
@@ -104,10 +103,7 @@ impl Expansion {
                     }
                     (hs, ms)
                 } else {
-                    (
-                        -a[k][j] * c[k][j] * om[j] * om[j],
-                        a[k][j] * s[k][j] * alpha[j],
-                    )
+                    (-a[k][j] * c[k][j] * om[j] * om[j], a[k][j] * s[k][j] * alpha[j])
                 };
                 rhs[k] = -hj - mj;
             }
@@ -132,17 +128,7 @@ impl Expansion {
                 dalpha[k][2 * NQ + j] = rhs[k];
             }
         }
-        Self {
-            th: *th,
-            om: *om,
-            sth,
-            cth,
-            s,
-            c,
-            ldl,
-            alpha,
-            dalpha,
-        }
+        Self { th: *th, om: *om, sth, cth, s, c, ldl, alpha, dalpha }
     }
 
     /// Adds the contracted Hessian `mu . d^2 alpha / dz^2` to `out`.
@@ -261,10 +247,7 @@ pub struct ForceFunctional {
 
 impl ForceFunctional {
     fn pq(&self, e: &Expansion, k: usize) -> (f64, f64) {
-        (
-            self.gh * e.sth[k] - self.gv * e.cth[k],
-            self.gh * e.cth[k] + self.gv * e.sth[k],
-        )
+        (self.gh * e.sth[k] - self.gv * e.cth[k], self.gh * e.cth[k] + self.gv * e.sth[k])
     }
 
     /// Value.

@@ -133,10 +133,7 @@ impl Biped {
             rhs[a] = -jv;
         }
         let det = s2[0][0] * s2[1][1] - s2[0][1] * s2[1][0];
-        let f = [
-            (s2[1][1] * rhs[0] - s2[0][1] * rhs[1]) / det,
-            (s2[0][0] * rhs[1] - s2[1][0] * rhs[0]) / det,
-        ];
+        let f = [(s2[1][1] * rhs[0] - s2[0][1] * rhs[1]) / det, (s2[0][0] * rhs[1] - s2[1][0] * rhs[0]) / det];
         let mut qd = [S::zero(); 7];
         for j in 0..7 {
             let base = if j < NQ { v[j] } else { S::zero() };

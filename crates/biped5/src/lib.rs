@@ -91,13 +91,8 @@ pub struct Biped {
 impl Default for Biped {
     fn default() -> Self {
         // The defaults are Table 1 and Table 2, which validate.
-        Self::new(
-            BipedParams::default(),
-            CostWeights::default(),
-            ContactParams::default(),
-            0.0,
-        )
-        .expect("the default parameters are valid")
+        Self::new(BipedParams::default(), CostWeights::default(), ContactParams::default(), 0.0)
+            .expect("the default parameters are valid")
     }
 }
 
@@ -142,12 +137,7 @@ pub struct Contact {
 
 impl Biped {
     /// A biped with the given parameters on a ground of slope `slope` [rad].
-    pub fn new(
-        params: BipedParams,
-        cost: CostWeights,
-        contact: ContactParams,
-        slope: f64,
-    ) -> Result<Self, Error> {
+    pub fn new(params: BipedParams, cost: CostWeights, contact: ContactParams, slope: f64) -> Result<Self, Error> {
         params.validate()?;
         cost.validate()?;
         contact.validate()?;
@@ -158,14 +148,7 @@ impl Biped {
                 reason: "must be an angle in (-1.2, 1.2) rad",
             });
         }
-        Ok(Self {
-            chain: Chain::new(&params),
-            params,
-            cost,
-            contact,
-            slope,
-            tan_slope: slope.tan(),
-        })
+        Ok(Self { chain: Chain::new(&params), params, cost, contact, slope, tan_slope: slope.tan() })
     }
 
     /// The same robot on another slope [rad].
@@ -200,16 +183,21 @@ impl Biped {
     pub fn mass_matrix(&self, q: &[f64; 5]) -> SMatrix<f64, 5, 5> {
         let th = model::to_absolute(q);
         let m = self.chain.mass_matrix_abs(&th);
-        // (T^T M T)_ij = sum_{k >= i} sum_{l >= j} M_kl
-        SMatrix::from_fn(|i, j| {
-            let mut s = 0.0;
-            for k in i..5 {
-                for l in j..5 {
-                    s += m[k][l];
+        // (T^T M T)_ij = sum_{k >= i} sum_{l >= j} M_kl, lower triangle mirrored
+        let mut out = SMatrix::zeros();
+        for i in 0..5 {
+            for j in 0..=i {
+                let mut s = 0.0;
+                for k in i..5 {
+                    for l in j..5 {
+                        s += m[k][l];
+                    }
                 }
+                out[(i, j)] = s;
+                out[(j, i)] = s;
             }
-            s
-        })
+        }
+        out
     }
 
     /// `h(q, qdot)` of eq. (31): Coriolis, centrifugal and gravity terms.
@@ -229,10 +217,7 @@ impl Biped {
     pub fn kinematics(&self, x: &SVector<f64, 10>) -> Kinematics {
         let (th, om) = model::absolute_state(x);
         let ch = &self.chain;
-        let pt = |l: &[f64; 5]| PointState {
-            pos: ch.point(l, &th),
-            vel: ch.point_velocity(l, &th, &om),
-        };
+        let pt = |l: &[f64; 5]| PointState { pos: ch.point(l, &th), vel: ch.point_velocity(l, &th, &om) };
         let com_l: [f64; 5] = std::array::from_fn(|k| ch.b[k] / ch.total_mass);
         Kinematics {
             hip: pt(&ch.hip),
@@ -273,12 +258,7 @@ impl Biped {
         let (n, t) = self.ground_frame();
         let normal = f[0] * n[0] + f[1] * n[1];
         let tangential = f[0] * t[0] + f[1] * t[1];
-        Contact {
-            force: f,
-            normal,
-            tangential,
-            cop: u[0] / normal,
-        }
+        Contact { force: f, normal, tangential, cop: u[0] / normal }
     }
 
     /// Kinetic and potential energy [J] (potential zero at the stance ankle height).
@@ -302,8 +282,7 @@ impl Biped {
     pub fn hip_force_to_joints(&self, q: &[f64; 5], force: &[f64; 2]) -> SVector<f64, 5> {
         let th = model::to_absolute(q);
         let l = &self.chain.hip;
-        let g: [f64; 5] =
-            std::array::from_fn(|k| l[k] * (-th[k].cos() * force[0] - th[k].sin() * force[1]));
+        let g: [f64; 5] = std::array::from_fn(|k| l[k] * (-th[k].cos() * force[0] - th[k].sin() * force[1]));
         SVector::from(model::transpose_to_relative(&g))
     }
 
@@ -314,13 +293,7 @@ impl Biped {
 
     /// Angular momentum [kg m^2/s] about `point` of the floating robot with
     /// joint velocities `qdot` and stance-ankle velocity `base_vel`.
-    pub fn angular_momentum(
-        &self,
-        q: &[f64; 5],
-        qdot: &[f64; 5],
-        base_vel: &[f64; 2],
-        point: &[f64; 2],
-    ) -> f64 {
+    pub fn angular_momentum(&self, q: &[f64; 5], qdot: &[f64; 5], base_vel: &[f64; 2], point: &[f64; 2]) -> f64 {
         let th = model::to_absolute(q);
         let om = model::to_absolute(qdot);
         let ch = &self.chain;

@@ -73,20 +73,8 @@ impl Chain {
             [lc, lt, 0.0, -dt, 0.0],
             [lc, lt, 0.0, -lt, -dc],
         ];
-        let masses = [
-            p.calf.mass,
-            p.thigh.mass,
-            p.torso.mass,
-            p.thigh.mass,
-            p.calf.mass,
-        ];
-        let inertias = [
-            p.calf.inertia,
-            p.thigh.inertia,
-            p.torso.inertia,
-            p.thigh.inertia,
-            p.calf.inertia,
-        ];
+        let masses = [p.calf.mass, p.thigh.mass, p.torso.mass, p.thigh.mass, p.calf.mass];
+        let inertias = [p.calf.inertia, p.thigh.inertia, p.torso.inertia, p.thigh.inertia, p.calf.inertia];
         let mut a = [[0.0; NQ]; NQ];
         let mut b = [0.0; NQ];
         for i in 0..NQ {
@@ -167,8 +155,7 @@ impl Chain {
         }
         // M_theta = A o C is symmetric positive definite for positive masses
         // and inertias (it is a Gram matrix plus a positive diagonal).
-        spd_solve(&mut m, &mut r)
-            .expect("the mass matrix of a chain with positive inertias is positive definite");
+        spd_solve(&mut m, &mut r).expect("the mass matrix of a chain with positive inertias is positive definite");
         r
     }
 
@@ -261,10 +248,7 @@ pub fn transpose_to_relative<S: Scalar>(v: &[S; NQ]) -> [S; NQ] {
 
 /// Splits a 10-state into absolute angles and angular velocities.
 pub fn absolute_state<S: Scalar>(x: &SVector<S, 10>) -> ([S; NQ], [S; NQ]) {
-    (
-        to_absolute(&x.as_slice()[..5]),
-        to_absolute(&x.as_slice()[5..]),
-    )
+    (to_absolute(&x.as_slice()[..5]), to_absolute(&x.as_slice()[5..]))
 }
 
 /// Sines and cosines of the absolute angles; those of their differences

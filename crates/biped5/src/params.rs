@@ -37,39 +37,16 @@ pub struct BipedParams {
 impl Default for BipedParams {
     fn default() -> Self {
         Self {
-            calf: Link {
-                mass: 6.90,
-                inertia: 0.15,
-                length: 0.38,
-                com: 0.24,
-            },
-            thigh: Link {
-                mass: 5.68,
-                inertia: 0.10,
-                length: 0.39,
-                com: 0.19,
-            },
-            torso: Link {
-                mass: 50.00,
-                inertia: 1.50,
-                length: 0.80,
-                com: 0.29,
-            },
+            calf: Link { mass: 6.90, inertia: 0.15, length: 0.38, com: 0.24 },
+            thigh: Link { mass: 5.68, inertia: 0.10, length: 0.39, com: 0.19 },
+            torso: Link { mass: 50.00, inertia: 1.50, length: 0.80, com: 0.29 },
             gravity: 9.81,
         }
     }
 }
 
 fn check(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), Error> {
-    if value.is_finite() && ok {
-        Ok(())
-    } else {
-        Err(Error::InvalidParameter {
-            name,
-            value,
-            reason,
-        })
-    }
+    if value.is_finite() && ok { Ok(()) } else { Err(Error::InvalidParameter { name, value, reason }) }
 }
 
 impl BipedParams {
@@ -81,47 +58,18 @@ impl BipedParams {
     /// Refuses non-finite, non-positive or geometrically impossible values,
     /// naming the field.
     pub fn validate(&self) -> Result<(), Error> {
-        for (prefix, l) in [
-            ("calf", &self.calf),
-            ("thigh", &self.thigh),
-            ("torso", &self.torso),
-        ] {
+        for (prefix, l) in [("calf", &self.calf), ("thigh", &self.thigh), ("torso", &self.torso)] {
             let names: [&'static str; 4] = match prefix {
                 "calf" => ["calf.mass", "calf.inertia", "calf.length", "calf.com"],
                 "thigh" => ["thigh.mass", "thigh.inertia", "thigh.length", "thigh.com"],
                 _ => ["torso.mass", "torso.inertia", "torso.length", "torso.com"],
             };
-            check(
-                names[0],
-                l.mass,
-                l.mass > 0.0,
-                "must be a positive number of kg",
-            )?;
-            check(
-                names[1],
-                l.inertia,
-                l.inertia > 0.0,
-                "must be a positive number of kg m^2",
-            )?;
-            check(
-                names[2],
-                l.length,
-                l.length > 0.0,
-                "must be a positive number of m",
-            )?;
-            check(
-                names[3],
-                l.com,
-                l.com >= 0.0 && l.com <= l.length,
-                "must lie on the link, in [0, length] m",
-            )?;
+            check(names[0], l.mass, l.mass > 0.0, "must be a positive number of kg")?;
+            check(names[1], l.inertia, l.inertia > 0.0, "must be a positive number of kg m^2")?;
+            check(names[2], l.length, l.length > 0.0, "must be a positive number of m")?;
+            check(names[3], l.com, l.com >= 0.0 && l.com <= l.length, "must lie on the link, in [0, length] m")?;
         }
-        check(
-            "gravity",
-            self.gravity,
-            self.gravity > 0.0,
-            "must be a positive number of m/s^2",
-        )
+        check("gravity", self.gravity, self.gravity > 0.0, "must be a positive number of m/s^2")
     }
 }
 
@@ -169,40 +117,14 @@ impl CostWeights {
     /// Refuses negative or non-finite weights, naming the field.
     pub fn validate(&self) -> Result<(), Error> {
         for (i, w) in self.torque.iter().enumerate() {
-            const NAMES: [&str; 5] = [
-                "torque[0]",
-                "torque[1]",
-                "torque[2]",
-                "torque[3]",
-                "torque[4]",
-            ];
+            const NAMES: [&str; 5] = ["torque[0]", "torque[1]", "torque[2]", "torque[3]", "torque[4]"];
             check(NAMES[i], *w, *w > 0.0, "torque weights must be positive")?;
         }
         check("speed", self.speed, self.speed >= 0.0, "must be >= 0")?;
-        check(
-            "ground_force",
-            self.ground_force,
-            self.ground_force >= 0.0,
-            "must be >= 0",
-        )?;
-        check(
-            "clearance",
-            self.clearance,
-            self.clearance >= 0.0,
-            "must be >= 0",
-        )?;
-        check(
-            "clearance_height",
-            self.clearance_height,
-            self.clearance_height >= 0.0,
-            "must be >= 0 m",
-        )?;
-        check(
-            "torso_rate",
-            self.torso_rate,
-            self.torso_rate >= 0.0,
-            "must be >= 0",
-        )?;
+        check("ground_force", self.ground_force, self.ground_force >= 0.0, "must be >= 0")?;
+        check("clearance", self.clearance, self.clearance >= 0.0, "must be >= 0")?;
+        check("clearance_height", self.clearance_height, self.clearance_height >= 0.0, "must be >= 0 m")?;
+        check("torso_rate", self.torso_rate, self.torso_rate >= 0.0, "must be >= 0")?;
         check("impact", self.impact, self.impact >= 0.0, "must be >= 0")?;
         check(
             "discount",
@@ -210,12 +132,7 @@ impl CostWeights {
             self.discount > 0.0,
             "must be > 0 1/s (the infinite-horizon cost needs discounting)",
         )?;
-        check(
-            "desired_speed",
-            self.desired_speed,
-            self.desired_speed.abs() < 5.0,
-            "must be a speed in (-5, 5) m/s",
-        )
+        check("desired_speed", self.desired_speed, self.desired_speed.abs() < 5.0, "must be a speed in (-5, 5) m/s")
     }
 }
 
@@ -231,27 +148,14 @@ pub struct ContactParams {
 
 impl Default for ContactParams {
     fn default() -> Self {
-        Self {
-            friction: 0.8,
-            cop_limit: 0.1,
-        }
+        Self { friction: 0.8, cop_limit: 0.1 }
     }
 }
 
 impl ContactParams {
     /// Refuses non-positive or non-finite values, naming the field.
     pub fn validate(&self) -> Result<(), Error> {
-        check(
-            "friction",
-            self.friction,
-            self.friction > 0.0,
-            "must be > 0",
-        )?;
-        check(
-            "cop_limit",
-            self.cop_limit,
-            self.cop_limit > 0.0,
-            "must be > 0 m",
-        )
+        check("friction", self.friction, self.friction > 0.0, "must be > 0")?;
+        check("cop_limit", self.cop_limit, self.cop_limit > 0.0, "must be > 0 m")
     }
 }

@@ -2,10 +2,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use hybrid_core::{
-    EventReport, HessianBlocks, HybridSystem, Scalar, SimulationModel, StageFirstOrder,
-    StageWeights,
-};
+use hybrid_core::{EventReport, HessianBlocks, HybridSystem, Scalar, SimulationModel, StageFirstOrder, StageWeights};
 
 use crate::Biped;
 use crate::expansion::{Expansion, ForceFunctional, NZ, to_joint_gradient, to_joint_hessian};
@@ -88,16 +85,7 @@ impl Biped {
         let wt = e.om[2];
         val += w.torso_rate * wt * wt;
         grad[NQ + 2] += 2.0 * w.torso_rate * wt;
-        CostTerms {
-            val,
-            grad,
-            ev,
-            gvh,
-            f1h,
-            gf,
-            dc,
-            gh,
-        }
+        CostTerms { val, grad, ev, gvh, f1h, gf, dc, gh }
     }
 }
 
@@ -173,9 +161,7 @@ impl HybridSystem<10, 5> for Biped {
     /// `w_I (p2h_dot)^2` at the pre-impact state.
     fn impact_cost<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
         let (th, om) = model::absolute_state(x);
-        let v = self
-            .chain()
-            .point_velocity(&self.chain().swing_foot, &th, &om);
+        let v = self.chain().point_velocity(&self.chain().swing_foot, &th, &om);
         v[0] * v[0] * self.cost.impact
     }
 
@@ -225,12 +211,7 @@ impl HybridSystem<10, 5> for Biped {
         out[1] = -p[0];
     }
 
-    fn stage_first_order(
-        &self,
-        x: &SVector<f64, 10>,
-        u: &SVector<f64, 5>,
-        out: &mut StageFirstOrder<10, 5>,
-    ) {
+    fn stage_first_order(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, out: &mut StageFirstOrder<10, 5>) {
         let e = self.expansion(x, u);
         // alpha_z J (rows of the Jacobian over (q, v, u)), then a = T^{-1} alpha
         let mut rows = [[0.0; NZ]; NQ];
@@ -245,11 +226,7 @@ impl HybridSystem<10, 5> for Biped {
             out.f[5 + i] = a[i];
             out.fx[(i, 5 + i)] = 1.0;
             for j in 0..NZ {
-                let v = if i == 0 {
-                    rows[0][j]
-                } else {
-                    rows[i][j] - rows[i - 1][j]
-                };
+                let v = if i == 0 { rows[0][j] } else { rows[i][j] - rows[i - 1][j] };
                 if j < 10 {
                     out.fx[(5 + i, j)] = v;
                 } else {
@@ -312,12 +289,7 @@ impl HybridSystem<10, 5> for Biped {
                 add_outer(&mut h, 2.0 * wc * w.clearance, &ct.gh);
                 let l2 = &ch.swing_foot;
                 for k in 0..NQ {
-                    h[k][k] += 2.0
-                        * wc
-                        * w.clearance
-                        * ct.dc
-                        * l2[k]
-                        * (-e.cth[k] - self.tan_slope * e.sth[k]);
+                    h[k][k] += 2.0 * wc * w.clearance * ct.dc * l2[k] * (-e.cth[k] - self.tan_slope * e.sth[k]);
                 }
             }
             h[NQ + 2][NQ + 2] += 2.0 * wc * w.torso_rate;
@@ -352,14 +324,7 @@ impl HybridSystem<10, 5> for Biped {
         }
     }
 
-    fn path_jacobian(
-        &self,
-        x: &SVector<f64, 10>,
-        u: &SVector<f64, 5>,
-        b: &mut [f64],
-        jx: &mut [f64],
-        ju: &mut [f64],
-    ) {
+    fn path_jacobian(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, b: &mut [f64], jx: &mut [f64], ju: &mut [f64]) {
         let ch = self.chain();
         let e = self.expansion(x, u);
         for (i, (g, cu)) in self.path_rows().iter().enumerate() {
@@ -374,12 +339,7 @@ impl HybridSystem<10, 5> for Biped {
 
 impl SimulationModel<10, 5> for Biped {
     /// The flow under a force `(F_h, F_v)` [N] on the hip: `u + J_hip^T F`.
-    fn forced_flow(
-        &self,
-        x: &SVector<f64, 10>,
-        u: &SVector<f64, 5>,
-        force: &[f64; 2],
-    ) -> SVector<f64, 10> {
+    fn forced_flow(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &[f64; 2]) -> SVector<f64, 10> {
         if force[0] == 0.0 && force[1] == 0.0 {
             return self.flow(x, u);
         }
@@ -422,28 +382,10 @@ impl SimulationModel<10, 5> for Biped {
     }
 
     fn output_names(&self) -> &'static [&'static str] {
-        &[
-            "f1h",
-            "f1v",
-            "f_normal",
-            "f_tangential",
-            "cop",
-            "com_x",
-            "com_y",
-            "com_vx",
-            "com_vy",
-            "hip_x",
-            "hip_vx",
-        ]
+        &["f1h", "f1v", "f_normal", "f_tangential", "cop", "com_x", "com_y", "com_vx", "com_vy", "hip_x", "hip_vx"]
     }
 
-    fn outputs(
-        &self,
-        x: &SVector<f64, 10>,
-        u: &SVector<f64, 5>,
-        force: &[f64; 2],
-        out: &mut [f64],
-    ) {
+    fn outputs(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &[f64; 2], out: &mut [f64]) {
         let ue = if force[0] == 0.0 && force[1] == 0.0 {
             *u
         } else {

@@ -16,13 +16,7 @@ pub fn random_state(rng: &mut ChaCha8Rng) -> SVector<f64, 10> {
         rng.gen_range(-0.8..0.8),
         rng.gen_range(-1.2..-0.05),
     ];
-    SVector::from_fn(|i, _| {
-        if i < 5 {
-            q[i]
-        } else {
-            rng.gen_range(-2.0..2.0)
-        }
-    })
+    SVector::from_fn(|i, _| if i < 5 { q[i] } else { rng.gen_range(-2.0..2.0) })
 }
 
 /// A random torque.

@@ -13,11 +13,7 @@ use rand_chacha::ChaCha8Rng;
 
 fn robots() -> Vec<Biped> {
     let flat = Biped::default();
-    vec![
-        flat.clone(),
-        flat.with_slope(0.17).unwrap(),
-        flat.with_slope(-0.1).unwrap(),
-    ]
+    vec![flat.clone(), flat.with_slope(0.17).unwrap(), flat.with_slope(-0.1).unwrap()]
 }
 
 #[test]
@@ -34,49 +30,23 @@ fn analytic_hooks_equal_automatic_differentiation() {
             ad.stage_first_order(&x, &u, &mut b);
             let scale = b.fx.amax().max(b.fu.amax());
             assert!((a.f - b.f).amax() < 1e-10 * b.f.amax().max(1.0));
-            assert!(
-                (a.fx - b.fx).amax() < 1e-10 * scale,
-                "fx {}",
-                (a.fx - b.fx).amax()
-            );
+            assert!((a.fx - b.fx).amax() < 1e-10 * scale, "fx {}", (a.fx - b.fx).amax());
             assert!((a.fu - b.fu).amax() < 1e-10 * scale);
             assert!((a.c - b.c).abs() < 1e-10 * b.c.abs().max(1.0));
-            assert!(
-                (a.cx - b.cx).amax() < 1e-9 * b.cx.amax().max(1.0),
-                "cx {} vs {}",
-                a.cx,
-                b.cx
-            );
+            assert!((a.cx - b.cx).amax() < 1e-9 * b.cx.amax().max(1.0), "cx {} vs {}", a.cx, b.cx);
             assert!((a.cu - b.cu).amax() < 1e-9 * b.cu.amax().max(1.0));
 
             let mu = SVector::<f64, 10>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
             let path: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
-            let w = StageWeights {
-                flow: mu,
-                cost: rng.gen_range(0.1..2.0),
-                path: &path,
-            };
+            let w = StageWeights { flow: mu, cost: rng.gen_range(0.1..2.0), path: &path };
             let mut ha = HessianBlocks::zeros();
             let mut hb = HessianBlocks::zeros();
             robot.stage_hessian(&x, &u, &w, &mut ha);
             ad.stage_hessian(&x, &u, &w, &mut hb);
             let scale = hb.xx.amax().max(hb.xu.amax()).max(hb.uu.amax());
-            assert!(
-                (ha.xx - hb.xx).amax() < 1e-9 * scale,
-                "xx diff {} scale {}",
-                (ha.xx - hb.xx).amax(),
-                scale
-            );
-            assert!(
-                (ha.xu - hb.xu).amax() < 1e-9 * scale,
-                "xu diff {}",
-                (ha.xu - hb.xu).amax()
-            );
-            assert!(
-                (ha.uu - hb.uu).amax() < 1e-9 * scale,
-                "uu diff {}",
-                (ha.uu - hb.uu).amax()
-            );
+            assert!((ha.xx - hb.xx).amax() < 1e-9 * scale, "xx diff {} scale {}", (ha.xx - hb.xx).amax(), scale);
+            assert!((ha.xu - hb.xu).amax() < 1e-9 * scale, "xu diff {}", (ha.xu - hb.xu).amax());
+            assert!((ha.uu - hb.uu).amax() < 1e-9 * scale, "uu diff {}", (ha.uu - hb.uu).amax());
 
             let mut ba = [0.0; 5];
             let mut jxa = [0.0; 50];
@@ -89,10 +59,7 @@ fn analytic_hooks_equal_automatic_differentiation() {
             for i in 0..5 {
                 assert!((ba[i] - bb[i]).abs() < 1e-9 * bb[i].abs().max(1.0));
             }
-            let sc = jxb
-                .iter()
-                .chain(jub.iter())
-                .fold(0.0f64, |m, v| m.max(v.abs()));
+            let sc = jxb.iter().chain(jub.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
             for (p, q) in jxa.iter().zip(jxb.iter()).chain(jua.iter().zip(jub.iter())) {
                 assert!((p - q).abs() < 1e-9 * sc);
             }

@@ -20,13 +20,7 @@ fn lagrangian(p: &BipedParams, z: &[D; 10]) -> D {
     let _ = lto;
     let q = &z[..5];
     let qd = &z[5..];
-    let phi = [
-        q[0],
-        q[0] + q[1],
-        q[0] + q[1] + q[2],
-        q[0] + q[1] + q[2] + q[3],
-        q[0] + q[1] + q[2] + q[3] + q[4],
-    ];
+    let phi = [q[0], q[0] + q[1], q[0] + q[1] + q[2], q[0] + q[1] + q[2] + q[3], q[0] + q[1] + q[2] + q[3] + q[4]];
     let w = [
         qd[0],
         qd[0] + qd[1],
@@ -44,36 +38,15 @@ fn lagrangian(p: &BipedParams, z: &[D; 10]) -> D {
     let knee2 = add(hip, up(3, -lt));
     let knee2v = add(hipv, upv(3, -lt));
     let coms = [
-        (
-            add(knee1, up(0, -p.calf.com)),
-            add(knee1v, upv(0, -p.calf.com)),
-            p.calf,
-        ),
-        (
-            add(hip, up(1, -p.thigh.com)),
-            add(hipv, upv(1, -p.thigh.com)),
-            p.thigh,
-        ),
-        (
-            add(hip, up(2, p.torso.com)),
-            add(hipv, upv(2, p.torso.com)),
-            p.torso,
-        ),
-        (
-            add(hip, up(3, -p.thigh.com)),
-            add(hipv, upv(3, -p.thigh.com)),
-            p.thigh,
-        ),
-        (
-            add(knee2, up(4, -p.calf.com)),
-            add(knee2v, upv(4, -p.calf.com)),
-            p.calf,
-        ),
+        (add(knee1, up(0, -p.calf.com)), add(knee1v, upv(0, -p.calf.com)), p.calf),
+        (add(hip, up(1, -p.thigh.com)), add(hipv, upv(1, -p.thigh.com)), p.thigh),
+        (add(hip, up(2, p.torso.com)), add(hipv, upv(2, p.torso.com)), p.torso),
+        (add(hip, up(3, -p.thigh.com)), add(hipv, upv(3, -p.thigh.com)), p.thigh),
+        (add(knee2, up(4, -p.calf.com)), add(knee2v, upv(4, -p.calf.com)), p.calf),
     ];
     let mut l = D::from_re(0.0);
     for (k, (pos, vel, link)) in coms.iter().enumerate() {
-        l += (vel[0] * vel[0] + vel[1] * vel[1]) * (0.5 * link.mass)
-            + w[k] * w[k] * (0.5 * link.inertia);
+        l += (vel[0] * vel[0] + vel[1] * vel[1]) * (0.5 * link.mass) + w[k] * w[k] * (0.5 * link.inertia);
         l -= pos[1] * (link.mass * p.gravity);
     }
     l
@@ -102,12 +75,7 @@ fn mass_matrix_and_bias_match_an_independent_lagrangian() {
             for j in 0..5 {
                 hi += h[(5 + i, j)] * qd[j];
             }
-            assert!(
-                (bias[i] - hi).abs() < 1e-9 * hi.abs().max(1.0),
-                "h[{i}]: {} vs {}",
-                bias[i],
-                hi
-            );
+            assert!((bias[i] - hi).abs() < 1e-9 * hi.abs().max(1.0), "h[{i}]: {} vs {}", bias[i], hi);
         }
         // symmetric positive definite
         assert!((m - m.transpose()).amax() < 1e-12);
@@ -149,15 +117,9 @@ fn energy_is_conserved_to_rk4_order() {
     let (d1, e0) = energy_drift(&robot, &x0, 1e-3, 1.0);
     let (d2, _) = energy_drift(&robot, &x0, 5e-4, 1.0);
     let scale = robot.params.total_mass() * robot.params.gravity * 1.0;
-    eprintln!(
-        "energy {e0:.3} J, drift dt=1ms {d1:.3e} J, dt=0.5ms {d2:.3e} J, ratio {:.1}",
-        d1 / d2
-    );
+    eprintln!("energy {e0:.3} J, drift dt=1ms {d1:.3e} J, dt=0.5ms {d2:.3e} J, ratio {:.1}", d1 / d2);
     assert!(d1 / scale < 1e-9, "drift {d1} J");
-    assert!(
-        d1 / d2 > 10.0,
-        "drift does not fall with dt^4: {d1} vs {d2}"
-    );
+    assert!(d1 / d2 > 10.0, "drift does not fall with dt^4: {d1} vs {d2}");
 }
 
 /// A pre-impact state in double support: stance leg leaning back, swing
@@ -165,18 +127,7 @@ fn energy_is_conserved_to_rk4_order() {
 fn pre_impact_state(robot: &Biped) -> SVector<f64, 10> {
     // straight legs, upright torso: q = (-a, 0, a, 2a?, 0) with the swing foot on the ground
     let a: f64 = 0.25;
-    let mut x = SVector::<f64, 10>::from([
-        -a,
-        0.05,
-        a - 0.05,
-        2.0 * a - 0.1,
-        -0.1,
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-    ]);
+    let mut x = SVector::<f64, 10>::from([-a, 0.05, a - 0.05, 2.0 * a - 0.1, -0.1, 0.0, 0.0, 0.0, 0.0, 0.0]);
     // move q4 so the guard is zero (Newton on the guard)
     for _ in 0..50 {
         let g = robot.guard(&x);
@@ -205,14 +156,8 @@ fn impact_stops_the_foot_and_conserves_angular_momentum() {
         xe[5 + i] = imp.qdot_plus[i];
     }
     let k = robot.kinematics(&xe);
-    let v = [
-        k.swing_foot.vel[0] + imp.old_stance_foot_vel[0],
-        k.swing_foot.vel[1] + imp.old_stance_foot_vel[1],
-    ];
-    assert!(
-        v[0].abs() < 1e-12 && v[1].abs() < 1e-12,
-        "foot velocity after impact {v:?}"
-    );
+    let v = [k.swing_foot.vel[0] + imp.old_stance_foot_vel[0], k.swing_foot.vel[1] + imp.old_stance_foot_vel[1]];
+    assert!(v[0].abs() < 1e-12 && v[1].abs() < 1e-12, "foot velocity after impact {v:?}");
     // angular momentum about the impact point
     let p2 = k.swing_foot.pos;
     let before = robot.angular_momentum(&q, &qd_minus, &[0.0, 0.0], &p2);
@@ -222,20 +167,14 @@ fn impact_stops_the_foot_and_conserves_angular_momentum() {
     // linear momentum changes by exactly the impulse
     let m = robot.params.total_mass();
     let vc_before = robot.kinematics(&x).com.vel;
-    let vc_after = [
-        k.com.vel[0] + imp.old_stance_foot_vel[0],
-        k.com.vel[1] + imp.old_stance_foot_vel[1],
-    ];
+    let vc_after = [k.com.vel[0] + imp.old_stance_foot_vel[0], k.com.vel[1] + imp.old_stance_foot_vel[1]];
     for i in 0..2 {
         assert!((m * (vc_after[i] - vc_before[i]) - imp.impulse[i]).abs() < 1e-9);
     }
     // the relabelled state puts the new stance foot at the old swing foot
     let xp = SVector::<f64, 10>::from(imp.x_plus);
     let kp = robot.kinematics(&xp);
-    assert!(
-        (kp.swing_foot.pos[0] + p2[0]).abs() < 1e-12
-            && (kp.swing_foot.pos[1] + p2[1]).abs() < 1e-12
-    );
+    assert!((kp.swing_foot.pos[0] + p2[0]).abs() < 1e-12 && (kp.swing_foot.pos[1] + p2[1]).abs() < 1e-12);
     // and the reset is what the HybridSystem exposes
     assert!((robot.reset(&x) - xp).amax() < 1e-15);
 }
@@ -280,11 +219,7 @@ fn inadmissible_impacts_are_named() {
     assert!(k.swing_foot.vel[1] > 0.0, "the fixture's foot must move up");
     let imp = robot.impact(&x);
     assert!(imp.impulse[1] < 0.0);
-    assert!(
-        imp.violations.contains(&ContactViolation::PullingImpulse),
-        "{:?}",
-        imp.violations
-    );
+    assert!(imp.violations.contains(&ContactViolation::PullingImpulse), "{:?}", imp.violations);
 
     // a pushing impulse that makes the articulated chain rotate so that the
     // old stance foot is driven into the ground (found by a seeded search)
@@ -304,19 +239,12 @@ fn inadmissible_impacts_are_named() {
     let imp = robot.impact(&x);
     let (n, _) = robot.ground_frame();
     let vn = imp.old_stance_foot_vel[0] * n[0] + imp.old_stance_foot_vel[1] * n[1];
-    assert!(
-        imp.impulse[1] > 0.0 && vn < 0.0,
-        "fixture: impulse {:?}, vn {vn}",
-        imp.impulse
-    );
+    assert!(imp.impulse[1] > 0.0 && vn < 0.0, "fixture: impulse {:?}, vn {vn}", imp.impulse);
     assert_eq!(imp.violations, vec![ContactViolation::StanceFootIntoGround]);
 
     // and a normal walking impact is admissible
     let imp = robot.impact(&pre_impact_state(&robot));
-    eprintln!(
-        "walking impact: impulse {:?}, violations {:?}",
-        imp.impulse, imp.violations
-    );
+    eprintln!("walking impact: impulse {:?}, violations {:?}", imp.impulse, imp.violations);
 }
 
 #[test]

@@ -1,1 +1,1 @@
-//! (to be filled)
+//! The local-model controller and the PD servo baseline: filled by the evaluation issue; nothing here yet.

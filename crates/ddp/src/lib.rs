@@ -1,1 +1,1 @@
-//! (to be filled)
+//! Discounted infinite-horizon DDP through impacts: filled by the DDP issue; nothing here yet.

@@ -10,10 +10,7 @@ use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageFirstOrder, StageWeight
 use nalgebra::vector;
 
 fn bench(c: &mut Criterion) {
-    let ball = BouncingBall {
-        discount: 0.5,
-        ..Default::default()
-    };
+    let ball = BouncingBall { discount: 0.5, ..Default::default() };
     let (x, u) = (vector![0.7, -1.0], vector![2.0]);
     let rk4 = Rk4::new(4);
     let mut data = rk4.create_data::<2, 1>();
@@ -26,11 +23,7 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("ball: AD stage hessian", |b| {
         let mut out = HessianBlocks::zeros();
-        let w = StageWeights {
-            flow: vector![1.0, 0.5],
-            cost: 1.0,
-            path: &[],
-        };
+        let w = StageWeights { flow: vector![1.0, 0.5], cost: 1.0, path: &[] };
         b.iter(|| {
             ball.stage_hessian(black_box(&x), black_box(&u), &w, &mut out);
             black_box(out.uu[(0, 0)])

@@ -55,11 +55,7 @@ impl<const NX: usize, const NU: usize> Default for HessianBlocks<NX, NU> {
 impl<const NX: usize, const NU: usize> HessianBlocks<NX, NU> {
     /// All blocks zero.
     pub fn zeros() -> Self {
-        Self {
-            xx: SMatrix::zeros(),
-            xu: SMatrix::zeros(),
-            uu: SMatrix::zeros(),
-        }
+        Self { xx: SMatrix::zeros(), xu: SMatrix::zeros(), uu: SMatrix::zeros() }
     }
 
     /// `self += w * other`.
@@ -104,40 +100,19 @@ pub fn hessian<F: ScalarFunction<NX, NU>, const NX: usize, const NU: usize>(
     f: &F,
     x: &SVector<f64, NX>,
     u: &SVector<f64, NU>,
-) -> (
-    f64,
-    SVector<f64, NX>,
-    SVector<f64, NU>,
-    HessianBlocks<NX, NU>,
-) {
+) -> (f64, SVector<f64, NX>, SVector<f64, NU>, HessianBlocks<NX, NU>) {
     let vx = f.eval(&seed2(x), &lift::<D2<NX>, NU>(u));
     let vu = f.eval(&lift::<D2<NU>, NX>(x), &seed2(u));
-    let xs: SVector<HD<NX, NU>, NX> =
-        SVector::from_fn(|i, _| HD::<NX, NU>::from_re(x[i]).derivative1(i));
-    let us: SVector<HD<NX, NU>, NU> =
-        SVector::from_fn(|i, _| HD::<NX, NU>::from_re(u[i]).derivative2(i));
+    let xs: SVector<HD<NX, NU>, NX> = SVector::from_fn(|i, _| HD::<NX, NU>::from_re(x[i]).derivative1(i));
+    let us: SVector<HD<NX, NU>, NU> = SVector::from_fn(|i, _| HD::<NX, NU>::from_re(u[i]).derivative2(i));
     let vxu = f.eval(&xs, &us);
-    let gx = vx
-        .v1
-        .0
-        .map(|r| r.transpose())
-        .unwrap_or_else(SVector::zeros);
-    let gu = vu
-        .v1
-        .0
-        .map(|r| r.transpose())
-        .unwrap_or_else(SVector::zeros);
-    let h = HessianBlocks {
-        xx: unwrap_or_zero(vx.v2),
-        xu: unwrap_or_zero(vxu.eps1eps2),
-        uu: unwrap_or_zero(vu.v2),
-    };
+    let gx = vx.v1.0.map(|r| r.transpose()).unwrap_or_else(SVector::zeros);
+    let gu = vu.v1.0.map(|r| r.transpose()).unwrap_or_else(SVector::zeros);
+    let h = HessianBlocks { xx: unwrap_or_zero(vx.v2), xu: unwrap_or_zero(vxu.eps1eps2), uu: unwrap_or_zero(vu.v2) };
     (vx.re, gx, gu, h)
 }
 
-fn unwrap_or_zero<const R: usize, const C: usize>(
-    d: Derivative<f64, Const<R>, Const<C>>,
-) -> SMatrix<f64, R, C> {
+fn unwrap_or_zero<const R: usize, const C: usize>(d: Derivative<f64, Const<R>, Const<C>>) -> SMatrix<f64, R, C> {
     d.0.unwrap_or_else(SMatrix::zeros)
 }
 
@@ -152,10 +127,7 @@ pub fn jacobian<F: VectorFunction<NX, NU>, const NX: usize, const NU: usize>(
     ju: &mut [f64],
 ) {
     let n = f.len();
-    assert!(
-        n <= MAX_OUTPUTS,
-        "a VectorFunction has at most {MAX_OUTPUTS} outputs"
-    );
+    assert!(n <= MAX_OUTPUTS, "a VectorFunction has at most {MAX_OUTPUTS} outputs");
     assert!(val.len() >= n && jx.len() >= n * NX && ju.len() >= n * NU);
     let mut bx = [D1::<NX>::from_re(0.0); MAX_OUTPUTS];
     f.eval(&seed1(x), &lift::<D1<NX>, NU>(u), &mut bx[..n]);
@@ -181,9 +153,7 @@ pub fn weighted_hessian<F: VectorFunction<NX, NU>, const NX: usize, const NU: us
         f: &'a F,
         w: &'a [f64],
     }
-    impl<F: VectorFunction<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, NU>
-        for Weighted<'_, F>
-    {
+    impl<F: VectorFunction<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, NU> for Weighted<'_, F> {
         fn eval<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> S {
             let n = self.f.len();
             let mut buf = [S::zero(); MAX_OUTPUTS];
@@ -221,10 +191,7 @@ pub fn jacobian_x<F: VectorFunction<NX, NU>, const NX: usize, const NU: usize>(
     jx: &mut [f64],
 ) {
     let n = f.len();
-    assert!(
-        n <= MAX_OUTPUTS,
-        "a VectorFunction has at most {MAX_OUTPUTS} outputs"
-    );
+    assert!(n <= MAX_OUTPUTS, "a VectorFunction has at most {MAX_OUTPUTS} outputs");
     let mut bx = [D1::<NX>::from_re(0.0); MAX_OUTPUTS];
     f.eval(&seed1(x), &lift::<D1<NX>, NU>(u), &mut bx[..n]);
     for i in 0..n {
@@ -244,9 +211,7 @@ pub fn weighted_hessian_x<F: VectorFunction<NX, NU>, const NX: usize, const NU: 
         f: &'a F,
         w: &'a [f64],
     }
-    impl<F: VectorFunction<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, NU>
-        for Weighted<'_, F>
-    {
+    impl<F: VectorFunction<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, NU> for Weighted<'_, F> {
         fn eval<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> S {
             let n = self.f.len();
             let mut buf = [S::zero(); MAX_OUTPUTS];

@@ -18,9 +18,7 @@ fn none() -> Empty {
 macro_rules! state_scalar_fn {
     ($name:ident, $method:ident) => {
         struct $name<'a, Sys, const NU: usize>(&'a Sys);
-        impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, 0>
-            for $name<'_, Sys, NU>
-        {
+        impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, 0> for $name<'_, Sys, NU> {
             fn eval<S: Scalar>(&self, x: &SVector<S, NX>, _u: &SVector<S, 0>) -> S {
                 self.0.$method(x)
             }
@@ -32,9 +30,7 @@ state_scalar_fn!(GuardFn, guard);
 state_scalar_fn!(ImpactCostFn, impact_cost);
 
 struct ResetFn<'a, Sys, const NU: usize>(&'a Sys);
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0>
-    for ResetFn<'_, Sys, NU>
-{
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0> for ResetFn<'_, Sys, NU> {
     fn len(&self) -> usize {
         NX
     }
@@ -44,9 +40,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction
 }
 
 struct NodeFn<'a, Sys, const NU: usize>(&'a Sys);
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0>
-    for NodeFn<'_, Sys, NU>
-{
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0> for NodeFn<'_, Sys, NU> {
     fn len(&self) -> usize {
         self.0.num_node_constraints()
     }
@@ -56,9 +50,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction
 }
 
 struct ImpactFn<'a, Sys, const NU: usize>(&'a Sys);
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0>
-    for ImpactFn<'_, Sys, NU>
-{
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0> for ImpactFn<'_, Sys, NU> {
     fn len(&self) -> usize {
         self.0.num_impact_constraints()
     }
@@ -92,10 +84,7 @@ pub fn reset_jacobian<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     let mut jx = [0.0; MAX_OUTPUTS * MAX_OUTPUTS];
     assert!(NX <= MAX_OUTPUTS);
     ad::jacobian_x(&ResetFn::<Sys, NU>(sys), x, &none(), &mut val, &mut jx);
-    (
-        SVector::from_fn(|i, _| val[i]),
-        SMatrix::from_fn(|i, j| jx[i * NX + j]),
-    )
+    (SVector::from_fn(|i, _| val[i]), SMatrix::from_fn(|i, j| jx[i * NX + j]))
 }
 
 /// Contracted second derivative `sum_i mu_i d^2 H_i / dx^2` of the reset map.

@@ -61,10 +61,7 @@ pub struct Report {
 
 impl Report {
     fn push(&mut self, name: impl Into<String>, exact: &DMatrix<f64>, fd: &DMatrix<f64>) {
-        self.checks.push(Check {
-            name: name.into(),
-            error: relative_error(exact, fd, 1e-8),
-        });
+        self.checks.push(Check { name: name.into(), error: relative_error(exact, fd, 1e-8) });
     }
 
     /// The largest error.
@@ -93,10 +90,7 @@ fn row<const N: usize>(v: &SVector<f64, N>) -> DMatrix<f64> {
 }
 
 fn split<const NX: usize, const NU: usize>(z: &[f64]) -> (SVector<f64, NX>, SVector<f64, NU>) {
-    (
-        SVector::from_fn(|i, _| z[i]),
-        SVector::from_fn(|i, _| z[NX + i]),
-    )
+    (SVector::from_fn(|i, _| z[i]), SVector::from_fn(|i, _| z[NX + i]))
 }
 
 fn blocks_full<const NX: usize, const NU: usize>(b: &HessianBlocks<NX, NU>) -> DMatrix<f64> {
@@ -122,8 +116,7 @@ fn blocks_full<const NX: usize, const NU: usize>(b: &HessianBlocks<NX, NU>) -> D
 fn step_hessian_full<const NX: usize, const NU: usize>(h: &StepHessian<NX, NU>) -> DMatrix<f64> {
     let n = NX + NU + 1;
     let mut m = DMatrix::zeros(n, n);
-    m.view_mut((0, 0), (NX + NU, NX + NU))
-        .copy_from(&blocks_full(&h.blocks));
+    m.view_mut((0, 0), (NX + NU, NX + NU)).copy_from(&blocks_full(&h.blocks));
     for i in 0..NX {
         m[(i, n - 1)] = h.xdt[i];
         m[(n - 1, i)] = h.xdt[i];
@@ -187,16 +180,8 @@ where
     // stage Hessian: FD of the exact gradient of psi = mu.f + w c + lambda.b
     let npc = sys.num_path_constraints();
     let mut hs = HessianBlocks::<NX, NU>::zeros();
-    let pw: Vec<f64> = if npc == 0 {
-        Vec::new()
-    } else {
-        path_weights.to_vec()
-    };
-    let sw = StageWeights {
-        flow: *flow_weights,
-        cost: cost_weight,
-        path: &pw,
-    };
+    let pw: Vec<f64> = if npc == 0 { Vec::new() } else { path_weights.to_vec() };
+    let sw = StageWeights { flow: *flow_weights, cost: cost_weight, path: &pw };
     sys.stage_hessian(x, u, &sw, &mut hs);
     let grad_psi = |z: &[f64]| -> Vec<f64> {
         let (x, u) = split::<NX, NU>(z);
@@ -264,19 +249,13 @@ where
     let mut exact = DMatrix::zeros(NX + 1, NX + NU + 1);
     exact.view_mut((0, 0), (NX, NX)).copy_from(&mat(&data.fx));
     exact.view_mut((0, NX), (NX, NU)).copy_from(&mat(&data.fu));
-    exact
-        .view_mut((0, NX + NU), (NX, 1))
-        .copy_from(&mat(&data.fdt));
+    exact.view_mut((0, NX + NU), (NX, 1)).copy_from(&mat(&data.fdt));
     exact.view_mut((NX, 0), (1, NX)).copy_from(&row(&data.lx));
     exact.view_mut((NX, NX), (1, NU)).copy_from(&row(&data.lu));
     exact[(NX, NX + NU)] = data.ldt;
     rep.push("rk4 first derivatives (F, l over x, u, dt)", &exact, &fd);
     let (xn, l) = rk4.step_f64(sys, x, u, dt);
-    rep.push(
-        "rk4 value",
-        &DMatrix::from_column_slice(1, 1, &[l]),
-        &DMatrix::from_column_slice(1, 1, &[data.cost]),
-    );
+    rep.push("rk4 value", &DMatrix::from_column_slice(1, 1, &[l]), &DMatrix::from_column_slice(1, 1, &[data.cost]));
     rep.push("rk4 next state", &mat(&data.x_next), &mat(&xn));
 
     // RK4 contracted Hessian: FD of the exact gradient of w_x.F + w_l l
@@ -289,18 +268,10 @@ where
         let gx = d.fx.tr_mul(flow_weights) + d.lx * cost_weight;
         let gu = d.fu.tr_mul(flow_weights) + d.lu * cost_weight;
         let gd = d.fdt.dot(flow_weights) + d.ldt * cost_weight;
-        gx.iter()
-            .chain(gu.iter())
-            .copied()
-            .chain(std::iter::once(gd))
-            .collect()
+        gx.iter().chain(gu.iter()).copied().chain(std::iter::once(gd)).collect()
     };
     let fdh = jacobian(grad_step, &zt, h2);
-    rep.push(
-        "rk4 contracted hessian (over x, u, dt)",
-        &step_hessian_full(&sh),
-        &fdh,
-    );
+    rep.push("rk4 contracted hessian (over x, u, dt)", &step_hessian_full(&sh), &fdh);
 
     // reset map
     let (hv, hx) = events::reset_jacobian(sys, x);
@@ -328,39 +299,19 @@ where
 
     // guard and impact cost
     let (_, gg, ggg) = events::guard_derivatives(sys, x);
-    let fd = jacobian(
-        |z| vec![sys.guard(&SVector::<f64, NX>::from_fn(|i, _| z[i]))],
-        x.as_slice(),
-        h1,
-    );
+    let fd = jacobian(|z| vec![sys.guard(&SVector::<f64, NX>::from_fn(|i, _| z[i]))], x.as_slice(), h1);
     rep.push("guard g_x", &row(&gg), &fd);
     let fd = jacobian(
-        |z| {
-            events::guard_derivatives(sys, &SVector::<f64, NX>::from_fn(|i, _| z[i]))
-                .1
-                .iter()
-                .copied()
-                .collect()
-        },
+        |z| events::guard_derivatives(sys, &SVector::<f64, NX>::from_fn(|i, _| z[i])).1.iter().copied().collect(),
         x.as_slice(),
         h2,
     );
     rep.push("guard g_xx", &mat(&ggg), &fd);
     let (_, pg, pgg) = events::impact_cost_derivatives(sys, x);
-    let fd = jacobian(
-        |z| vec![sys.impact_cost(&SVector::<f64, NX>::from_fn(|i, _| z[i]))],
-        x.as_slice(),
-        h1,
-    );
+    let fd = jacobian(|z| vec![sys.impact_cost(&SVector::<f64, NX>::from_fn(|i, _| z[i]))], x.as_slice(), h1);
     rep.push("impact cost phi_x", &row(&pg), &fd);
     let fd = jacobian(
-        |z| {
-            events::impact_cost_derivatives(sys, &SVector::<f64, NX>::from_fn(|i, _| z[i]))
-                .1
-                .iter()
-                .copied()
-                .collect()
-        },
+        |z| events::impact_cost_derivatives(sys, &SVector::<f64, NX>::from_fn(|i, _| z[i])).1.iter().copied().collect(),
         x.as_slice(),
         h2,
     );

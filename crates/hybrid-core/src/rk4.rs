@@ -117,12 +117,7 @@ pub struct StepHessian<const NX: usize, const NU: usize> {
 
 impl<const NX: usize, const NU: usize> Default for StepHessian<NX, NU> {
     fn default() -> Self {
-        Self {
-            blocks: HessianBlocks::zeros(),
-            xdt: SVector::zeros(),
-            udt: SVector::zeros(),
-            dtdt: 0.0,
-        }
+        Self { blocks: HessianBlocks::zeros(), xdt: SVector::zeros(), udt: SVector::zeros(), dtdt: 0.0 }
     }
 }
 
@@ -189,11 +184,7 @@ impl Rk4 {
             let mut k = [SVector::<S, NX>::zeros(); 4];
             let mut acc = S::zero();
             for i in 0..4 {
-                let y = if i == 0 {
-                    xs
-                } else {
-                    xs + k[i - 1] * (h * C[i])
-                };
+                let y = if i == 0 { xs } else { xs + k[i - 1] * (h * C[i]) };
                 k[i] = sys.flow(&y, u);
                 let e = (h * (-beta * (j as f64 + C[i]))).exp();
                 acc += e * sys.running_cost(&y, u) * MW[i];
@@ -256,11 +247,7 @@ impl Rk4 {
     ) where
         Sys: HybridSystem<NX, NU>,
     {
-        assert_eq!(
-            data.stages.len(),
-            4 * self.substeps,
-            "StepData was made for another Rk4"
-        );
+        assert_eq!(data.stages.len(), 4 * self.substeps, "StepData was made for another Rk4");
         let beta = sys.discount_rate();
         let n = self.substeps as f64;
         let h = dt / n;
@@ -305,11 +292,7 @@ impl Rk4 {
                 let e = (-beta * kappa * dt).exp();
                 let m6 = MW[i] / (6.0 * n);
                 let bk = beta * kappa;
-                st.rho = [
-                    m6 * dt * e,
-                    m6 * e * (1.0 - bk * dt),
-                    m6 * e * (-bk) * (2.0 - bk * dt),
-                ];
+                st.rho = [m6 * dt * e, m6 * e * (1.0 - bk * dt), m6 * e * (-bk) * (2.0 - bk * dt)];
 
                 cost += st.rho[0] * st.d.c;
                 lx += st.yx.tr_mul(&st.d.cx) * st.rho[0];
@@ -391,11 +374,7 @@ impl Rk4 {
                     add_dt_row(out, &rx, &ru, rd);
                 }
                 let wc = w_l * st.rho[0];
-                let weights = StageWeights {
-                    flow: kbar,
-                    cost: wc,
-                    path: &[],
-                };
+                let weights = StageWeights { flow: kbar, cost: wc, path: &[] };
                 sys.stage_hessian(&st.y, u, &weights, &mut hs);
                 sandwich(out, st, &hs);
                 if w_l != 0.0 {
@@ -403,12 +382,7 @@ impl Rk4 {
                     let gx = st.yx.tr_mul(&st.d.cx);
                     let gu = st.yu.tr_mul(&st.d.cx) + st.d.cu;
                     let gd = st.d.cx.dot(&st.ydt);
-                    add_dt_row(
-                        out,
-                        &(gx * (w_l * st.rho[1])),
-                        &(gu * (w_l * st.rho[1])),
-                        gd * w_l * st.rho[1],
-                    );
+                    add_dt_row(out, &(gx * (w_l * st.rho[1])), &(gu * (w_l * st.rho[1])), gd * w_l * st.rho[1]);
                     out.dtdt += w_l * st.rho[2] * st.d.c;
                 }
                 let ybar = st.d.fx.tr_mul(&kbar) + st.d.cx * wc;
@@ -442,14 +416,7 @@ impl Rk4 {
             fuu[i] = hh.blocks.uu;
         }
         self.hessian(sys, data, &SVector::zeros(), 1.0, &mut hh);
-        StepSecondDerivatives {
-            fxx,
-            fxu,
-            fuu,
-            lxx: hh.blocks.xx,
-            lxu: hh.blocks.xu,
-            luu: hh.blocks.uu,
-        }
+        StepSecondDerivatives { fxx, fxu, fuu, lxx: hh.blocks.xx, lxu: hh.blocks.xu, luu: hh.blocks.uu }
     }
 }
 

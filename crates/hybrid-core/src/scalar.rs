@@ -24,10 +24,7 @@ pub struct NotPositiveDefinite {
 /// (only the lower triangle is read; `A` is overwritten by its LDL^T factors
 /// and `b` by the solution). Works for every [`Scalar`], including nested
 /// duals that do not implement nalgebra's `RealField`.
-pub fn spd_solve<S: Scalar, const N: usize>(
-    a: &mut [[S; N]; N],
-    b: &mut [S; N],
-) -> Result<(), NotPositiveDefinite> {
+pub fn spd_solve<S: Scalar, const N: usize>(a: &mut [[S; N]; N], b: &mut [S; N]) -> Result<(), NotPositiveDefinite> {
     ldl_factor(a)?;
     ldl_solve(a, b);
     Ok(())
@@ -35,9 +32,7 @@ pub fn spd_solve<S: Scalar, const N: usize>(
 
 /// In-place LDL^T factorisation of the lower triangle of `a`: afterwards
 /// `a[i][i]` holds `D_i` and `a[i][j]` (`j < i`) holds `L_ij`.
-pub fn ldl_factor<S: Scalar, const N: usize>(
-    a: &mut [[S; N]; N],
-) -> Result<(), NotPositiveDefinite> {
+pub fn ldl_factor<S: Scalar, const N: usize>(a: &mut [[S; N]; N]) -> Result<(), NotPositiveDefinite> {
     for j in 0..N {
         let mut d = a[j][j];
         for k in 0..j {
@@ -104,9 +99,6 @@ mod tests {
     fn indefinite_matrix_is_refused() {
         let mut a = [[1.0, 2.0], [2.0, 1.0]];
         let mut b = [1.0, 1.0];
-        assert_eq!(
-            spd_solve(&mut a, &mut b),
-            Err(NotPositiveDefinite { pivot: 1 })
-        );
+        assert_eq!(spd_solve(&mut a, &mut b), Err(NotPositiveDefinite { pivot: 1 }));
     }
 }

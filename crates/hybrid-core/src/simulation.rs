@@ -23,12 +23,7 @@ pub struct EventReport {
 pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU> {
     /// The flow under an external force `force` (model-defined meaning, e.g.
     /// a horizontal and vertical force on the hip). Default: the force is ignored.
-    fn forced_flow(
-        &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        force: &[f64; 2],
-    ) -> SVector<f64, NX> {
+    fn forced_flow(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &[f64; 2]) -> SVector<f64, NX> {
         let _ = force;
         self.flow(x, u)
     }
@@ -51,13 +46,7 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
     }
 
     /// Outputs to record at `(x, u)` under the external force `force`, one per name.
-    fn outputs(
-        &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        force: &[f64; 2],
-        out: &mut [f64],
-    ) {
+    fn outputs(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &[f64; 2], out: &mut [f64]) {
         let _ = (x, u, force, out);
     }
 }

@@ -92,12 +92,8 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
     /// Flow, running cost and their first derivatives at one point.
     ///
     /// Default: two `DualVec` passes. Override with analytic derivatives for speed.
-    fn stage_first_order(
-        &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        out: &mut StageFirstOrder<NX, NU>,
-    ) where
+    fn stage_first_order(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, out: &mut StageFirstOrder<NX, NU>)
+    where
         Self: Sized,
     {
         let fc = FlowAndCost { sys: self };
@@ -147,14 +143,8 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
 
     /// Path constraints and their Jacobians: `jx[i * NX + j] = d b_i / d x_j`,
     /// `ju[i * NU + j] = d b_i / d u_j`. Default: num-dual.
-    fn path_jacobian(
-        &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        b: &mut [f64],
-        jx: &mut [f64],
-        ju: &mut [f64],
-    ) where
+    fn path_jacobian(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, b: &mut [f64], jx: &mut [f64], ju: &mut [f64])
+    where
         Self: Sized,
     {
         ad::jacobian(&PathFn { sys: self }, x, u, b, jx, ju);
@@ -175,11 +165,7 @@ pub struct StageWeights<'a, const NX: usize> {
 impl<const NX: usize> StageWeights<'_, NX> {
     /// Weights that select only the path constraints.
     pub fn path_only(path: &[f64]) -> StageWeights<'_, NX> {
-        StageWeights {
-            flow: SVector::zeros(),
-            cost: 0.0,
-            path,
-        }
+        StageWeights { flow: SVector::zeros(), cost: 0.0, path }
     }
 }
 
@@ -217,9 +203,7 @@ struct FlowAndCost<'a, Sys> {
     sys: &'a Sys,
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU>
-    for FlowAndCost<'_, Sys>
-{
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU> for FlowAndCost<'_, Sys> {
     fn len(&self) -> usize {
         NX + 1
     }
@@ -268,9 +252,7 @@ struct PathFn<'a, Sys> {
     sys: &'a Sys,
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU>
-    for PathFn<'_, Sys>
-{
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU> for PathFn<'_, Sys> {
     fn len(&self) -> usize {
         self.sys.num_path_constraints()
     }

@@ -27,13 +27,7 @@ pub struct BouncingBall {
 
 impl Default for BouncingBall {
     fn default() -> Self {
-        Self {
-            gravity: 9.81,
-            restitution: 0.8,
-            control_weight: 1.0,
-            impact_weight: 0.0,
-            discount: 0.0,
-        }
+        Self { gravity: 9.81, restitution: 0.8, control_weight: 1.0, impact_weight: 0.0, discount: 0.0 }
     }
 }
 

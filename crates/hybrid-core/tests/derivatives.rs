@@ -104,22 +104,8 @@ fn full_second_derivative_tensors_are_consistent_with_contractions() {
 #[test]
 fn toy_systems_pass_the_checker() {
     let rk4 = Rk4::new(4);
-    let ball = BouncingBall {
-        discount: 0.5,
-        impact_weight: 0.1,
-        ..Default::default()
-    };
-    check_system(
-        &ball,
-        &rk4,
-        &vector![0.7, -1.0],
-        &vector![2.0],
-        0.05,
-        &vector![1.0, -0.5],
-        1.0,
-        &[],
-    )
-    .assert_ok(1e-6);
+    let ball = BouncingBall { discount: 0.5, impact_weight: 0.1, ..Default::default() };
+    check_system(&ball, &rk4, &vector![0.7, -1.0], &vector![2.0], 0.05, &vector![1.0, -0.5], 1.0, &[]).assert_ok(1e-6);
 
     let lin = LinearReset::<2, 1> {
         a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
@@ -132,17 +118,7 @@ fn toy_systems_pass_the_checker() {
         p: SMatrix::<f64, 2, 2>::identity() * 0.3,
         discount: 0.5,
     };
-    check_system(
-        &lin,
-        &rk4,
-        &vector![0.3, 0.2],
-        &vector![-0.4],
-        0.1,
-        &vector![1.0, 2.0],
-        1.0,
-        &[],
-    )
-    .assert_ok(1e-6);
+    check_system(&lin, &rk4, &vector![0.3, 0.2], &vector![-0.4], 0.1, &vector![1.0, 2.0], 1.0, &[]).assert_ok(1e-6);
 }
 
 #[test]

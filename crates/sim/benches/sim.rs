@@ -22,27 +22,17 @@ fn bench(c: &mut Criterion) {
     }
     let x0 = x_ref + SVector::from_fn(|i, _| if i < 5 { 0.02 } else { 0.0 });
     for record in [true, false] {
-        let settings = SimSettings {
-            max_time_without_event: f64::INFINITY,
-            record,
-            ..Default::default()
-        };
+        let settings = SimSettings { max_time_without_event: f64::INFINITY, record, ..Default::default() };
         let sim = Simulator::new(&robot, settings).unwrap();
         let mut policy = LinearFeedback { x_ref, u_ref, gain };
         let run = sim.run(&mut policy, &x0, 6.0, &[]);
-        assert!(
-            run.outcome.survived(),
-            "the fixture must stand for 6 s: {:?}",
-            run.outcome
-        );
+        assert!(run.outcome.survived(), "the fixture must stand for 6 s: {:?}", run.outcome);
         let name = if record {
             "6 s closed loop, linear feedback, recording"
         } else {
             "6 s closed loop, linear feedback, no recording"
         };
-        c.bench_function(name, |b| {
-            b.iter(|| black_box(sim.run(&mut policy, black_box(&x0), 6.0, &[]).final_state[0]))
-        });
+        c.bench_function(name, |b| b.iter(|| black_box(sim.run(&mut policy, black_box(&x0), 6.0, &[]).final_state[0])));
     }
 }
 

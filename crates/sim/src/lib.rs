@@ -72,12 +72,7 @@ pub struct SimSettings {
 
 impl Default for SimSettings {
     fn default() -> Self {
-        Self {
-            dt: 1e-3,
-            event_tolerance: 1e-10,
-            max_time_without_event: 2.0,
-            record: true,
-        }
+        Self { dt: 1e-3, event_tolerance: 1e-10, max_time_without_event: 2.0, record: true }
     }
 }
 
@@ -85,11 +80,7 @@ impl SimSettings {
     /// Checks the ranges.
     pub fn validate(&self) -> Result<(), Error> {
         if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.1) {
-            return Err(Error::InvalidSetting {
-                name: "dt",
-                value: self.dt,
-                reason: "must be in (0, 0.1] s",
-            });
+            return Err(Error::InvalidSetting { name: "dt", value: self.dt, reason: "must be in (0, 0.1] s" });
         }
         if !(self.event_tolerance > 0.0 && self.event_tolerance < self.dt) {
             return Err(Error::InvalidSetting {
@@ -129,12 +120,7 @@ pub trait Policy<const NX: usize, const NU: usize> {
 pub struct ZeroControl;
 
 impl<const NX: usize, const NU: usize> Policy<NX, NU> for ZeroControl {
-    fn control(
-        &mut self,
-        _t: f64,
-        _x: &SVector<f64, NX>,
-        _ctx: &PolicyContext,
-    ) -> SVector<f64, NU> {
+    fn control(&mut self, _t: f64, _x: &SVector<f64, NX>, _ctx: &PolicyContext) -> SVector<f64, NU> {
         SVector::zeros()
     }
 }
@@ -187,11 +173,7 @@ pub struct Push {
 impl Push {
     /// A horizontal push of `impulse` [N s] spread over `duration` [s].
     pub fn horizontal(start: f64, duration: f64, impulse: f64) -> Self {
-        Self {
-            start,
-            duration,
-            force: [impulse / duration, 0.0],
-        }
+        Self { start, duration, force: [impulse / duration, 0.0] }
     }
 }
 
@@ -274,19 +256,12 @@ impl<const NX: usize, const NU: usize> Run<NX, NU> {
     pub fn output(&self, name: &str) -> Option<Vec<f64>> {
         let n = self.output_names.len();
         let i = self.output_names.iter().position(|s| *s == name)?;
-        Some(
-            (0..self.times.len())
-                .map(|k| self.outputs[k * n + i])
-                .collect(),
-        )
+        Some((0..self.times.len()).map(|k| self.outputs[k * n + i]).collect())
     }
 
     /// Every named violation of every event, with its time.
     pub fn contact_violations(&self) -> Vec<(f64, &'static str)> {
-        self.events
-            .iter()
-            .flat_map(|e| e.violations.iter().map(move |v| (e.time, *v)))
-            .collect()
+        self.events.iter().flat_map(|e| e.violations.iter().map(move |v| (e.time, *v))).collect()
     }
 }
 
@@ -302,11 +277,7 @@ impl<'a, Sys> Simulator<'a, Sys> {
     /// A simulator with validated settings.
     pub fn new(sys: &'a Sys, settings: SimSettings) -> Result<Self, Error> {
         settings.validate()?;
-        Ok(Self {
-            sys,
-            settings,
-            rk4: Rk4::new(1),
-        })
+        Ok(Self { sys, settings, rk4: Rk4::new(1) })
     }
 
     /// The settings.
@@ -356,29 +327,17 @@ impl<Sys> Simulator<'_, Sys> {
             torque_cost: 0.0,
             peak_control: 0.0,
         };
-        let mut st = State {
-            x: *x0,
-            t: 0.0,
-            last_event: 0.0,
-            events: 0,
-            stance: [0.0, 0.0],
-        };
+        let mut st = State { x: *x0, t: 0.0, last_event: 0.0, events: 0, stance: [0.0, 0.0] };
         let mut outbuf = vec![0.0; nout];
         if let Some(reason) = self.sys.failure(&st.x) {
-            run.outcome = Outcome::Failed {
-                time: 0.0,
-                reason: reason.to_string(),
-            };
+            run.outcome = Outcome::Failed { time: 0.0, reason: reason.to_string() };
             return run;
         }
         for k in 0..steps {
             let t0 = k as f64 * dt;
             let t1 = ((k + 1) as f64 * dt).min(duration);
             st.t = t0;
-            let ctx = PolicyContext {
-                time_since_event: t0 - st.last_event,
-                events: st.events,
-            };
+            let ctx = PolicyContext { time_since_event: t0 - st.last_event, events: st.events };
             let mut u = policy.control(t0, &st.x, &ctx);
             if self.settings.record {
                 let f = push_force(pushes, t0);
@@ -406,10 +365,7 @@ impl<Sys> Simulator<'_, Sys> {
                         run.peak_control = run.peak_control.max(u.amax());
                         let report = self.sys.event_report(&xm);
                         let xp = self.sys.reset(&xm);
-                        st.stance = [
-                            st.stance[0] + report.frame_shift[0],
-                            st.stance[1] + report.frame_shift[1],
-                        ];
+                        st.stance = [st.stance[0] + report.frame_shift[0], st.stance[1] + report.frame_shift[1]];
                         st.t += s;
                         st.last_event = st.t;
                         st.events += 1;
@@ -423,10 +379,7 @@ impl<Sys> Simulator<'_, Sys> {
                         });
                         st.x = xp;
                         g0 = self.sys.guard(&st.x);
-                        let ctx = PolicyContext {
-                            time_since_event: 0.0,
-                            events: st.events,
-                        };
+                        let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
                         u = policy.control(st.t, &st.x, &ctx);
                         advanced = true;
                     }
@@ -440,14 +393,7 @@ impl<Sys> Simulator<'_, Sys> {
                 }
                 if let Some(reason) = self.sys.failure(&st.x) {
                     let time = st.t;
-                    return self.finish(
-                        run,
-                        st,
-                        Outcome::Failed {
-                            time,
-                            reason: reason.to_string(),
-                        },
-                    );
+                    return self.finish(run, st, Outcome::Failed { time, reason: reason.to_string() });
                 }
             }
             st.t = t1;

@@ -21,25 +21,14 @@ fn bounce_times(y0: f64, ball: &BouncingBall, n: usize) -> Vec<f64> {
 #[test]
 fn bouncing_ball_impact_times_match_the_analytic_ones() {
     let ball = BouncingBall::default();
-    let sim = Simulator::new(
-        &ball,
-        SimSettings {
-            max_time_without_event: f64::INFINITY,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let sim =
+        Simulator::new(&ball, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
     let run = sim.run(&mut ZeroControl, &vector![1.0, 0.0], 2.5, &[]);
     let expected = bounce_times(1.0, &ball, 20);
     let expected: Vec<f64> = expected.into_iter().filter(|t| *t < 2.5).collect();
     assert_eq!(run.events.len(), expected.len());
     for (e, t) in run.events.iter().zip(&expected) {
-        assert!(
-            (e.time - t).abs() < 1e-9,
-            "event at {} expected {}",
-            e.time,
-            t
-        );
+        assert!((e.time - t).abs() < 1e-9, "event at {} expected {}", e.time, t);
         assert!(e.x_plus[1] > 0.0);
     }
 }
@@ -47,31 +36,18 @@ fn bouncing_ball_impact_times_match_the_analytic_ones() {
 #[test]
 fn events_next_to_a_step_boundary_are_taken_exactly_once() {
     let ball = BouncingBall::default();
-    let settings = SimSettings {
-        max_time_without_event: f64::INFINITY,
-        ..Default::default()
-    };
+    let settings = SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() };
     let sim = Simulator::new(&ball, settings).unwrap();
     for offset in [-1e-11, -1e-13, 0.0, 1e-13, 1e-11] {
         // first impact at 0.5 s + offset, which is on (or next to) the 500th step boundary
         let t1: f64 = 0.5 + offset;
         let y0 = 0.5 * ball.gravity * t1 * t1;
         let run = sim.run(&mut ZeroControl, &vector![y0, 0.0], 1.2, &[]);
-        let expected = bounce_times(y0, &ball, 10)
-            .into_iter()
-            .filter(|t| *t < 1.2)
-            .count();
+        let expected = bounce_times(y0, &ball, 10).into_iter().filter(|t| *t < 1.2).count();
         assert_eq!(run.events.len(), expected, "offset {offset}");
-        assert!(
-            (run.events[0].time - t1).abs() < 1e-9,
-            "offset {offset}: {}",
-            run.events[0].time
-        );
+        assert!((run.events[0].time - t1).abs() < 1e-9, "offset {offset}: {}", run.events[0].time);
         for e in &run.events {
-            assert!(
-                e.x_minus[1] < 0.0,
-                "a second application would see an upward velocity"
-            );
+            assert!(e.x_minus[1] < 0.0, "a second application would see an upward velocity");
         }
     }
 }
@@ -79,18 +55,9 @@ fn events_next_to_a_step_boundary_are_taken_exactly_once() {
 #[test]
 fn open_loop_thrust_holds_the_ball() {
     let ball = BouncingBall::default();
-    let sim = Simulator::new(
-        &ball,
-        SimSettings {
-            max_time_without_event: f64::INFINITY,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let mut ol = OpenLoop {
-        dt: 0.1,
-        controls: vec![vector![ball.gravity]; 10],
-    };
+    let sim =
+        Simulator::new(&ball, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
+    let mut ol = OpenLoop { dt: 0.1, controls: vec![vector![ball.gravity]; 10] };
     let run = sim.run(&mut ol, &vector![0.3, 0.0], 1.0, &[]);
     assert!(run.events.is_empty());
     assert!((run.final_state[0] - 0.3).abs() < 1e-12);
@@ -111,12 +78,7 @@ impl HybridSystem<4, 1> for Puck {
     }
 }
 impl SimulationModel<4, 1> for Puck {
-    fn forced_flow(
-        &self,
-        x: &SVector<f64, 4>,
-        u: &SVector<f64, 1>,
-        f: &[f64; 2],
-    ) -> SVector<f64, 4> {
+    fn forced_flow(&self, x: &SVector<f64, 4>, u: &SVector<f64, 1>, f: &[f64; 2]) -> SVector<f64, 4> {
         let mut d = self.flow(x, u);
         d[2] += f[0] / 2.0; // mass 2 kg
         d[3] += f[1] / 2.0;
@@ -126,27 +88,14 @@ impl SimulationModel<4, 1> for Puck {
 
 #[test]
 fn a_push_changes_linear_momentum_by_its_impulse() {
-    let sim = Simulator::new(
-        &Puck,
-        SimSettings {
-            max_time_without_event: f64::INFINITY,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let sim =
+        Simulator::new(&Puck, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
     // start and end off the 1 ms grid
-    let push = Push {
-        start: 0.10037,
-        duration: 0.01003,
-        force: [3000.0, -500.0],
-    };
+    let push = Push { start: 0.10037, duration: 0.01003, force: [3000.0, -500.0] };
     let run = sim.run(&mut ZeroControl, &SVector::zeros(), 0.3, &[push]);
     let p = [2.0 * run.final_state[2], 2.0 * run.final_state[3]];
     let j = [3000.0 * 0.01003, -500.0 * 0.01003];
-    assert!(
-        (p[0] - j[0]).abs() < 1e-9 && (p[1] - j[1]).abs() < 1e-9,
-        "{p:?} vs {j:?}"
-    );
+    assert!((p[0] - j[0]).abs() < 1e-9 && (p[1] - j[1]).abs() < 1e-9, "{p:?} vs {j:?}");
 }
 
 /// The biped is pinned at the stance ankle, where the ground force has no
@@ -157,14 +106,8 @@ fn a_push_changes_linear_momentum_by_its_impulse() {
 #[test]
 fn a_hip_push_changes_the_angular_momentum_about_the_ankle_by_its_moment() {
     let robot = Biped::default();
-    let sim = Simulator::new(
-        &robot,
-        SimSettings {
-            max_time_without_event: f64::INFINITY,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let sim =
+        Simulator::new(&robot, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
     let x0 = SVector::<f64, 10>::from([-0.1, 0.3, -0.2, 0.3, -0.5, 0.5, 0.0, 0.0, 0.0, 0.0]);
     let push = Push::horizontal(0.02, 0.01, 30.0);
     let run = sim.run(&mut ZeroControl, &x0, 0.04, &[push]);
@@ -186,14 +129,8 @@ fn a_hip_push_changes_the_angular_momentum_about_the_ankle_by_its_moment() {
     }
     let dl = lz(&run.states[k1]) - lz(&run.states[k0]);
     eprintln!("dL = {dl:.4}, integrated moment = {moment:.4}");
-    assert!(
-        (dl - moment).abs() < 5e-4 * moment.abs(),
-        "dL {dl} vs {moment}"
-    );
-    assert!(
-        dl < -20.0,
-        "a forward push pitches the robot forward (clockwise)"
-    );
+    assert!((dl - moment).abs() < 5e-4 * moment.abs(), "dL {dl} vs {moment}");
+    assert!(dl < -20.0, "a forward push pitches the robot forward (clockwise)");
 }
 
 #[test]
@@ -205,10 +142,7 @@ fn an_unactuated_biped_falls_and_says_why() {
     assert!(!run.outcome.survived());
     let reason = run.outcome.reason().unwrap();
     eprintln!("fell: {reason} at {:?}", run.final_time);
-    assert!(
-        reason.contains("knee") || reason.contains("hip") || reason.contains("torso"),
-        "{reason}"
-    );
+    assert!(reason.contains("knee") || reason.contains("hip") || reason.contains("torso"), "{reason}");
     assert!(run.final_time < 2.0);
 }
 
@@ -239,12 +173,7 @@ fn inadmissible_impacts_are_recorded_with_their_names() {
     let e = &run.events[0];
     let xm = SVector::<f64, 10>::from(e.x_minus);
     assert!(robot.guard(&xm).abs() < 1e-7);
-    let expected: Vec<&str> = robot
-        .impact(&xm)
-        .violations
-        .iter()
-        .map(|v| v.name())
-        .collect();
+    let expected: Vec<&str> = robot.impact(&xm).violations.iter().map(|v| v.name()).collect();
     assert!(!expected.is_empty());
     assert_eq!(e.violations, expected);
     assert_eq!(run.contact_violations().len(), expected.len());
@@ -256,22 +185,8 @@ fn inadmissible_impacts_are_recorded_with_their_names() {
 #[test]
 fn bad_settings_are_refused() {
     let ball = BouncingBall::default();
-    let e = Simulator::new(
-        &ball,
-        SimSettings {
-            dt: -1.0,
-            ..Default::default()
-        },
-    )
-    .unwrap_err();
+    let e = Simulator::new(&ball, SimSettings { dt: -1.0, ..Default::default() }).unwrap_err();
     assert!(e.to_string().contains("dt"));
-    let e = Simulator::new(
-        &ball,
-        SimSettings {
-            event_tolerance: f64::NAN,
-            ..Default::default()
-        },
-    )
-    .unwrap_err();
+    let e = Simulator::new(&ball, SimSettings { event_tolerance: f64::NAN, ..Default::default() }).unwrap_err();
     assert!(e.to_string().contains("event_tolerance"));
 }
