@@ -1,1 +1,67 @@
-//! Periodic hybrid trajectory optimization (sparse SQP on faer + clarabel): filled by the trajectory-optimization issue; nothing here yet.
+//! # collocation
+//!
+//! Periodic trajectory optimization of hybrid systems (Liu and Atkeson,
+//! section 2.2, eqs. 6-12) and the sparse SQP solver behind it.
+//!
+//! * [`sqp`]: an SQP method for sparse NLPs ([`NlpProblem`]) with QP
+//!   subproblems solved by clarabel (its faer sparse LDL backend), an l1 merit
+//!   line search with second-order correction, element-wise convexification
+//!   of the exact Lagrangian Hessian, an elastic mode for infeasible QPs and
+//!   gradient-based scaling.
+//! * [`transcription`]: the multiple-shooting transcription of a periodic
+//!   hybrid trajectory of any [`hybrid_core::HybridSystem`]: RK4 defects
+//!   (with substeps), event conditions through the guard and the reset map,
+//!   bounds, path and node inequalities, and the discounted infinite-horizon
+//!   cost, with exact sparse derivatives.
+
+pub mod nlp;
+pub mod sparse;
+pub mod sqp;
+pub mod transcription;
+
+pub use nlp::{Evaluation, HessianElement, NlpProblem};
+pub use sqp::{IterationRecord, SqpSettings, SqpSolution, SqpStatus, solve};
+
+/// Errors for misuse (a solver that does not converge returns a status).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A setting is outside its range.
+    #[error("invalid setting `{name}` = {value}: {reason}")]
+    InvalidSetting {
+        /// Name of the setting.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is allowed.
+        reason: &'static str,
+    },
+    /// A vector has the wrong length.
+    #[error("{what}: expected length {expected}, got {got}")]
+    Dimension {
+        /// What was given.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// A lower bound exceeds its upper bound.
+    #[error("bounds of variable {index} are inverted: lo = {lo} > hi = {hi}")]
+    InvertedBounds {
+        /// Variable index.
+        index: usize,
+        /// Lower bound.
+        lo: f64,
+        /// Upper bound.
+        hi: f64,
+    },
+    /// The problem's structure is inconsistent.
+    #[error("inconsistent problem structure: {0}")]
+    Structure(String),
+    /// clarabel refused a QP (not an infeasibility: a malformed QP).
+    #[error("QP subproblem: {0}")]
+    Qp(String),
+    /// A transcription parameter is invalid.
+    #[error("invalid transcription: {0}")]
+    Transcription(String),
+}

@@ -1,0 +1,859 @@
+//! A sparse SQP method for [`NlpProblem`]s with clarabel QP subproblems.
+//!
+//! Each iteration
+//! 1. evaluates the problem and checks the KKT conditions (on the scaled
+//!    problem, see [`SqpSettings`]);
+//! 2. builds the Hessian of the Lagrangian from its elements, each projected
+//!    onto the positive semidefinite cone (eigenvalues floored at
+//!    `hessian_floor` times the element's largest one), which keeps the QP
+//!    convex and sparse and leaves elements that are already convex exact;
+//! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0, bounds` with
+//!    clarabel; the QP's pattern is fixed, so clarabel's KKT symbolic
+//!    factorisation is made once and only the values are updated
+//!    (`update_data`); an infeasible QP is replaced by its elastic (l1)
+//!    relaxation;
+//! 4. takes a backtracking line search on the l1 merit function
+//!    `f + nu (|c_E|_1 + |max(0, c_I)|_1)` with an Armijo test, trying a
+//!    second-order correction (the QP with shifted constraints) when the full
+//!    step is rejected (the Maratos effect).
+//!
+//! Scaling: variables are divided by the problem's typical magnitudes;
+//! objective and constraint rows are multiplied by `min(1, g_max / |grad|_inf)`
+//! at the starting point (as IPOPT does). Convergence is declared on the
+//! scaled problem when the constraint violation is at most `tol_primal`
+//! (absolute, scaled rows), the stationarity `|grad L|_inf / max(1, |grad f|_inf)`
+//! at most `tol_stationarity`, and the complementarity at most
+//! `tol_complementarity`.
+
+use std::time::Instant;
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus as QpStatus, SupportedConeT};
+use nalgebra::{DMatrix, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::nlp::{Evaluation, HessianElement, NlpProblem};
+use crate::sparse::PatternMatrix;
+
+/// Settings of the SQP solver.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SqpSettings {
+    /// Maximum SQP iterations. Default 200.
+    pub max_iterations: usize,
+    /// Constraint violation tolerance (scaled rows, absolute). Default 1e-8.
+    pub tol_primal: f64,
+    /// Relative stationarity tolerance. Default 1e-6.
+    pub tol_stationarity: f64,
+    /// Complementarity tolerance (scaled). Default 1e-6.
+    pub tol_complementarity: f64,
+    /// Armijo constant of the line search. Default 1e-4.
+    pub armijo: f64,
+    /// Backtracking factor. Default 0.5.
+    pub backtrack: f64,
+    /// Smallest step length before the line search fails. Default 1e-8.
+    pub min_step: f64,
+    /// Largest merit penalty (scaled problem). Default 1e8.
+    pub max_penalty: f64,
+    /// Relative eigenvalue floor of the convexified Hessian elements. Default 1e-8.
+    pub hessian_floor: f64,
+    /// Diagonal regularisation of the QP Hessian (scaled). Default 1e-9.
+    pub regularization: f64,
+    /// Gradient-based scaling target `g_max` (0 disables row scaling). Default 100.
+    pub gradient_scaling: f64,
+    /// Try a second-order correction when the full step is rejected. Default true.
+    pub second_order_correction: bool,
+    /// clarabel's direct solver ("faer" or "qdldl"). Default "faer".
+    pub qp_direct_solver: String,
+    /// clarabel iteration limit per QP. Default 200.
+    pub qp_max_iterations: u32,
+    /// clarabel feasibility and gap tolerance. Default 1e-10.
+    pub qp_tolerance: f64,
+    /// Wall-clock limit [s]. Default infinity.
+    pub time_limit: f64,
+}
+
+impl Default for SqpSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 200,
+            tol_primal: 1e-8,
+            tol_stationarity: 1e-6,
+            tol_complementarity: 1e-6,
+            armijo: 1e-4,
+            backtrack: 0.5,
+            min_step: 1e-8,
+            max_penalty: 1e8,
+            hessian_floor: 1e-8,
+            regularization: 1e-9,
+            gradient_scaling: 100.0,
+            second_order_correction: true,
+            qp_direct_solver: "faer".into(),
+            qp_max_iterations: 200,
+            qp_tolerance: 1e-10,
+            time_limit: f64::INFINITY,
+        }
+    }
+}
+
+impl SqpSettings {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), Error> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::InvalidSetting { name, value: v, reason: "must be a positive number" })
+            }
+        };
+        if self.max_iterations == 0 {
+            return Err(Error::InvalidSetting { name: "max_iterations", value: 0.0, reason: "must be >= 1" });
+        }
+        pos("tol_primal", self.tol_primal)?;
+        pos("tol_stationarity", self.tol_stationarity)?;
+        pos("tol_complementarity", self.tol_complementarity)?;
+        pos("min_step", self.min_step)?;
+        pos("max_penalty", self.max_penalty)?;
+        pos("qp_tolerance", self.qp_tolerance)?;
+        if !(self.armijo > 0.0 && self.armijo < 0.5) {
+            return Err(Error::InvalidSetting { name: "armijo", value: self.armijo, reason: "must be in (0, 0.5)" });
+        }
+        if !(self.backtrack > 0.0 && self.backtrack < 1.0) {
+            return Err(Error::InvalidSetting {
+                name: "backtrack",
+                value: self.backtrack,
+                reason: "must be in (0, 1)",
+            });
+        }
+        if !(self.hessian_floor >= 0.0 && self.regularization >= 0.0 && self.gradient_scaling >= 0.0) {
+            return Err(Error::InvalidSetting {
+                name: "hessian_floor",
+                value: self.hessian_floor,
+                reason: "hessian_floor, regularization and gradient_scaling must be >= 0",
+            });
+        }
+        if !matches!(self.qp_direct_solver.as_str(), "faer" | "qdldl") {
+            return Err(Error::InvalidSetting {
+                name: "qp_direct_solver",
+                value: f64::NAN,
+                reason: "must be \"faer\" or \"qdldl\"",
+            });
+        }
+        if !(self.time_limit > 0.0) {
+            return Err(Error::InvalidSetting { name: "time_limit", value: self.time_limit, reason: "must be > 0 s" });
+        }
+        Ok(())
+    }
+}
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SqpStatus {
+    /// The KKT conditions hold to the tolerances.
+    Converged,
+    /// The iteration limit was reached.
+    MaxIterations,
+    /// The constraints could not be satisfied: the iterates converged to a
+    /// stationary point of the constraint violation with a positive violation.
+    Infeasible,
+    /// The line search could not find an acceptable step.
+    LineSearchFailed,
+    /// A QP subproblem could not be solved.
+    QpFailed,
+    /// The problem returned a non-finite value at the starting point.
+    NonFiniteEvaluation,
+    /// The time limit was reached.
+    TimeLimit,
+    /// The observer asked to stop.
+    Stopped,
+}
+
+impl SqpStatus {
+    /// A one-line explanation.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            Self::Converged => "converged: KKT conditions satisfied",
+            Self::MaxIterations => "stopped at the iteration limit before convergence",
+            Self::Infeasible => "infeasible: the constraint violation cannot be reduced to zero (locally)",
+            Self::LineSearchFailed => "the line search found no acceptable step",
+            Self::QpFailed => "a QP subproblem could not be solved",
+            Self::NonFiniteEvaluation => "the problem evaluated to a non-finite value at the start",
+            Self::TimeLimit => "stopped at the time limit",
+            Self::Stopped => "stopped by the observer",
+        }
+    }
+}
+
+/// One row of the iteration history.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IterationRecord {
+    /// Iteration number (0: the starting point).
+    pub iteration: usize,
+    /// Objective (unscaled).
+    pub objective: f64,
+    /// Constraint violation of the scaled problem (max norm).
+    pub violation: f64,
+    /// Constraint violation of the unscaled problem (max norm).
+    pub violation_unscaled: f64,
+    /// Relative stationarity.
+    pub stationarity: f64,
+    /// Complementarity.
+    pub complementarity: f64,
+    /// Max norm of the step that led here (scaled variables).
+    pub step: f64,
+    /// Line-search step length that led here.
+    pub alpha: f64,
+    /// Merit penalty.
+    pub penalty: f64,
+    /// clarabel iterations of the QP that led here.
+    pub qp_iterations: u32,
+    /// Whether the step came from the elastic QP.
+    pub elastic: bool,
+    /// Whether the step was a second-order correction.
+    pub second_order_correction: bool,
+    /// Wall-clock time since the start [s].
+    pub seconds: f64,
+}
+
+/// The result of a solve: the last iterate and its history.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SqpSolution {
+    /// How the solve ended.
+    pub status: SqpStatus,
+    /// Last iterate.
+    pub w: Vec<f64>,
+    /// Multipliers of the constraints for the unscaled Lagrangian `f + y . c`.
+    pub multipliers: Vec<f64>,
+    /// Objective at the last iterate.
+    pub objective: f64,
+    /// Max unscaled constraint violation at the last iterate.
+    pub max_violation: f64,
+    /// Relative stationarity at the last iterate.
+    pub stationarity: f64,
+    /// Iterations taken.
+    pub iterations: usize,
+    /// Wall-clock time [s].
+    pub seconds: f64,
+    /// One record per iteration.
+    pub history: Vec<IterationRecord>,
+}
+
+/// The QP in clarabel form with a fixed pattern.
+struct Qp {
+    p: PatternMatrix,
+    a: PatternMatrix,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+    solver: Option<DefaultSolver<f64>>,
+}
+
+impl Qp {
+    fn solve(&mut self, settings: &SqpSettings) -> Result<(QpStatus, Vec<f64>, Vec<f64>, u32), Error> {
+        let upd = match self.solver.as_mut() {
+            Some(s) => s.update_data(&self.p.nzval, &self.q, &self.a.nzval, &self.b).is_ok(),
+            None => false,
+        };
+        if !upd {
+            let qs = DefaultSettings::<f64> {
+                verbose: false,
+                presolve_enable: false,
+                input_sparse_dropzeros: false,
+                direct_solve_method: settings.qp_direct_solver.clone(),
+                max_iter: settings.qp_max_iterations,
+                tol_feas: settings.qp_tolerance,
+                tol_gap_abs: settings.qp_tolerance,
+                tol_gap_rel: settings.qp_tolerance,
+                ..Default::default()
+            };
+            let p: CscMatrix<f64> = self.p.to_clarabel();
+            let a: CscMatrix<f64> = self.a.to_clarabel();
+            let s = DefaultSolver::new(&p, &self.q, &a, &self.b, &self.cones, qs)
+                .map_err(|e| Error::Qp(format!("clarabel refused the QP: {e}")))?;
+            self.solver = Some(s);
+        }
+        // made just above when absent
+        let s = self.solver.as_mut().expect("solver exists");
+        s.solve();
+        let sol = &s.solution;
+        Ok((sol.status, sol.x.clone(), sol.z.clone(), sol.iterations))
+    }
+}
+
+struct Layout {
+    n: usize,
+    m_e: usize,
+    m_i: usize,
+    upper: Vec<usize>,
+    lower: Vec<usize>,
+}
+
+/// Builds the (standard or elastic) QP pattern.
+fn build_qp(
+    lay: &Layout,
+    jac: &[(usize, usize)],
+    elements: &[Vec<usize>],
+    elastic: bool,
+) -> (Qp, Vec<Vec<(usize, usize, usize)>>) {
+    let n = lay.n;
+    let m = lay.m_e + lay.m_i;
+    let nx = if elastic { n + 2 * lay.m_e + lay.m_i } else { n };
+    // P: upper triangle of every element plus the diagonal of d
+    let mut pent: Vec<(usize, usize)> = (0..n).map(|i| (i, i)).collect();
+    let mut emap = Vec::with_capacity(elements.len());
+    for vars in elements {
+        let mut e = Vec::new();
+        for (a, &va) in vars.iter().enumerate() {
+            for (b, &vb) in vars.iter().enumerate() {
+                if va <= vb {
+                    e.push((a, b, pent.len()));
+                    pent.push((va, vb));
+                }
+            }
+        }
+        emap.push(e);
+    }
+    let p = PatternMatrix::new(nx, nx, &pent);
+    // A rows: equalities, inequalities, upper bounds, lower bounds, elastic slacks
+    let mut aent: Vec<(usize, usize)> = jac.to_vec();
+    let mut row = m;
+    for &i in &lay.upper {
+        aent.push((row, i));
+        row += 1;
+    }
+    for &i in &lay.lower {
+        aent.push((row, i));
+        row += 1;
+    }
+    if elastic {
+        for r in 0..lay.m_e {
+            aent.push((r, n + r));
+            aent.push((r, n + lay.m_e + r));
+        }
+        for r in 0..lay.m_i {
+            aent.push((lay.m_e + r, n + 2 * lay.m_e + r));
+        }
+        for k in 0..(2 * lay.m_e + lay.m_i) {
+            aent.push((row, n + k));
+            row += 1;
+        }
+    }
+    let mut a = PatternMatrix::new(row, nx, &aent);
+    // constant entries of A
+    let nj = jac.len();
+    for k in 0..lay.upper.len() {
+        a.add(nj + k, 1.0);
+    }
+    for k in 0..lay.lower.len() {
+        a.add(nj + lay.upper.len() + k, -1.0);
+    }
+    if elastic {
+        let base = nj + lay.upper.len() + lay.lower.len();
+        for r in 0..lay.m_e {
+            a.add(base + 2 * r, -1.0);
+            a.add(base + 2 * r + 1, 1.0);
+        }
+        let b2 = base + 2 * lay.m_e;
+        for r in 0..lay.m_i {
+            a.add(b2 + r, -1.0);
+        }
+        let b3 = b2 + lay.m_i;
+        for k in 0..(2 * lay.m_e + lay.m_i) {
+            a.add(b3 + k, -1.0);
+        }
+    }
+    let mut cones = Vec::new();
+    if lay.m_e > 0 {
+        cones.push(SupportedConeT::ZeroConeT(lay.m_e));
+    }
+    let nn = row - lay.m_e;
+    if nn > 0 {
+        cones.push(SupportedConeT::NonnegativeConeT(nn));
+    }
+    let qp = Qp { q: vec![0.0; nx], b: vec![0.0; row], p, a, cones, solver: None };
+    (qp, emap)
+}
+
+struct Scaled {
+    f: f64,
+    g: Vec<f64>,
+    c: Vec<f64>,
+}
+
+/// The SQP solver state for one problem.
+struct Sqp<'a, P: NlpProblem> {
+    prob: &'a mut P,
+    set: &'a SqpSettings,
+    lay: Layout,
+    jac: Vec<(usize, usize)>,
+    scale: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    sigma_f: f64,
+    sigma_c: Vec<f64>,
+    elements: Vec<HessianElement>,
+}
+
+impl<P: NlpProblem> Sqp<'_, P> {
+    fn unscale(&self, wh: &[f64]) -> Vec<f64> {
+        wh.iter().zip(&self.scale).map(|(w, s)| w * s).collect()
+    }
+
+    fn evaluate(&mut self, wh: &[f64], ev: &mut Evaluation) -> bool {
+        let w = self.unscale(wh);
+        self.prob.evaluate(&w, ev);
+        ev.is_finite()
+    }
+
+    fn scaled(&self, ev: &Evaluation) -> Scaled {
+        Scaled {
+            f: self.sigma_f * ev.objective,
+            g: ev.gradient.iter().zip(&self.scale).map(|(g, s)| self.sigma_f * g * s).collect(),
+            c: ev.constraints.iter().zip(&self.sigma_c).map(|(c, s)| c * s).collect(),
+        }
+    }
+
+    fn violation(&self, c: &[f64]) -> (f64, f64) {
+        let (mut vmax, mut v1) = (0.0f64, 0.0);
+        for (i, &ci) in c.iter().enumerate() {
+            let v = if i < self.lay.m_e { ci.abs() } else { ci.max(0.0) };
+            vmax = vmax.max(v);
+            v1 += v;
+        }
+        (vmax, v1)
+    }
+
+    fn merit(&self, s: &Scaled, nu: f64) -> f64 {
+        s.f + nu * self.violation(&s.c).1
+    }
+
+    /// Writes the scaled Jacobian into the first rows of `A` (the constant
+    /// bound and slack entries live in other slots and are left alone).
+    fn fill_a(&self, ev: &Evaluation, qp: &mut Qp) {
+        for k in 0..self.jac.len() {
+            qp.a.nzval[qp.a.slots[k]] = 0.0;
+        }
+        for (k, &(r, c)) in self.jac.iter().enumerate() {
+            qp.a.nzval[qp.a.slots[k]] += ev.jacobian[k] * self.sigma_c[r] * self.scale[c];
+        }
+    }
+
+    fn fill_p(&self, qp: &mut Qp, emap: &[Vec<(usize, usize, usize)>], reg: f64) {
+        qp.p.clear();
+        for i in 0..self.lay.n {
+            qp.p.add(i, reg);
+        }
+        for (e, el) in self.elements.iter().enumerate() {
+            let k = el.vars.len();
+            for &(a, b, slot) in &emap[e] {
+                let v = if el.vars[a] == el.vars[b] && a != b { 0.0 } else { el.values[a * k + b] };
+                qp.p.add(slot, v);
+            }
+        }
+    }
+
+    /// Hessian elements of the scaled Lagrangian, projected onto the PSD cone.
+    fn convex_hessian(&mut self, wh: &[f64], y: &[f64]) {
+        let w = self.unscale(wh);
+        let yu: Vec<f64> = y.iter().zip(&self.sigma_c).map(|(y, s)| y * s).collect();
+        self.prob.hessian(&w, self.sigma_f, &yu, &mut self.elements);
+        let floor = self.set.hessian_floor;
+        for el in self.elements.iter_mut() {
+            let k = el.vars.len();
+            for a in 0..k {
+                for b in 0..k {
+                    el.values[a * k + b] *= self.scale[el.vars[a]] * self.scale[el.vars[b]];
+                }
+            }
+            let m = DMatrix::from_row_slice(k, k, &el.values);
+            let m = (&m + m.transpose()) * 0.5;
+            if m.clone().cholesky().is_some() {
+                el.values.copy_from_slice(m.transpose().as_slice());
+                continue;
+            }
+            let eig = SymmetricEigen::new(m);
+            let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let fl = floor * top.max(1e-300);
+            let lam = eig.eigenvalues.map(|l| l.max(fl));
+            let v = &eig.eigenvectors;
+            let r = v * DMatrix::from_diagonal(&lam) * v.transpose();
+            el.values.copy_from_slice(r.transpose().as_slice());
+        }
+    }
+}
+
+/// Solves the problem from `w0`. `observer` sees every iteration and may
+/// return `false` to stop. `Err` only for misuse (wrong sizes, bad settings).
+pub fn solve<P: NlpProblem>(
+    problem: &mut P,
+    w0: &[f64],
+    settings: &SqpSettings,
+    observer: &mut dyn FnMut(&IterationRecord) -> bool,
+) -> Result<SqpSolution, Error> {
+    settings.validate()?;
+    let t0 = Instant::now();
+    let n = problem.num_variables();
+    let m_e = problem.num_equalities();
+    let m_i = problem.num_inequalities();
+    let m = m_e + m_i;
+    if w0.len() != n {
+        return Err(Error::Dimension { what: "starting point", expected: n, got: w0.len() });
+    }
+    let (lo, hi) = problem.bounds();
+    if lo.len() != n || hi.len() != n {
+        return Err(Error::Dimension { what: "bounds", expected: n, got: lo.len().min(hi.len()) });
+    }
+    for i in 0..n {
+        if !(lo[i] <= hi[i]) {
+            return Err(Error::InvertedBounds { index: i, lo: lo[i], hi: hi[i] });
+        }
+    }
+    let scale = problem.variable_scales();
+    if scale.len() != n || scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(Error::Dimension { what: "positive finite variable scales", expected: n, got: scale.len() });
+    }
+    let jac = problem.jacobian_structure();
+    if let Some(&(r, c)) = jac.iter().find(|(r, c)| *r >= m || *c >= n) {
+        return Err(Error::Structure(format!("Jacobian entry ({r}, {c}) outside {m}x{n}")));
+    }
+    let hstruct = problem.hessian_structure();
+    if let Some(v) = hstruct.iter().flatten().find(|v| **v >= n) {
+        return Err(Error::Structure(format!("Hessian element variable {v} >= n = {n}")));
+    }
+    let elements: Vec<HessianElement> =
+        hstruct.iter().map(|v| HessianElement { vars: v.clone(), values: vec![0.0; v.len() * v.len()] }).collect();
+    let lo_h: Vec<f64> = lo.iter().zip(&scale).map(|(l, s)| l / s).collect();
+    let hi_h: Vec<f64> = hi.iter().zip(&scale).map(|(h, s)| h / s).collect();
+    let lay = Layout {
+        n,
+        m_e,
+        m_i,
+        upper: (0..n).filter(|&i| hi[i].is_finite()).collect(),
+        lower: (0..n).filter(|&i| lo[i].is_finite()).collect(),
+    };
+    let mut sqp = Sqp {
+        prob: problem,
+        set: settings,
+        lay,
+        jac: jac.clone(),
+        scale: scale.clone(),
+        lo: lo_h,
+        hi: hi_h,
+        sigma_f: 1.0,
+        sigma_c: vec![1.0; m],
+        elements,
+    };
+    let mut wh: Vec<f64> = (0..n).map(|i| (w0[i] / scale[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+    let nnz = jac.len();
+    let mut ev = Evaluation::new(n, m, nnz);
+    let finish =
+        |sqp: &Sqp<'_, P>, status, wh: &[f64], y: &[f64], ev: &Evaluation, stat, history: Vec<IterationRecord>| {
+            let yu: Vec<f64> = y.iter().zip(&sqp.sigma_c).map(|(y, s)| y * s / sqp.sigma_f).collect();
+            let mut vmax = 0.0f64;
+            for (i, &ci) in ev.constraints.iter().enumerate() {
+                vmax = vmax.max(if i < sqp.lay.m_e { ci.abs() } else { ci.max(0.0) });
+            }
+            SqpSolution {
+                status,
+                w: sqp.unscale(wh),
+                multipliers: yu,
+                objective: ev.objective,
+                max_violation: vmax,
+                stationarity: stat,
+                iterations: history.len().saturating_sub(1),
+                seconds: t0.elapsed().as_secs_f64(),
+                history,
+            }
+        };
+    if !sqp.evaluate(&wh.clone(), &mut ev) {
+        return Ok(finish(&sqp, SqpStatus::NonFiniteEvaluation, &wh, &vec![0.0; m], &ev, f64::INFINITY, Vec::new()));
+    }
+    // gradient-based scaling at the starting point
+    if settings.gradient_scaling > 0.0 {
+        let gmax = settings.gradient_scaling;
+        let gi = ev.gradient.iter().zip(&scale).fold(0.0f64, |a, (g, s)| a.max((g * s).abs()));
+        sqp.sigma_f = if gi > gmax { gmax / gi } else { 1.0 };
+        let mut rmax = vec![0.0f64; m];
+        for (k, &(r, c)) in jac.iter().enumerate() {
+            rmax[r] = rmax[r].max((ev.jacobian[k] * scale[c]).abs());
+        }
+        for r in 0..m {
+            sqp.sigma_c[r] = if rmax[r] > gmax { gmax / rmax[r] } else { 1.0 };
+        }
+    }
+    let (mut qp, emap) = build_qp(&sqp.lay, &jac, &hstruct, false);
+    let mut elastic_qp: Option<(Qp, Vec<Vec<(usize, usize, usize)>>)> = None;
+    let mut y = vec![0.0; m];
+    let mut z_up = vec![0.0; sqp.lay.upper.len()];
+    let mut z_lo = vec![0.0; sqp.lay.lower.len()];
+    let mut nu = 1.0f64;
+    let mut history = Vec::new();
+    let mut last = (0.0, 0.0, 0u32, false, false); // step, alpha, qp iterations, elastic, soc
+    let mut sc = sqp.scaled(&ev);
+    for iter in 0..=settings.max_iterations {
+        // KKT check
+        let mut r = sc.g.clone();
+        {
+            let mut jt = vec![0.0; n];
+            for (k, &(row, c)) in jac.iter().enumerate() {
+                jt[c] += ev.jacobian[k] * sqp.sigma_c[row] * scale[c] * y[row];
+            }
+            for i in 0..n {
+                r[i] += jt[i];
+            }
+            for (k, &i) in sqp.lay.upper.iter().enumerate() {
+                r[i] += z_up[k];
+            }
+            for (k, &i) in sqp.lay.lower.iter().enumerate() {
+                r[i] -= z_lo[k];
+            }
+        }
+        let gnorm = sc.g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let stat = r.iter().fold(0.0f64, |a, v| a.max(v.abs())) / gnorm.max(1.0);
+        let (viol, _) = sqp.violation(&sc.c);
+        let mut comp = 0.0f64;
+        for i in m_e..m {
+            comp = comp.max((y[i] * sc.c[i]).abs());
+        }
+        for (k, &i) in sqp.lay.upper.iter().enumerate() {
+            comp = comp.max((z_up[k] * (sqp.hi[i] - wh[i])).abs());
+        }
+        for (k, &i) in sqp.lay.lower.iter().enumerate() {
+            comp = comp.max((z_lo[k] * (wh[i] - sqp.lo[i])).abs());
+        }
+        let mut vun = 0.0f64;
+        for (i, &ci) in ev.constraints.iter().enumerate() {
+            vun = vun.max(if i < m_e { ci.abs() } else { ci.max(0.0) });
+        }
+        let rec = IterationRecord {
+            iteration: iter,
+            objective: ev.objective,
+            violation: viol,
+            violation_unscaled: vun,
+            stationarity: stat,
+            complementarity: comp,
+            step: last.0,
+            alpha: last.1,
+            penalty: nu,
+            qp_iterations: last.2,
+            elastic: last.3,
+            second_order_correction: last.4,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        history.push(rec);
+        let keep_going = observer(&rec);
+        if viol <= settings.tol_primal && stat <= settings.tol_stationarity && comp <= settings.tol_complementarity {
+            return Ok(finish(&sqp, SqpStatus::Converged, &wh, &y, &ev, stat, history));
+        }
+        if !keep_going {
+            return Ok(finish(&sqp, SqpStatus::Stopped, &wh, &y, &ev, stat, history));
+        }
+        if iter == settings.max_iterations {
+            return Ok(finish(&sqp, SqpStatus::MaxIterations, &wh, &y, &ev, stat, history));
+        }
+        if t0.elapsed().as_secs_f64() > settings.time_limit {
+            return Ok(finish(&sqp, SqpStatus::TimeLimit, &wh, &y, &ev, stat, history));
+        }
+
+        // QP
+        sqp.convex_hessian(&wh, &y);
+        let mut reg = settings.regularization;
+        let mut solved = None;
+        for _attempt in 0..4 {
+            sqp.fill_p(&mut qp, &emap, reg);
+            sqp.fill_a(&ev, &mut qp);
+            qp.q[..n].copy_from_slice(&sc.g);
+            fill_b(&sqp, &sc.c, &wh, &mut qp.b, None);
+            let (st, x, z, it) = qp.solve(settings)?;
+            match st {
+                QpStatus::Solved | QpStatus::AlmostSolved => {
+                    solved = Some((x, z, it, false));
+                    break;
+                }
+                QpStatus::PrimalInfeasible | QpStatus::AlmostPrimalInfeasible => break,
+                _ => reg = (reg * 100.0).max(1e-8),
+            }
+        }
+        if solved.is_none() {
+            // elastic (l1) QP: always feasible
+            let (eqp, eemap) = elastic_qp.get_or_insert_with(|| build_qp(&sqp.lay, &jac, &hstruct, true));
+            let rho = nu.max(1.0);
+            sqp.fill_p(eqp, eemap, reg);
+            sqp.fill_a(&ev, eqp);
+            eqp.q.iter_mut().for_each(|v| *v = rho);
+            eqp.q[..n].copy_from_slice(&sc.g);
+            fill_b(&sqp, &sc.c, &wh, &mut eqp.b, None);
+            let nb = sqp.lay.upper.len() + sqp.lay.lower.len();
+            for k in 0..(2 * m_e + m_i) {
+                eqp.b[m + nb + k] = 0.0;
+            }
+            let (st, x, z, it) = eqp.solve(settings)?;
+            if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
+                return Ok(finish(&sqp, SqpStatus::QpFailed, &wh, &y, &ev, stat, history));
+            }
+            solved = Some((x, z, it, true));
+        }
+        let (x, z, qp_it, elastic) = solved.expect("set above");
+        let d: Vec<f64> = x[..n].to_vec();
+        let y_qp: Vec<f64> = z[..m].to_vec();
+        let nu_ = sqp.lay.upper.len();
+        let zu_qp: Vec<f64> = z[m..m + nu_].to_vec();
+        let zl_qp: Vec<f64> = z[m + nu_..m + nu_ + sqp.lay.lower.len()].to_vec();
+        let lin_viol = if elastic { x[n..].iter().map(|v| v.max(0.0)).sum::<f64>() } else { 0.0 };
+        let (_, v1) = sqp.violation(&sc.c);
+        let ymax = y_qp.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if !elastic {
+            nu = nu.max(1.1 * ymax + 1e-6);
+        }
+        let gd: f64 = sc.g.iter().zip(&d).map(|(g, d)| g * d).sum();
+        let dmax = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if elastic && (v1 - lin_viol) <= 1e-6 * v1.max(1e-12) {
+            // the elastic step does not reduce the linearised violation: is any step able to?
+            let (eqp, eemap) = elastic_qp.as_mut().expect("made above");
+            if feasibility_stalled(&sqp, eqp, eemap, &sc.c, &wh, v1, settings)? {
+                return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history));
+            }
+            nu = (nu * 10.0).min(settings.max_penalty);
+            last = (0.0, 0.0, qp_it, true, false);
+            continue;
+        }
+        let _ = dmax;
+        let dd = gd - nu * (v1 - lin_viol);
+        // J d (scaled) for the second-order correction
+        let jd = {
+            let mut full = vec![0.0; qp.a.nrows];
+            qp.a.mul_add(&d, &mut full);
+            full.truncate(m);
+            full
+        };
+        let phi0 = sqp.merit(&sc, nu);
+        let mut alpha = 1.0;
+        let mut ev_t = Evaluation::new(n, m, nnz);
+        let mut accepted = None;
+        let mut soc_used = false;
+        loop {
+            let wt: Vec<f64> = (0..n).map(|i| (wh[i] + alpha * d[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+            if sqp.evaluate(&wt, &mut ev_t) {
+                let st = sqp.scaled(&ev_t);
+                if sqp.merit(&st, nu) <= phi0 + settings.armijo * alpha * dd {
+                    accepted = Some((wt, st));
+                    break;
+                }
+                if alpha == 1.0 && settings.second_order_correction && !elastic {
+                    // second-order correction: J d_soc = -c(w + d) + J d, same Hessian
+                    fill_b(&sqp, &st.c, &wh, &mut qp.b, Some(&jd));
+                    if let Some(s) = qp.solver.as_mut() {
+                        if s.update_b(&qp.b).is_ok() {
+                            s.solve();
+                            if matches!(s.solution.status, QpStatus::Solved | QpStatus::AlmostSolved) {
+                                let ds = s.solution.x[..n].to_vec();
+                                let ws: Vec<f64> =
+                                    (0..n).map(|i| (wh[i] + ds[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+                                let mut ev_s = Evaluation::new(n, m, nnz);
+                                if sqp.evaluate(&ws, &mut ev_s) {
+                                    let ss = sqp.scaled(&ev_s);
+                                    if sqp.merit(&ss, nu) <= phi0 + settings.armijo * dd {
+                                        ev_t = ev_s;
+                                        accepted = Some((ws, ss));
+                                        soc_used = true;
+                                        break;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            alpha *= settings.backtrack;
+            if alpha < settings.min_step {
+                break;
+            }
+        }
+        let Some((wt, st)) = accepted else {
+            if elastic {
+                let (eqp, eemap) = elastic_qp.as_mut().expect("made above");
+                if feasibility_stalled(&sqp, eqp, eemap, &sc.c, &wh, v1, settings)? {
+                    return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history));
+                }
+                if nu < settings.max_penalty {
+                    nu = (nu * 10.0).min(settings.max_penalty);
+                    last = (0.0, 0.0, qp_it, true, false);
+                    continue;
+                }
+            }
+            return Ok(finish(&sqp, SqpStatus::LineSearchFailed, &wh, &y, &ev, stat, history));
+        };
+        let step = (0..n).fold(0.0f64, |a, i| a.max((wt[i] - wh[i]).abs()));
+        let a_mult = if soc_used { 1.0 } else { alpha };
+        for i in 0..m {
+            y[i] += a_mult * (y_qp[i] - y[i]);
+        }
+        for k in 0..z_up.len() {
+            z_up[k] += a_mult * (zu_qp[k] - z_up[k]);
+        }
+        for k in 0..z_lo.len() {
+            z_lo[k] += a_mult * (zl_qp[k] - z_lo[k]);
+        }
+        wh = wt;
+        ev = ev_t;
+        sc = st;
+        last = (step, alpha, qp_it, elastic, soc_used);
+    }
+    unreachable!("the loop returns at max_iterations")
+}
+
+/// The feasibility test of a stalled elastic step: minimise the linearised
+/// l1 violation alone (objective dropped, a unit proximal term keeps the step
+/// local). If even that cannot reduce the violation, the iterate is a
+/// stationary point of the violation: the problem is locally infeasible.
+fn feasibility_stalled<P: NlpProblem>(
+    sqp: &Sqp<'_, P>,
+    eqp: &mut Qp,
+    eemap: &[Vec<(usize, usize, usize)>],
+    c: &[f64],
+    wh: &[f64],
+    v1: f64,
+    settings: &SqpSettings,
+) -> Result<bool, Error> {
+    let n = sqp.lay.n;
+    let _ = eemap;
+    eqp.p.clear();
+    for i in 0..n {
+        eqp.p.add(i, 1.0);
+    }
+    eqp.q.iter_mut().for_each(|v| *v = 1.0);
+    eqp.q[..n].iter_mut().for_each(|v| *v = 0.0);
+    fill_b(sqp, c, wh, &mut eqp.b, None);
+    let m = c.len();
+    let nb = sqp.lay.upper.len() + sqp.lay.lower.len();
+    for k in 0..(2 * sqp.lay.m_e + sqp.lay.m_i) {
+        eqp.b[m + nb + k] = 0.0;
+    }
+    let (st, x, _, _) = eqp.solve(settings)?;
+    if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
+        return Ok(false);
+    }
+    let lin: f64 = x[n..].iter().map(|v| v.max(0.0)).sum();
+    Ok(v1 > settings.tol_primal && lin >= v1 * (1.0 - 1e-6) - 1e-12)
+}
+
+/// Right-hand sides: `-c` for the constraint rows (plus `J d` for a
+/// second-order correction, whose constraints are `c(w + d) + J (d_soc - d)`),
+/// distances to the bounds for the bound rows.
+fn fill_b<P: NlpProblem>(sqp: &Sqp<'_, P>, c: &[f64], wh: &[f64], b: &mut [f64], jd: Option<&[f64]>) {
+    let m = c.len();
+    for i in 0..m {
+        b[i] = -c[i] + jd.map_or(0.0, |jd| jd[i]);
+    }
+    let mut row = m;
+    for &i in &sqp.lay.upper {
+        b[row] = sqp.hi[i] - wh[i];
+        row += 1;
+    }
+    for &i in &sqp.lay.lower {
+        b[row] = wh[i] - sqp.lo[i];
+        row += 1;
+    }
+}

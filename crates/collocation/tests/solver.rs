@@ -1,0 +1,247 @@
+//! The SQP solver on problems with known optima.
+
+use collocation::{Evaluation, HessianElement, NlpProblem, SqpSettings, SqpStatus, solve};
+use nalgebra::{DMatrix, DVector};
+
+/// A small dense problem given by closures for tests.
+struct Dense {
+    n: usize,
+    m_e: usize,
+    m_i: usize,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    f: fn(&[f64]) -> (f64, Vec<f64>, Vec<f64>),
+    c: fn(&[f64]) -> (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>),
+}
+
+impl NlpProblem for Dense {
+    fn num_variables(&self) -> usize {
+        self.n
+    }
+    fn num_equalities(&self) -> usize {
+        self.m_e
+    }
+    fn num_inequalities(&self) -> usize {
+        self.m_i
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (self.lo.clone(), self.hi.clone())
+    }
+    fn jacobian_structure(&self) -> Vec<(usize, usize)> {
+        let m = self.m_e + self.m_i;
+        (0..m).flat_map(|r| (0..self.n).map(move |c| (r, c))).collect()
+    }
+    fn hessian_structure(&self) -> Vec<Vec<usize>> {
+        vec![(0..self.n).collect()]
+    }
+    fn evaluate(&mut self, w: &[f64], out: &mut Evaluation) {
+        let (f, g, _) = (self.f)(w);
+        let (c, j, _) = (self.c)(w);
+        out.objective = f;
+        out.gradient.copy_from_slice(&g);
+        out.constraints.copy_from_slice(&c);
+        for (r, row) in j.iter().enumerate() {
+            for (k, v) in row.iter().enumerate() {
+                out.jacobian[r * self.n + k] = *v;
+            }
+        }
+    }
+    fn hessian(&mut self, w: &[f64], sigma: f64, y: &[f64], el: &mut [HessianElement]) {
+        let (_, _, hf) = (self.f)(w);
+        let (_, _, hc) = (self.c)(w);
+        let n = self.n;
+        for a in 0..n {
+            for b in 0..n {
+                let mut v = sigma * hf[a * n + b];
+                for (i, h) in hc.iter().enumerate() {
+                    v += y[i] * h[a][b];
+                }
+                el[0].values[a * n + b] = v;
+            }
+        }
+    }
+}
+
+fn quiet() -> impl FnMut(&collocation::IterationRecord) -> bool {
+    |_| true
+}
+
+/// Hock-Schittkowski 71: optimum f* = 17.0140173 at (1, 4.7429994, 3.8211503, 1.3794082).
+#[test]
+fn hock_schittkowski_71() {
+    let mut p = Dense {
+        n: 4,
+        m_e: 1,
+        m_i: 1,
+        lo: vec![1.0; 4],
+        hi: vec![5.0; 4],
+        f: |x| {
+            let f = x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2];
+            let g =
+                vec![x[3] * (2.0 * x[0] + x[1] + x[2]), x[0] * x[3], x[0] * x[3] + 1.0, x[0] * (x[0] + x[1] + x[2])];
+            let h = vec![
+                2.0 * x[3],
+                x[3],
+                x[3],
+                2.0 * x[0] + x[1] + x[2],
+                x[3],
+                0.0,
+                0.0,
+                x[0],
+                x[3],
+                0.0,
+                0.0,
+                x[0],
+                2.0 * x[0] + x[1] + x[2],
+                x[0],
+                x[0],
+                0.0,
+            ];
+            (f, g, h)
+        },
+        c: |x| {
+            let ce = x.iter().map(|v| v * v).sum::<f64>() - 40.0;
+            let ci = 25.0 - x[0] * x[1] * x[2] * x[3];
+            let je: Vec<f64> = x.iter().map(|v| 2.0 * v).collect();
+            let ji = vec![-x[1] * x[2] * x[3], -x[0] * x[2] * x[3], -x[0] * x[1] * x[3], -x[0] * x[1] * x[2]];
+            let he: Vec<Vec<f64>> = (0..4).map(|a| (0..4).map(|b| if a == b { 2.0 } else { 0.0 }).collect()).collect();
+            let hi: Vec<Vec<f64>> = (0..4)
+                .map(|a| {
+                    (0..4)
+                        .map(|b| {
+                            if a == b {
+                                0.0
+                            } else {
+                                -(0..4).filter(|k| *k != a && *k != b).map(|k| x[k]).product::<f64>()
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            (vec![ce, ci], vec![je, ji], vec![he, hi])
+        },
+    };
+    let sol = solve(&mut p, &[1.0, 5.0, 5.0, 1.0], &SqpSettings::default(), &mut quiet()).unwrap();
+    assert_eq!(sol.status, SqpStatus::Converged, "{:?}", sol.history.last());
+    let x = [1.0, 4.74299963, 3.82114998, 1.37940829];
+    for i in 0..4 {
+        assert!((sol.w[i] - x[i]).abs() < 1e-6, "x = {:?}", sol.w);
+    }
+    assert!((sol.objective - 17.0140173).abs() < 1e-6);
+    assert!(sol.max_violation < 1e-8);
+    eprintln!("HS71: {} iterations", sol.iterations);
+}
+
+/// Hock-Schittkowski 21: optimum f* = -99.96 at (2, 0), from an infeasible start.
+#[test]
+fn hock_schittkowski_21() {
+    let mut p = Dense {
+        n: 2,
+        m_e: 0,
+        m_i: 1,
+        lo: vec![2.0, -50.0],
+        hi: vec![50.0, 50.0],
+        f: |x| (0.01 * x[0] * x[0] + x[1] * x[1] - 100.0, vec![0.02 * x[0], 2.0 * x[1]], vec![0.02, 0.0, 0.0, 2.0]),
+        c: |x| (vec![10.0 - 10.0 * x[0] + x[1]], vec![vec![-10.0, 1.0]], vec![vec![vec![0.0; 2]; 2]]),
+    };
+    let sol = solve(&mut p, &[-1.0, -1.0], &SqpSettings::default(), &mut quiet()).unwrap();
+    assert_eq!(sol.status, SqpStatus::Converged);
+    assert!((sol.w[0] - 2.0).abs() < 1e-7 && sol.w[1].abs() < 1e-7, "{:?}", sol.w);
+    assert!((sol.objective + 99.96).abs() < 1e-8);
+}
+
+/// An equality-constrained convex QP against its KKT solution.
+#[test]
+fn equality_constrained_qp() {
+    let mut p = Dense {
+        n: 3,
+        m_e: 2,
+        m_i: 0,
+        lo: vec![f64::NEG_INFINITY; 3],
+        hi: vec![f64::INFINITY; 3],
+        f: |x| {
+            // 1/2 x' Q x + c' x with Q = [[4,1,0],[1,3,1],[0,1,2]], c = (1, -2, 3)
+            let q = [[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]];
+            let c = [1.0, -2.0, 3.0];
+            let mut f = 0.0;
+            let mut g = vec![0.0; 3];
+            for i in 0..3 {
+                f += c[i] * x[i];
+                g[i] += c[i];
+                for j in 0..3 {
+                    f += 0.5 * x[i] * q[i][j] * x[j];
+                    g[i] += q[i][j] * x[j];
+                }
+            }
+            (f, g, q.iter().flatten().copied().collect())
+        },
+        c: |x| {
+            (
+                vec![x[0] + x[1] + x[2] - 1.0, x[0] - 2.0 * x[2] + 0.5],
+                vec![vec![1.0, 1.0, 1.0], vec![1.0, 0.0, -2.0]],
+                vec![vec![vec![0.0; 3]; 3], vec![vec![0.0; 3]; 3]],
+            )
+        },
+    };
+    let sol = solve(&mut p, &[0.0; 3], &SqpSettings::default(), &mut quiet()).unwrap();
+    assert_eq!(sol.status, SqpStatus::Converged);
+    let k = DMatrix::from_row_slice(
+        5,
+        5,
+        &[
+            4.0, 1.0, 0.0, 1.0, 1.0, 1.0, 3.0, 1.0, 1.0, 0.0, 0.0, 1.0, 2.0, 1.0, -2.0, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0,
+            0.0, -2.0, 0.0, 0.0,
+        ],
+    );
+    let rhs = DVector::from_row_slice(&[-1.0, 2.0, -3.0, 1.0, -0.5]);
+    let xs = k.lu().solve(&rhs).unwrap();
+    for i in 0..3 {
+        assert!((sol.w[i] - xs[i]).abs() < 1e-8, "{:?} vs {}", sol.w, xs);
+    }
+    for i in 0..2 {
+        assert!((sol.multipliers[i] - xs[3 + i]).abs() < 1e-6, "{:?} vs {}", sol.multipliers, xs);
+    }
+    assert!(sol.iterations <= 3, "a QP takes one SQP step, took {}", sol.iterations);
+}
+
+/// x1^2 + x2^2 <= 1 and x1 + x2 >= 3 have no common point.
+#[test]
+fn an_infeasible_problem_is_reported_infeasible() {
+    let mut p = Dense {
+        n: 2,
+        m_e: 0,
+        m_i: 2,
+        lo: vec![-10.0; 2],
+        hi: vec![10.0; 2],
+        f: |x| (x[0] + 2.0 * x[1], vec![1.0, 2.0], vec![0.0; 4]),
+        c: |x| {
+            (
+                vec![x[0] * x[0] + x[1] * x[1] - 1.0, 3.0 - x[0] - x[1]],
+                vec![vec![2.0 * x[0], 2.0 * x[1]], vec![-1.0, -1.0]],
+                vec![vec![vec![2.0, 0.0], vec![0.0, 2.0]], vec![vec![0.0; 2]; 2]],
+            )
+        },
+    };
+    let sol = solve(&mut p, &[0.3, -0.2], &SqpSettings::default(), &mut quiet()).unwrap();
+    assert_eq!(sol.status, SqpStatus::Infeasible, "{:?}", sol.history.last());
+    assert!(sol.max_violation > 0.1);
+}
+
+#[test]
+fn misuse_is_an_error_not_a_panic() {
+    let mut p = Dense {
+        n: 2,
+        m_e: 0,
+        m_i: 0,
+        lo: vec![1.0, 0.0],
+        hi: vec![0.0, 1.0],
+        f: |x| (x[0], vec![1.0, 0.0], vec![0.0; 4]),
+        c: |_| (vec![], vec![], vec![]),
+    };
+    let e = solve(&mut p, &[0.0, 0.0], &SqpSettings::default(), &mut quiet()).unwrap_err();
+    assert!(e.to_string().contains("inverted"), "{e}");
+    let e = solve(&mut p, &[0.0], &SqpSettings::default(), &mut quiet()).unwrap_err();
+    assert!(e.to_string().contains("starting point"), "{e}");
+    let bad = SqpSettings { tol_primal: -1.0, ..Default::default() };
+    assert!(solve(&mut p, &[0.0, 0.0], &bad, &mut quiet()).unwrap_err().to_string().contains("tol_primal"));
+}
