@@ -42,6 +42,7 @@
 //! ```
 
 pub mod expansion;
+pub mod gait;
 mod impact;
 pub mod model;
 pub mod params;
@@ -49,6 +50,7 @@ mod system;
 
 use nalgebra::{SMatrix, SVector};
 
+pub use gait::{GaitBounds, GaitGuess};
 pub use impact::{ContactViolation, Impact};
 pub use model::{Chain, NQ};
 pub use params::{BipedParams, ContactParams, CostWeights, Link};
@@ -154,6 +156,11 @@ impl Biped {
     /// The same robot on another slope [rad].
     pub fn with_slope(&self, slope: f64) -> Result<Self, Error> {
         Self::new(self.params, self.cost, self.contact, slope)
+    }
+
+    /// The same robot with other contact limits.
+    pub fn with_contact(&self, contact: ContactParams) -> Result<Self, Error> {
+        Self::new(self.params, self.cost, contact, self.slope)
     }
 
     /// The same robot with another desired speed [m/s].

@@ -2,20 +2,34 @@
 //!
 //! Each iteration
 //! 1. evaluates the problem and checks the KKT conditions (on the scaled
-//!    problem, see [`SqpSettings`]);
-//! 2. builds the Hessian of the Lagrangian from its elements, each projected
-//!    onto the positive semidefinite cone (eigenvalues floored at
-//!    `hessian_floor` times the element's largest one), which keeps the QP
-//!    convex and sparse and leaves elements that are already convex exact;
-//! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0, bounds` with
-//!    clarabel; the QP's pattern is fixed, so clarabel's KKT symbolic
-//!    factorisation is made once and only the values are updated
+//!    problem, see below);
+//! 2. builds a convex model of the Lagrangian Hessian from its elements, in
+//!    one of two ways:
+//!    * globally, every element is replaced by its absolute-value
+//!      modification (negative eigenvalues mirrored, tiny ones floored at
+//!      `hessian_floor` times the element's largest), which keeps the QP
+//!      convex and sparse and keeps the size of the curvature in every
+//!      direction;
+//!    * locally (once full steps are taken with a violation below 1e-6 and a
+//!      stationarity below 1e-4), the *exact* Hessian plus `rho A_S^T A_S`
+//!      over the equalities and the currently active inequalities, with the
+//!      smallest `rho` for which faer's sparse Cholesky of the QP Hessian
+//!      succeeds ([`Convexification::Augmented`]): on the QP's active
+//!      constraints the added term vanishes, so this is the exact-Hessian SQP
+//!      step and converges quadratically; a step it cannot take whole sends
+//!      the method back to the global model;
+//! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0`, bounds and a
+//!    step box, with clarabel; the QP's pattern is fixed, so clarabel's KKT
+//!    symbolic factorisation is made once and only values are updated
 //!    (`update_data`); an infeasible QP is replaced by its elastic (l1)
-//!    relaxation;
+//!    relaxation, and a stalled elastic step triggers a feasibility test that
+//!    reports a locally infeasible problem;
 //! 4. takes a backtracking line search on the l1 merit function
 //!    `f + nu (|c_E|_1 + |max(0, c_I)|_1)` with an Armijo test, trying a
 //!    second-order correction (the QP with shifted constraints) when the full
-//!    step is rejected (the Maratos effect).
+//!    step is rejected (the Maratos effect). The step box shrinks to a
+//!    backtracked step's length and doubles after full steps (a simple trust
+//!    region on top of the line search).
 //!
 //! Scaling: variables are divided by the problem's typical magnitudes;
 //! objective and constraint rows are multiplied by `min(1, g_max / |grad|_inf)`
@@ -35,6 +49,8 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::nlp::{Evaluation, HessianElement, NlpProblem};
 use crate::sparse::PatternMatrix;
+use faer::Side;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 
 /// Settings of the SQP solver.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,6 +88,33 @@ pub struct SqpSettings {
     pub qp_tolerance: f64,
     /// Wall-clock limit [s]. Default infinity.
     pub time_limit: f64,
+    /// Initial and largest step box `|d|_inf` of the QP (scaled variables):
+    /// after a backtracked step the box shrinks to the accepted step, after a
+    /// full step that reached half of it the box doubles. Default 10.
+    pub step_box: f64,
+    /// How the QP Hessian is made convex. Default `Augmented`.
+    pub convexification: Convexification,
+    /// Largest augmentation weight before falling back to element-wise
+    /// shift (scaled problem). Default 1e4.
+    pub max_augmentation: f64,
+}
+
+/// How the QP's Hessian is made convex.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Convexification {
+    /// Near the solution keep the exact Lagrangian Hessian `H` and add `rho A_S^T A_S` with the
+    /// smallest `rho` (a factor-10 ladder) for which a sparse Cholesky
+    /// factorisation (faer) of the QP Hessian succeeds. On the QP's equality
+    /// constraints `rho |J_E d + c_E|^2 = 0`, so the QP's solution is that of
+    /// the exact-Hessian QP whenever the reduced Hessian is positive definite:
+    /// this keeps SQP's fast local convergence. Where no `rho <= max_augmentation`
+    /// works (the reduced Hessian is indefinite), the Hessian is shifted by
+    /// `delta I` with the smallest `delta` of an IPOPT-like ladder.
+    Augmented,
+    /// Only the global model: every element replaced by its absolute-value
+    /// modification (eigenvalues mirrored and floored).
+    Elementwise,
 }
 
 impl Default for SqpSettings {
@@ -93,6 +136,9 @@ impl Default for SqpSettings {
             qp_max_iterations: 200,
             qp_tolerance: 1e-10,
             time_limit: f64::INFINITY,
+            convexification: Convexification::Augmented,
+            max_augmentation: 1e4,
+            step_box: 10.0,
         }
     }
 }
@@ -116,6 +162,7 @@ impl SqpSettings {
         pos("min_step", self.min_step)?;
         pos("max_penalty", self.max_penalty)?;
         pos("qp_tolerance", self.qp_tolerance)?;
+        pos("step_box", self.step_box)?;
         if !(self.armijo > 0.0 && self.armijo < 0.5) {
             return Err(Error::InvalidSetting { name: "armijo", value: self.armijo, reason: "must be in (0, 0.5)" });
         }
@@ -215,6 +262,10 @@ pub struct IterationRecord {
     pub second_order_correction: bool,
     /// Wall-clock time since the start [s].
     pub seconds: f64,
+    /// Augmentation weight `rho` of the QP Hessian (negative: element-wise projection).
+    pub augmentation: f64,
+    /// Diagonal shift `delta` of the QP Hessian (0: the exact Hessian was convex enough).
+    pub shift: f64,
 }
 
 /// The result of a solve: the last iterate and its history.
@@ -238,10 +289,33 @@ pub struct SqpSolution {
     pub seconds: f64,
     /// One record per iteration.
     pub history: Vec<IterationRecord>,
+    /// Where the time went [s].
+    pub profile: Profile,
+}
+
+/// Wall-clock time spent in each part of the solve [s].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Profile {
+    /// Problem evaluations (values and Jacobians), line search included.
+    pub evaluation: f64,
+    /// Hessian elements.
+    pub hessian: f64,
+    /// Convexification (Cholesky tests, projections).
+    pub convexification: f64,
+    /// QP solves (clarabel), second-order corrections included.
+    pub qp: f64,
+    /// QP solves.
+    pub qp_solves: usize,
 }
 
 /// The QP in clarabel form with a fixed pattern.
 struct Qp {
+    /// Element entry -> slot of P: `(local a, local b, entry)` per element.
+    emap: Vec<Vec<(usize, usize, usize)>>,
+    /// `J^T J` products: `(row, A entry 1, A entry 2, P entry)` for each pair in a constraint row.
+    jtj: Vec<(usize, usize, usize, usize)>,
+    /// Symbolic Cholesky of P's pattern (made on first use).
+    llt: Option<SymbolicLlt<usize>>,
     p: PatternMatrix,
     a: PatternMatrix,
     q: Vec<f64>,
@@ -290,32 +364,12 @@ struct Layout {
     lower: Vec<usize>,
 }
 
-/// Builds the (standard or elastic) QP pattern.
-fn build_qp(
-    lay: &Layout,
-    jac: &[(usize, usize)],
-    elements: &[Vec<usize>],
-    elastic: bool,
-) -> (Qp, Vec<Vec<(usize, usize, usize)>>) {
+/// Builds the (standard or elastic) QP pattern. The standard QP's P also
+/// holds the pattern of `J_E^T J_E` (for the augmented convexification).
+fn build_qp(lay: &Layout, jac: &[(usize, usize)], elements: &[Vec<usize>], elastic: bool) -> Qp {
     let n = lay.n;
     let m = lay.m_e + lay.m_i;
     let nx = if elastic { n + 2 * lay.m_e + lay.m_i } else { n };
-    // P: upper triangle of every element plus the diagonal of d
-    let mut pent: Vec<(usize, usize)> = (0..n).map(|i| (i, i)).collect();
-    let mut emap = Vec::with_capacity(elements.len());
-    for vars in elements {
-        let mut e = Vec::new();
-        for (a, &va) in vars.iter().enumerate() {
-            for (b, &vb) in vars.iter().enumerate() {
-                if va <= vb {
-                    e.push((a, b, pent.len()));
-                    pent.push((va, vb));
-                }
-            }
-        }
-        emap.push(e);
-    }
-    let p = PatternMatrix::new(nx, nx, &pent);
     // A rows: equalities, inequalities, upper bounds, lower bounds, elastic slacks
     let mut aent: Vec<(usize, usize)> = jac.to_vec();
     let mut row = m;
@@ -341,7 +395,6 @@ fn build_qp(
         }
     }
     let mut a = PatternMatrix::new(row, nx, &aent);
-    // constant entries of A
     let nj = jac.len();
     for k in 0..lay.upper.len() {
         a.add(nj + k, 1.0);
@@ -364,6 +417,47 @@ fn build_qp(
             a.add(b3 + k, -1.0);
         }
     }
+    // P: the diagonal of d, the upper triangle of every element, and J_E^T J_E
+    let mut pent: Vec<(usize, usize)> = (0..n).map(|i| (i, i)).collect();
+    let mut emap = Vec::with_capacity(elements.len());
+    for vars in elements {
+        let mut e = Vec::new();
+        for (ia, &va) in vars.iter().enumerate() {
+            for (ib, &vb) in vars.iter().enumerate() {
+                if va <= vb {
+                    e.push((ia, ib, pent.len()));
+                    pent.push((va, vb));
+                }
+            }
+        }
+        emap.push(e);
+    }
+    let mut jtj_pairs = Vec::new();
+    let mut jtj_rows = Vec::new();
+    if !elastic {
+        // unique A slots of each constraint row (duplicates of the structure share a slot)
+        let mut rows: Vec<Vec<(usize, usize)>> = vec![Vec::new(); m];
+        for (k, &(r, c)) in jac.iter().enumerate() {
+            let slot = a.slots[k];
+            if !rows[r].iter().any(|&(_, s)| s == slot) {
+                rows[r].push((c, slot));
+            }
+        }
+        for (r, row) in rows.iter().enumerate() {
+            for &(c1, s1) in row {
+                for &(c2, s2) in row {
+                    if c1 <= c2 {
+                        jtj_pairs.push((s1, s2, pent.len()));
+                        jtj_rows.push(r);
+                        pent.push((c1, c2));
+                    }
+                }
+            }
+        }
+    }
+    let p = PatternMatrix::new(nx, nx, &pent);
+    let jtj = jtj_pairs.into_iter().zip(jtj_rows).map(|((s1, s2, e), r)| (r, s1, s2, p.slots[e])).collect();
+    let emap = emap.into_iter().map(|e| e.into_iter().map(|(ia, ib, k)| (ia, ib, p.slots[k])).collect()).collect();
     let mut cones = Vec::new();
     if lay.m_e > 0 {
         cones.push(SupportedConeT::ZeroConeT(lay.m_e));
@@ -372,8 +466,64 @@ fn build_qp(
     if nn > 0 {
         cones.push(SupportedConeT::NonnegativeConeT(nn));
     }
-    let qp = Qp { q: vec![0.0; nx], b: vec![0.0; row], p, a, cones, solver: None };
-    (qp, emap)
+    Qp { emap, jtj, llt: None, q: vec![0.0; nx], b: vec![0.0; row], p, a, cones, solver: None }
+}
+
+impl Qp {
+    /// Writes P: the given element values, `reg` on the diagonal of `d`, and
+    /// `rho A_S^T A_S` over the augmented rows `S` (`aug_rows[r]`: constraint
+    /// row r is augmented; `aug_diag[i]`: an active bound of variable i).
+    fn fill_p(
+        &mut self,
+        values: &[Vec<f64>],
+        vars: &[Vec<usize>],
+        n: usize,
+        reg: f64,
+        rho: f64,
+        aug: Option<(&[bool], &[bool])>,
+    ) {
+        self.p.nzval.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..n {
+            let k = self.p.slots[i];
+            self.p.nzval[k] += reg;
+        }
+        for (e, vals) in values.iter().enumerate() {
+            let k = vars[e].len();
+            for &(ia, ib, slot) in &self.emap[e] {
+                // entries of one variable pair appearing twice in an element (ia != ib, same
+                // variable) cannot happen: element variables are distinct
+                self.p.nzval[slot] += vals[ia * k + ib];
+            }
+        }
+        if let (true, Some((rows, diag))) = (rho != 0.0, aug) {
+            for &(r, s1, s2, slot) in &self.jtj {
+                if rows[r] {
+                    self.p.nzval[slot] += rho * self.a.nzval[s1] * self.a.nzval[s2];
+                }
+            }
+            for i in 0..n {
+                if diag[i] {
+                    let k = self.p.slots[i];
+                    self.p.nzval[k] += rho;
+                }
+            }
+        }
+    }
+
+    /// Whether P (its upper triangle) is positive definite: a sparse
+    /// Cholesky factorisation by faer, the symbolic part made once.
+    fn p_is_positive_definite(&mut self) -> bool {
+        let pm = self.p.as_faer();
+        if self.llt.is_none() {
+            match SymbolicLlt::try_new(pm.symbolic(), Side::Upper) {
+                Ok(s) => self.llt = Some(s),
+                Err(_) => return false,
+            }
+        }
+        // set just above
+        let sym = self.llt.clone().expect("symbolic factorisation exists");
+        Llt::try_new_with_symbolic(sym, pm, Side::Upper).is_ok()
+    }
 }
 
 struct Scaled {
@@ -394,6 +544,8 @@ struct Sqp<'a, P: NlpProblem> {
     sigma_f: f64,
     sigma_c: Vec<f64>,
     elements: Vec<HessianElement>,
+    /// Step box (max norm, scaled variables) of the QP.
+    delta: f64,
 }
 
 impl<P: NlpProblem> Sqp<'_, P> {
@@ -440,26 +592,11 @@ impl<P: NlpProblem> Sqp<'_, P> {
         }
     }
 
-    fn fill_p(&self, qp: &mut Qp, emap: &[Vec<(usize, usize, usize)>], reg: f64) {
-        qp.p.clear();
-        for i in 0..self.lay.n {
-            qp.p.add(i, reg);
-        }
-        for (e, el) in self.elements.iter().enumerate() {
-            let k = el.vars.len();
-            for &(a, b, slot) in &emap[e] {
-                let v = if el.vars[a] == el.vars[b] && a != b { 0.0 } else { el.values[a * k + b] };
-                qp.p.add(slot, v);
-            }
-        }
-    }
-
-    /// Hessian elements of the scaled Lagrangian, projected onto the PSD cone.
-    fn convex_hessian(&mut self, wh: &[f64], y: &[f64]) {
+    /// Hessian elements of the scaled Lagrangian (exact, symmetrised) into `self.elements`.
+    fn exact_hessian(&mut self, wh: &[f64], y: &[f64]) {
         let w = self.unscale(wh);
         let yu: Vec<f64> = y.iter().zip(&self.sigma_c).map(|(y, s)| y * s).collect();
         self.prob.hessian(&w, self.sigma_f, &yu, &mut self.elements);
-        let floor = self.set.hessian_floor;
         for el in self.elements.iter_mut() {
             let k = el.vars.len();
             for a in 0..k {
@@ -467,20 +604,38 @@ impl<P: NlpProblem> Sqp<'_, P> {
                     el.values[a * k + b] *= self.scale[el.vars[a]] * self.scale[el.vars[b]];
                 }
             }
-            let m = DMatrix::from_row_slice(k, k, &el.values);
-            let m = (&m + m.transpose()) * 0.5;
-            if m.clone().cholesky().is_some() {
-                el.values.copy_from_slice(m.transpose().as_slice());
-                continue;
+            for a in 0..k {
+                for b in 0..a {
+                    let v = 0.5 * (el.values[a * k + b] + el.values[b * k + a]);
+                    el.values[a * k + b] = v;
+                    el.values[b * k + a] = v;
+                }
             }
-            let eig = SymmetricEigen::new(m);
-            let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-            let fl = floor * top.max(1e-300);
-            let lam = eig.eigenvalues.map(|l| l.max(fl));
-            let v = &eig.eigenvectors;
-            let r = v * DMatrix::from_diagonal(&lam) * v.transpose();
-            el.values.copy_from_slice(r.transpose().as_slice());
         }
+    }
+
+    /// The elements projected onto the PSD cone (eigenvalues floored at
+    /// `hessian_floor` times the element's largest magnitude); elements that
+    /// are already positive definite are kept as they are.
+    fn projected_elements(&self) -> Vec<Vec<f64>> {
+        let floor = self.set.hessian_floor;
+        self.elements
+            .iter()
+            .map(|el| {
+                let k = el.vars.len();
+                let m = DMatrix::from_row_slice(k, k, &el.values);
+                if m.clone().cholesky().is_some() {
+                    return el.values.clone();
+                }
+                let eig = SymmetricEigen::new(m);
+                let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                let fl = floor * top.max(1e-300);
+                let lam = eig.eigenvalues.map(|l| l.abs().max(fl));
+                let v = &eig.eigenvectors;
+                let r = v * DMatrix::from_diagonal(&lam) * v.transpose();
+                r.transpose().as_slice().to_vec()
+            })
+            .collect()
     }
 }
 
@@ -530,8 +685,9 @@ pub fn solve<P: NlpProblem>(
         n,
         m_e,
         m_i,
-        upper: (0..n).filter(|&i| hi[i].is_finite()).collect(),
-        lower: (0..n).filter(|&i| lo[i].is_finite()).collect(),
+        // every variable gets both rows: the bound, or the step box where it has none
+        upper: (0..n).collect(),
+        lower: (0..n).collect(),
     };
     let mut sqp = Sqp {
         prob: problem,
@@ -544,31 +700,48 @@ pub fn solve<P: NlpProblem>(
         sigma_f: 1.0,
         sigma_c: vec![1.0; m],
         elements,
+        delta: settings.step_box,
     };
     let mut wh: Vec<f64> = (0..n).map(|i| (w0[i] / scale[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
     let nnz = jac.len();
     let mut ev = Evaluation::new(n, m, nnz);
-    let finish =
-        |sqp: &Sqp<'_, P>, status, wh: &[f64], y: &[f64], ev: &Evaluation, stat, history: Vec<IterationRecord>| {
-            let yu: Vec<f64> = y.iter().zip(&sqp.sigma_c).map(|(y, s)| y * s / sqp.sigma_f).collect();
-            let mut vmax = 0.0f64;
-            for (i, &ci) in ev.constraints.iter().enumerate() {
-                vmax = vmax.max(if i < sqp.lay.m_e { ci.abs() } else { ci.max(0.0) });
-            }
-            SqpSolution {
-                status,
-                w: sqp.unscale(wh),
-                multipliers: yu,
-                objective: ev.objective,
-                max_violation: vmax,
-                stationarity: stat,
-                iterations: history.len().saturating_sub(1),
-                seconds: t0.elapsed().as_secs_f64(),
-                history,
-            }
-        };
+    let finish = |sqp: &Sqp<'_, P>,
+                  status,
+                  wh: &[f64],
+                  y: &[f64],
+                  ev: &Evaluation,
+                  stat,
+                  history: Vec<IterationRecord>,
+                  profile| {
+        let yu: Vec<f64> = y.iter().zip(&sqp.sigma_c).map(|(y, s)| y * s / sqp.sigma_f).collect();
+        let mut vmax = 0.0f64;
+        for (i, &ci) in ev.constraints.iter().enumerate() {
+            vmax = vmax.max(if i < sqp.lay.m_e { ci.abs() } else { ci.max(0.0) });
+        }
+        SqpSolution {
+            status,
+            w: sqp.unscale(wh),
+            multipliers: yu,
+            objective: ev.objective,
+            max_violation: vmax,
+            stationarity: stat,
+            iterations: history.len().saturating_sub(1),
+            seconds: t0.elapsed().as_secs_f64(),
+            history,
+            profile,
+        }
+    };
     if !sqp.evaluate(&wh.clone(), &mut ev) {
-        return Ok(finish(&sqp, SqpStatus::NonFiniteEvaluation, &wh, &vec![0.0; m], &ev, f64::INFINITY, Vec::new()));
+        return Ok(finish(
+            &sqp,
+            SqpStatus::NonFiniteEvaluation,
+            &wh,
+            &vec![0.0; m],
+            &ev,
+            f64::INFINITY,
+            Vec::new(),
+            Profile::default(),
+        ));
     }
     // gradient-based scaling at the starting point
     if settings.gradient_scaling > 0.0 {
@@ -583,14 +756,22 @@ pub fn solve<P: NlpProblem>(
             sqp.sigma_c[r] = if rmax[r] > gmax { gmax / rmax[r] } else { 1.0 };
         }
     }
-    let (mut qp, emap) = build_qp(&sqp.lay, &jac, &hstruct, false);
-    let mut elastic_qp: Option<(Qp, Vec<Vec<(usize, usize, usize)>>)> = None;
+    let mut qp = build_qp(&sqp.lay, &jac, &hstruct, false);
+    let mut elastic_qp: Option<Qp> = None;
     let mut y = vec![0.0; m];
     let mut z_up = vec![0.0; sqp.lay.upper.len()];
     let mut z_lo = vec![0.0; sqp.lay.lower.len()];
     let mut nu = 1.0f64;
     let mut history = Vec::new();
     let mut last = (0.0, 0.0, 0u32, false, false); // step, alpha, qp iterations, elastic, soc
+    let mut prof = Profile::default();
+    let mut rho = 0.0f64;
+    // the augmented exact Hessian is tried once the element-wise model takes
+    // full steps near feasibility, and abandoned for the next iteration after
+    // a step it could not take whole
+    let mut shift = 0.0f64;
+    let mut aug_ok = false;
+    let mut last_shift = 0.0f64;
     let mut sc = sqp.scaled(&ev);
     for iter in 0..=settings.max_iterations {
         // KKT check
@@ -618,10 +799,14 @@ pub fn solve<P: NlpProblem>(
             comp = comp.max((y[i] * sc.c[i]).abs());
         }
         for (k, &i) in sqp.lay.upper.iter().enumerate() {
-            comp = comp.max((z_up[k] * (sqp.hi[i] - wh[i])).abs());
+            if sqp.hi[i].is_finite() {
+                comp = comp.max((z_up[k] * (sqp.hi[i] - wh[i])).abs());
+            }
         }
         for (k, &i) in sqp.lay.lower.iter().enumerate() {
-            comp = comp.max((z_lo[k] * (wh[i] - sqp.lo[i])).abs());
+            if sqp.lo[i].is_finite() {
+                comp = comp.max((z_lo[k] * (wh[i] - sqp.lo[i])).abs());
+            }
         }
         let mut vun = 0.0f64;
         for (i, &ci) in ev.constraints.iter().enumerate() {
@@ -641,48 +826,171 @@ pub fn solve<P: NlpProblem>(
             elastic: last.3,
             second_order_correction: last.4,
             seconds: t0.elapsed().as_secs_f64(),
+            augmentation: rho,
+            shift,
         };
         history.push(rec);
         let keep_going = observer(&rec);
         if viol <= settings.tol_primal && stat <= settings.tol_stationarity && comp <= settings.tol_complementarity {
-            return Ok(finish(&sqp, SqpStatus::Converged, &wh, &y, &ev, stat, history));
+            return Ok(finish(&sqp, SqpStatus::Converged, &wh, &y, &ev, stat, history, prof));
         }
         if !keep_going {
-            return Ok(finish(&sqp, SqpStatus::Stopped, &wh, &y, &ev, stat, history));
+            return Ok(finish(&sqp, SqpStatus::Stopped, &wh, &y, &ev, stat, history, prof));
         }
         if iter == settings.max_iterations {
-            return Ok(finish(&sqp, SqpStatus::MaxIterations, &wh, &y, &ev, stat, history));
+            return Ok(finish(&sqp, SqpStatus::MaxIterations, &wh, &y, &ev, stat, history, prof));
         }
         if t0.elapsed().as_secs_f64() > settings.time_limit {
-            return Ok(finish(&sqp, SqpStatus::TimeLimit, &wh, &y, &ev, stat, history));
+            return Ok(finish(&sqp, SqpStatus::TimeLimit, &wh, &y, &ev, stat, history, prof));
         }
 
         // QP
-        sqp.convex_hessian(&wh, &y);
+        let th = Instant::now();
+        sqp.exact_hessian(&wh, &y);
+        prof.hessian += th.elapsed().as_secs_f64();
+        let tc = Instant::now();
+        let vars: Vec<Vec<usize>> = sqp.elements.iter().map(|e| e.vars.clone()).collect();
+        let exact: Vec<Vec<f64>> = sqp.elements.iter().map(|e| e.values.clone()).collect();
+        let mut projected: Option<Vec<Vec<f64>>> = None;
+        sqp.fill_a(&ev, &mut qp);
         let mut reg = settings.regularization;
-        let mut solved = None;
-        for _attempt in 0..4 {
-            sqp.fill_p(&mut qp, &emap, reg);
-            sqp.fill_a(&ev, &mut qp);
+        // rows augmented: equalities and the inequalities and bounds active in the last QP
+        // (an inequality is augmented only when it is active now: positive multiplier and on its bound)
+        let act_tol = 1e-9;
+        let near = 1e-6;
+        let aug_rows: Vec<bool> = (0..m).map(|i| i < m_e || (y[i] > act_tol && sc.c[i] > -near)).collect();
+        let mut aug_diag = vec![false; n];
+        for (k, &i) in sqp.lay.upper.iter().enumerate() {
+            aug_diag[i] |= z_up[k] > act_tol && sqp.hi[i] - wh[i] < near;
+        }
+        for (k, &i) in sqp.lay.lower.iter().enumerate() {
+            aug_diag[i] |= z_lo[k] > act_tol && wh[i] - sqp.lo[i] < near;
+        }
+        let augs = Some((&aug_rows[..], &aug_diag[..]));
+        shift = 0.0;
+        rho = match settings.convexification {
+            Convexification::Augmented if aug_ok => {
+                // smallest rho of a factor-10 ladder for which P is positive definite
+                let mut r = if rho > 0.0 { rho * 0.1 } else { 0.0 };
+                let mut found = false;
+                loop {
+                    qp.fill_p(&exact, &vars, n, reg, r, augs);
+                    if qp.p_is_positive_definite() {
+                        found = true;
+                        break;
+                    }
+                    if r >= settings.max_augmentation {
+                        break;
+                    }
+                    r = if r == 0.0 { 1e-3 } else { (r * 10.0).min(settings.max_augmentation) };
+                }
+                if found {
+                    last_shift = 0.0;
+                    r
+                } else {
+                    // the reduced Hessian is indefinite here: shift it by delta I, the
+                    // smallest of an IPOPT-like ladder (start at delta_last / 3, grow by 8)
+                    let mut d = if last_shift > 0.0 { (last_shift / 3.0).max(1e-12) } else { 1e-4 };
+                    loop {
+                        qp.fill_p(&exact, &vars, n, reg + d, r, augs);
+                        if qp.p_is_positive_definite() {
+                            break;
+                        }
+                        d *= if last_shift > 0.0 { 8.0 } else { 100.0 };
+                        if d > 1e12 {
+                            d = f64::NAN;
+                            break;
+                        }
+                    }
+                    if d.is_nan() {
+                        -1.0
+                    } else {
+                        last_shift = d;
+                        shift = d;
+                        r
+                    }
+                }
+            }
+            _ => -1.0,
+        };
+        if rho < 0.0 {
+            let pe = projected.get_or_insert_with(|| sqp.projected_elements());
+            qp.fill_p(pe, &vars, n, reg, 0.0, None);
+        }
+        prof.convexification += tc.elapsed().as_secs_f64();
+        // q = g - rho A_S^T b_S (b = -c on constraint rows, distance to the bound on bound rows)
+        let upper_idx = sqp.lay.upper.clone();
+        let lower_idx = sqp.lay.lower.clone();
+        let set_q = |qp: &mut Qp, aug: f64| {
+            qp.q.iter_mut().for_each(|v| *v = 0.0);
             qp.q[..n].copy_from_slice(&sc.g);
+            if aug > 0.0 {
+                let mut bs = vec![0.0; qp.a.nrows];
+                for i in 0..m {
+                    if aug_rows[i] {
+                        bs[i] = -aug * qp.b[i];
+                    }
+                }
+                for (k, &i) in upper_idx.iter().enumerate() {
+                    if aug_diag[i] && z_up[k] > act_tol && qp.b[m + k] < near {
+                        bs[m + k] = -aug * qp.b[m + k];
+                    }
+                }
+                let nu_ = upper_idx.len();
+                for (k, &i) in lower_idx.iter().enumerate() {
+                    if aug_diag[i] && z_lo[k] > act_tol && qp.b[m + nu_ + k] < near {
+                        bs[m + nu_ + k] = -aug * qp.b[m + nu_ + k];
+                    }
+                }
+                qp.a.tr_mul_add(&bs, &mut qp.q);
+            }
+        };
+        let mut solved = None;
+        let tq = Instant::now();
+        let mut rebuilt = false;
+        for _attempt in 0..4 {
             fill_b(&sqp, &sc.c, &wh, &mut qp.b, None);
+            set_q(&mut qp, rho.max(0.0));
             let (st, x, z, it) = qp.solve(settings)?;
+            prof.qp_solves += 1;
             match st {
                 QpStatus::Solved | QpStatus::AlmostSolved => {
                     solved = Some((x, z, it, false));
                     break;
                 }
-                QpStatus::PrimalInfeasible | QpStatus::AlmostPrimalInfeasible => break,
-                _ => reg = (reg * 100.0).max(1e-8),
+                QpStatus::PrimalInfeasible | QpStatus::AlmostPrimalInfeasible => {
+                    // the step box may be what makes the linearisation infeasible: drop it once
+                    if sqp.delta < settings.step_box {
+                        sqp.delta = settings.step_box;
+                        continue;
+                    }
+                    break;
+                }
+                _ => {
+                    // clarabel keeps the equilibration of the first QP across data updates:
+                    // after a numerical failure rebuild it once for the current data, then
+                    // fall back to the projected Hessian with more regularisation
+                    if !rebuilt {
+                        qp.solver = None;
+                        rebuilt = true;
+                        continue;
+                    }
+                    reg = (reg * 100.0).max(1e-8);
+                    let pe = projected.get_or_insert_with(|| sqp.projected_elements());
+                    qp.fill_p(pe, &vars, n, reg, 0.0, None);
+                    rho = -1.0;
+                    qp.solver = None;
+                }
             }
         }
         if solved.is_none() {
-            // elastic (l1) QP: always feasible
-            let (eqp, eemap) = elastic_qp.get_or_insert_with(|| build_qp(&sqp.lay, &jac, &hstruct, true));
-            let rho = nu.max(1.0);
-            sqp.fill_p(eqp, eemap, reg);
+            // elastic (l1) QP: always feasible; the projected Hessian (no augmentation)
+            let eqp = elastic_qp.get_or_insert_with(|| build_qp(&sqp.lay, &jac, &hstruct, true));
+            let nu_el = nu.max(1.0);
+            let pe = projected.get_or_insert_with(|| sqp.projected_elements());
             sqp.fill_a(&ev, eqp);
-            eqp.q.iter_mut().for_each(|v| *v = rho);
+            eqp.fill_p(pe, &vars, n, reg, 0.0, None);
+            eqp.q.iter_mut().for_each(|v| *v = nu_el);
             eqp.q[..n].copy_from_slice(&sc.g);
             fill_b(&sqp, &sc.c, &wh, &mut eqp.b, None);
             let nb = sqp.lay.upper.len() + sqp.lay.lower.len();
@@ -690,17 +998,22 @@ pub fn solve<P: NlpProblem>(
                 eqp.b[m + nb + k] = 0.0;
             }
             let (st, x, z, it) = eqp.solve(settings)?;
+            prof.qp_solves += 1;
             if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
-                return Ok(finish(&sqp, SqpStatus::QpFailed, &wh, &y, &ev, stat, history));
+                prof.qp += tq.elapsed().as_secs_f64();
+                return Ok(finish(&sqp, SqpStatus::QpFailed, &wh, &y, &ev, stat, history, prof));
             }
             solved = Some((x, z, it, true));
         }
+        prof.qp += tq.elapsed().as_secs_f64();
         let (x, z, qp_it, elastic) = solved.expect("set above");
         let d: Vec<f64> = x[..n].to_vec();
         let y_qp: Vec<f64> = z[..m].to_vec();
         let nu_ = sqp.lay.upper.len();
-        let zu_qp: Vec<f64> = z[m..m + nu_].to_vec();
-        let zl_qp: Vec<f64> = z[m + nu_..m + nu_ + sqp.lay.lower.len()].to_vec();
+        // multipliers of rows where the step box, not the bound, was the limit are not bound multipliers
+        let zu_qp: Vec<f64> = (0..nu_).map(|i| if sqp.hi[i] - wh[i] <= sqp.delta { z[m + i] } else { 0.0 }).collect();
+        let zl_qp: Vec<f64> =
+            (0..n).map(|i| if wh[i] - sqp.lo[i] <= sqp.delta { z[m + nu_ + i] } else { 0.0 }).collect();
         let lin_viol = if elastic { x[n..].iter().map(|v| v.max(0.0)).sum::<f64>() } else { 0.0 };
         let (_, v1) = sqp.violation(&sc.c);
         let ymax = y_qp.iter().fold(0.0f64, |a, v| a.max(v.abs()));
@@ -711,16 +1024,16 @@ pub fn solve<P: NlpProblem>(
         let dmax = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         if elastic && (v1 - lin_viol) <= 1e-6 * v1.max(1e-12) {
             // the elastic step does not reduce the linearised violation: is any step able to?
-            let (eqp, eemap) = elastic_qp.as_mut().expect("made above");
-            if feasibility_stalled(&sqp, eqp, eemap, &sc.c, &wh, v1, settings)? {
-                return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history));
+            let eqp = elastic_qp.as_mut().expect("made above");
+            if feasibility_stalled(&sqp, eqp, &sc.c, &wh, v1, settings)? {
+                return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history, prof));
             }
             nu = (nu * 10.0).min(settings.max_penalty);
             last = (0.0, 0.0, qp_it, true, false);
             continue;
         }
-        let _ = dmax;
         let dd = gd - nu * (v1 - lin_viol);
+
         // J d (scaled) for the second-order correction
         let jd = {
             let mut full = vec![0.0; qp.a.nrows];
@@ -735,7 +1048,10 @@ pub fn solve<P: NlpProblem>(
         let mut soc_used = false;
         loop {
             let wt: Vec<f64> = (0..n).map(|i| (wh[i] + alpha * d[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
-            if sqp.evaluate(&wt, &mut ev_t) {
+            let te = Instant::now();
+            let ok = sqp.evaluate(&wt, &mut ev_t);
+            prof.evaluation += te.elapsed().as_secs_f64();
+            if ok {
                 let st = sqp.scaled(&ev_t);
                 if sqp.merit(&st, nu) <= phi0 + settings.armijo * alpha * dd {
                     accepted = Some((wt, st));
@@ -744,15 +1060,23 @@ pub fn solve<P: NlpProblem>(
                 if alpha == 1.0 && settings.second_order_correction && !elastic {
                     // second-order correction: J d_soc = -c(w + d) + J d, same Hessian
                     fill_b(&sqp, &st.c, &wh, &mut qp.b, Some(&jd));
+                    // with the augmentation, q must see the shifted right-hand sides too
+                    set_q(&mut qp, rho.max(0.0));
+                    let tq = Instant::now();
                     if let Some(s) = qp.solver.as_mut() {
-                        if s.update_b(&qp.b).is_ok() {
+                        if s.update_q(&qp.q).is_ok() && s.update_b(&qp.b).is_ok() {
                             s.solve();
+                            prof.qp_solves += 1;
+                            prof.qp += tq.elapsed().as_secs_f64();
                             if matches!(s.solution.status, QpStatus::Solved | QpStatus::AlmostSolved) {
                                 let ds = s.solution.x[..n].to_vec();
                                 let ws: Vec<f64> =
                                     (0..n).map(|i| (wh[i] + ds[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
                                 let mut ev_s = Evaluation::new(n, m, nnz);
-                                if sqp.evaluate(&ws, &mut ev_s) {
+                                let te = Instant::now();
+                                let ok = sqp.evaluate(&ws, &mut ev_s);
+                                prof.evaluation += te.elapsed().as_secs_f64();
+                                if ok {
                                     let ss = sqp.scaled(&ev_s);
                                     if sqp.merit(&ss, nu) <= phi0 + settings.armijo * dd {
                                         ev_t = ev_s;
@@ -773,9 +1097,9 @@ pub fn solve<P: NlpProblem>(
         }
         let Some((wt, st)) = accepted else {
             if elastic {
-                let (eqp, eemap) = elastic_qp.as_mut().expect("made above");
-                if feasibility_stalled(&sqp, eqp, eemap, &sc.c, &wh, v1, settings)? {
-                    return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history));
+                let eqp = elastic_qp.as_mut().expect("made above");
+                if feasibility_stalled(&sqp, eqp, &sc.c, &wh, v1, settings)? {
+                    return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history, prof));
                 }
                 if nu < settings.max_penalty {
                     nu = (nu * 10.0).min(settings.max_penalty);
@@ -783,7 +1107,7 @@ pub fn solve<P: NlpProblem>(
                     continue;
                 }
             }
-            return Ok(finish(&sqp, SqpStatus::LineSearchFailed, &wh, &y, &ev, stat, history));
+            return Ok(finish(&sqp, SqpStatus::LineSearchFailed, &wh, &y, &ev, stat, history, prof));
         };
         let step = (0..n).fold(0.0f64, |a, i| a.max((wt[i] - wh[i]).abs()));
         let a_mult = if soc_used { 1.0 } else { alpha };
@@ -795,6 +1119,15 @@ pub fn solve<P: NlpProblem>(
         }
         for k in 0..z_lo.len() {
             z_lo[k] += a_mult * (zl_qp[k] - z_lo[k]);
+        }
+        let was_aug = rho >= 0.0;
+        aug_ok = if was_aug { alpha == 1.0 } else { alpha == 1.0 && sqp.violation(&st.c).0 < 1e-6 && stat < 1e-4 };
+        if was_aug {
+            sqp.delta = settings.step_box;
+        } else if alpha < 1.0 && !soc_used {
+            sqp.delta = (alpha * dmax).max(1e-8);
+        } else if dmax > 0.5 * sqp.delta {
+            sqp.delta = (2.0 * sqp.delta).min(settings.step_box);
         }
         wh = wt;
         ev = ev_t;
@@ -811,14 +1144,12 @@ pub fn solve<P: NlpProblem>(
 fn feasibility_stalled<P: NlpProblem>(
     sqp: &Sqp<'_, P>,
     eqp: &mut Qp,
-    eemap: &[Vec<(usize, usize, usize)>],
     c: &[f64],
     wh: &[f64],
     v1: f64,
     settings: &SqpSettings,
 ) -> Result<bool, Error> {
     let n = sqp.lay.n;
-    let _ = eemap;
     eqp.p.clear();
     for i in 0..n {
         eqp.p.add(i, 1.0);
@@ -847,13 +1178,14 @@ fn fill_b<P: NlpProblem>(sqp: &Sqp<'_, P>, c: &[f64], wh: &[f64], b: &mut [f64],
     for i in 0..m {
         b[i] = -c[i] + jd.map_or(0.0, |jd| jd[i]);
     }
+    let delta = sqp.delta;
     let mut row = m;
     for &i in &sqp.lay.upper {
-        b[row] = sqp.hi[i] - wh[i];
+        b[row] = (sqp.hi[i] - wh[i]).min(delta);
         row += 1;
     }
     for &i in &sqp.lay.lower {
-        b[row] = wh[i] - sqp.lo[i];
+        b[row] = (wh[i] - sqp.lo[i]).min(delta);
         row += 1;
     }
 }
