@@ -1,1 +1,408 @@
-//! Discounted infinite-horizon DDP through impacts: filled by the DDP issue; nothing here yet.
+//! # ddp
+//!
+//! Discounted infinite-horizon differential dynamic programming for periodic
+//! tasks of hybrid systems (Liu and Atkeson, section 2.3, eqs. 13-28),
+//! generic over any [`hybrid_core::HybridSystem`].
+//!
+//! The period is a grid of `N` steps of `dt` (one RK4 step with the control
+//! held, [`hybrid_core::Rk4`]) ending at an impact `x_N -> H(x_N)`, after which
+//! the period repeats. DDP keeps a quadratic model of the value function at
+//! every grid point and improves the trajectory by
+//!
+//! * the discounted backward pass, eqs. (14)-(23) with `lambda = exp(-beta dt)`,
+//!   including the second-order dynamics terms `V_x F_xx`, `V_x F_xu`,
+//!   `V_x F_uu` (computed as one contracted Hessian per step, see
+//!   [`hybrid_core::Rk4::hessian`]), or without them
+//!   ([`DdpSettings::second_order`] = false: Gauss-Newton);
+//! * the pass through the impact map, eqs. (24)-(26), with the impact cost;
+//! * the periodic wrap: the value after the impact is the value at the start
+//!   of the period; the backward pass is swept around the cycle until the
+//!   value at the start stops changing (value iteration to the fixed point of
+//!   the infinite-horizon problem, warm-started from the previous iteration);
+//! * the initial-state update, eq. (27), and the forward pass with the linear
+//!   feedback law, eq. (28), under an adaptive line search on `epsilon` with
+//!   an expected-improvement acceptance test and Levenberg-Marquardt
+//!   regularisation of `Q_uu` on an adaptive schedule;
+//! * quadratic penalties on the constraints (4), (10)-(12): path constraints,
+//!   state and control bounds, node constraints, the guard at the end of the
+//!   period, the impact admissibility constraints and the periodicity
+//!   `H(x_N) = x_0`, and small quadratic penalties on the deviation from the
+//!   starting trajectory.
+//!
+//! The result holds the local models `(x_bar_k, u_bar_k, K_k, V_x, V_xx)` of
+//! eq. (29) and the Floquet multipliers of the closed loop ([`floquet`]).
+//!
+//! Because the first forward pass already applies the feedback of a backward
+//! pass along the starting trajectory, an open-loop unstable starting gait is
+//! stabilised from the first iteration (classical DDP rather than a
+//! multiple-shooting variant: the paper's algorithm, and the gains are needed
+//! as the output anyway).
+
+mod floquet;
+mod solver;
+
+pub use floquet::{floquet_multipliers, monodromy};
+pub use solver::solve_periodic;
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+/// Errors for misuse (a run that does not converge returns a status).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A setting is out of range.
+    #[error("invalid DDP setting `{name}` = {value}: {reason}")]
+    InvalidSetting {
+        /// Name.
+        name: &'static str,
+        /// Value.
+        value: f64,
+        /// What is allowed.
+        reason: &'static str,
+    },
+    /// Inconsistent problem data.
+    #[error("invalid DDP problem: {0}")]
+    Problem(String),
+}
+
+/// Weights of the quadratic penalties (SPEC section 8).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Penalties {
+    /// Path constraints `b(x, u) <= 0` (per unit^2 of violation). Default 1e-2.
+    pub path: f64,
+    /// State bounds, every node. Default 1e3.
+    pub state_bounds: f64,
+    /// Control bounds. Default 1e-1.
+    pub control_bounds: f64,
+    /// Node constraints `s(x) <= 0` on the interior nodes. Default 1e4.
+    pub node: f64,
+    /// Guard at the end of the period, `g(x_N)^2`. Default 1e5.
+    pub guard: f64,
+    /// Impact admissibility constraints `e(x_N) <= 0`. Default 1e4.
+    pub impact: f64,
+    /// Periodicity `|H(x_N) - x_0|^2`. Default 1e5.
+    pub periodicity: f64,
+    /// Deviation of the states from the starting trajectory. Default 1e-3.
+    pub deviation_state: f64,
+    /// Deviation of the controls from the starting trajectory. Default 1e-6.
+    pub deviation_control: f64,
+}
+
+impl Default for Penalties {
+    fn default() -> Self {
+        Self {
+            path: 1e-2,
+            state_bounds: 1e3,
+            control_bounds: 1e-1,
+            node: 1e4,
+            guard: 1e5,
+            impact: 1e4,
+            periodicity: 1e5,
+            deviation_state: 1e-3,
+            deviation_control: 1e-6,
+        }
+    }
+}
+
+/// Settings of the DDP solver.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DdpSettings {
+    /// Maximum iterations. Default 200.
+    pub max_iterations: usize,
+    /// Converged when the expected and the actual relative improvement fall
+    /// below this. Default 1e-9.
+    pub tolerance: f64,
+    /// Include the second-order dynamics terms `V_x F_zz` (false: Gauss-Newton). Default true.
+    pub second_order: bool,
+    /// Include `V_x H_xx` at the impact (eq. 26 omits it). Default false.
+    pub impact_second_order: bool,
+    /// Maximum backward sweeps around the cycle per iteration. Default 60.
+    pub max_sweeps: usize,
+    /// In later sweeps of an iteration, reuse each step's contracted
+    /// second-order term `lambda V_x . F_zz` of the previous sweep once the
+    /// value gradient at the start changed by less than this (relative) in the
+    /// previous sweep: the term is then exact to that accuracy and the sweep
+    /// costs only the Riccati recursion. 0 recomputes it in every sweep.
+    /// Default 1e-4.
+    pub reuse_hessian_below: f64,
+    /// Sweeps stop when the value model at the start changes by less than this (relative). Default 1e-9.
+    pub sweep_tolerance: f64,
+    /// Initial Levenberg-Marquardt regularisation of `Q_uu`. Default 1e-6.
+    pub regularization_initial: f64,
+    /// Smallest regularisation (below it, zero). Default 1e-9.
+    pub regularization_min: f64,
+    /// Largest regularisation before giving up. Default 1e10.
+    pub regularization_max: f64,
+    /// Growth factor of the regularisation schedule. Default 2.
+    pub regularization_factor: f64,
+    /// Smallest line-search step `epsilon`. Default 1e-4.
+    pub min_step: f64,
+    /// Accept a step when the actual improvement is at least this fraction of the expected one. Default 1e-4.
+    pub acceptance: f64,
+    /// Take the value after the impact from the value at the start of the
+    /// period (the periodic wrap of the infinite-horizon problem). False
+    /// gives finite-horizon DDP over one period with the impact cost and the
+    /// terminal penalties as terminal cost. Default true.
+    pub periodic_wrap: bool,
+    /// How the start of the period is updated. Default [`InitialState::Fixed`]
+    /// (see [`InitialState`] for why).
+    pub initial_state: InitialState,
+    /// The start moves (by either rule) in iterations whose policy step is
+    /// expected to improve the merit by less than this (relative): the policy
+    /// for the current start is converged first. Default 1e-6.
+    pub initial_state_threshold: f64,
+    /// Closing stops when `|H(x_N) - x_0|_inf` is below this. Default 1e-9.
+    pub periodicity_tolerance: f64,
+    /// Penalty weights.
+    pub penalties: Penalties,
+    /// Evaluate the step derivatives in parallel (rayon). Default true.
+    pub parallel: bool,
+}
+
+impl Default for DdpSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 200,
+            tolerance: 1e-9,
+            second_order: true,
+            impact_second_order: false,
+            max_sweeps: 60,
+            reuse_hessian_below: 1e-4,
+            sweep_tolerance: 1e-9,
+            regularization_initial: 1e-6,
+            regularization_min: 1e-9,
+            regularization_max: 1e10,
+            regularization_factor: 2.0,
+            min_step: 1e-4,
+            acceptance: 1e-4,
+            periodic_wrap: true,
+            initial_state: InitialState::Fixed,
+            initial_state_threshold: 1e-6,
+            periodicity_tolerance: 1e-9,
+            penalties: Penalties::default(),
+            parallel: true,
+        }
+    }
+}
+
+impl DdpSettings {
+    /// Checks ranges, naming the setting.
+    pub fn validate(&self) -> Result<(), Error> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::InvalidSetting { name, value: v, reason: "must be a positive number" })
+            }
+        };
+        let nonneg = |name: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(Error::InvalidSetting { name, value: v, reason: "must be a non-negative number" })
+            }
+        };
+        if self.max_iterations == 0 || self.max_sweeps == 0 {
+            return Err(Error::InvalidSetting {
+                name: "max_iterations",
+                value: 0.0,
+                reason: "iterations and sweeps must be >= 1",
+            });
+        }
+        pos("tolerance", self.tolerance)?;
+        nonneg("reuse_hessian_below", self.reuse_hessian_below)?;
+        pos("sweep_tolerance", self.sweep_tolerance)?;
+        pos("initial_state_threshold", self.initial_state_threshold)?;
+        pos("periodicity_tolerance", self.periodicity_tolerance)?;
+        nonneg("regularization_initial", self.regularization_initial)?;
+        pos("regularization_min", self.regularization_min)?;
+        pos("regularization_max", self.regularization_max)?;
+        if !(self.regularization_factor > 1.0) {
+            return Err(Error::InvalidSetting {
+                name: "regularization_factor",
+                value: self.regularization_factor,
+                reason: "must be > 1",
+            });
+        }
+        if !(self.min_step > 0.0 && self.min_step <= 1.0) {
+            return Err(Error::InvalidSetting { name: "min_step", value: self.min_step, reason: "must be in (0, 1]" });
+        }
+        if !(self.acceptance > 0.0 && self.acceptance < 1.0) {
+            return Err(Error::InvalidSetting {
+                name: "acceptance",
+                value: self.acceptance,
+                reason: "must be in (0, 1)",
+            });
+        }
+        let p = &self.penalties;
+        for (n, v) in [
+            ("penalties.path", p.path),
+            ("penalties.state_bounds", p.state_bounds),
+            ("penalties.control_bounds", p.control_bounds),
+            ("penalties.node", p.node),
+            ("penalties.guard", p.guard),
+            ("penalties.impact", p.impact),
+            ("penalties.periodicity", p.periodicity),
+            ("penalties.deviation_state", p.deviation_state),
+            ("penalties.deviation_control", p.deviation_control),
+        ] {
+            nonneg(n, v)?;
+        }
+        Ok(())
+    }
+}
+
+/// How the start of the period `x_0` is updated between iterations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialState {
+    /// Keep the starting trajectory's `x_0` (for a gait from the periodic
+    /// trajectory optimisation: its optimal start). Periodicity comes from the
+    /// penalty. The default: on the biped it converges (37 iterations at
+    /// 0.5 m/s) where the other two rules do not within 200.
+    Fixed,
+    /// Eq. (27): a Newton step `x_0 <- x_0 - eps V_xx(0)^{-1} V_x(0)` on the
+    /// value, with the periodicity penalty's own dependence on `x_0` added to
+    /// the model, taken with the line search. With the periodicity penalty
+    /// this was seen to cycle on the biped (the value rises after each move of
+    /// the start): see the crate README.
+    Newton,
+    /// Close the orbit: once the policy has converged for the current start,
+    /// the next start is `H(x_N)` and the trajectory is rolled out from it
+    /// under the local feedback law (eq. 28 with `eps = 0`), which converges
+    /// to the closed loop's periodic orbit whenever it is stable (its Floquet
+    /// multipliers are inside the unit circle).
+    Close,
+}
+
+/// The periodic problem: grid, bounds and the starting trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeriodicProblem<const NX: usize, const NU: usize> {
+    /// Step of the grid [s] (the period is `N dt`).
+    pub dt: f64,
+    /// Starting states `x_0..x_N` (`x_N` the pre-impact state).
+    pub states: Vec<SVector<f64, NX>>,
+    /// Starting controls `u_0..u_{N-1}`.
+    pub controls: Vec<SVector<f64, NU>>,
+    /// State bounds at every node.
+    pub state_lower: SVector<f64, NX>,
+    /// State bounds at every node.
+    pub state_upper: SVector<f64, NX>,
+    /// Control bounds.
+    pub control_lower: SVector<f64, NU>,
+    /// Control bounds.
+    pub control_upper: SVector<f64, NU>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DdpStatus {
+    /// The expected and actual improvements fell below the tolerance.
+    Converged,
+    /// The iteration limit was reached.
+    MaxIterations,
+    /// No step was accepted even at the largest regularisation.
+    LineSearchFailed,
+    /// The starting trajectory evaluated to a non-finite cost.
+    NonFinite,
+    /// The observer asked to stop.
+    Stopped,
+}
+
+impl DdpStatus {
+    /// A one-line explanation.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            Self::Converged => "converged: expected and actual improvements below the tolerance",
+            Self::MaxIterations => "stopped at the iteration limit before convergence",
+            Self::LineSearchFailed => "no acceptable step even at the largest regularisation",
+            Self::NonFinite => "the starting trajectory has a non-finite cost",
+            Self::Stopped => "stopped by the observer",
+        }
+    }
+}
+
+/// One iteration of the history.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DdpIteration {
+    /// Iteration (0: the starting trajectory).
+    pub iteration: usize,
+    /// Penalised periodic cost of the trajectory: one period's penalised
+    /// discounted cost times `1/(1 - lambda^N)`.
+    pub cost: f64,
+    /// Value `V(x_0)` of the backward pass on this trajectory (Fig. 2b).
+    pub value: f64,
+    /// The merit the line search decreases: one period's penalised cost plus
+    /// the value model of the next period after the impact (= `value` when the
+    /// sweeps have converged).
+    pub merit: f64,
+    /// The merit after this iteration's accepted step, with the same value
+    /// model (`< merit` for every accepted step; `= merit` when none was taken).
+    pub merit_after: f64,
+    /// Improvement the quadratic model expected from the accepted step.
+    pub expected: f64,
+    /// Accepted line-search step.
+    pub epsilon: f64,
+    /// Regularisation of `Q_uu`.
+    pub regularization: f64,
+    /// Backward sweeps around the cycle.
+    pub sweeps: usize,
+    /// `|H(x_N) - x_0|_inf`.
+    pub periodicity: f64,
+    /// Largest constraint violation (path, bounds, guard, impact).
+    pub violation: f64,
+    /// Time since the start [s].
+    pub seconds: f64,
+}
+
+/// A local model of eq. (29): `u = u_bar - K (x - x_bar)` with the value's expansion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalModel<const NX: usize, const NU: usize> {
+    /// State on the optimal trajectory.
+    pub x: SVector<f64, NX>,
+    /// Control on the optimal trajectory.
+    pub u: SVector<f64, NU>,
+    /// Feedback gain.
+    pub gain: SMatrix<f64, NU, NX>,
+    /// Value gradient.
+    pub v_x: SVector<f64, NX>,
+    /// Value Hessian.
+    pub v_xx: SMatrix<f64, NX, NX>,
+}
+
+/// Time spent in each part [s].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct DdpProfile {
+    /// Step derivatives and penalty derivatives (parallel).
+    pub derivatives: f64,
+    /// Backward sweeps (contracted Hessians included).
+    pub backward: f64,
+    /// Forward passes.
+    pub forward: f64,
+}
+
+/// The result of a run.
+#[derive(Debug, Clone)]
+pub struct DdpSolution<const NX: usize, const NU: usize> {
+    /// How the run ended.
+    pub status: DdpStatus,
+    /// States `x_0..x_N`.
+    pub states: Vec<SVector<f64, NX>>,
+    /// Controls `u_0..u_{N-1}`.
+    pub controls: Vec<SVector<f64, NU>>,
+    /// Local models at `k = 0..N-1`.
+    pub models: Vec<LocalModel<NX, NU>>,
+    /// Value gradient and Hessian at the pre-impact state `x_N`.
+    pub terminal: (SVector<f64, NX>, SMatrix<f64, NX, NX>),
+    /// History, one record per iteration.
+    pub history: Vec<DdpIteration>,
+    /// Iterations taken.
+    pub iterations: usize,
+    /// Wall-clock time [s].
+    pub seconds: f64,
+    /// Where the time went.
+    pub profile: DdpProfile,
+}

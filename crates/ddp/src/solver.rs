@@ -1,0 +1,737 @@
+//! The DDP iteration.
+
+use std::time::Instant;
+
+use nalgebra::{SMatrix, SVector};
+use rayon::prelude::*;
+
+use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageWeights, StepData, StepHessian, events};
+
+use crate::{
+    DdpIteration, DdpProfile, DdpSettings, DdpSolution, DdpStatus, Error, InitialState, LocalModel, PeriodicProblem,
+};
+
+/// Penalty of one node: value, gradient and (Gauss-Newton plus, in the full
+/// second-order mode, curvature) Hessian over `(x, u)`.
+#[derive(Clone)]
+struct NodePenalty<const NX: usize, const NU: usize> {
+    value: f64,
+    gx: SVector<f64, NX>,
+    gu: SVector<f64, NU>,
+    h: HessianBlocks<NX, NU>,
+    violation: f64,
+}
+
+impl<const NX: usize, const NU: usize> Default for NodePenalty<NX, NU> {
+    fn default() -> Self {
+        Self { value: 0.0, gx: SVector::zeros(), gu: SVector::zeros(), h: HessianBlocks::zeros(), violation: 0.0 }
+    }
+}
+
+struct Node<const NX: usize, const NU: usize> {
+    step: StepData<NX, NU>,
+    pen: NodePenalty<NX, NU>,
+    /// l_zz for the Gauss-Newton mode (the running cost's own Hessian), or the
+    /// last contracted second-order term in the full mode.
+    lzz: StepHessian<NX, NU>,
+    k: SMatrix<f64, NU, NX>,
+    du: SVector<f64, NU>,
+    vx: SVector<f64, NX>,
+    vxx: SMatrix<f64, NX, NX>,
+}
+
+/// The quadratic model of the value at the start of the period (the wrap).
+#[derive(Clone, Copy)]
+struct Wrap<const NX: usize> {
+    v: f64,
+    vx: SVector<f64, NX>,
+    vxx: SMatrix<f64, NX, NX>,
+    dv1: f64,
+    dv2: f64,
+}
+
+/// Terminal (pre-impact) data at `x_N` that does not depend on the value.
+struct Terminal<const NX: usize> {
+    value: f64,
+    gx: SVector<f64, NX>,
+    hxx: SMatrix<f64, NX, NX>,
+    h: SVector<f64, NX>,
+    hx: SMatrix<f64, NX, NX>,
+    violation: f64,
+}
+
+struct Ctx<'a, Sys, const NX: usize, const NU: usize> {
+    sys: &'a Sys,
+    prob: &'a PeriodicProblem<NX, NU>,
+    set: &'a DdpSettings,
+    rk4: Rk4,
+    lambda: f64,
+    x_start: &'a [SVector<f64, NX>],
+    u_start: &'a [SVector<f64, NU>],
+}
+
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, NX, NU> {
+    /// Penalty of node `k` at `(x, u)`; with `derivatives` also its gradient and Hessian.
+    fn node_penalty(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        derivatives: bool,
+    ) -> NodePenalty<NX, NU> {
+        let w = &self.set.penalties;
+        let p = self.prob;
+        let mut out = NodePenalty::default();
+        // state and control bounds
+        for i in 0..NX {
+            for (viol, sign) in [(x[i] - p.state_upper[i], 1.0), (p.state_lower[i] - x[i], -1.0)] {
+                if viol > 0.0 {
+                    out.value += 0.5 * w.state_bounds * viol * viol;
+                    out.violation = out.violation.max(viol);
+                    out.gx[i] += w.state_bounds * viol * sign;
+                    out.h.xx[(i, i)] += w.state_bounds;
+                }
+            }
+        }
+        for i in 0..NU {
+            for (viol, sign) in [(u[i] - p.control_upper[i], 1.0), (p.control_lower[i] - u[i], -1.0)] {
+                if viol > 0.0 {
+                    out.value += 0.5 * w.control_bounds * viol * viol;
+                    out.violation = out.violation.max(viol);
+                    out.gu[i] += w.control_bounds * viol * sign;
+                    out.h.uu[(i, i)] += w.control_bounds;
+                }
+            }
+        }
+        // deviation from the start
+        let dx = x - self.x_start[k];
+        let du = u - self.u_start[k];
+        out.value += 0.5 * w.deviation_state * dx.norm_squared() + 0.5 * w.deviation_control * du.norm_squared();
+        out.gx += dx * w.deviation_state;
+        out.gu += du * w.deviation_control;
+        for i in 0..NX {
+            out.h.xx[(i, i)] += w.deviation_state;
+        }
+        for i in 0..NU {
+            out.h.uu[(i, i)] += w.deviation_control;
+        }
+        // path constraints
+        let np = self.sys.num_path_constraints();
+        if np > 0 && w.path > 0.0 {
+            let mut b = [0.0; 64];
+            let mut bx = [0.0; 64 * 16];
+            let mut bu = [0.0; 64 * 16];
+            if derivatives {
+                self.sys.path_jacobian(x, u, &mut b[..np], &mut bx[..np * NX], &mut bu[..np * NU]);
+            } else {
+                self.sys.path_constraints(x, u, &mut b[..np]);
+            }
+            let mut weights = [0.0; 64];
+            let mut any = false;
+            for j in 0..np {
+                if b[j] > 0.0 {
+                    any = true;
+                    out.value += 0.5 * w.path * b[j] * b[j];
+                    out.violation = out.violation.max(b[j]);
+                    if derivatives {
+                        let gx: SVector<f64, NX> = SVector::from_fn(|i, _| bx[j * NX + i]);
+                        let gu: SVector<f64, NU> = SVector::from_fn(|i, _| bu[j * NU + i]);
+                        out.gx += gx * (w.path * b[j]);
+                        out.gu += gu * (w.path * b[j]);
+                        out.h.xx += gx * gx.transpose() * w.path;
+                        out.h.xu += gx * gu.transpose() * w.path;
+                        out.h.uu += gu * gu.transpose() * w.path;
+                        weights[j] = w.path * b[j];
+                    }
+                }
+            }
+            if derivatives && any && self.set.second_order {
+                let mut hb = HessianBlocks::zeros();
+                self.sys.stage_hessian(x, u, &StageWeights::path_only(&weights[..np]), &mut hb);
+                out.h.add_scaled(1.0, &hb);
+            }
+        }
+        // node constraints on the interior nodes
+        let nn = self.sys.num_node_constraints();
+        if k >= 1 && nn > 0 && w.node > 0.0 {
+            let mut s = [0.0; 64];
+            let mut sx = [0.0; 64 * 16];
+            events::node_constraints_jacobian(self.sys, x, &mut s[..nn], &mut sx[..nn * NX]);
+            let mut weights = [0.0; 64];
+            let mut any = false;
+            for j in 0..nn {
+                if s[j] > 0.0 {
+                    any = true;
+                    out.value += 0.5 * w.node * s[j] * s[j];
+                    out.violation = out.violation.max(s[j]);
+                    let g: SVector<f64, NX> = SVector::from_fn(|i, _| sx[j * NX + i]);
+                    out.gx += g * (w.node * s[j]);
+                    out.h.xx += g * g.transpose() * w.node;
+                    weights[j] = w.node * s[j];
+                }
+            }
+            if derivatives && any && self.set.second_order {
+                out.h.xx += events::node_constraints_hessian(self.sys, x, &weights[..nn]);
+            }
+        }
+        out
+    }
+
+    /// Terminal data at `x_N` with the periodicity measured against `x0`.
+    fn terminal(&self, xn: &SVector<f64, NX>, x0: &SVector<f64, NX>, derivatives: bool) -> Terminal<NX> {
+        let w = &self.set.penalties;
+        let p = self.prob;
+        let n = self.prob.controls.len();
+        let mut value;
+        let mut gx = SVector::<f64, NX>::zeros();
+        let mut hxx = SMatrix::<f64, NX, NX>::zeros();
+        let mut violation = 0.0f64;
+        // impact cost
+        let (phi, phix, phixx) = if derivatives {
+            events::impact_cost_derivatives(self.sys, xn)
+        } else {
+            (self.sys.impact_cost(xn), SVector::zeros(), SMatrix::zeros())
+        };
+        value = phi;
+        gx += phix;
+        hxx += phixx;
+        // guard
+        let (g, ggx, ggxx) = if derivatives {
+            events::guard_derivatives(self.sys, xn)
+        } else {
+            (self.sys.guard(xn), SVector::zeros(), SMatrix::zeros())
+        };
+        value += 0.5 * w.guard * g * g;
+        violation = violation.max(g.abs());
+        gx += ggx * (w.guard * g);
+        hxx += ggx * ggx.transpose() * w.guard;
+        if self.set.second_order {
+            hxx += ggxx * (w.guard * g);
+        }
+        // impact constraints
+        let ni = self.sys.num_impact_constraints();
+        if ni > 0 {
+            let mut e = [0.0; 64];
+            let mut ex = [0.0; 64 * 16];
+            events::impact_constraints_jacobian(self.sys, xn, &mut e[..ni], &mut ex[..ni * NX]);
+            let mut weights = [0.0; 64];
+            let mut any = false;
+            for j in 0..ni {
+                if e[j] > 0.0 {
+                    any = true;
+                    value += 0.5 * w.impact * e[j] * e[j];
+                    violation = violation.max(e[j]);
+                    let ge: SVector<f64, NX> = SVector::from_fn(|i, _| ex[j * NX + i]);
+                    gx += ge * (w.impact * e[j]);
+                    hxx += ge * ge.transpose() * w.impact;
+                    weights[j] = w.impact * e[j];
+                }
+            }
+            if derivatives && any && self.set.second_order {
+                hxx += events::impact_constraints_hessian(self.sys, xn, &weights[..ni]);
+            }
+        }
+        // state bounds and deviation at x_N
+        for i in 0..NX {
+            for (viol, sign) in [(xn[i] - p.state_upper[i], 1.0), (p.state_lower[i] - xn[i], -1.0)] {
+                if viol > 0.0 {
+                    value += 0.5 * w.state_bounds * viol * viol;
+                    violation = violation.max(viol);
+                    gx[i] += w.state_bounds * viol * sign;
+                    hxx[(i, i)] += w.state_bounds;
+                }
+            }
+        }
+        let dx = xn - self.x_start[n];
+        value += 0.5 * w.deviation_state * dx.norm_squared();
+        gx += dx * w.deviation_state;
+        for i in 0..NX {
+            hxx[(i, i)] += w.deviation_state;
+        }
+        // periodicity H(x_N) = x_0
+        let (h, hx) =
+            if derivatives { events::reset_jacobian(self.sys, xn) } else { (self.sys.reset(xn), SMatrix::zeros()) };
+        let r = h - x0;
+        value += 0.5 * w.periodicity * r.norm_squared();
+        gx += hx.tr_mul(&r) * w.periodicity;
+        hxx += hx.tr_mul(&hx) * w.periodicity;
+        if derivatives && self.set.second_order && w.periodicity > 0.0 {
+            hxx += events::reset_hessian(self.sys, xn, &(r * w.periodicity));
+        }
+        Terminal { value, gx, hxx, h, hx, violation }
+    }
+
+    /// The merit of a trajectory: the penalised discounted cost of one period
+    /// (the periodicity measured against the trajectory's own start) plus the
+    /// quadratic value model `tail` of the next period, centred at `x0_ref`,
+    /// evaluated after the impact, `V_tail(H(x_N))` (what the backward pass
+    /// minimises). Also the periodic cost `(one period) / (1 - lambda^N)`, the
+    /// largest violation and the periodicity defect.
+    fn merit(
+        &self,
+        xs: &[SVector<f64, NX>],
+        us: &[SVector<f64, NU>],
+        costs: &[f64],
+        x0_ref: &SVector<f64, NX>,
+        tail: &Wrap<NX>,
+    ) -> (f64, f64, f64, f64) {
+        let n = us.len();
+        let mut total = 0.0;
+        let mut disc = 1.0;
+        let mut viol = 0.0f64;
+        for k in 0..n {
+            let p = self.node_penalty(k, &xs[k], &us[k], false);
+            total += disc * (costs[k] + p.value);
+            viol = viol.max(p.violation);
+            disc *= self.lambda;
+        }
+        let t_own = self.terminal(&xs[n], &xs[0], false);
+        let dh = t_own.h - x0_ref;
+        let tail_value =
+            if self.set.periodic_wrap { tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh)) } else { 0.0 };
+        let merit = total + disc * (t_own.value + tail_value);
+        let periodic =
+            if disc < 1.0 { (total + disc * t_own.value) / (1.0 - disc) } else { total + disc * t_own.value };
+        let per = (t_own.h - xs[0]).amax();
+        (merit, periodic, viol.max(t_own.violation), per)
+    }
+
+    /// Forward pass (eq. 28) from `x0` with step `eps`; `None` if non-finite.
+    #[allow(clippy::type_complexity)]
+    fn forward(
+        &self,
+        nodes: &[Node<NX, NU>],
+        xbar: &[SVector<f64, NX>],
+        ubar: &[SVector<f64, NU>],
+        x0: SVector<f64, NX>,
+        eps: f64,
+    ) -> Option<(Vec<SVector<f64, NX>>, Vec<SVector<f64, NU>>, Vec<f64>)> {
+        let n = ubar.len();
+        let mut xs = Vec::with_capacity(n + 1);
+        let mut us = Vec::with_capacity(n);
+        let mut cs = Vec::with_capacity(n);
+        let mut x = x0;
+        xs.push(x);
+        for k in 0..n {
+            let u = ubar[k] - nodes[k].k * (x - xbar[k]) - nodes[k].du * eps;
+            let (xn, l) = self.rk4.step(self.sys, &x, &u, self.prob.dt);
+            if !(l.is_finite() && xn.iter().all(|v| v.is_finite()) && u.iter().all(|v| v.is_finite())) {
+                return None;
+            }
+            us.push(u);
+            cs.push(l);
+            x = xn;
+            xs.push(x);
+        }
+        Some((xs, us, cs))
+    }
+}
+
+/// Runs discounted periodic DDP on `problem` (see the crate docs).
+/// `observer` sees each iteration's record and may return `false` to stop.
+pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    sys: &Sys,
+    problem: &PeriodicProblem<NX, NU>,
+    settings: &DdpSettings,
+    observer: &mut dyn FnMut(&DdpIteration) -> bool,
+) -> Result<DdpSolution<NX, NU>, Error> {
+    settings.validate()?;
+    let n = problem.controls.len();
+    if n == 0 || problem.states.len() != n + 1 {
+        return Err(Error::Problem(format!(
+            "need N >= 1 controls and N + 1 states, got {} and {}",
+            n,
+            problem.states.len()
+        )));
+    }
+    if !(problem.dt.is_finite() && problem.dt > 0.0) {
+        return Err(Error::Problem(format!("dt must be positive, got {}", problem.dt)));
+    }
+    let t0 = Instant::now();
+    let lambda = (-sys.discount_rate() * problem.dt).exp();
+    if settings.periodic_wrap && !(lambda < 1.0) {
+        return Err(Error::Problem("the periodic infinite-horizon value needs a discount rate beta > 0".into()));
+    }
+    let ctx = Ctx {
+        sys,
+        prob: problem,
+        set: settings,
+        rk4: Rk4::new(1),
+        lambda,
+        x_start: &problem.states,
+        u_start: &problem.controls,
+    };
+    let mut prof = DdpProfile::default();
+    let mut nodes: Vec<Node<NX, NU>> = (0..n)
+        .map(|_| Node {
+            step: ctx.rk4.create_data(),
+            pen: NodePenalty::default(),
+            lzz: StepHessian::default(),
+            k: SMatrix::zeros(),
+            du: SVector::zeros(),
+            vx: SVector::zeros(),
+            vxx: SMatrix::zeros(),
+        })
+        .collect();
+    // nominal trajectory: the start, made consistent with the discrete dynamics
+    // by the first forward pass below (zero gains: open loop, so only if finite)
+    let mut xbar = problem.states.clone();
+    let mut ubar = problem.controls.clone();
+    let mut costs: Vec<f64> = (0..n).map(|k| ctx.rk4.step(sys, &xbar[k], &ubar[k], problem.dt).1).collect();
+    if costs.iter().any(|c| !c.is_finite()) {
+        return Ok(finish(DdpStatus::NonFinite, xbar, ubar, &nodes, None, Vec::new(), t0, prof));
+    }
+    let mut mu = settings.regularization_initial;
+    let mut mu_delta = 1.0;
+    let mut wrap = Wrap { v: 0.0, vx: SVector::zeros(), vxx: SMatrix::zeros(), dv1: 0.0, dv2: 0.0 };
+    let mut history: Vec<DdpIteration> = Vec::new();
+    let mut status = DdpStatus::MaxIterations;
+    let linearize_all = |nodes: &mut [Node<NX, NU>], xbar: &[SVector<f64, NX>], ubar: &[SVector<f64, NU>]| {
+        let work = |(k, node): (usize, &mut Node<NX, NU>)| {
+            ctx.rk4.linearize(sys, &xbar[k], &ubar[k], problem.dt, &mut node.step);
+            node.pen = ctx.node_penalty(k, &xbar[k], &ubar[k], true);
+            if !settings.second_order {
+                ctx.rk4.hessian(sys, &node.step, &SVector::zeros(), 1.0, &mut node.lzz);
+            }
+        };
+        if settings.parallel {
+            nodes.par_iter_mut().enumerate().for_each(work);
+        } else {
+            nodes.iter_mut().enumerate().for_each(work);
+        }
+    };
+    let mut iter = 0;
+    let mut need_derivatives = true;
+    let mut just_closed = false;
+    let mut term = ctx.terminal(&xbar[n], &xbar[0], true);
+    loop {
+        // derivatives along the nominal (parallel over the steps)
+        let td = Instant::now();
+        if need_derivatives {
+            linearize_all(&mut nodes, &xbar, &ubar);
+            term = ctx.terminal(&xbar[n], &xbar[0], true);
+        }
+        prof.derivatives += td.elapsed().as_secs_f64();
+        // backward sweeps around the cycle, with regularisation retries
+        let tb = Instant::now();
+        let mut sweeps = 0;
+        let backward_ok = loop {
+            match sweep_to_fixed_point(&ctx, &mut nodes, &term, &xbar, &mut wrap, mu, &mut sweeps) {
+                Ok(()) => break true,
+                Err(()) => {
+                    mu_delta = (mu_delta * settings.regularization_factor).max(settings.regularization_factor);
+                    mu = (mu * mu_delta).max(settings.regularization_min);
+                    if mu > settings.regularization_max {
+                        break false;
+                    }
+                }
+            }
+        };
+        prof.backward += tb.elapsed().as_secs_f64();
+        let (merit0, periodic, viol, per) = ctx.merit(&xbar, &ubar, &costs, &xbar[0], &wrap);
+        let mut rec = DdpIteration {
+            iteration: iter,
+            cost: periodic,
+            value: wrap.v,
+            merit: merit0,
+            merit_after: merit0,
+            expected: 0.0,
+            epsilon: 0.0,
+            regularization: mu,
+            sweeps,
+            periodicity: per,
+            violation: viol,
+            seconds: 0.0,
+        };
+        if !backward_ok {
+            rec.seconds = t0.elapsed().as_secs_f64();
+            history.push(rec);
+            status = DdpStatus::LineSearchFailed;
+            break;
+        }
+        if iter == settings.max_iterations {
+            rec.seconds = t0.elapsed().as_secs_f64();
+            history.push(rec);
+            observer(&rec);
+            break;
+        }
+        // initial-state update (eq. 27) on the merit's model in x_0: V(x_0) plus
+        // the change of the periodicity penalty when the start itself moves,
+        // lambda^N w (-(H - x_0)' d + 1/2 |d|^2 - d' H_x Phi d), Phi = dx_N/dx_0:
+        // gradient V_x - lambda^N w (H - x_0), Hessian V_xx + lambda^N w (I - A - A^T), A = H_x Phi
+        // of the closed loop
+        let (gx0, hx0) = {
+            let lam_n = lambda.powi(n as i32);
+            let wp = settings.penalties.periodicity;
+            let mut phi = SMatrix::<f64, NX, NX>::identity();
+            for nd in nodes.iter() {
+                phi = (nd.step.fx - nd.step.fu * nd.k) * phi;
+            }
+            let hphi = term.hx * phi;
+            let g = nodes[0].vx - (term.h - xbar[0]) * (lam_n * wp);
+            let h = nodes[0].vxx + (SMatrix::<f64, NX, NX>::identity() - hphi - hphi.transpose()) * (lam_n * wp);
+            (g, (h + h.transpose()) * 0.5)
+        };
+        // the start moves only once the policy has (nearly) converged for the
+        // current start: alternating the two blocks converges where moving both
+        // at once cycles (the periodicity couples them)
+        let policy_expected = -(wrap.dv1 + wrap.dv2);
+        let policy_converged = policy_expected.abs() / (1.0 + merit0.abs()) < settings.initial_state_threshold;
+        let move_start = settings.initial_state == InitialState::Newton && policy_converged;
+        let s0 = if move_start {
+            let mut reg = 0.0;
+            loop {
+                let m = hx0 + SMatrix::<f64, NX, NX>::identity() * reg;
+                if let Some(ch) = m.cholesky() {
+                    break ch.solve(&(-gx0));
+                }
+                reg = if reg == 0.0 { 1e-8 * hx0.amax().max(1e-12) } else { reg * 10.0 };
+            }
+        } else {
+            SVector::zeros()
+        };
+        if settings.initial_state == InitialState::Close
+            && policy_converged
+            && !just_closed
+            && per > settings.periodicity_tolerance
+        {
+            // close the orbit: restart the period at H(x_N) under the feedback law
+            let x0 = term.h;
+            if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, x0, 0.0) {
+                rec.seconds = t0.elapsed().as_secs_f64();
+                history.push(rec);
+                if !observer(&rec) {
+                    status = DdpStatus::Stopped;
+                    break;
+                }
+                xbar = xs;
+                ubar = us;
+                costs = cs;
+                need_derivatives = true;
+                iter += 1;
+                just_closed = true;
+                continue;
+            }
+        }
+        just_closed = false;
+        let g0 = gx0.dot(&s0);
+        let h0 = s0.dot(&(hx0 * s0));
+        // line search on epsilon
+        let tf = Instant::now();
+        let mut eps = 1.0;
+        let mut accepted = None;
+        let mut first_expected = 0.0;
+        while eps >= settings.min_step {
+            let expected = -(eps * (wrap.dv1 + g0) + eps * eps * (wrap.dv2 + 0.5 * h0));
+            if eps == 1.0 {
+                first_expected = expected;
+            }
+            if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, xbar[0] + s0 * eps, eps) {
+                let (m, _, _, _) = ctx.merit(&xs, &us, &cs, &xbar[0], &wrap);
+                let actual = merit0 - m;
+                if m.is_finite() && actual > 0.0 && (expected <= 0.0 || actual >= settings.acceptance * expected) {
+                    accepted = Some((xs, us, cs, m, expected));
+                    break;
+                }
+            }
+            eps *= 0.5;
+        }
+        prof.forward += tf.elapsed().as_secs_f64();
+        let scale = 1.0 + merit0.abs();
+        match accepted {
+            Some((xs, us, cs, m, expected)) => {
+                rec.merit_after = m;
+                rec.expected = expected;
+                rec.epsilon = eps;
+                rec.seconds = t0.elapsed().as_secs_f64();
+                history.push(rec);
+                let stop = !observer(&rec);
+                let small = (merit0 - m) / scale < settings.tolerance
+                    && expected.abs() / scale < settings.tolerance
+                    && (settings.initial_state != InitialState::Close || per <= settings.periodicity_tolerance);
+                xbar = xs;
+                ubar = us;
+                costs = cs;
+                need_derivatives = true;
+                mu_delta = (mu_delta / settings.regularization_factor).min(1.0 / settings.regularization_factor);
+                mu = if mu * mu_delta > settings.regularization_min { mu * mu_delta } else { 0.0 };
+                iter += 1;
+                if stop {
+                    status = DdpStatus::Stopped;
+                    break;
+                }
+                if small {
+                    status = DdpStatus::Converged;
+                    // the models of the final trajectory
+                    linearize_all(&mut nodes, &xbar, &ubar);
+                    term = ctx.terminal(&xbar[n], &xbar[0], true);
+                    let mut sw = 0;
+                    while sweep_to_fixed_point(&ctx, &mut nodes, &term, &xbar, &mut wrap, mu, &mut sw).is_err() {
+                        mu = (mu * 10.0).max(settings.regularization_min);
+                    }
+                    let (m2, periodic, viol, per) = ctx.merit(&xbar, &ubar, &costs, &xbar[0], &wrap);
+                    let fin = DdpIteration {
+                        iteration: iter,
+                        cost: periodic,
+                        value: wrap.v,
+                        merit: m2,
+                        merit_after: m2,
+                        expected: 0.0,
+                        epsilon: 0.0,
+                        regularization: mu,
+                        sweeps: sw,
+                        periodicity: per,
+                        violation: viol,
+                        seconds: t0.elapsed().as_secs_f64(),
+                    };
+                    history.push(fin);
+                    observer(&fin);
+                    break;
+                }
+            }
+            None => {
+                // nothing acceptable: converged if the model expects nothing, else regularise more
+                if first_expected.abs() / scale < settings.tolerance {
+                    rec.seconds = t0.elapsed().as_secs_f64();
+                    history.push(rec);
+                    observer(&rec);
+                    status = DdpStatus::Converged;
+                    break;
+                }
+                need_derivatives = false;
+                mu_delta = (mu_delta * settings.regularization_factor).max(settings.regularization_factor);
+                mu = (mu * mu_delta).max(settings.regularization_min);
+                if mu > settings.regularization_max {
+                    rec.seconds = t0.elapsed().as_secs_f64();
+                    history.push(rec);
+                    status = DdpStatus::LineSearchFailed;
+                    break;
+                }
+            }
+        }
+    }
+    let iters = history.last().map_or(0, |h| h.iteration);
+    let mut sol = finish(status, xbar, ubar, &nodes, Some(&wrap), history, t0, prof);
+    sol.iterations = iters;
+    Ok(sol)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish<const NX: usize, const NU: usize>(
+    status: DdpStatus,
+    xbar: Vec<SVector<f64, NX>>,
+    ubar: Vec<SVector<f64, NU>>,
+    nodes: &[Node<NX, NU>],
+    wrap: Option<&Wrap<NX>>,
+    history: Vec<DdpIteration>,
+    t0: Instant,
+    profile: DdpProfile,
+) -> DdpSolution<NX, NU> {
+    let models = nodes
+        .iter()
+        .enumerate()
+        .map(|(k, nd)| LocalModel { x: xbar[k], u: ubar[k], gain: nd.k, v_x: nd.vx, v_xx: nd.vxx })
+        .collect();
+    let terminal = wrap.map_or((SVector::zeros(), SMatrix::zeros()), |w| (w.vx, w.vxx));
+    DdpSolution {
+        status,
+        states: xbar,
+        controls: ubar,
+        models,
+        terminal,
+        iterations: history.len().saturating_sub(1),
+        history,
+        seconds: t0.elapsed().as_secs_f64(),
+        profile,
+    }
+}
+
+/// Sweeps the backward pass around the cycle until the value model at the
+/// start of the period is a fixed point. `Err` when `Q_uu + mu I` is not
+/// positive definite somewhere (the caller raises `mu`).
+fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    nodes: &mut [Node<NX, NU>],
+    term: &Terminal<NX>,
+    xbar: &[SVector<f64, NX>],
+    wrap: &mut Wrap<NX>,
+    mu: f64,
+    sweeps: &mut usize,
+) -> Result<(), ()> {
+    let set = ctx.set;
+    let lambda = ctx.lambda;
+    let n = nodes.len();
+    let mut reuse = false;
+    for _ in 0..set.max_sweeps {
+        *sweeps += 1;
+        // terminal value through the impact map (eqs. 24-26)
+        let tail = if set.periodic_wrap {
+            *wrap
+        } else {
+            Wrap { v: 0.0, vx: SVector::zeros(), vxx: SMatrix::zeros(), dv1: 0.0, dv2: 0.0 }
+        };
+        let dh = term.h - xbar[0];
+        let vx0 = tail.vx + tail.vxx * dh;
+        let mut vn = term.value + tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh));
+        let mut vx = term.gx + term.hx.tr_mul(&vx0);
+        let mut vxx = term.hxx + term.hx.tr_mul(&(tail.vxx * term.hx));
+        if set.impact_second_order {
+            vxx += events::reset_hessian(ctx.sys, &xbar[n], &vx0);
+        }
+        vxx = (vxx + vxx.transpose()) * 0.5;
+        // the expected change is that of one period (the tail model is fixed in the merit)
+        let mut dv1 = 0.0;
+        let mut dv2 = 0.0;
+        let mut hs = StepHessian::<NX, NU>::default();
+        for k in (0..n).rev() {
+            let node = &mut nodes[k];
+            let d = &node.step;
+            let lvx = vx * lambda;
+            let lvxx = vxx * lambda;
+            if set.second_order && !reuse {
+                ctx.rk4.hessian(ctx.sys, d, &lvx, 1.0, &mut hs);
+                node.lzz = hs;
+            } else {
+                hs = node.lzz;
+            }
+            let p = &node.pen;
+            let qx = d.lx + p.gx + d.fx.tr_mul(&lvx);
+            let qu = d.lu + p.gu + d.fu.tr_mul(&lvx);
+            let vfx = lvxx * d.fx;
+            let vfu = lvxx * d.fu;
+            let qxx = hs.blocks.xx + p.h.xx + d.fx.tr_mul(&vfx);
+            let qux = hs.blocks.xu.transpose() + p.h.xu.transpose() + d.fu.tr_mul(&vfx);
+            let quu = hs.blocks.uu + p.h.uu + d.fu.tr_mul(&vfu);
+            let quu = (quu + quu.transpose()) * 0.5;
+            let qreg = quu + SMatrix::<f64, NU, NU>::identity() * mu;
+            let ch = qreg.cholesky().ok_or(())?;
+            let kk = ch.solve(&qux);
+            let du = ch.solve(&qu);
+            vx = qx - kk.tr_mul(&qu) - qux.tr_mul(&du) + kk.tr_mul(&(quu * du));
+            let v2 = qxx - qux.tr_mul(&kk) - kk.tr_mul(&qux) + kk.tr_mul(&(quu * kk));
+            vxx = (v2 + v2.transpose()) * 0.5;
+            dv1 = -qu.dot(&du) + lambda * dv1;
+            dv2 = 0.5 * du.dot(&(quu * du)) + lambda * dv2;
+            vn = lambda * vn + d.cost + p.value;
+            node.k = kk;
+            node.du = du;
+            node.vx = vx;
+            node.vxx = vxx;
+        }
+        if !(vx.iter().all(|v| v.is_finite()) && vxx.iter().all(|v| v.is_finite())) {
+            return Err(());
+        }
+        let gchange = (vx - wrap.vx).amax() / (1.0 + vx.amax());
+        let change = gchange + (vxx - wrap.vxx).amax() / (1.0 + vxx.amax());
+        reuse = set.second_order && gchange < set.reuse_hessian_below;
+        *wrap = Wrap { v: vn, vx, vxx, dv1, dv2 };
+        if !set.periodic_wrap {
+            // finite horizon: the tail is zero, one sweep is exact
+            break;
+        }
+        if change < set.sweep_tolerance {
+            break;
+        }
+    }
+    Ok(())
+}

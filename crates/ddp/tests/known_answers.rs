@@ -1,0 +1,279 @@
+//! DDP against problems with known answers: the discounted LQR (Riccati),
+//! a linear system with a linear reset (the periodic Riccati solution
+//! through the reset, by an independent lifted computation), and the
+//! second-order expansion of a nonlinear problem's cost-to-go.
+
+use ddp::{DdpSettings, DdpStatus, InitialState, Penalties, PeriodicProblem, solve_periodic};
+use hybrid_core::systems::LinearReset;
+use hybrid_core::{HybridSystem, Rk4, Scalar, StepHessian};
+use nalgebra::{DMatrix, SMatrix, SVector, vector};
+
+fn no_penalties() -> Penalties {
+    Penalties {
+        path: 0.0,
+        state_bounds: 0.0,
+        control_bounds: 0.0,
+        node: 0.0,
+        guard: 0.0,
+        impact: 0.0,
+        periodicity: 0.0,
+        deviation_state: 0.0,
+        deviation_control: 0.0,
+    }
+}
+
+fn lti(reset: SMatrix<f64, 2, 2>, p: SMatrix<f64, 2, 2>) -> LinearReset<2, 1> {
+    LinearReset {
+        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3), // unstable open loop
+        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+        reset,
+        guard_normal: vector![1.0, 0.0],
+        guard_offset: 0.0,
+        q: SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 0.5),
+        r: SMatrix::<f64, 1, 1>::new(0.1),
+        p,
+        discount: 0.5,
+    }
+}
+
+fn problem(n: usize, dt: f64) -> PeriodicProblem<2, 1> {
+    PeriodicProblem {
+        dt,
+        states: vec![SVector::zeros(); n + 1],
+        controls: vec![SVector::zeros(); n],
+        state_lower: SVector::repeat(f64::NEG_INFINITY),
+        state_upper: SVector::repeat(f64::INFINITY),
+        control_lower: SVector::repeat(f64::NEG_INFINITY),
+        control_upper: SVector::repeat(f64::INFINITY),
+    }
+}
+
+fn exact_settings() -> DdpSettings {
+    DdpSettings {
+        penalties: no_penalties(),
+        max_sweeps: 20000,
+        sweep_tolerance: 1e-15,
+        reuse_hessian_below: 0.0,
+        regularization_initial: 0.0,
+        initial_state: InitialState::Fixed,
+        ..Default::default()
+    }
+}
+
+/// One-step matrices of the discretised system: A, B and the Hessian blocks of l.
+fn step_matrices<Sys: HybridSystem<2, 1>>(
+    sys: &Sys,
+    dt: f64,
+) -> (SMatrix<f64, 2, 2>, SMatrix<f64, 2, 1>, StepHessian<2, 1>) {
+    let rk4 = Rk4::new(1);
+    let mut d = rk4.create_data::<2, 1>();
+    rk4.linearize(sys, &SVector::zeros(), &SVector::zeros(), dt, &mut d);
+    let mut h = StepHessian::default();
+    rk4.hessian(sys, &d, &SVector::zeros(), 1.0, &mut h);
+    (d.fx, d.fu, h)
+}
+
+#[test]
+fn discounted_lqr_gains_equal_the_riccati_solution() {
+    // the identity reset makes the periodic problem the time-invariant infinite-horizon LQR
+    let sys = lti(SMatrix::identity(), SMatrix::zeros());
+    let (n, dt) = (8, 0.05);
+    let sol = solve_periodic(&sys, &problem(n, dt), &exact_settings(), &mut |_| true).unwrap();
+    assert_eq!(sol.status, DdpStatus::Converged);
+    // independent discounted DARE by value iteration
+    let (a, b, h) = step_matrices(&sys, dt);
+    let lambda = (-sys.discount * dt).exp();
+    let (lxx, lxu, luu) = (h.blocks.xx, h.blocks.xu, h.blocks.uu);
+    let mut p = SMatrix::<f64, 2, 2>::zeros();
+    let mut k = SMatrix::<f64, 1, 2>::zeros();
+    for _ in 0..100000 {
+        let quu = luu + b.transpose() * p * b * lambda;
+        let qux = lxu.transpose() + b.transpose() * p * a * lambda;
+        k = quu.try_inverse().unwrap() * qux;
+        let pn = lxx + a.transpose() * p * a * lambda - qux.transpose() * k;
+        if (pn - p).amax() < 1e-15 {
+            p = pn;
+            break;
+        }
+        p = pn;
+    }
+    for m in &sol.models {
+        assert!((m.gain - k).amax() < 1e-8 * k.amax(), "gain {} vs {}", m.gain, k);
+        assert!((m.v_xx - p).amax() < 1e-8 * p.amax(), "V_xx {} vs {}", m.v_xx, p);
+    }
+}
+
+#[test]
+fn linear_reset_value_hessian_equals_the_periodic_riccati_solution() {
+    let reset = SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7);
+    let pimp = SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2);
+    let sys = lti(reset, pimp);
+    let (n, dt) = (6, 0.08);
+    let sol = solve_periodic(&sys, &problem(n, dt), &exact_settings(), &mut |_| true).unwrap();
+    assert_eq!(sol.status, DdpStatus::Converged);
+    // lifted problem over one period: state x0 (2), input U (n), one-period cost
+    // 1/2 [x0; U]' G [x0; U] and next start R (Phi x0 + Gamma U), discount lambda^n
+    let (a, b, h) = step_matrices(&sys, dt);
+    let lambda: f64 = (-sys.discount * dt).exp();
+    let dim = 2 + n;
+    let mut sx = DMatrix::<f64>::zeros(2, dim); // x_k as a linear map of [x0; U]
+    sx[(0, 0)] = 1.0;
+    sx[(1, 1)] = 1.0;
+    let mut g = DMatrix::<f64>::zeros(dim, dim);
+    let ad = DMatrix::from_fn(2, 2, |i, j| a[(i, j)]);
+    let bd = DMatrix::from_fn(2, 1, |i, j| b[(i, j)]);
+    for k in 0..n {
+        // z_k = [x_k; u_k] as a map of [x0; U]
+        let mut z = DMatrix::<f64>::zeros(3, dim);
+        z.view_mut((0, 0), (2, dim)).copy_from(&sx);
+        z[(2, 2 + k)] = 1.0;
+        let hk = DMatrix::from_fn(3, 3, |i, j| match (i < 2, j < 2) {
+            (true, true) => h.blocks.xx[(i, j)],
+            (true, false) => h.blocks.xu[(i, 0)],
+            (false, true) => h.blocks.xu[(j, 0)],
+            (false, false) => h.blocks.uu[(0, 0)],
+        });
+        g += z.transpose() * hk * z * lambda.powi(k as i32);
+        let mut e = DMatrix::<f64>::zeros(1, dim);
+        e[(0, 2 + k)] = 1.0;
+        sx = &ad * sx + &bd * e;
+    }
+    let ln = lambda.powi(n as i32);
+    let pimp_d = DMatrix::from_fn(2, 2, |i, j| 2.0 * pimp[(i, j)]);
+    g += sx.transpose() * pimp_d * &sx * ln;
+    let rd = DMatrix::from_fn(2, 2, |i, j| reset[(i, j)]);
+    let next = &rd * &sx; // [M N]
+    let mut p = DMatrix::<f64>::zeros(2, 2);
+    for _ in 0..100000 {
+        let full = &g + next.transpose() * &p * &next * ln;
+        let gxx = full.view((0, 0), (2, 2)).clone_owned();
+        let gxu = full.view((0, 2), (2, n)).clone_owned();
+        let guu = full.view((2, 2), (n, n)).clone_owned();
+        let pn = &gxx - &gxu * guu.try_inverse().unwrap() * gxu.transpose();
+        if (&pn - &p).amax() < 1e-15 {
+            p = pn;
+            break;
+        }
+        p = pn;
+    }
+    let v = sol.models[0].v_xx;
+    for i in 0..2 {
+        for j in 0..2 {
+            assert!((v[(i, j)] - p[(i, j)]).abs() < 1e-8 * p.amax(), "V_xx(0) = {v}, periodic Riccati {p}");
+        }
+    }
+}
+
+/// A pendulum with a nonlinear "reset" (finite horizon, no wrap): at DDP's
+/// optimum, V_x(0) and V_xx(0) of the full second-order backward pass equal
+/// the gradient and the Schur complement `J_xx - J_xU J_UU^-1 J_Ux` of the
+/// finite-difference Hessian of the total cost `J(x0, U)`. The Gauss-Newton
+/// pass does not (it drops the tensor terms), which the test also checks.
+struct Pendulum;
+
+impl HybridSystem<2, 1> for Pendulum {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> SVector<S, 2> {
+        SVector::from([x[1], -x[0].sin() * 9.81 + u[0] - x[1] * 0.1])
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        x[0]
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        *x
+    }
+    fn running_cost<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> S {
+        let c = (x[0] - 2.5).cos();
+        -(c * 3.0) + x[1] * x[1] * 0.1 + u[0] * u[0] * 0.05
+    }
+    fn impact_cost<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        (x[0] - 2.8) * (x[0] - 2.8) * 5.0 + x[1] * x[1]
+    }
+    fn discount_rate(&self) -> f64 {
+        0.5
+    }
+}
+
+fn total_cost(x0: &SVector<f64, 2>, us: &[f64], dt: f64) -> f64 {
+    let rk4 = Rk4::new(1);
+    let lambda = (-0.5 * dt).exp();
+    let mut x = *x0;
+    let mut j = 0.0;
+    let mut disc = 1.0;
+    for u in us {
+        let (xn, l) = rk4.step_f64(&Pendulum, &x, &vector![*u], dt);
+        j += disc * l;
+        disc *= lambda;
+        x = xn;
+    }
+    j + disc * Pendulum.impact_cost(&x)
+}
+
+#[test]
+fn second_order_backward_pass_matches_the_cost_to_go_expansion() {
+    let (n, dt) = (10, 0.1);
+    let mut prob = problem(n, dt);
+    prob.states = vec![vector![0.3, 0.0]; n + 1];
+    for second_order in [true, false] {
+        let settings = DdpSettings {
+            second_order,
+            periodic_wrap: false,
+            tolerance: 1e-13,
+            max_iterations: 500,
+            ..exact_settings()
+        };
+        let sol = solve_periodic(&Pendulum, &prob, &settings, &mut |_| true).unwrap();
+        assert_eq!(sol.status, DdpStatus::Converged, "second_order = {second_order}");
+        let x0 = sol.states[0];
+        let us: Vec<f64> = sol.controls.iter().map(|u| u[0]).collect();
+        // FD Hessian of J over z = (x0, U)
+        let dim = 2 + n;
+        let z0: Vec<f64> = x0.iter().copied().chain(us.iter().copied()).collect();
+        let f = |z: &[f64]| total_cost(&vector![z[0], z[1]], &z[2..], dt);
+        let hstep = 1e-4;
+        let mut hess = DMatrix::<f64>::zeros(dim, dim);
+        let mut grad = vec![0.0; dim];
+        for i in 0..dim {
+            let mut zp = z0.clone();
+            zp[i] += hstep;
+            let mut zm = z0.clone();
+            zm[i] -= hstep;
+            grad[i] = (f(&zp) - f(&zm)) / (2.0 * hstep);
+            for j in 0..dim {
+                let mut zpp = z0.clone();
+                zpp[i] += hstep;
+                zpp[j] += hstep;
+                let mut zpm = z0.clone();
+                zpm[i] += hstep;
+                zpm[j] -= hstep;
+                let mut zmp = z0.clone();
+                zmp[i] -= hstep;
+                zmp[j] += hstep;
+                let mut zmm = z0.clone();
+                zmm[i] -= hstep;
+                zmm[j] -= hstep;
+                hess[(i, j)] = (f(&zpp) - f(&zpm) - f(&zmp) + f(&zmm)) / (4.0 * hstep * hstep);
+            }
+        }
+        // at the optimum the gradient over U vanishes
+        assert!(grad[2..].iter().all(|g| g.abs() < 1e-6), "not optimal: {grad:?}");
+        let hxx = hess.view((0, 0), (2, 2)).clone_owned();
+        let hxu = hess.view((0, 2), (2, n)).clone_owned();
+        let huu = hess.view((2, 2), (n, n)).clone_owned();
+        let schur = &hxx - &hxu * huu.try_inverse().unwrap() * hxu.transpose();
+        let v = sol.models[0].v_xx;
+        let err = (0..2)
+            .flat_map(|i| (0..2).map(move |j| (i, j)))
+            .map(|(i, j)| (v[(i, j)] - schur[(i, j)]).abs())
+            .fold(0.0, f64::max);
+        let rel = err / schur.amax();
+        eprintln!("second_order = {second_order}: |V_xx(0) - schur| / |schur| = {rel:.2e}");
+        for i in 0..2 {
+            assert!((sol.models[0].v_x[i] - grad[i]).abs() < 1e-6 * grad[i].abs().max(1.0), "V_x(0)");
+        }
+        if second_order {
+            assert!(rel < 1e-5, "full second-order V_xx(0) must match: {rel}");
+        } else {
+            assert!(rel > 1e-3, "Gauss-Newton drops the tensor terms, so it must differ here: {rel}");
+        }
+    }
+}
