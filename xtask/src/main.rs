@@ -4,14 +4,13 @@
 //! partial artifact is still written); 2 bad input (bad flag, malformed or
 //! unknown config key, missing gait file).
 
-mod cli_error;
 mod model_cmd;
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
-
-pub use cli_error::{CliError, bad_input};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use xtask::{CliError, Output, bad_input};
 
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "Optimal periodic walking of a five-link biped (Liu and Atkeson)", version)]
@@ -20,24 +19,174 @@ struct Cli {
     command: Command,
 }
 
+#[derive(Args, Debug, Clone)]
+struct Common {
+    /// Configuration file (TOML), or an artifact whose stored configuration is reused.
+    #[arg(long, global = true)]
+    config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "results", global = true)]
+    out: PathBuf,
+    /// Print only errors.
+    #[arg(long, global = true)]
+    quiet: bool,
+    /// Print one JSON summary on stdout and nothing else.
+    #[arg(long, global = true)]
+    json: bool,
+}
+
+impl Common {
+    fn output(&self) -> Output {
+        if self.json {
+            Output::Json
+        } else if self.quiet {
+            Output::Quiet
+        } else {
+            Output::Normal
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Evaluate the biped model at one state and print JSON (for cross-checks).
     Model(model_cmd::ModelArgs),
+    /// Optimize the periodic gait (collocation, then DDP) and write results/gait.json and Fig. 2.
+    Optimize {
+        /// Walking speed v_d [m/s] (default: cost.desired_speed of the config, 0.5).
+        #[arg(long, allow_hyphen_values = true)]
+        speed: Option<f64>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Run an experiment with the gait's controller (push, incline, pd).
+    Evaluate {
+        /// Which experiment.
+        which: Experiment,
+        /// The gait file.
+        #[arg(long, default_value = "results/gait.json")]
+        gait: PathBuf,
+        /// Push impulse [N s] (push).
+        #[arg(long, allow_hyphen_values = true)]
+        impulse: Option<f64>,
+        /// Push start [s] (push).
+        #[arg(long)]
+        at: Option<f64>,
+        /// Push duration [s] (push).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Push direction (push).
+        #[arg(long, value_enum, default_value_t = Direction::Forward)]
+        direction: Direction,
+        /// Slope [degrees] (incline).
+        #[arg(long, allow_hyphen_values = true)]
+        degrees: Option<f64>,
+        /// Also find each controller's limit by bisection (push, incline).
+        #[arg(long)]
+        sweep: bool,
+        /// Simulated time [s] of the runs (shortens the experiments, e.g. for tests).
+        #[arg(long)]
+        horizon: Option<f64>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Configuration helpers.
+    Config {
+        /// Print the full default configuration with a comment per field.
+        #[arg(long)]
+        print_default: bool,
+        /// Check a configuration file and print the resolved configuration.
+        #[arg(long)]
+        check: Option<PathBuf>,
+    },
+}
+
+/// The experiments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Experiment {
+    /// A push on the hip (Fig. 3).
+    Push,
+    /// Walking onto a slope (Fig. 4).
+    Incline,
+    /// The torque table against the PD servo.
+    Pd,
+}
+
+/// Push direction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Direction {
+    /// Along +x.
+    Forward,
+    /// Along -x.
+    Backward,
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Model(a) => model_cmd::run(&a),
+        Command::Optimize { speed, common } => {
+            let cfg = xtask::load_config(common.config.as_deref())?;
+            let speed = speed.unwrap_or(cfg.cost.desired_speed);
+            if !(speed.is_finite() && speed > 0.05 && speed < 3.0) {
+                return Err(bad_input(format!("--speed must be in (0.05, 3) m/s, got {speed}")));
+            }
+            let g = xtask::optimize::optimize_gait(&cfg, speed, 0.0, common.output())?;
+            let res = xtask::optimize::write_gait(&g, &cfg, &common.out, common.output());
+            if common.json {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "gait": common.out.join("gait.json"),
+                        "period": g.period, "step_length": g.step_length, "mean_speed": g.mean_speed,
+                        "collocation": {"status": g.collocation.status, "cost": g.collocation.cost, "iterations": g.collocation.iterations, "seconds": g.collocation.seconds},
+                        "ddp": {"status": g.ddp.status, "value": g.ddp.value_history.last(), "iterations": g.ddp.iterations, "seconds": g.ddp.seconds, "floquet_multipliers": g.ddp.floquet_multipliers},
+                    })
+                );
+            }
+            res
+        }
+        Command::Evaluate { which, gait, impulse, at, duration, direction, degrees, sweep, horizon, common } => {
+            let cfg = xtask::load_config(common.config.as_deref())?;
+            let opts = xtask::evaluate::Options {
+                impulse,
+                at,
+                duration,
+                backward: direction == Direction::Backward,
+                degrees,
+                sweep,
+                horizon,
+                output: common.output(),
+            };
+            let g = xtask::artifact::read_gait(&gait)?;
+            match which {
+                Experiment::Push => xtask::evaluate::push(&cfg, &g, &opts, &common.out),
+                Experiment::Incline => xtask::evaluate::incline(&cfg, &g, &opts, &common.out),
+                Experiment::Pd => xtask::evaluate::pd_table(&cfg, &g, &opts, &common.out),
+            }
+        }
+        Command::Config { print_default, check } => {
+            if let Some(p) = check {
+                let cfg = xtask::load_config(Some(&p))?;
+                print!("{}", cfg.to_toml());
+                return Ok(());
+            }
+            if print_default {
+                print!("{}", xtask::config::Config::default_commented());
+                return Ok(());
+            }
+            Err(bad_input("`cargo xtask config` needs --print-default or --check FILE"))
+        }
+    }
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Model(a) => model_cmd::run(&a),
-    };
-    match result {
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let code = match e.downcast_ref::<CliError>() {
                 Some(CliError::BadInput(_)) => 2,
-                Some(CliError::GoalFailed(_)) => 1,
-                None => 1,
+                Some(CliError::GoalFailed(_)) | None => 1,
             };
             eprintln!("error: {e:#}");
             ExitCode::from(code)

@@ -7,7 +7,7 @@ use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use serde_json::json;
 
-use crate::bad_input;
+use xtask::bad_input;
 
 /// Arguments of `cargo xtask model`.
 #[derive(Args, Debug)]

@@ -77,11 +77,11 @@ pub struct Penalties {
     pub control_bounds: f64,
     /// Node constraints `s(x) <= 0` on the interior nodes. Default 1e4.
     pub node: f64,
-    /// Guard at the end of the period, `g(x_N)^2`. Default 1e5.
+    /// Guard at the end of the period, `g(x_N)^2`. Default 1e2.
     pub guard: f64,
     /// Impact admissibility constraints `e(x_N) <= 0`. Default 1e4.
     pub impact: f64,
-    /// Periodicity `|H(x_N) - x_0|^2`. Default 1e5.
+    /// Periodicity `|H(x_N) - x_0|^2`. Default 1e2.
     pub periodicity: f64,
     /// Deviation of the states from the starting trajectory. Default 1e-3.
     pub deviation_state: f64,
@@ -96,9 +96,9 @@ impl Default for Penalties {
             state_bounds: 1e3,
             control_bounds: 1e-1,
             node: 1e4,
-            guard: 1e5,
+            guard: 1e2,
             impact: 1e4,
-            periodicity: 1e5,
+            periodicity: 1e2,
             deviation_state: 1e-3,
             deviation_control: 1e-6,
         }
@@ -118,6 +118,12 @@ pub struct DdpSettings {
     pub second_order: bool,
     /// Include `V_x H_xx` at the impact (eq. 26 omits it). Default false.
     pub impact_second_order: bool,
+    /// The Jacobian that pulls the value back through the impact. Default
+    /// [`ImpactJacobian::Saltation`]: a labelled deviation from eqs. (25)-(26),
+    /// which use `H_x` ([`ImpactJacobian::Reset`]); see the crate README for
+    /// the evidence (the event-triggered local models cost 2 to 200 times less
+    /// torque on inclines and need a tenth of the terminal penalty weights).
+    pub impact_jacobian: ImpactJacobian,
     /// Maximum backward sweeps around the cycle per iteration. Default 60.
     pub max_sweeps: usize,
     /// In later sweeps of an iteration, reuse each step's contracted
@@ -168,6 +174,7 @@ impl Default for DdpSettings {
             tolerance: 1e-9,
             second_order: true,
             impact_second_order: false,
+            impact_jacobian: ImpactJacobian::Saltation,
             max_sweeps: 60,
             reuse_hessian_below: 1e-4,
             sweep_tolerance: 1e-9,
@@ -252,6 +259,20 @@ impl DdpSettings {
         }
         Ok(())
     }
+}
+
+/// How the value after the impact is pulled back to the pre-impact state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImpactJacobian {
+    /// `H_x`, eqs. (25)-(26): the impact happens at the end of step N
+    /// whatever the state (a time-triggered impact).
+    Reset,
+    /// The saltation matrix `H_x + (f+ - H_x f-) g_x / (g_x f-)`: the impact
+    /// happens when the guard is reached (an event-triggered impact, as in
+    /// the simulator and the real robot), so a perturbed state that lands
+    /// early or late is valued by where it actually lands.
+    Saltation,
 }
 
 /// How the start of the period `x_0` is updated between iterations.

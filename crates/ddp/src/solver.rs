@@ -8,7 +8,8 @@ use rayon::prelude::*;
 use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageWeights, StepData, StepHessian, events};
 
 use crate::{
-    DdpIteration, DdpProfile, DdpSettings, DdpSolution, DdpStatus, Error, InitialState, LocalModel, PeriodicProblem,
+    DdpIteration, DdpProfile, DdpSettings, DdpSolution, DdpStatus, Error, ImpactJacobian, InitialState, LocalModel,
+    PeriodicProblem,
 };
 
 /// Penalty of one node: value, gradient and (Gauss-Newton plus, in the full
@@ -57,6 +58,9 @@ struct Terminal<const NX: usize> {
     hxx: SMatrix<f64, NX, NX>,
     h: SVector<f64, NX>,
     hx: SMatrix<f64, NX, NX>,
+    /// The Jacobian through which the value after the impact is pulled back:
+    /// `H_x` (eqs. 25-26) or the saltation matrix.
+    jump: SMatrix<f64, NX, NX>,
     violation: f64,
 }
 
@@ -177,8 +181,17 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         out
     }
 
-    /// Terminal data at `x_N` with the periodicity measured against `x0`.
-    fn terminal(&self, xn: &SVector<f64, NX>, x0: &SVector<f64, NX>, derivatives: bool) -> Terminal<NX> {
+    /// Terminal data at `x_N` with the periodicity measured against `x0`;
+    /// `u_last`, `u_first` are the controls before and after the impact (for
+    /// the saltation matrix).
+    fn terminal(
+        &self,
+        xn: &SVector<f64, NX>,
+        x0: &SVector<f64, NX>,
+        u_last: &SVector<f64, NU>,
+        u_first: &SVector<f64, NU>,
+        derivatives: bool,
+    ) -> Terminal<NX> {
         let w = &self.set.penalties;
         let p = self.prob;
         let n = self.prob.controls.len();
@@ -258,7 +271,15 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         if derivatives && self.set.second_order && w.periodicity > 0.0 {
             hxx += events::reset_hessian(self.sys, xn, &(r * w.periodicity));
         }
-        Terminal { value, gx, hxx, h, hx, violation }
+        let jump = if derivatives && self.set.impact_jacobian == ImpactJacobian::Saltation {
+            let f_minus = self.sys.flow(xn, u_last);
+            let f_plus = self.sys.flow(&h, u_first);
+            let gf = ggx.dot(&f_minus);
+            if gf.abs() > 1e-12 { hx + (f_plus - hx * f_minus) * ggx.transpose() / gf } else { hx }
+        } else {
+            hx
+        };
+        Terminal { value, gx, hxx, h, hx, jump, violation }
     }
 
     /// The merit of a trajectory: the penalised discounted cost of one period
@@ -285,7 +306,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
             viol = viol.max(p.violation);
             disc *= self.lambda;
         }
-        let t_own = self.terminal(&xs[n], &xs[0], false);
+        let t_own = self.terminal(&xs[n], &xs[0], &us[n - 1], &us[0], false);
         let dh = t_own.h - x0_ref;
         let tail_value =
             if self.set.periodic_wrap { tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh)) } else { 0.0 };
@@ -403,13 +424,13 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     let mut iter = 0;
     let mut need_derivatives = true;
     let mut just_closed = false;
-    let mut term = ctx.terminal(&xbar[n], &xbar[0], true);
+    let mut term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
     loop {
         // derivatives along the nominal (parallel over the steps)
         let td = Instant::now();
         if need_derivatives {
             linearize_all(&mut nodes, &xbar, &ubar);
-            term = ctx.terminal(&xbar[n], &xbar[0], true);
+            term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
         }
         prof.derivatives += td.elapsed().as_secs_f64();
         // backward sweeps around the cycle, with regularisation retries
@@ -564,7 +585,7 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
                     status = DdpStatus::Converged;
                     // the models of the final trajectory
                     linearize_all(&mut nodes, &xbar, &ubar);
-                    term = ctx.terminal(&xbar[n], &xbar[0], true);
+                    term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
                     let mut sw = 0;
                     while sweep_to_fixed_point(&ctx, &mut nodes, &term, &xbar, &mut wrap, mu, &mut sw).is_err() {
                         mu = (mu * 10.0).max(settings.regularization_min);
@@ -673,8 +694,8 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         let dh = term.h - xbar[0];
         let vx0 = tail.vx + tail.vxx * dh;
         let mut vn = term.value + tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh));
-        let mut vx = term.gx + term.hx.tr_mul(&vx0);
-        let mut vxx = term.hxx + term.hx.tr_mul(&(tail.vxx * term.hx));
+        let mut vx = term.gx + term.jump.tr_mul(&vx0);
+        let mut vxx = term.hxx + term.jump.tr_mul(&(tail.vxx * term.jump));
         if set.impact_second_order {
             vxx += events::reset_hessian(ctx.sys, &xbar[n], &vx0);
         }

@@ -113,6 +113,16 @@ pub struct PolicyContext {
 pub trait Policy<const NX: usize, const NU: usize> {
     /// The control to hold from time `t` at state `x`.
     fn control(&mut self, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU>;
+
+    /// For a sampled policy, the time since the last event at which it wants
+    /// its next sample after `time_since_event` (the simulator then holds the
+    /// control between samples, splits its steps at the sample times, and
+    /// samples again right after every event). `None` (the default): the
+    /// policy is evaluated at the start of every simulator step.
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        let _ = time_since_event;
+        None
+    }
 }
 
 /// Zero control (a passive system).
@@ -306,7 +316,7 @@ impl<Sys> Simulator<'_, Sys> {
     ) -> Run<NX, NU>
     where
         Sys: SimulationModel<NX, NU>,
-        P: Policy<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
     {
         let dt = self.settings.dt;
         let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
@@ -333,12 +343,20 @@ impl<Sys> Simulator<'_, Sys> {
             run.outcome = Outcome::Failed { time: 0.0, reason: reason.to_string() };
             return run;
         }
+        // the next sample time of a sampled policy (absolute), and the held control
+        let sample_after =
+            |policy: &P, last_event: f64, t: f64| policy.next_sample(t - last_event).map(|s| last_event + s);
+        let mut next_sample: Option<f64> = None;
+        let mut u = SVector::<f64, NU>::zeros();
         for k in 0..steps {
             let t0 = k as f64 * dt;
             let t1 = ((k + 1) as f64 * dt).min(duration);
             st.t = t0;
-            let ctx = PolicyContext { time_since_event: t0 - st.last_event, events: st.events };
-            let mut u = policy.control(t0, &st.x, &ctx);
+            if next_sample.is_none_or(|ts| ts <= t0 + 1e-12) {
+                let ctx = PolicyContext { time_since_event: t0 - st.last_event, events: st.events };
+                u = policy.control(t0, &st.x, &ctx);
+                next_sample = sample_after(policy, st.last_event, t0);
+            }
             if self.settings.record {
                 let f = push_force(pushes, t0);
                 self.sys.outputs(&st.x, &u, &f, &mut outbuf);
@@ -351,7 +369,17 @@ impl<Sys> Simulator<'_, Sys> {
             // integrate [t0, t1] piecewise between push boundaries and events
             let mut g0 = self.sys.guard(&st.x);
             while st.t < t1 - 1e-15 {
-                let tb = next_boundary(pushes, st.t, t1);
+                let mut tb = next_boundary(pushes, st.t, t1);
+                if let Some(ts) = next_sample {
+                    if ts > st.t + 1e-12 && ts < tb {
+                        tb = ts;
+                    } else if ts <= st.t + 1e-12 {
+                        let ctx = PolicyContext { time_since_event: st.t - st.last_event, events: st.events };
+                        u = policy.control(st.t, &st.x, &ctx);
+                        next_sample = sample_after(policy, st.last_event, st.t);
+                        continue;
+                    }
+                }
                 let force = push_force(pushes, st.t);
                 let h = tb - st.t;
                 let x_end = self.step(&st.x, &u, &force, h);
@@ -381,6 +409,7 @@ impl<Sys> Simulator<'_, Sys> {
                         g0 = self.sys.guard(&st.x);
                         let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
                         u = policy.control(st.t, &st.x, &ctx);
+                        next_sample = sample_after(policy, st.last_event, st.t);
                         advanced = true;
                     }
                 }

@@ -1,0 +1,189 @@
+//! Artifacts: JSON with a schema version, written atomically (temp file in
+//! the same directory, fsync, rename, fsync of the directory), and the gait
+//! file of `cargo xtask optimize` that the evaluations read.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+
+use crate::bad_input;
+
+/// Schema of the gait file.
+pub const GAIT_SCHEMA: &str = "gait/1";
+/// The robot a gait file belongs to.
+pub const ROBOT_ID: &str = "biped5/liu-atkeson-table1";
+
+/// Writes `bytes` to `path` atomically: a reader sees the old file or the
+/// new one, never a part (an interrupted write leaves the old file intact).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let name = path.file_name().with_context(|| format!("{} has no file name", path.display()))?.to_string_lossy();
+    let tmp: PathBuf = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all().with_context(|| format!("syncing {}", tmp.display()))?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+/// Serialises `value` as pretty JSON and writes it atomically.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value).context("serialising JSON")?;
+    write_atomic(path, text.as_bytes())
+}
+
+/// The collocation part of the gait file (SPEC section 12).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CollocationPart {
+    /// Nodes x_0..x_N (N+1 x 10).
+    pub states: Vec<[f64; 10]>,
+    /// Controls u_0..u_{N-1} (N x 5).
+    pub controls: Vec<[f64; 5]>,
+    /// The cost J (eqs. 8-9).
+    pub cost: f64,
+    /// Largest constraint violation (unscaled).
+    pub max_violation: f64,
+    /// SQP iterations.
+    pub iterations: usize,
+    /// Solve time [s].
+    pub seconds: f64,
+    /// Solver status.
+    pub status: String,
+    /// Relative stationarity at the end.
+    pub stationarity: f64,
+    /// Per-iteration history.
+    pub history: Vec<collocation::IterationRecord>,
+    /// Where the time went.
+    pub profile: collocation::sqp::Profile,
+}
+
+/// The DDP part of the gait file (SPEC section 12).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DdpPart {
+    /// Grid step [s].
+    pub dt: f64,
+    /// States x_0..x_N (N+1 x 10).
+    pub states: Vec<[f64; 10]>,
+    /// Controls (N x 5).
+    pub controls: Vec<[f64; 5]>,
+    /// Feedback gains K_k (N x 5 x 10).
+    pub gains: Vec<[[f64; 10]; 5]>,
+    /// Value gradients V_x at the grid points (N x 10).
+    pub value_gradients: Vec<[f64; 10]>,
+    /// Value Hessians V_xx at the grid points (N x 10 x 10).
+    pub value_hessians: Vec<[[f64; 10]; 10]>,
+    /// Value V(x_0) per iteration (Fig. 2b).
+    pub value_history: Vec<f64>,
+    /// Iterations.
+    pub iterations: usize,
+    /// Time [s].
+    pub seconds: f64,
+    /// Status.
+    pub status: String,
+    /// Floquet multipliers of the closed loop [re, im], by decreasing modulus.
+    pub floquet_multipliers: Vec<[f64; 2]>,
+    /// Per-iteration history.
+    pub history: Vec<ddp::DdpIteration>,
+    /// Where the time went.
+    pub profile: ddp::DdpProfile,
+}
+
+/// The gait file `results/gait.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GaitFile {
+    /// `"gait/1"`.
+    pub schema: String,
+    /// The robot model the gait is for.
+    pub robot: String,
+    /// Ground slope the gait was optimised on [degrees].
+    pub slope_degrees: f64,
+    /// Desired speed v_d [m/s].
+    pub speed: f64,
+    /// Period T [s].
+    pub period: f64,
+    /// Step length [m].
+    pub step_length: f64,
+    /// Mean hip speed over the step [m/s].
+    pub mean_speed: f64,
+    /// Largest |u_i| of the DDP gait [N m].
+    pub max_torque: f64,
+    /// Constraints active at the collocation solution.
+    pub active_constraints: Vec<String>,
+    /// The stage-one result.
+    pub collocation: CollocationPart,
+    /// The stage-two result.
+    pub ddp: DdpPart,
+    /// The resolved configuration (TOML), so the run can be reproduced from this file.
+    pub config: String,
+    /// When the file was written (seconds since the Unix epoch).
+    pub created_unix: u64,
+}
+
+/// Reads a gait file, refusing a missing file, another schema or another robot
+/// with a message saying what to do.
+pub fn read_gait(path: &Path) -> anyhow::Result<GaitFile> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        bad_input(format!(
+            "cannot read the gait file {}: {e}; run `cargo xtask optimize` first (or pass --gait FILE)",
+            path.display()
+        ))
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        bad_input(format!("{} is not valid JSON ({e}); run `cargo xtask optimize` to write a new one", path.display()))
+    })?;
+    let schema = v.get("schema").and_then(|s| s.as_str()).unwrap_or("<none>");
+    if schema != GAIT_SCHEMA {
+        return Err(bad_input(format!(
+            "{} has schema `{schema}`, this tool reads `{GAIT_SCHEMA}`: it is stale or not a gait file; run `cargo xtask optimize` to write a new one",
+            path.display()
+        )));
+    }
+    let robot = v.get("robot").and_then(|s| s.as_str()).unwrap_or("<none>");
+    if robot != ROBOT_ID {
+        return Err(bad_input(format!(
+            "{} is a gait of robot `{robot}`, not `{ROBOT_ID}`; run `cargo xtask optimize` for this robot",
+            path.display()
+        )));
+    }
+    let g: GaitFile = serde_json::from_value(v).map_err(|e| {
+        bad_input(format!(
+            "{} is a malformed gait file ({e}); run `cargo xtask optimize` to write a new one",
+            path.display()
+        ))
+    })?;
+    if g.ddp.states.len() != g.ddp.controls.len() + 1
+        || g.ddp.gains.len() != g.ddp.controls.len()
+        || g.ddp.controls.is_empty()
+    {
+        return Err(bad_input(format!(
+            "{}: inconsistent DDP arrays; run `cargo xtask optimize` to write a new one",
+            path.display()
+        )));
+    }
+    Ok(g)
+}
+
+/// Writes a CSV (header + rows) atomically.
+pub fn write_csv(path: &Path, header: &[&str], rows: &[Vec<f64>]) -> anyhow::Result<()> {
+    let mut s = header.join(",");
+    s.push('\n');
+    for r in rows {
+        let line: Vec<String> = r.iter().map(|v| format!("{v}")).collect();
+        s.push_str(&line.join(","));
+        s.push('\n');
+    }
+    write_atomic(path, s.as_bytes())
+}
+
+/// Seconds since the Unix epoch.
+pub fn now_unix() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())
+}

@@ -1,0 +1,414 @@
+//! The single configuration file of every experiment (TOML), with the SPEC
+//! defaults for everything absent. Unknown keys, wrong types and
+//! out-of-range values are refused with a message naming the key.
+
+use biped5::{BipedParams, CostWeights, GaitBounds};
+use collocation::SqpSettings;
+use ddp::DdpSettings;
+use serde::{Deserialize, Serialize};
+use sim::SimSettings;
+
+use crate::bad_input;
+
+/// Settings of the periodic trajectory optimisation (SPEC section 7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CollocationConfig {
+    /// Intervals of the step, default 20.
+    pub intervals: usize,
+    /// RK4 substeps per interval, default 4.
+    pub substeps: usize,
+    /// Typical joint angle [rad] (variable scaling), default 0.5.
+    pub angle_scale: f64,
+    /// Typical joint velocity [rad/s], default 2.
+    pub velocity_scale: f64,
+    /// Typical torque [N m], default 30.
+    pub torque_scale: f64,
+    /// Evaluate the intervals in parallel, default false (the problem is small).
+    pub parallel: bool,
+    /// The SQP solver.
+    pub solver: SqpSettings,
+}
+
+impl Default for CollocationConfig {
+    fn default() -> Self {
+        Self {
+            intervals: 20,
+            substeps: 4,
+            angle_scale: 0.5,
+            velocity_scale: 2.0,
+            torque_scale: 30.0,
+            parallel: false,
+            solver: SqpSettings::default(),
+        }
+    }
+}
+
+/// Settings of the DDP refinement (SPEC section 8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DdpConfig {
+    /// Grid points of the period, default 100 (a multiple of the collocation intervals).
+    pub grid: usize,
+    /// The DDP solver.
+    pub solver: DdpSettings,
+}
+
+impl Default for DdpConfig {
+    fn default() -> Self {
+        Self { grid: 100, solver: DdpSettings::default() }
+    }
+}
+
+/// Settings of the experiments (SPEC section 11).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvaluationConfig {
+    /// Push impulse [N s], default 30.
+    pub push_impulse: f64,
+    /// Push start [s], default 3.0.
+    pub push_at: f64,
+    /// Push duration [s], default 0.01.
+    pub push_duration: f64,
+    /// Run length after the push starts [s] (survival window), default 10.
+    pub survival_window: f64,
+    /// Incline [degrees], default 10.
+    pub incline_degrees: f64,
+    /// Length of incline runs [s], default 10.
+    pub incline_duration: f64,
+    /// Horizon of the torque cost (integral of u^T u) [s], default 6.
+    pub torque_cost_horizon: f64,
+    /// Push of the PD table [N s], default 5.
+    pub table_push: f64,
+    /// Incline of the PD table [degrees], default 3.
+    pub table_incline: f64,
+    /// PD proportional gain, default 1000.
+    pub pd_kp: f64,
+    /// PD derivative gain, default 10.
+    pub pd_kd: f64,
+    /// Largest push a sweep tries [N s], default 120.
+    pub sweep_push_max: f64,
+    /// Steepest slope a sweep tries [degrees], default 45.
+    pub sweep_slope_max: f64,
+    /// Resolution of the push bisection [N s], default 0.5.
+    pub sweep_push_resolution: f64,
+    /// Resolution of the slope bisection [degrees], default 0.5.
+    pub sweep_slope_resolution: f64,
+    /// Sample the proposed controller at the DDP grid step from each impact
+    /// (held in between), the rate its local models were computed for; false
+    /// evaluates it at every simulator step. Default true.
+    pub sample_at_ddp_grid: bool,
+    /// Model selection of the proposed controller: "nearest" (eq. 30, the
+    /// paper's; the default), "phase_window" (nearest among the models within
+    /// `phase_window_steps` grid steps of the time since the impact) or
+    /// "blend" (inverse-distance blend of the `blend_k` nearest).
+    pub selection: String,
+    /// Half width of the phase window in DDP grid steps, default 2.5.
+    pub phase_window_steps: f64,
+    /// Models blended by "blend", default 3.
+    pub blend_k: usize,
+    /// Weights of the state components in the model-selection distance
+    /// (10 positive numbers); empty (the default) is the paper's Euclidean distance.
+    pub metric_weights: Vec<f64>,
+    /// The foot-aware criterion: a run also fails when the contact is
+    /// infeasible for longer than this without interruption [s]. Default 0.02.
+    pub contact_grace: f64,
+}
+
+impl Default for EvaluationConfig {
+    fn default() -> Self {
+        Self {
+            push_impulse: 30.0,
+            push_at: 3.0,
+            push_duration: 0.01,
+            survival_window: 10.0,
+            incline_degrees: 10.0,
+            incline_duration: 10.0,
+            torque_cost_horizon: 6.0,
+            table_push: 5.0,
+            table_incline: 3.0,
+            pd_kp: 1000.0,
+            pd_kd: 10.0,
+            sweep_push_max: 120.0,
+            sweep_slope_max: 45.0,
+            sweep_push_resolution: 0.5,
+            sweep_slope_resolution: 0.5,
+            sample_at_ddp_grid: true,
+            selection: "nearest".into(),
+            phase_window_steps: 2.5,
+            blend_k: 3,
+            metric_weights: Vec::new(),
+            contact_grace: 0.02,
+        }
+    }
+}
+
+/// Settings of the trajectory library (issue 7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LibraryConfig {
+    /// Walking speeds [m/s], default 0.3 to 0.9 in 7 steps.
+    pub speeds: Vec<f64>,
+    /// Ground slopes [degrees], default -10 to 30 in 5 steps.
+    pub slopes: Vec<f64>,
+}
+
+impl Default for LibraryConfig {
+    fn default() -> Self {
+        Self { speeds: vec![0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9], slopes: vec![-10.0, 0.0, 10.0, 20.0, 30.0] }
+    }
+}
+
+/// Every experiment parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// The robot (Table 1).
+    pub robot: BipedParams,
+    /// The cost weights, discount and desired speed (Table 2).
+    pub cost: CostWeights,
+    /// Joint, velocity, torque, period and contact bounds (SPEC section 7).
+    pub bounds: GaitBounds,
+    /// The periodic trajectory optimisation.
+    pub collocation: CollocationConfig,
+    /// The DDP refinement.
+    pub ddp: DdpConfig,
+    /// The simulator.
+    pub simulation: SimSettings,
+    /// The experiments.
+    pub evaluation: EvaluationConfig,
+    /// The trajectory library.
+    pub library: LibraryConfig,
+}
+
+fn range(key: &str, v: f64, ok: bool, allowed: &str) -> anyhow::Result<()> {
+    if v.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(bad_input(format!("config key `{key}` = {v} is out of range: {allowed}")))
+    }
+}
+
+impl Config {
+    /// Parses a TOML text, naming any unknown key or wrong type.
+    pub fn from_toml(text: &str) -> anyhow::Result<Self> {
+        let cfg: Config = toml::from_str(text).map_err(|e| bad_input(format!("bad configuration: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        // every field is a plain value: serialisation cannot fail
+        toml::to_string(self).expect("the configuration serialises to TOML")
+    }
+
+    /// Checks every range, naming the key.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let pre = |sec: &str, e: &dyn std::fmt::Display| bad_input(format!("config section `{sec}`: {e}"));
+        self.robot.validate().map_err(|e| pre("robot", &e))?;
+        self.cost.validate().map_err(|e| pre("cost", &e))?;
+        self.bounds.validate().map_err(|e| pre("bounds", &e))?;
+        let c = &self.collocation;
+        if c.intervals < 2 {
+            return Err(bad_input(format!("config key `collocation.intervals` = {} must be >= 2", c.intervals)));
+        }
+        if c.substeps < 1 {
+            return Err(bad_input("config key `collocation.substeps` must be >= 1".to_string()));
+        }
+        range("collocation.angle_scale", c.angle_scale, c.angle_scale > 0.0, "> 0")?;
+        range("collocation.velocity_scale", c.velocity_scale, c.velocity_scale > 0.0, "> 0")?;
+        range("collocation.torque_scale", c.torque_scale, c.torque_scale > 0.0, "> 0")?;
+        c.solver.validate().map_err(|e| pre("collocation.solver", &e))?;
+        if self.ddp.grid < c.intervals || self.ddp.grid % c.intervals != 0 {
+            return Err(bad_input(format!(
+                "config key `ddp.grid` = {} must be a multiple of `collocation.intervals` = {}",
+                self.ddp.grid, c.intervals
+            )));
+        }
+        self.ddp.solver.validate().map_err(|e| pre("ddp.solver", &e))?;
+        self.simulation.validate().map_err(|e| pre("simulation", &e))?;
+        let e = &self.evaluation;
+        range("evaluation.push_impulse", e.push_impulse, e.push_impulse.abs() < 1e4, "|impulse| < 1e4 N s")?;
+        range("evaluation.push_at", e.push_at, e.push_at >= 0.0, ">= 0 s")?;
+        range("evaluation.push_duration", e.push_duration, e.push_duration > 0.0, "> 0 s")?;
+        range("evaluation.survival_window", e.survival_window, e.survival_window > 0.0, "> 0 s")?;
+        range("evaluation.incline_degrees", e.incline_degrees, e.incline_degrees.abs() < 60.0, "(-60, 60) degrees")?;
+        range("evaluation.incline_duration", e.incline_duration, e.incline_duration > 0.0, "> 0 s")?;
+        range("evaluation.torque_cost_horizon", e.torque_cost_horizon, e.torque_cost_horizon > 0.0, "> 0 s")?;
+        range("evaluation.table_push", e.table_push, e.table_push.abs() < 1e4, "|impulse| < 1e4 N s")?;
+        range("evaluation.table_incline", e.table_incline, e.table_incline.abs() < 60.0, "(-60, 60) degrees")?;
+        range("evaluation.pd_kp", e.pd_kp, e.pd_kp >= 0.0, ">= 0")?;
+        range("evaluation.pd_kd", e.pd_kd, e.pd_kd >= 0.0, ">= 0")?;
+        range("evaluation.sweep_push_max", e.sweep_push_max, e.sweep_push_max > 0.0, "> 0 N s")?;
+        range(
+            "evaluation.sweep_slope_max",
+            e.sweep_slope_max,
+            e.sweep_slope_max > 0.0 && e.sweep_slope_max < 60.0,
+            "(0, 60) degrees",
+        )?;
+        range("evaluation.sweep_push_resolution", e.sweep_push_resolution, e.sweep_push_resolution > 0.0, "> 0 N s")?;
+        range(
+            "evaluation.sweep_slope_resolution",
+            e.sweep_slope_resolution,
+            e.sweep_slope_resolution > 0.0,
+            "> 0 degrees",
+        )?;
+        if !matches!(e.selection.as_str(), "nearest" | "phase_window" | "blend") {
+            return Err(bad_input(format!(
+                "config key `evaluation.selection` = \"{}\" must be \"nearest\", \"phase_window\" or \"blend\"",
+                e.selection
+            )));
+        }
+        range("evaluation.phase_window_steps", e.phase_window_steps, e.phase_window_steps > 0.0, "> 0 grid steps")?;
+        if !e.metric_weights.is_empty()
+            && (e.metric_weights.len() != 10 || e.metric_weights.iter().any(|w| !(w.is_finite() && *w > 0.0)))
+        {
+            return Err(bad_input(format!(
+                "config key `evaluation.metric_weights` must be empty or 10 positive numbers, got {:?}",
+                e.metric_weights
+            )));
+        }
+        range("evaluation.contact_grace", e.contact_grace, e.contact_grace >= 0.0, ">= 0 s")?;
+        if e.blend_k == 0 {
+            return Err(bad_input("config key `evaluation.blend_k` must be >= 1".to_string()));
+        }
+        let l = &self.library;
+        if l.speeds.is_empty() || l.slopes.is_empty() {
+            return Err(bad_input("config keys `library.speeds` and `library.slopes` must not be empty".to_string()));
+        }
+        for v in &l.speeds {
+            range("library.speeds", *v, *v > 0.05 && *v < 3.0, "each in (0.05, 3) m/s")?;
+        }
+        for v in &l.slopes {
+            range("library.slopes", *v, v.abs() < 45.0, "each in (-45, 45) degrees")?;
+        }
+        Ok(())
+    }
+
+    /// The default configuration as TOML with a comment above every field
+    /// (taken from the documentation of the structs).
+    pub fn default_commented() -> String {
+        let text = Config::default().to_toml();
+        let mut out = String::from(
+            "# Configuration of every experiment (SPEC defaults). Pass with --config FILE.\n\
+             # Every key is optional; absent keys take the value shown here.\n\n",
+        );
+        let mut section = String::new();
+        for line in text.lines() {
+            let t = line.trim();
+            if t.starts_with('[') {
+                section = t.trim_matches(|c| c == '[' || c == ']').to_string();
+                if let Some(doc) = field_doc(&section) {
+                    out.push_str(&format!("# {doc}\n"));
+                }
+                out.push_str(line);
+                out.push('\n');
+                continue;
+            }
+            if let Some((key, _)) = t.split_once(" = ") {
+                let full = if section.is_empty() { key.to_string() } else { format!("{section}.{key}") };
+                if let Some(doc) = field_doc(&full) {
+                    out.push_str(&format!("# {doc}\n"));
+                }
+            }
+            out.push_str(line);
+            out.push('\n');
+        }
+        out
+    }
+}
+
+/// One-line documentation of every key of the default file.
+fn field_doc(key: &str) -> Option<&'static str> {
+    Some(match key {
+        "robot" => "The robot, Table 1 of the paper.",
+        "robot.gravity" => "Gravity [m/s^2].",
+        "robot.calf" | "robot.thigh" | "robot.torso" => {
+            "A link: mass [kg], inertia about its own COM [kg m^2], length [m], COM distance from the proximal joint [m]."
+        }
+        "robot.calf.mass" | "robot.thigh.mass" | "robot.torso.mass" => "Mass [kg] (> 0).",
+        "robot.calf.inertia" | "robot.thigh.inertia" | "robot.torso.inertia" => {
+            "Inertia about the link's COM [kg m^2] (> 0)."
+        }
+        "robot.calf.length" | "robot.thigh.length" | "robot.torso.length" => "Length [m] (> 0).",
+        "robot.calf.com" | "robot.thigh.com" | "robot.torso.com" => {
+            "COM distance from the knee (calf) or the hip (thigh, torso) [m], in [0, length]."
+        }
+        "cost" => "Cost weights, Table 2, the discount and the desired speed (SPEC section 6).",
+        "cost.torque" => "Diagonal of W_u (u^T W_u u).",
+        "cost.speed" => "w_v: weight of (hip speed - v_d)^2.",
+        "cost.ground_force" => "w_r: weight of f1h^2.",
+        "cost.clearance" => "w_c: weight of min(0, swing foot height - h_d)^2.",
+        "cost.clearance_height" => "h_d [m].",
+        "cost.torso_rate" => "w_t: weight of the torso angular velocity squared.",
+        "cost.impact" => "w_I: weight of the swing foot's horizontal velocity squared at impact.",
+        "cost.discount" => "beta [1/s], the discount rate (> 0).",
+        "cost.desired_speed" => "v_d [m/s], the walking speed (cargo xtask optimize --speed overrides it).",
+        "bounds" => "Hard constraints of the trajectory optimisation (SPEC section 7).",
+        "bounds.joint_lower" => "Lower joint limits q1..q5 [rad].",
+        "bounds.joint_upper" => "Upper joint limits q1..q5 [rad].",
+        "bounds.velocity_limit" => "|qdot_i| <= this [rad/s].",
+        "bounds.torque_limit" => "|u_i| <= this [N m].",
+        "bounds.period_min" => "Shortest step period [s].",
+        "bounds.period_max" => "Longest step period [s].",
+        "bounds.friction" => "mu of the friction cone |f_t| <= mu f_n.",
+        "bounds.cop_limit" => "|x_cop| <= this [m] (foot half length).",
+        "collocation" => "The periodic trajectory optimisation (sparse SQP).",
+        "collocation.intervals" => "N, intervals of the step.",
+        "collocation.substeps" => "RK4 substeps per interval.",
+        "collocation.angle_scale" => "Typical joint angle [rad], for variable scaling.",
+        "collocation.velocity_scale" => "Typical joint velocity [rad/s], for variable scaling.",
+        "collocation.torque_scale" => "Typical torque [N m], for variable scaling.",
+        "collocation.parallel" => "Evaluate the intervals in parallel.",
+        "collocation.solver" => "SQP solver settings (see the collocation crate's SqpSettings docs).",
+        "collocation.solver.max_iterations" => "Maximum SQP iterations.",
+        "collocation.solver.tol_primal" => "Constraint violation tolerance (scaled rows).",
+        "collocation.solver.tol_stationarity" => "Relative stationarity tolerance.",
+        "collocation.solver.tol_complementarity" => "Complementarity tolerance.",
+        "collocation.solver.qp_direct_solver" => "clarabel's linear solver: \"faer\" or \"qdldl\".",
+        "collocation.solver.convexification" => "\"augmented\" (exact Hessian near the solution) or \"elementwise\".",
+        "collocation.solver.time_limit" => "Wall-clock limit [s].",
+        "ddp" => "The DDP refinement.",
+        "ddp.grid" => "Grid points of the period (a multiple of collocation.intervals).",
+        "ddp.solver" => "DDP settings (see the ddp crate's DdpSettings docs).",
+        "ddp.solver.second_order" => "Include V_x F_xx, V_x F_xu, V_x F_uu (false: Gauss-Newton).",
+        "ddp.solver.initial_state" => "\"fixed\", \"newton\" (eq. 27) or \"close\".",
+        "ddp.solver.penalties" => "Weights of the quadratic constraint penalties.",
+        "simulation" => "The fixed-step simulator.",
+        "simulation.dt" => "Step [s].",
+        "simulation.event_tolerance" => "Impact location tolerance [s].",
+        "simulation.max_time_without_event" => "A run fails after this long without an impact [s].",
+        "simulation.record" => "Record every step.",
+        "evaluation" => "The experiments of section 4.",
+        "evaluation.push_impulse" => "Push impulse [N s] of `evaluate push`.",
+        "evaluation.push_at" => "Push start [s].",
+        "evaluation.push_duration" => "Push duration [s].",
+        "evaluation.survival_window" => "A push or slope is survived with no fall for this long [s].",
+        "evaluation.incline_degrees" => "Slope of `evaluate incline` [degrees].",
+        "evaluation.incline_duration" => "Length of an incline run [s].",
+        "evaluation.torque_cost_horizon" => "Horizon of the integral of u^T u [s].",
+        "evaluation.table_push" => "Push of the PD table [N s].",
+        "evaluation.table_incline" => "Incline of the PD table [degrees].",
+        "evaluation.pd_kp" => "PD proportional gain.",
+        "evaluation.pd_kd" => "PD derivative gain.",
+        "evaluation.sweep_push_max" => "Largest push a sweep tries [N s].",
+        "evaluation.sweep_slope_max" => "Steepest slope a sweep tries [degrees].",
+        "evaluation.sweep_push_resolution" => "Bisection resolution of the push sweep [N s].",
+        "evaluation.sweep_slope_resolution" => "Bisection resolution of the slope sweep [degrees].",
+        "evaluation.selection" => "Model selection: \"nearest\" (eq. 30), \"phase_window\" or \"blend\".",
+        "evaluation.phase_window_steps" => "Half width of the phase window [DDP grid steps].",
+        "evaluation.blend_k" => "Models blended by \"blend\".",
+        "evaluation.contact_grace" => "Foot-aware criterion: longest infeasible-contact stretch tolerated [s].",
+        "evaluation.metric_weights" => {
+            "Weights of q1..q5, qdot1..qdot5 in the selection distance; empty: Euclidean (the paper's)."
+        }
+        "evaluation.sample_at_ddp_grid" => {
+            "Sample the proposed controller at the DDP grid step from each impact (false: every simulator step)."
+        }
+        "library" => "The trajectory library (cargo xtask library).",
+        "library.speeds" => "Walking speeds [m/s].",
+        "library.slopes" => "Ground slopes [degrees].",
+        _ => return None,
+    })
+}

@@ -1,0 +1,802 @@
+//! The experiments of section 4: a push (Fig. 3), an incline (Fig. 4), and
+//! the torque table against the PD servo, each with the proposed controller
+//! (the gait's local models, eq. 30), `pd` and `pd+ff`.
+
+use std::path::Path;
+
+use biped5::Biped;
+use controller::{LocalModelController, Metric, PdServo, SampleHold, Selection};
+use nalgebra::SVector;
+use rayon::prelude::*;
+use serde::Serialize;
+use sim::{Policy, Push, Run, SimSettings, Simulator};
+
+use crate::artifact::{self, GaitFile};
+use crate::config::Config;
+use crate::plots::{Figure, PALETTE, Panel, Series, save};
+
+const BLACKISH: plotters::style::RGBColor = plotters::style::RGBColor(40, 40, 40);
+use crate::{Output, pipeline};
+
+/// Options of an evaluation from the command line.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Push impulse [N s].
+    pub impulse: Option<f64>,
+    /// Push start [s].
+    pub at: Option<f64>,
+    /// Push duration [s].
+    pub duration: Option<f64>,
+    /// Push backward.
+    pub backward: bool,
+    /// Slope [degrees].
+    pub degrees: Option<f64>,
+    /// Run the limit sweeps.
+    pub sweep: bool,
+    /// Shorter simulated horizon [s] (tests).
+    pub horizon: Option<f64>,
+    /// Printing.
+    pub output: Output,
+}
+
+/// The controllers compared.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Controller {
+    /// The local-model controller of eq. (30) (selection per the config,
+    /// default the paper's nearest model by Euclidean distance).
+    #[serde(rename = "proposed")]
+    Proposed,
+    /// The local-model controller with the scaled metric: each state
+    /// component divided by the width of its bounds (SPEC section 7), so
+    /// angles and angular velocities weigh alike.
+    #[serde(rename = "proposed-scaled")]
+    ProposedScaled,
+    /// The local-model controller choosing among the models within a window
+    /// of the phase of the step (an option of the controller crate).
+    #[serde(rename = "proposed-phase")]
+    ProposedPhase,
+    /// PD servo, no feedforward.
+    #[serde(rename = "pd")]
+    Pd,
+    /// PD servo plus the optimal torque.
+    #[serde(rename = "pd+ff")]
+    PdFf,
+}
+
+impl Controller {
+    /// All of them.
+    pub const ALL: [Controller; 5] =
+        [Controller::Proposed, Controller::ProposedScaled, Controller::ProposedPhase, Controller::Pd, Controller::PdFf];
+
+    /// The name used in artifacts.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Proposed => "proposed",
+            Self::ProposedScaled => "proposed-scaled",
+            Self::ProposedPhase => "proposed-phase",
+            Self::Pd => "pd",
+            Self::PdFf => "pd+ff",
+        }
+    }
+}
+
+/// A policy of a gait file.
+pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> anyhow::Result<Box<dyn Policy<10, 5> + Send>> {
+    Ok(match c {
+        Controller::Proposed | Controller::ProposedScaled | Controller::ProposedPhase => {
+            let name = if c == Controller::ProposedPhase { "phase_window" } else { cfg.evaluation.selection.as_str() };
+            let selection = match name {
+                "phase_window" => Selection::PhaseWindow { window: cfg.evaluation.phase_window_steps * g.ddp.dt },
+                "blend" => Selection::Blend { k: cfg.evaluation.blend_k },
+                _ => Selection::Nearest,
+            };
+            let metric = if c == Controller::ProposedScaled {
+                Metric::Weighted(scaled_weights(cfg))
+            } else if cfg.evaluation.metric_weights.is_empty() {
+                Metric::Euclidean
+            } else {
+                Metric::Weighted(cfg.evaluation.metric_weights.clone())
+            };
+            let c = LocalModelController::with_options(pipeline::controller_models(g), metric, selection, None)?;
+            if cfg.evaluation.sample_at_ddp_grid { Box::new(SampleHold::new(c, g.ddp.dt)) } else { Box::new(c) }
+        }
+        Controller::Pd | Controller::PdFf => Box::new(PdServo::<5, 10, 5> {
+            dt: g.ddp.dt,
+            states: g.ddp.states.iter().map(|x| SVector::from(*x)).collect(),
+            controls: g.ddp.controls.iter().map(|u| SVector::from(*u)).collect(),
+            kp: cfg.evaluation.pd_kp,
+            kd: cfg.evaluation.pd_kd,
+            feedforward: c == Controller::PdFf,
+        }),
+    })
+}
+
+/// The scaled metric: the inverse of each state component's bound width.
+pub fn scaled_weights(cfg: &Config) -> Vec<f64> {
+    let (lo, hi) = cfg.bounds.state_bounds();
+    (0..10).map(|i| 1.0 / (hi[i] - lo[i]).max(1e-6)).collect()
+}
+
+/// Ground-contact feasibility along a run (the model has no feet).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Feasibility {
+    /// Fraction of time with f_n <= 0 (the foot would lift).
+    pub pulling: f64,
+    /// Fraction of time with |f_t| > mu f_n (the foot would slip).
+    pub slipping: f64,
+    /// Fraction of time with |x_cop| > the foot half length (the foot would roll).
+    pub cop_outside: f64,
+    /// Largest |u_i| [N m].
+    pub peak_torque: f64,
+}
+
+/// The feasibility fractions of a recorded run.
+pub fn feasibility(run: &Run<10, 5>, cfg: &Config) -> Feasibility {
+    let fnorm = run.output("f_normal").unwrap_or_default();
+    let ftan = run.output("f_tangential").unwrap_or_default();
+    let cop = run.output("cop").unwrap_or_default();
+    let n = fnorm.len().max(1) as f64;
+    let mu = cfg.bounds.friction;
+    let d = cfg.bounds.cop_limit;
+    Feasibility {
+        pulling: fnorm.iter().filter(|f| **f <= 0.0).count() as f64 / n,
+        slipping: fnorm.iter().zip(&ftan).filter(|(f, t)| t.abs() > mu * f.max(0.0)).count() as f64 / n,
+        cop_outside: fnorm.iter().zip(&cop).filter(|(f, c)| **f <= 0.0 || c.abs() > d).count() as f64 / n,
+        peak_torque: run.peak_control,
+    }
+}
+
+/// The first time at which the stance contact has been infeasible (f_n <= 0,
+/// outside the friction cone, or the CoP outside the foot) for longer than
+/// `grace` seconds without interruption: with a real foot it would have
+/// lifted, slipped or rolled. `None` if never.
+pub fn contact_failure(run: &Run<10, 5>, cfg: &Config, grace: f64) -> Option<f64> {
+    let fnorm = run.output("f_normal")?;
+    let ftan = run.output("f_tangential")?;
+    let cop = run.output("cop")?;
+    let mu = cfg.bounds.friction;
+    let d = cfg.bounds.cop_limit;
+    let mut since: Option<f64> = None;
+    for k in 0..fnorm.len() {
+        let bad = fnorm[k] <= 0.0 || ftan[k].abs() > mu * fnorm[k] || cop[k].abs() > d;
+        let t = run.times[k];
+        match (bad, since) {
+            (true, None) => since = Some(t),
+            (true, Some(t0)) if t - t0 > grace => return Some(t),
+            (false, _) => since = None,
+            _ => {}
+        }
+    }
+    None
+}
+
+/// One simulated case.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    /// The case name.
+    pub case: String,
+    /// The controller.
+    pub controller: &'static str,
+    /// Integral of u^T u dt over the run [N^2 m^2 s].
+    pub torque_cost: f64,
+    /// No fall for the whole run.
+    pub survived: bool,
+    /// Why it fell, if it did.
+    pub fall_reason: Option<String>,
+    /// Time of the fall [s].
+    pub fall_time: Option<f64>,
+    /// Impacts.
+    pub impacts: usize,
+    /// Inadmissible impacts (named contact violations).
+    pub contact_violations: usize,
+    /// Ground-contact feasibility.
+    pub feasibility: Feasibility,
+    /// Distance walked [m] (stance ankle).
+    pub distance: f64,
+    /// Survived and the contact stayed feasible (no infeasible stretch longer
+    /// than `evaluation.contact_grace`): the stricter, foot-aware criterion.
+    pub survived_contact: bool,
+    /// When the contact became persistently infeasible [s].
+    pub contact_failure_time: Option<f64>,
+}
+
+/// Simulates `c` from the gait's start for `duration` on `slope_deg` with `pushes`.
+pub fn simulate(
+    cfg: &Config,
+    g: &GaitFile,
+    c: Controller,
+    slope_deg: f64,
+    pushes: &[Push],
+    duration: f64,
+    record: bool,
+) -> anyhow::Result<Run<10, 5>> {
+    let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
+    let settings = SimSettings { record, ..cfg.simulation };
+    let sim = Simulator::new(&robot, settings)?;
+    let mut p = policy(g, cfg, c)?;
+    let x0 = SVector::from(g.ddp.states[0]);
+    Ok(sim.run(p.as_mut(), &x0, duration, pushes))
+}
+
+fn case_result(case: &str, c: Controller, run: &Run<10, 5>, cfg: &Config) -> CaseResult {
+    CaseResult {
+        case: case.into(),
+        controller: c.name(),
+        torque_cost: run.torque_cost,
+        survived: run.outcome.survived(),
+        fall_reason: run.outcome.reason().map(str::to_string),
+        fall_time: (!run.outcome.survived()).then_some(run.final_time),
+        impacts: run.events.len(),
+        contact_violations: run.contact_violations().len(),
+        feasibility: feasibility(run, cfg),
+        distance: run.events.last().map_or(0.0, |e| e.stance_position[0]),
+        survived_contact: run.outcome.survived() && contact_failure(run, cfg, cfg.evaluation.contact_grace).is_none(),
+        contact_failure_time: contact_failure(run, cfg, cfg.evaluation.contact_grace),
+    }
+}
+
+fn survived(r: &Run<10, 5>, cfg: &Config, contact: bool) -> bool {
+    r.outcome.survived() && (!contact || contact_failure(r, cfg, cfg.evaluation.contact_grace).is_none())
+}
+
+/// Whether `c` survives a horizontal push of `impulse` (sign: direction);
+/// with `contact` also the foot-aware criterion.
+fn survives_push(cfg: &Config, g: &GaitFile, c: Controller, impulse: f64, at: f64, window: f64, contact: bool) -> bool {
+    let push = Push::horizontal(at, cfg.evaluation.push_duration, impulse);
+    simulate(cfg, g, c, 0.0, &[push], at + window, contact).is_ok_and(|r| survived(&r, cfg, contact))
+}
+
+/// Whether `c` walks a slope of `deg` for `duration`.
+fn survives_slope(cfg: &Config, g: &GaitFile, c: Controller, deg: f64, duration: f64, contact: bool) -> bool {
+    simulate(cfg, g, c, deg, &[], duration, contact).is_ok_and(|r| survived(&r, cfg, contact))
+}
+
+/// The largest value in [0, max] for which `ok` holds, by bisection to
+/// `resolution` (assuming survival is monotone in the magnitude). `ok(0)` is
+/// assumed; returns `max` when `ok(max)` holds.
+fn bisect(max: f64, resolution: f64, ok: impl Fn(f64) -> bool) -> f64 {
+    if ok(max) {
+        return max;
+    }
+    let (mut lo, mut hi) = (0.0, max);
+    while hi - lo > resolution {
+        let m = 0.5 * (lo + hi);
+        if ok(m) {
+            lo = m;
+        } else {
+            hi = m;
+        }
+    }
+    lo
+}
+
+/// Limits of each controller: largest forward/backward push, steepest up/down slope.
+#[derive(Debug, Clone, Serialize)]
+pub struct Limits {
+    /// Largest forward push survived [N s].
+    pub forward: f64,
+    /// Largest backward push survived [N s].
+    pub backward: f64,
+    /// Steepest uphill slope walked [degrees].
+    pub uphill: f64,
+    /// Steepest downhill slope walked [degrees].
+    pub downhill: f64,
+}
+
+fn push_limits(cfg: &Config, g: &GaitFile, at: f64, window: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+    let e = &cfg.evaluation;
+    let jobs: Vec<(Controller, f64)> = Controller::ALL.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
+    let res: Vec<f64> = jobs
+        .par_iter()
+        .map(|(c, sign)| {
+            bisect(e.sweep_push_max, e.sweep_push_resolution, |j| {
+                survives_push(cfg, g, *c, sign * j, at, window, contact)
+            })
+        })
+        .collect();
+    Controller::ALL.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
+}
+
+fn slope_limits(cfg: &Config, g: &GaitFile, duration: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+    let e = &cfg.evaluation;
+    let jobs: Vec<(Controller, f64)> = Controller::ALL.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
+    let res: Vec<f64> = jobs
+        .par_iter()
+        .map(|(c, sign)| {
+            bisect(e.sweep_slope_max, e.sweep_slope_resolution, |d| {
+                survives_slope(cfg, g, *c, sign * d, duration, contact)
+            })
+        })
+        .collect();
+    Controller::ALL.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
+}
+
+/// COM horizontal position and velocity relative to the stance ankle and the
+/// CoP of a run, as (t, value) series.
+fn com_series(run: &Run<10, 5>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
+    let cx = run.output("com_x").unwrap_or_default();
+    let cv = run.output("com_vx").unwrap_or_default();
+    let cop = run.output("cop").unwrap_or_default();
+    let t = &run.times;
+    (
+        t.iter().zip(&cx).map(|(a, b)| (*a, *b)).collect(),
+        t.iter().zip(&cv).map(|(a, b)| (*a, *b)).collect(),
+        t.iter().zip(&cop).map(|(a, b)| (*a, b.clamp(-0.5, 0.5))).collect(),
+    )
+}
+
+/// The nominal limit cycle in the COM phase plane (x, xdot relative to the ankle).
+fn nominal_cycle(cfg: &Config, g: &GaitFile, slope: f64) -> anyhow::Result<Vec<(f64, f64)>> {
+    let robot: Biped = pipeline::robot(cfg, g.speed, slope)?;
+    Ok(g.ddp
+        .states
+        .iter()
+        .map(|x| {
+            let k = robot.kinematics(&SVector::from(*x));
+            (k.com.pos[0], k.com.vel[0])
+        })
+        .collect())
+}
+
+fn time_series_csv(run: &Run<10, 5>, path: &Path) -> anyhow::Result<()> {
+    let mut header = vec![
+        "t", "q1", "q2", "q3", "q4", "q5", "qd1", "qd2", "qd3", "qd4", "qd5", "u1", "u2", "u3", "u4", "u5", "stance_x",
+        "stance_y",
+    ];
+    header.extend_from_slice(run.output_names);
+    let n = run.output_names.len();
+    let rows: Vec<Vec<f64>> = (0..run.times.len())
+        .map(|k| {
+            let mut r = vec![run.times[k]];
+            r.extend(run.states[k].iter());
+            r.extend(run.controls[k].iter());
+            r.extend(run.stance_positions[k]);
+            r.extend_from_slice(&run.outputs[k * n..(k + 1) * n]);
+            r
+        })
+        .collect();
+    artifact::write_csv(path, &header, &rows)
+}
+
+fn print_case(r: &CaseResult) {
+    println!(
+        "  {:<8} {:<9} survived {:<5} {:>10.0} N^2 m^2 s  impacts {:>3}  f_n<=0 {:>5.1}%  slip {:>5.1}%  CoP out {:>5.1}%  peak |u| {:>6.1} N m{}",
+        r.case,
+        r.controller,
+        r.survived,
+        r.torque_cost,
+        r.impacts,
+        100.0 * r.feasibility.pulling,
+        100.0 * r.feasibility.slipping,
+        100.0 * r.feasibility.cop_outside,
+        r.feasibility.peak_torque,
+        r.fall_reason.as_ref().map_or(String::new(), |f| format!("  fell at {:.2} s: {f}", r.fall_time.unwrap_or(0.0)))
+    );
+}
+
+fn variants_note(cases: &[CaseResult]) -> String {
+    cases[1..3]
+        .iter()
+        .map(|c| format!("{} {}", c.controller, if c.survived { "survived" } else { "fell too" }))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+#[derive(Serialize)]
+struct PushArtifact {
+    schema: &'static str,
+    gait: String,
+    impulse: f64,
+    at: f64,
+    duration: f64,
+    direction: &'static str,
+    cases: Vec<CaseResult>,
+    max_push: Option<serde_json::Value>,
+    max_push_contact: Option<serde_json::Value>,
+    paper: serde_json::Value,
+}
+
+fn limits_json(lim: &[(Controller, f64, f64)], a: &str, b: &str) -> serde_json::Value {
+    let mut m = serde_json::Map::new();
+    for (c, x, y) in lim {
+        let mut e = serde_json::Map::new();
+        e.insert(a.to_string(), serde_json::json!(x));
+        e.insert(b.to_string(), serde_json::json!(y));
+        m.insert(c.name().to_string(), serde_json::Value::Object(e));
+    }
+    serde_json::Value::Object(m)
+}
+
+/// `evaluate push` (Fig. 3).
+pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+    let e = &cfg.evaluation;
+    let mut at = o.at.unwrap_or(e.push_at);
+    let mut window = e.survival_window;
+    if let Some(h) = o.horizon {
+        at = at.min(h / 3.0);
+        window = h - at;
+    }
+    let duration = o.duration.unwrap_or(e.push_duration);
+    let magnitude = o.impulse.unwrap_or(e.push_impulse);
+    let impulse = if o.backward { -magnitude } else { magnitude };
+    let push = Push::horizontal(at, duration, impulse);
+    let v = o.output.verbose();
+    if v {
+        println!(
+            "push of {impulse} N s ({:.0} N for {duration} s) at t = {at} s on the hip; {window} s of walking after it",
+            impulse / duration
+        );
+    }
+    let runs: Vec<(Controller, Run<10, 5>)> = Controller::ALL
+        .par_iter()
+        .map(|c| simulate(cfg, g, *c, 0.0, &[push], at + window, true).map(|r| (*c, r)))
+        .collect::<anyhow::Result<_>>()?;
+    let cases: Vec<CaseResult> =
+        runs.iter().map(|(c, r)| case_result(&format!("push-{magnitude}"), *c, r, cfg)).collect();
+    if v {
+        for c in &cases {
+            print_case(c);
+        }
+    }
+    for (c, r) in &runs {
+        time_series_csv(r, &out.join(format!("evaluate-push-{}.csv", c.name())))?;
+    }
+    // Fig. 3: the three local-model controllers
+    let marks = vec![(at, "push".to_string()), (at + duration, String::new())];
+    let mut pa = Panel {
+        title: "(a) COM horizontal position rel. to the stance ankle".into(),
+        xlabel: "t [s]".into(),
+        ylabel: "x_com [m]".into(),
+        vlines: marks.clone(),
+        ..Default::default()
+    };
+    let mut pv = Panel {
+        title: "COM horizontal velocity".into(),
+        xlabel: "t [s]".into(),
+        ylabel: "xdot_com [m/s]".into(),
+        vlines: marks.clone(),
+        ..Default::default()
+    };
+    let mut pc = Panel {
+        title: "centre of pressure rel. to the ankle (foot: +-0.1 m)".into(),
+        xlabel: "t [s]".into(),
+        ylabel: "x_cop [m]".into(),
+        vlines: marks,
+        ..Default::default()
+    };
+    let mut pp = Panel {
+        title: format!("(b) COM phase portrait, {impulse} N s push"),
+        xlabel: "x_com rel. to the stance ankle [m]".into(),
+        ylabel: "xdot_com [m/s]".into(),
+        ..Default::default()
+    };
+    for (i, (c, r)) in runs.iter().take(3).enumerate() {
+        let (cx, cv, cop) = com_series(r);
+        let label = format!("{}{}", c.name(), if r.outcome.survived() { "" } else { " (fell)" });
+        pa.series.push(Series::line(label.clone(), cx.clone(), PALETTE[i]));
+        pv.series.push(Series::line(label.clone(), cv.clone(), PALETTE[i]));
+        pc.series.push(Series::line(label.clone(), cop, PALETTE[i]));
+        let phase: Vec<(f64, f64)> = cx.iter().zip(&cv).map(|(a, b)| (a.1, b.1)).collect();
+        pp.series.push(Series { label, points: phase, color: PALETTE[i], style: crate::plots::Style::Thin });
+    }
+    pp.series.push(Series::line("nominal limit cycle", nominal_cycle(cfg, g, 0.0)?, BLACKISH));
+    save(&Figure { panels: vec![pa, pv, pc], columns: 1, panel_size: (900, 300) }, &out.join("fig3a.svg"))?;
+    save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join("fig3b.svg"))?;
+    let (max_push, max_push_contact) = if o.sweep {
+        let lim = push_limits(cfg, g, at, window, false);
+        let limc = push_limits(cfg, g, at, window, true);
+        if v {
+            println!(
+                "largest push survived (bisection to {} N s, {window} s after the push; SPEC criterion | also keeping the contact feasible):",
+                e.sweep_push_resolution
+            );
+            for ((c, f, b), (_, fc, bc)) in lim.iter().zip(&limc) {
+                println!(
+                    "  {:<15} forward {:>6.1} N s  backward {:>6.1} N s | forward {:>6.1} N s  backward {:>6.1} N s",
+                    c.name(),
+                    f,
+                    b,
+                    fc,
+                    bc
+                );
+            }
+            println!("  (paper: PD 5 N s, proposed 36 N s)");
+        }
+        (Some(limits_json(&lim, "forward", "backward")), Some(limits_json(&limc, "forward", "backward")))
+    } else {
+        (None, None)
+    };
+    let art = PushArtifact {
+        schema: "evaluate-push/1",
+        gait: format!("speed {} m/s, period {:.4} s", g.speed, g.period),
+        impulse,
+        at,
+        duration,
+        direction: if o.backward { "backward" } else { "forward" },
+        cases,
+        max_push,
+        max_push_contact,
+        paper: serde_json::json!({"recovers_from": 30.0, "max_push": {"proposed": 36.0, "pd": 5.0}}),
+    };
+    artifact::write_json(&out.join("evaluate-push.json"), &art)?;
+    if o.output == Output::Json {
+        println!("{}", serde_json::to_string(&art)?);
+    } else if v {
+        println!(
+            "wrote {}/evaluate-push.json, evaluate-push-<controller>.csv, fig3a, fig3b (.svg, .png)",
+            out.display()
+        );
+    }
+    if !art.cases[0].survived {
+        return Err(crate::goal_failed(format!(
+            "the proposed controller (eq. 30 as configured) fell after the {impulse} N s push: {}; {}",
+            art.cases[0].fall_reason.clone().unwrap_or_default(),
+            variants_note(&art.cases)
+        )));
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct InclineArtifact {
+    schema: &'static str,
+    degrees: f64,
+    duration: f64,
+    cases: Vec<CaseResult>,
+    max_incline: Option<serde_json::Value>,
+    max_incline_contact: Option<serde_json::Value>,
+    new_cycle_step_period: Option<f64>,
+    paper: serde_json::Value,
+}
+
+/// `evaluate incline` (Fig. 4).
+pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+    let e = &cfg.evaluation;
+    let deg = o.degrees.unwrap_or(e.incline_degrees);
+    let duration = o.horizon.unwrap_or(e.incline_duration);
+    let v = o.output.verbose();
+    if v {
+        println!("walking onto a {deg} degree slope for {duration} s from the flat gait's start");
+    }
+    let runs: Vec<(Controller, Run<10, 5>)> = Controller::ALL
+        .par_iter()
+        .map(|c| simulate(cfg, g, *c, deg, &[], duration, true).map(|r| (*c, r)))
+        .collect::<anyhow::Result<_>>()?;
+    let cases: Vec<CaseResult> = runs.iter().map(|(c, r)| case_result(&format!("incline-{deg}"), *c, r, cfg)).collect();
+    if v {
+        for c in &cases {
+            print_case(c);
+        }
+    }
+    for (c, r) in &runs {
+        time_series_csv(r, &out.join(format!("evaluate-incline-{}.csv", c.name())))?;
+    }
+    let mut pa = Panel {
+        title: format!("(a) COM horizontal position rel. to the stance ankle, {deg} degree incline"),
+        xlabel: "t [s]".into(),
+        ylabel: "x_com [m]".into(),
+        ..Default::default()
+    };
+    let mut pv = Panel {
+        title: "COM horizontal velocity".into(),
+        xlabel: "t [s]".into(),
+        ylabel: "xdot_com [m/s]".into(),
+        ..Default::default()
+    };
+    let mut pc = Panel {
+        title: "centre of pressure along the ground (foot: +-0.1 m)".into(),
+        xlabel: "t [s]".into(),
+        ylabel: "x_cop [m]".into(),
+        ..Default::default()
+    };
+    let mut pp = Panel {
+        title: format!("(b) COM phase portrait on a {deg} degree incline"),
+        xlabel: "x_com rel. to the stance ankle [m]".into(),
+        ylabel: "xdot_com [m/s]".into(),
+        ..Default::default()
+    };
+    for (i, (c, r)) in runs.iter().take(3).enumerate() {
+        let (cx, cv, cop) = com_series(r);
+        let label = format!("{}{}", c.name(), if r.outcome.survived() { "" } else { " (fell)" });
+        pa.series.push(Series::line(label.clone(), cx.clone(), PALETTE[i]));
+        pv.series.push(Series::line(label.clone(), cv.clone(), PALETTE[i]));
+        pc.series.push(Series::line(label.clone(), cop, PALETTE[i]));
+        // the new limit cycle: the last two steps of the run
+        let ev = &r.events;
+        let t_from = if ev.len() >= 3 { ev[ev.len() - 3].time } else { 0.0 };
+        let cycle: Vec<(f64, f64)> =
+            cx.iter().zip(&cv).filter(|(a, _)| a.0 >= t_from).map(|(a, b)| (a.1, b.1)).collect();
+        pp.series.push(Series::line(format!("{label}: last two steps"), cycle, PALETTE[i]));
+    }
+    pp.series.push(Series::line("flat-ground limit cycle", nominal_cycle(cfg, g, 0.0)?, BLACKISH));
+    save(&Figure { panels: vec![pa, pv, pc], columns: 1, panel_size: (900, 300) }, &out.join("fig4a.svg"))?;
+    save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join("fig4b.svg"))?;
+    let ev = &runs[0].1.events;
+    let period = (ev.len() >= 3).then(|| (ev[ev.len() - 1].time - ev[ev.len() - 3].time) / 2.0);
+    let (max_incline, max_incline_contact) = if o.sweep {
+        let lim = slope_limits(cfg, g, duration, false);
+        let limc = slope_limits(cfg, g, duration, true);
+        if v {
+            println!(
+                "steepest slope walked for {duration} s (bisection to {} degrees; SPEC criterion | also keeping the contact feasible):",
+                e.sweep_slope_resolution
+            );
+            for ((c, u, d), (_, uc, dc)) in lim.iter().zip(&limc) {
+                println!(
+                    "  {:<15} uphill {:>5.1} deg  downhill {:>5.1} deg | uphill {:>5.1} deg  downhill {:>5.1} deg",
+                    c.name(),
+                    u,
+                    d,
+                    uc,
+                    dc
+                );
+            }
+            println!("  (paper: PD 3 degrees, proposed 30 degrees)");
+        }
+        (Some(limits_json(&lim, "uphill", "downhill")), Some(limits_json(&limc, "uphill", "downhill")))
+    } else {
+        (None, None)
+    };
+    let art = InclineArtifact {
+        schema: "evaluate-incline/1",
+        degrees: deg,
+        duration,
+        cases,
+        max_incline,
+        max_incline_contact,
+        new_cycle_step_period: period,
+        paper: serde_json::json!({"walks": 10.0, "max_incline": {"proposed": 30.0, "pd": 3.0}}),
+    };
+    artifact::write_json(&out.join("evaluate-incline.json"), &art)?;
+    if o.output == Output::Json {
+        println!("{}", serde_json::to_string(&art)?);
+    } else if v {
+        println!(
+            "wrote {}/evaluate-incline.json, evaluate-incline-<controller>.csv, fig4a, fig4b (.svg, .png)",
+            out.display()
+        );
+    }
+    if !art.cases[0].survived {
+        return Err(crate::goal_failed(format!(
+            "the proposed controller (eq. 30 as configured) fell on the {deg} degree incline: {}; {}",
+            art.cases[0].fall_reason.clone().unwrap_or_default(),
+            variants_note(&art.cases)
+        )));
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct PdArtifact {
+    schema: &'static str,
+    horizon: f64,
+    cases: Vec<CaseResult>,
+    max_push: serde_json::Value,
+    max_incline: serde_json::Value,
+    max_push_contact: serde_json::Value,
+    max_incline_contact: serde_json::Value,
+    paper: serde_json::Value,
+}
+
+/// `evaluate pd`: the torque table of section 4 and each controller's limits.
+pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+    let e = &cfg.evaluation;
+    let horizon = o.horizon.unwrap_or(e.torque_cost_horizon);
+    let at = e.push_at.min(horizon / 2.0);
+    let v = o.output.verbose();
+    let jobs: Vec<(&str, Controller)> = ["normal", "push-5", "incline-3"]
+        .iter()
+        .flat_map(|case| Controller::ALL.iter().map(move |c| (*case, *c)))
+        .collect();
+    let results: Vec<CaseResult> = jobs
+        .par_iter()
+        .map(|(case, c)| {
+            let (slope, pushes) = match *case {
+                "push-5" => (0.0, vec![Push::horizontal(at, e.push_duration, e.table_push)]),
+                "incline-3" => (e.table_incline, vec![]),
+                _ => (0.0, vec![]),
+            };
+            simulate(cfg, g, *c, slope, &pushes, horizon, true).map(|r| case_result(case, *c, &r, cfg))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let window = o.horizon.map_or(e.survival_window, |h| h - at);
+    let pl = push_limits(cfg, g, at, window, false);
+    let sl = slope_limits(cfg, g, o.horizon.unwrap_or(e.incline_duration), false);
+    let plc = push_limits(cfg, g, at, window, true);
+    let slc = slope_limits(cfg, g, o.horizon.unwrap_or(e.incline_duration), true);
+    let paper = serde_json::json!({
+        "normal": {"pd": 16270.0, "proposed": 4588.0},
+        "push-5": {"pd": 22676.0, "proposed": 4714.0},
+        "incline-3": {"pd": 29299.0, "proposed": 4901.0},
+        "max_push": {"pd": 5.0, "proposed": 36.0},
+        "max_incline": {"pd": 3.0, "proposed": 30.0},
+    });
+    if v {
+        println!("integral of u^T u dt over {horizon} s from the gait's start (paper's numbers beside ours):");
+        println!(
+            "  {:<10} {:>14} {:>15} {:>14} {:>14} {:>14} | {:>8} {:>8} | {:>7} {:>7} {:>7}",
+            "case",
+            "proposed",
+            "proposed-scaled",
+            "proposed-phase",
+            "pd",
+            "pd+ff",
+            "paper PD",
+            "paper",
+            "pd/sc",
+            "pd/ph",
+            "paper"
+        );
+        for case in ["normal", "push-5", "incline-3"] {
+            let get =
+                |c: &str| results.iter().find(|r| r.case == case && r.controller == c).expect("every case was run");
+            let (p, sc, ph, d, f) =
+                (get("proposed"), get("proposed-scaled"), get("proposed-phase"), get("pd"), get("pd+ff"));
+            let fmt = |r: &CaseResult| {
+                if r.survived { format!("{:.0}", r.torque_cost) } else { format!("{:.0} (fell)", r.torque_cost) }
+            };
+            let pp = paper[case]["proposed"].as_f64().unwrap_or(f64::NAN);
+            let pdp = paper[case]["pd"].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "  {:<10} {:>14} {:>15} {:>14} {:>14} {:>14} | {:>8.0} {:>8.0} | {:>7.2} {:>7.2} {:>7.2}",
+                case,
+                fmt(p),
+                fmt(sc),
+                fmt(ph),
+                fmt(d),
+                fmt(f),
+                pdp,
+                pp,
+                d.torque_cost / sc.torque_cost,
+                d.torque_cost / ph.torque_cost,
+                pdp / pp
+            );
+        }
+        println!("  limits, SPEC survival (paper: PD 5 N s and 3 deg; proposed 36 N s and 30 deg):");
+        for ((c, f, b), (_, up, down)) in pl.iter().zip(&sl) {
+            println!(
+                "  {:<15} push forward {:>6.1} N s, backward {:>6.1} N s; slope up {:>5.1} deg, down {:>5.1} deg",
+                c.name(),
+                f,
+                b,
+                up,
+                down
+            );
+        }
+        println!(
+            "  limits, survival with a feasible contact (no stretch > {} s with f_n <= 0, slip or CoP off the foot):",
+            e.contact_grace
+        );
+        for ((c, f, b), (_, up, down)) in plc.iter().zip(&slc) {
+            println!(
+                "  {:<15} push forward {:>6.1} N s, backward {:>6.1} N s; slope up {:>5.1} deg, down {:>5.1} deg",
+                c.name(),
+                f,
+                b,
+                up,
+                down
+            );
+        }
+        println!("  contact feasibility of the table's runs:");
+        for r in &results {
+            print_case(r);
+        }
+    }
+    let art = PdArtifact {
+        schema: "evaluate-pd/1",
+        horizon,
+        cases: results,
+        max_push: limits_json(&pl, "forward", "backward"),
+        max_incline: limits_json(&sl, "uphill", "downhill"),
+        max_push_contact: limits_json(&plc, "forward", "backward"),
+        max_incline_contact: limits_json(&slc, "uphill", "downhill"),
+        paper,
+    };
+    artifact::write_json(&out.join("evaluate-pd.json"), &art)?;
+    if o.output == Output::Json {
+        println!("{}", serde_json::to_string(&art)?);
+    } else if v {
+        println!("wrote {}/evaluate-pd.json", out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,185 @@
+//! `cargo xtask optimize`: stage one (collocation) and stage two (DDP), the
+//! gait file and Fig. 2.
+
+use std::path::Path;
+
+use crate::artifact::{self, GaitFile};
+use crate::config::Config;
+use crate::pipeline;
+use crate::{Output, goal_failed};
+
+/// Runs both stages for `cfg` at `speed` on `slope_deg`, prints progress per
+/// `out`, and returns the gait (not written).
+pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, output: Output) -> anyhow::Result<GaitFile> {
+    let v = output.verbose();
+    let robot = pipeline::robot(cfg, speed, slope_deg)?;
+    let guess = pipeline::initial_guess(&robot, cfg);
+    if v {
+        println!(
+            "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg); guess T = {:.3} s",
+            cfg.collocation.intervals,
+            cfg.collocation.substeps,
+            guess.period()
+        );
+        println!(
+            "{:>4} {:>13} {:>10} {:>10} {:>10} {:>9} {:>7} {:>4} {:>8}",
+            "iter", "cost J", "violation", "stationar.", "step", "alpha", "QP its", "mode", "time [s]"
+        );
+    }
+    let mut obs = |r: &collocation::IterationRecord| {
+        if v {
+            let mode = if r.elastic {
+                "E"
+            } else if r.augmentation >= 0.0 && r.iteration > 0 {
+                "X"
+            } else {
+                "M"
+            };
+            println!(
+                "{:>4} {:>13.6e} {:>10.2e} {:>10.2e} {:>10.2e} {:>9.2e} {:>7} {:>4} {:>8.3}",
+                r.iteration,
+                r.objective,
+                r.violation,
+                r.stationarity,
+                r.step,
+                r.alpha,
+                r.qp_iterations,
+                format!("{mode}{}", if r.second_order_correction { "s" } else { "" }),
+                r.seconds
+            );
+        }
+        true
+    };
+    let (traj, sqp, fine_cost) = pipeline::run_collocation(&robot, cfg, &guess, &mut obs)?;
+    let (mean_speed, step_length) = pipeline::gait_measures(&robot, &traj);
+    let max_u = traj.phases[0].controls.iter().fold(0.0f64, |m, u| m.max(u.amax()));
+    let active = pipeline::active_constraints(&robot, cfg, &traj);
+    if v {
+        println!("stage 1: {} after {} iterations in {:.3} s", sqp.status.describe(), sqp.iterations, sqp.seconds);
+        println!(
+            "  period T = {:.4} s, step length = {:.4} m, mean speed = {:.4} m/s, J = {:.6} (with 4x finer quadrature {:.6}), max |u| = {:.1} N m, max violation {:.1e}",
+            traj.period(),
+            step_length,
+            mean_speed,
+            sqp.objective,
+            fine_cost,
+            max_u,
+            sqp.max_violation
+        );
+        println!(
+            "  time: evaluation {:.3} s, Hessian {:.3} s, convexification {:.3} s, QP {:.3} s ({} clarabel solves)",
+            sqp.profile.evaluation,
+            sqp.profile.hessian,
+            sqp.profile.convexification,
+            sqp.profile.qp,
+            sqp.profile.qp_solves
+        );
+        if active.is_empty() {
+            println!("  active constraints: none");
+        } else {
+            println!("  active constraints ({}): {}", active.len(), active.join("; "));
+        }
+    }
+    // stage two
+    let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid);
+    let problem = pipeline::ddp_problem(cfg, xs, us, dt);
+    if v {
+        println!(
+            "stage 2: discounted DDP on {} grid points (dt = {:.5} s, {} backward pass)",
+            cfg.ddp.grid,
+            dt,
+            if cfg.ddp.solver.second_order { "full second-order" } else { "Gauss-Newton" }
+        );
+        println!(
+            "{:>4} {:>14} {:>14} {:>10} {:>7} {:>9} {:>6} {:>9} {:>9} {:>8}",
+            "iter", "value V(x0)", "cost", "expected", "eps", "mu", "sweeps", "period.", "violation", "time [s]"
+        );
+    }
+    let mut dobs = |r: &ddp::DdpIteration| {
+        if v {
+            println!(
+                "{:>4} {:>14.8e} {:>14.8e} {:>10.2e} {:>7.4} {:>9.1e} {:>6} {:>9.1e} {:>9.1e} {:>8.3}",
+                r.iteration,
+                r.value,
+                r.cost,
+                r.expected,
+                r.epsilon,
+                r.regularization,
+                r.sweeps,
+                r.periodicity,
+                r.violation,
+                r.seconds
+            );
+        }
+        true
+    };
+    let d = pipeline::run_ddp(&robot, cfg, &problem, &mut dobs)?;
+    let floquet = ddp::floquet_multipliers(&robot, &d.models, &d.states[d.states.len() - 1], dt);
+    let g = pipeline::gait_file(&robot, cfg, &traj, &sqp, &d, dt, &floquet);
+    if v {
+        let its = d.iterations.max(1) as f64;
+        println!(
+            "stage 2: {} after {} iterations in {:.3} s ({:.2} ms per iteration: derivatives {:.3} s, backward {:.3} s, forward {:.3} s)",
+            d.status.describe(),
+            d.iterations,
+            d.seconds,
+            1e3 * d.seconds / its,
+            d.profile.derivatives,
+            d.profile.backward,
+            d.profile.forward
+        );
+        let last = d.history.last();
+        println!(
+            "  V(x0) = {:.6}, periodicity |H(x_N) - x_0| = {:.1e}, constraint violation {:.1e}, max |u| = {:.1} N m",
+            last.map_or(f64::NAN, |h| h.value),
+            last.map_or(f64::NAN, |h| h.periodicity),
+            last.map_or(f64::NAN, |h| h.violation),
+            g.max_torque
+        );
+        let mods: Vec<String> = floquet.iter().map(|c| format!("{:.4}", c.norm())).collect();
+        println!(
+            "  closed-loop Floquet multipliers |lambda| (Poincare map on the impact section): {} -> {}",
+            mods.join(", "),
+            if floquet.iter().all(|c| c.norm() < 1.0) { "locally stable" } else { "NOT stable" }
+        );
+    }
+    Ok(g)
+}
+
+/// Writes the gait file, its CSV and Fig. 2 into `out`; the error for exit 1
+/// if a stage did not converge (the artifact is written first).
+pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, output: Output) -> anyhow::Result<()> {
+    artifact::write_json(&out.join("gait.json"), g)?;
+    let rows: Vec<Vec<f64>> = (0..g.ddp.states.len())
+        .map(|k| {
+            let mut r = vec![k as f64 * g.ddp.dt];
+            r.extend_from_slice(&g.ddp.states[k]);
+            let u = if k < g.ddp.controls.len() { g.ddp.controls[k] } else { [f64::NAN; 5] };
+            r.extend_from_slice(&u);
+            r
+        })
+        .collect();
+    artifact::write_csv(
+        &out.join("gait.csv"),
+        &["t", "q1", "q2", "q3", "q4", "q5", "qd1", "qd2", "qd3", "qd4", "qd5", "u1", "u2", "u3", "u4", "u5"],
+        &rows,
+    )?;
+    let robot = crate::pipeline::robot(cfg, g.speed, g.slope_degrees)?;
+    crate::figures::fig2(&robot, g, out)?;
+    if output.verbose() {
+        println!("wrote {}/gait.json, gait.csv, fig2a..fig2d (.svg, .png)", out.display());
+    }
+    if g.collocation.status != "converged" {
+        return Err(goal_failed(format!(
+            "stage 1 did not converge ({}); the partial gait was written",
+            g.collocation.status
+        )));
+    }
+    if g.ddp.status != "converged" {
+        return Err(goal_failed(format!(
+            "stage 2 (DDP) did not converge ({}); the partial gait was written",
+            g.ddp.status
+        )));
+    }
+    Ok(())
+}
