@@ -82,6 +82,10 @@ pub struct DdpPart {
     pub value_hessians: Vec<[[f64; 10]; 10]>,
     /// Value V(x_0) per iteration (Fig. 2b).
     pub value_history: Vec<f64>,
+    /// Value V(x_0) of the returned trajectory (none when DDP did not run).
+    pub value: Option<f64>,
+    /// Note on the solver phases (e.g. the Gauss-Newton solution was kept).
+    pub note: Option<String>,
     /// Iterations.
     pub iterations: usize,
     /// Time [s].

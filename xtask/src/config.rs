@@ -220,7 +220,7 @@ impl Config {
         range("collocation.velocity_scale", c.velocity_scale, c.velocity_scale > 0.0, "> 0")?;
         range("collocation.torque_scale", c.torque_scale, c.torque_scale > 0.0, "> 0")?;
         c.solver.validate().map_err(|e| pre("collocation.solver", &e))?;
-        if self.ddp.grid < c.intervals || self.ddp.grid % c.intervals != 0 {
+        if self.ddp.grid < c.intervals || !self.ddp.grid.is_multiple_of(c.intervals) {
             return Err(bad_input(format!(
                 "config key `ddp.grid` = {} must be a multiple of `collocation.intervals` = {}",
                 self.ddp.grid, c.intervals

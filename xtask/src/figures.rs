@@ -36,7 +36,7 @@ pub fn fig2(robot: &Biped, g: &GaitFile, out: &Path) -> anyhow::Result<()> {
         let k = (((t - stepno as f64 * g.period) / dt).round() as usize).min(n);
         let x = g.ddp.states[k];
         let q: [f64; 5] = std::array::from_fn(|j| x[j]);
-        let color = PALETTE[(stepno % 2) * 1];
+        let color = PALETTE[stepno % 2];
         for line in stick(robot, &q, [stepno as f64 * step, 0.0]) {
             a.series.push(Series { label: String::new(), points: line, color, style: Style::Thin });
         }

@@ -139,7 +139,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         "gait": common.out.join("gait.json"),
                         "period": g.period, "step_length": g.step_length, "mean_speed": g.mean_speed,
                         "collocation": {"status": g.collocation.status, "cost": g.collocation.cost, "iterations": g.collocation.iterations, "seconds": g.collocation.seconds},
-                        "ddp": {"status": g.ddp.status, "value": g.ddp.value_history.last(), "iterations": g.ddp.iterations, "seconds": g.ddp.seconds, "floquet_multipliers": g.ddp.floquet_multipliers},
+                        "ddp": {"status": g.ddp.status, "value": g.ddp.value, "note": g.ddp.note, "iterations": g.ddp.iterations, "seconds": g.ddp.seconds, "floquet_multipliers": g.ddp.floquet_multipliers},
                     })
                 );
             }

@@ -80,6 +80,16 @@ pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, output: Output) -
             println!("  active constraints ({}): {}", active.len(), active.join("; "));
         }
     }
+    if sqp.status == collocation::SqpStatus::Infeasible {
+        if v {
+            println!(
+                "stage 2 skipped: the periodic gait problem is infeasible (see stage 1), there is no gait to refine"
+            );
+        }
+        let mut g = pipeline::gait_file_without_ddp(&robot, cfg, &traj, &sqp);
+        g.ddp.status = "skipped: collocation infeasible".into();
+        return Ok(g);
+    }
     // stage two
     let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid);
     let problem = pipeline::ddp_problem(cfg, xs, us, dt);
@@ -128,7 +138,10 @@ pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, output: Output) -
             d.profile.backward,
             d.profile.forward
         );
-        let last = d.history.last();
+        if let Some(note) = &d.phase_note {
+            println!("  note: {note}");
+        }
+        let last = d.final_record.as_ref();
         println!(
             "  V(x0) = {:.6}, periodicity |H(x_N) - x_0| = {:.1e}, constraint violation {:.1e}, max |u| = {:.1} N m",
             last.map_or(f64::NAN, |h| h.value),
@@ -150,6 +163,20 @@ pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, output: Output) -
 /// if a stage did not converge (the artifact is written first).
 pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, output: Output) -> anyhow::Result<()> {
     artifact::write_json(&out.join("gait.json"), g)?;
+    if g.ddp.controls.is_empty() {
+        if output.verbose() {
+            println!("wrote {}/gait.json (stage one only)", out.display());
+        }
+        return Err(goal_failed(format!(
+            "stage 1 ended {}: {}; no gait to refine or evaluate (the partial gait was written)",
+            g.collocation.status,
+            if g.collocation.status == "infeasible" {
+                "the bounds admit no periodic gait"
+            } else {
+                "see the table above"
+            }
+        )));
+    }
     let rows: Vec<Vec<f64>> = (0..g.ddp.states.len())
         .map(|k| {
             let mut r = vec![k as f64 * g.ddp.dt];

@@ -226,6 +226,8 @@ pub fn gait_file(
                 .map(|m| std::array::from_fn(|i| std::array::from_fn(|j| m.v_xx[(i, j)])))
                 .collect(),
             value_history: ddp_sol.history.iter().map(|h| h.value).collect(),
+            value: ddp_sol.final_record.map(|h| h.value),
+            note: ddp_sol.phase_note.clone(),
             iterations: ddp_sol.iterations,
             seconds: ddp_sol.seconds,
             status: format!("{:?}", ddp_sol.status).to_lowercase(),
@@ -236,6 +238,29 @@ pub fn gait_file(
         config: cfg.to_toml(),
         created_unix: artifact::now_unix(),
     }
+}
+
+/// A gait file with only the collocation part (stage two did not run).
+pub fn gait_file_without_ddp(
+    robot: &Biped,
+    cfg: &Config,
+    traj: &PeriodicTrajectory<10, 5>,
+    sqp: &SqpSolution,
+) -> GaitFile {
+    let empty = DdpSolution::<10, 5> {
+        status: ddp::DdpStatus::NonFinite,
+        states: Vec::new(),
+        controls: Vec::new(),
+        models: Vec::new(),
+        terminal: (SVector::zeros(), SMatrix::zeros()),
+        history: Vec::new(),
+        iterations: 0,
+        seconds: 0.0,
+        profile: ddp::DdpProfile::default(),
+        phase_note: None,
+        final_record: None,
+    };
+    gait_file(robot, cfg, traj, sqp, &empty, 0.0, &[])
 }
 
 /// The local models of a gait file for the controller (phase = time in the step).

@@ -92,6 +92,13 @@ pub struct SqpSettings {
     /// after a backtracked step the box shrinks to the accepted step, after a
     /// full step that reached half of it the box doubles. Default 10.
     pub step_box: f64,
+    /// Enter feasibility restoration after this many iterations without a
+    /// 1 % fall of the constraint violation. Default 25.
+    pub restoration_after: usize,
+    /// Iterations of one restoration phase (minimising the l1 violation
+    /// alone). If it ends at a stationary point of the violation with the
+    /// violation positive, the problem is reported infeasible. Default 50.
+    pub restoration_iterations: usize,
     /// How the QP Hessian is made convex. Default `Augmented`.
     pub convexification: Convexification,
     /// Largest augmentation weight before falling back to element-wise
@@ -139,6 +146,8 @@ impl Default for SqpSettings {
             convexification: Convexification::Augmented,
             max_augmentation: 1e4,
             step_box: 10.0,
+            restoration_after: 25,
+            restoration_iterations: 50,
         }
     }
 }
@@ -770,6 +779,8 @@ pub fn solve<P: NlpProblem>(
     // full steps near feasibility, and abandoned for the next iteration after
     // a step it could not take whole
     let mut shift = 0.0f64;
+    let mut best_viol = f64::INFINITY;
+    let mut stalled = 0usize;
     let mut aug_ok = false;
     let mut last_shift = 0.0f64;
     let mut sc = sqp.scaled(&ev);
@@ -842,6 +853,61 @@ pub fn solve<P: NlpProblem>(
         }
         if t0.elapsed().as_secs_f64() > settings.time_limit {
             return Ok(finish(&sqp, SqpStatus::TimeLimit, &wh, &y, &ev, stat, history, prof));
+        }
+        // feasibility restoration when the violation has stopped falling
+        if viol < 0.99 * best_viol {
+            best_viol = viol;
+            stalled = 0;
+        } else {
+            stalled += 1;
+        }
+        if stalled >= settings.restoration_after && viol > 100.0 * settings.tol_primal {
+            stalled = 0;
+            let eqp = elastic_qp.get_or_insert_with(|| build_qp(&sqp.lay, &jac, &hstruct, true));
+            sqp.fill_a(&ev, eqp);
+            let saved_delta = sqp.delta;
+            let mut restored = false;
+            for _ in 0..settings.restoration_iterations {
+                let (_, v1) = sqp.violation(&sc.c);
+                sqp.delta = settings.step_box;
+                let Some((d, lin)) = feasibility_step(&sqp, eqp, &sc.c, &wh, settings)? else { break };
+                if lin >= v1 * (1.0 - 1e-6) - 1e-12 {
+                    break; // a stationary point of the violation
+                }
+                let mut alpha = 1.0;
+                let mut took = false;
+                while alpha >= settings.min_step {
+                    let wt: Vec<f64> = (0..n).map(|i| (wh[i] + alpha * d[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+                    let mut ev_t = Evaluation::new(n, m, nnz);
+                    if sqp.evaluate(&wt, &mut ev_t) {
+                        let st = sqp.scaled(&ev_t);
+                        let (_, v1t) = sqp.violation(&st.c);
+                        if v1t <= v1 - 1e-4 * alpha * (v1 - lin) {
+                            wh = wt;
+                            ev = ev_t;
+                            sc = st;
+                            sqp.fill_a(&ev, eqp);
+                            took = true;
+                            break;
+                        }
+                    }
+                    alpha *= settings.backtrack;
+                }
+                if !took {
+                    break;
+                }
+                if sqp.violation(&sc.c).0 <= 10.0 * settings.tol_primal {
+                    restored = true;
+                    break;
+                }
+            }
+            sqp.delta = saved_delta;
+            if !restored && sqp.violation(&sc.c).0 > 100.0 * settings.tol_primal {
+                return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history, prof));
+            }
+            best_viol = sqp.violation(&sc.c).0;
+            y.iter_mut().for_each(|v| *v = 0.0);
+            continue;
         }
 
         // QP
@@ -1149,6 +1215,21 @@ fn feasibility_stalled<P: NlpProblem>(
     v1: f64,
     settings: &SqpSettings,
 ) -> Result<bool, Error> {
+    Ok(match feasibility_step(sqp, eqp, c, wh, settings)? {
+        Some((_, lin)) => v1 > settings.tol_primal && lin >= v1 * (1.0 - 1e-6) - 1e-12,
+        None => false,
+    })
+}
+
+/// The feasibility QP: minimise the linearised l1 violation plus a unit
+/// proximal term; returns the step and the linearised violation after it.
+fn feasibility_step<P: NlpProblem>(
+    sqp: &Sqp<'_, P>,
+    eqp: &mut Qp,
+    c: &[f64],
+    wh: &[f64],
+    settings: &SqpSettings,
+) -> Result<Option<(Vec<f64>, f64)>, Error> {
     let n = sqp.lay.n;
     eqp.p.clear();
     for i in 0..n {
@@ -1164,10 +1245,10 @@ fn feasibility_stalled<P: NlpProblem>(
     }
     let (st, x, _, _) = eqp.solve(settings)?;
     if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
-        return Ok(false);
+        return Ok(None);
     }
     let lin: f64 = x[n..].iter().map(|v| v.max(0.0)).sum();
-    Ok(v1 > settings.tol_primal && lin >= v1 * (1.0 - 1e-6) - 1e-12)
+    Ok(Some((x[..n].to_vec(), lin)))
 }
 
 /// Right-hand sides: `-c` for the constraint rows (plus `J d` for a

@@ -82,7 +82,7 @@ impl<const NX: usize, const NU: usize> TranscriptionSettings<NX, NU> {
     /// Checks the settings, naming the bad field.
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |s: String| Err(Error::Transcription(s));
-        if self.intervals.is_empty() || self.intervals.iter().any(|n| *n == 0) {
+        if self.intervals.is_empty() || self.intervals.contains(&0) {
             return bad("every phase needs at least one interval".into());
         }
         if self.duration_bounds.len() != self.intervals.len() {

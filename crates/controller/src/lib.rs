@@ -124,10 +124,8 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
                 SVector::from_fn(|i, _| w[i])
             }
         };
-        if let Selection::Blend { k } = selection {
-            if k == 0 {
-                return Err(Error::Invalid("blending needs k >= 1".into()));
-            }
+        if matches!(selection, Selection::Blend { k: 0 }) {
+            return Err(Error::Invalid("blending needs k >= 1".into()));
         }
         let points: Vec<[f64; NX]> = models.iter().map(|m| std::array::from_fn(|i| m.x[i] * weights[i])).collect();
         let tree = ImmutableKdTree::new_from_slice(&points);

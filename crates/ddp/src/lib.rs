@@ -81,7 +81,7 @@ pub struct Penalties {
     pub guard: f64,
     /// Impact admissibility constraints `e(x_N) <= 0`. Default 1e4.
     pub impact: f64,
-    /// Periodicity `|H(x_N) - x_0|^2`. Default 1e2.
+    /// Periodicity `|H(x_N) - x_0|^2`. Default 1e5.
     pub periodicity: f64,
     /// Deviation of the states from the starting trajectory. Default 1e-3.
     pub deviation_state: f64,
@@ -98,7 +98,7 @@ impl Default for Penalties {
             node: 1e4,
             guard: 1e2,
             impact: 1e4,
-            periodicity: 1e2,
+            periodicity: 1e5,
             deviation_state: 1e-3,
             deviation_control: 1e-6,
         }
@@ -116,6 +116,18 @@ pub struct DdpSettings {
     pub tolerance: f64,
     /// Include the second-order dynamics terms `V_x F_zz` (false: Gauss-Newton). Default true.
     pub second_order: bool,
+    /// Start in the Gauss-Newton mode and switch to the full second-order pass
+    /// once it has converged (see [`solve_periodic`]). Default true.
+    pub gauss_newton_warmup: bool,
+    /// Iteration cap of the full second-order phase after a converged
+    /// Gauss-Newton warm-up; if it does not converge within it, the
+    /// Gauss-Newton solution is returned with a [`DdpSolution::phase_note`].
+    /// Default 40.
+    pub full_phase_max_iterations: usize,
+    /// Penalty weights of the final backward pass that gives the local models
+    /// (the feedback law); `None` keeps the solver's. Default: the solver's
+    /// with periodicity and guard weights of 1e2 (see the crate README).
+    pub feedback_penalties: Option<Penalties>,
     /// Include `V_x H_xx` at the impact (eq. 26 omits it). Default false.
     pub impact_second_order: bool,
     /// The Jacobian that pulls the value back through the impact. Default
@@ -173,6 +185,9 @@ impl Default for DdpSettings {
             max_iterations: 200,
             tolerance: 1e-9,
             second_order: true,
+            gauss_newton_warmup: true,
+            full_phase_max_iterations: 40,
+            feedback_penalties: Some(Penalties { periodicity: 1e2, guard: 1e2, ..Penalties::default() }),
             impact_second_order: false,
             impact_jacobian: ImpactJacobian::Saltation,
             max_sweeps: 60,
@@ -426,4 +441,9 @@ pub struct DdpSolution<const NX: usize, const NU: usize> {
     pub seconds: f64,
     /// Where the time went.
     pub profile: DdpProfile,
+    /// A note on the phases (see [`solve_periodic`]).
+    pub phase_note: Option<String>,
+    /// The history record of the returned trajectory (the last record, unless
+    /// a warm-up phase's solution was kept; see [`solve_periodic`]).
+    pub final_record: Option<DdpIteration>,
 }

@@ -350,6 +350,14 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
 
 /// Runs discounted periodic DDP on `problem` (see the crate docs).
 /// `observer` sees each iteration's record and may return `false` to stop.
+///
+/// With [`DdpSettings::gauss_newton_warmup`] (and `second_order`), the
+/// iterations start in the Gauss-Newton mode and switch to the full
+/// second-order backward pass once that has converged; if the full phase does
+/// not converge, the Gauss-Newton solution is returned with the full phase's
+/// status noted in its history. With [`DdpSettings::feedback_penalties`], the
+/// local models are finally recomputed at the solution with those penalty
+/// weights (one backward pass, no step).
 pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     problem: &PeriodicProblem<NX, NU>,
@@ -357,6 +365,60 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     observer: &mut dyn FnMut(&DdpIteration) -> bool,
 ) -> Result<DdpSolution<NX, NU>, Error> {
     settings.validate()?;
+    let t0 = Instant::now();
+    let mut sol = if settings.second_order && settings.gauss_newton_warmup {
+        let gn_settings = DdpSettings { second_order: false, ..settings.clone() };
+        let gn = solve_inner(sys, problem, &gn_settings, observer, 0)?;
+        if gn.status == DdpStatus::Converged {
+            let start = PeriodicProblem { states: gn.states.clone(), controls: gn.controls.clone(), ..problem.clone() };
+            let offset = gn.history.last().map_or(0, |h| h.iteration + 1);
+            let full_settings = DdpSettings { max_iterations: settings.full_phase_max_iterations, ..settings.clone() };
+            let full = solve_inner(sys, &start, &full_settings, observer, offset)?;
+            let mut history = gn.history.clone();
+            history.extend(full.history.iter().copied());
+            let profile = DdpProfile {
+                derivatives: gn.profile.derivatives + full.profile.derivatives,
+                backward: gn.profile.backward + full.profile.backward,
+                forward: gn.profile.forward + full.profile.forward,
+            };
+            let full_status = full.status;
+            let mut chosen = if full_status == DdpStatus::Converged { full } else { gn };
+            if full_status != DdpStatus::Converged {
+                chosen.phase_note = Some(format!(
+                    "the full second-order phase ended with status {full_status:?} after {} iterations; the solution \
+                     returned is the converged Gauss-Newton one of iteration {}",
+                    history.len().saturating_sub(offset),
+                    offset.saturating_sub(1)
+                ));
+            }
+            chosen.history = history;
+            chosen.profile = profile;
+            chosen
+        } else {
+            gn
+        }
+    } else {
+        solve_inner(sys, problem, settings, observer, 0)?
+    };
+    if let Some(fp) = settings.feedback_penalties {
+        let fb = DdpSettings { penalties: fp, max_iterations: 1, ..settings.clone() };
+        let at = PeriodicProblem { states: sol.states.clone(), controls: sol.controls.clone(), ..problem.clone() };
+        let m = solve_inner(sys, &at, &DdpSettings { max_iterations: 0, ..fb }, &mut |_| true, 0)?;
+        sol.models = m.models;
+        sol.terminal = m.terminal;
+    }
+    sol.iterations = sol.history.last().map_or(0, |h| h.iteration);
+    sol.seconds = t0.elapsed().as_secs_f64();
+    Ok(sol)
+}
+
+fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    sys: &Sys,
+    problem: &PeriodicProblem<NX, NU>,
+    settings: &DdpSettings,
+    observer: &mut dyn FnMut(&DdpIteration) -> bool,
+    iteration_offset: usize,
+) -> Result<DdpSolution<NX, NU>, Error> {
     let n = problem.controls.len();
     if n == 0 || problem.states.len() != n + 1 {
         return Err(Error::Problem(format!(
@@ -421,7 +483,8 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
             nodes.iter_mut().enumerate().for_each(work);
         }
     };
-    let mut iter = 0;
+    let mut iter = iteration_offset;
+    let max_iterations = iteration_offset + settings.max_iterations;
     let mut need_derivatives = true;
     let mut just_closed = false;
     let mut term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
@@ -470,7 +533,7 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
             status = DdpStatus::LineSearchFailed;
             break;
         }
-        if iter == settings.max_iterations {
+        if iter == max_iterations {
             rec.seconds = t0.elapsed().as_secs_f64();
             history.push(rec);
             observer(&rec);
@@ -655,6 +718,8 @@ fn finish<const NX: usize, const NU: usize>(
         .collect();
     let terminal = wrap.map_or((SVector::zeros(), SMatrix::zeros()), |w| (w.vx, w.vxx));
     DdpSolution {
+        phase_note: None,
+        final_record: history.last().copied(),
         status,
         states: xbar,
         controls: ubar,
@@ -725,7 +790,9 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
             let quu = hs.blocks.uu + p.h.uu + d.fu.tr_mul(&vfu);
             let quu = (quu + quu.transpose()) * 0.5;
             let qreg = quu + SMatrix::<f64, NU, NU>::identity() * mu;
-            let ch = qreg.cholesky().ok_or(())?;
+            let Some(ch) = qreg.cholesky() else {
+                return Err(());
+            };
             let kk = ch.solve(&qux);
             let du = ch.solve(&qu);
             vx = qx - kk.tr_mul(&qu) - qux.tr_mul(&du) + kk.tr_mul(&(quu * du));

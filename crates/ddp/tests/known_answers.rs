@@ -56,6 +56,7 @@ fn exact_settings() -> DdpSettings {
         reuse_hessian_below: 0.0,
         regularization_initial: 0.0,
         initial_state: InitialState::Fixed,
+        feedback_penalties: None,
         ..Default::default()
     }
 }
