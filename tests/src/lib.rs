@@ -1,1 +1,56 @@
-//! End-to-end tests live in tests/.
+//! Shared fixtures of the end-to-end tests (`tests/tests/*.rs`): the whole
+//! pipeline of `cargo xtask optimize` run in-process with the default
+//! configuration, without printing or writing files.
+
+use biped5::Biped;
+use collocation::SqpSolution;
+use collocation::transcription::PeriodicTrajectory;
+use ddp::DdpSolution;
+use xtask::artifact::GaitFile;
+use xtask::config::Config;
+use xtask::pipeline;
+
+/// Stage one's result at one speed.
+pub struct Gait {
+    /// The configuration used (defaults with `cost.desired_speed` set).
+    pub cfg: Config,
+    /// The robot at that speed.
+    pub robot: Biped,
+    /// The optimal periodic trajectory.
+    pub trajectory: PeriodicTrajectory<10, 5>,
+    /// The SQP's result.
+    pub sqp: SqpSolution,
+    /// The same trajectory's cost with four times finer quadrature.
+    pub fine_cost: f64,
+}
+
+/// Runs stage one (collocation) with the default configuration at `speed`.
+pub fn collocation_gait(speed: f64) -> Gait {
+    let cfg = Config::default();
+    let robot = pipeline::robot(&cfg, speed, 0.0).expect("default config is valid");
+    let guess = pipeline::initial_guess(&robot, &cfg);
+    let (trajectory, sqp, fine_cost) =
+        pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid problem");
+    Gait { cfg, robot, trajectory, sqp, fine_cost }
+}
+
+/// Both stages.
+pub struct Refined {
+    /// Stage one.
+    pub gait: Gait,
+    /// Stage two.
+    pub ddp: DdpSolution<10, 5>,
+    /// The gait file `cargo xtask optimize` would write.
+    pub file: GaitFile,
+}
+
+/// Runs both stages at `speed` (what `cargo xtask optimize --speed` computes).
+pub fn refined_gait(speed: f64) -> Refined {
+    let gait = collocation_gait(speed);
+    let (xs, us, dt) = pipeline::interpolate(&gait.robot, &gait.trajectory, gait.cfg.ddp.grid);
+    let problem = pipeline::ddp_problem(&gait.cfg, xs, us, dt);
+    let ddp = pipeline::run_ddp(&gait.robot, &gait.cfg, &problem, &mut |_| true).expect("valid problem");
+    let floquet = ddp::floquet_multipliers(&gait.robot, &ddp.models, &ddp.states[ddp.states.len() - 1], dt);
+    let file = pipeline::gait_file(&gait.robot, &gait.cfg, &gait.trajectory, &gait.sqp, &ddp, dt, &floquet);
+    Refined { gait, ddp, file }
+}

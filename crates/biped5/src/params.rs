@@ -21,8 +21,11 @@ pub struct Link {
 }
 
 /// The robot's physical parameters; `Default` is Table 1 with g = 9.81 m/s^2.
+///
+/// Deserialisation fills every absent key (a whole link or one field of it)
+/// from Table 1, and refuses unknown keys.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(from = "RawParams")]
 pub struct BipedParams {
     /// Calf (shank): default 6.90 kg, 0.15 kg m^2, 0.38 m, COM 0.24 m from the knee.
     pub calf: Link,
@@ -41,6 +44,50 @@ impl Default for BipedParams {
             thigh: Link { mass: 5.68, inertia: 0.10, length: 0.39, com: 0.19 },
             torso: Link { mass: 50.00, inertia: 1.50, length: 0.80, com: 0.29 },
             gravity: 9.81,
+        }
+    }
+}
+
+/// A link as written in a file: every field optional.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLink {
+    mass: Option<f64>,
+    inertia: Option<f64>,
+    length: Option<f64>,
+    com: Option<f64>,
+}
+
+impl RawLink {
+    fn over(self, d: Link) -> Link {
+        Link {
+            mass: self.mass.unwrap_or(d.mass),
+            inertia: self.inertia.unwrap_or(d.inertia),
+            length: self.length.unwrap_or(d.length),
+            com: self.com.unwrap_or(d.com),
+        }
+    }
+}
+
+/// [`BipedParams`] as written in a file.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawParams {
+    calf: Option<RawLink>,
+    thigh: Option<RawLink>,
+    torso: Option<RawLink>,
+    gravity: Option<f64>,
+}
+
+impl From<RawParams> for BipedParams {
+    fn from(r: RawParams) -> Self {
+        let d = BipedParams::default();
+        let link = |raw: Option<RawLink>, def: Link| raw.map_or(def, |l| l.over(def));
+        Self {
+            calf: link(r.calf, d.calf),
+            thigh: link(r.thigh, d.thigh),
+            torso: link(r.torso, d.torso),
+            gravity: r.gravity.unwrap_or(d.gravity),
         }
     }
 }

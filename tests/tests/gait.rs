@@ -1,0 +1,81 @@
+//! Stage one on the biped (issue 3): the periodic gait converges from the
+//! default guess at every speed of SPEC, satisfies its constraints, its
+//! intervals agree with a fine integration, the impact closes the cycle,
+//! its cost is the integrated cost of SPEC section 6, and an infeasible bound
+//! set is reported as infeasible.
+
+use collocation::transcription::Transcription;
+use collocation::{Evaluation, NlpProblem, SqpStatus};
+use e2e_tests::{Gait, collocation_gait};
+use hybrid_core::{HybridSystem, Rk4};
+use rayon::prelude::*;
+use xtask::pipeline;
+
+/// Largest violation of every constraint of the NLP (equalities, inequalities
+/// and variable bounds), evaluated independently of the solver's report.
+fn max_violation(g: &Gait) -> f64 {
+    let mut tr = Transcription::new(&g.robot, pipeline::transcription_settings(&g.cfg)).expect("valid settings");
+    let w = tr.pack(&g.trajectory).expect("the solution has the transcription's shape");
+    let (n, me, mi) = (tr.num_variables(), tr.num_equalities(), tr.num_inequalities());
+    let mut ev = Evaluation::new(n, me + mi, tr.jacobian_structure().len());
+    tr.evaluate(&w, &mut ev);
+    let (lo, hi) = tr.bounds();
+    let eq = ev.constraints[..me].iter().fold(0.0f64, |m, c| m.max(c.abs()));
+    let ineq = ev.constraints[me..].iter().fold(0.0f64, |m, c| m.max(*c));
+    let bounds = (0..n).fold(0.0f64, |m, i| m.max(lo[i] - w[i]).max(w[i] - hi[i]));
+    eq.max(ineq).max(bounds)
+}
+
+#[test]
+fn gait_converges_at_every_speed_and_satisfies_its_constraints() {
+    let gaits: Vec<(f64, Gait)> = [0.3, 0.5, 0.7, 0.9].into_par_iter().map(|v| (v, collocation_gait(v))).collect();
+    for (v, g) in &gaits {
+        assert_eq!(g.sqp.status, SqpStatus::Converged, "v_d = {v}: {:?}", g.sqp.history.last());
+        let viol = max_violation(g);
+        assert!(viol <= 1e-8, "v_d = {v}: constraint violation {viol:e}");
+
+        let ph = &g.trajectory.phases[0];
+        let n = ph.controls.len();
+        let h = ph.duration / n as f64;
+        // every interval against a 64-substep RK4 from its node under its control
+        let fine = Rk4::new(64);
+        let mut worst: f64 = 0.0;
+        for k in 0..n {
+            let x = fine.step_state(&g.robot, &ph.states[k], &ph.controls[k], h);
+            worst = worst.max((x - ph.states[k + 1]).amax());
+        }
+        assert!(worst < 5e-4, "v_d = {v}: an interval is {worst:e} from the fine integration");
+        assert!(worst > 0.0, "the two integrations cannot coincide exactly");
+
+        // the impact map closes the cycle, at the guard, with the foot arriving
+        let xn = ph.states[n];
+        let closed = (g.robot.reset(&xn) - ph.states[0]).amax();
+        assert!(closed < 1e-8, "v_d = {v}: |Delta(x_N) - x_0| = {closed:e}");
+        assert!(g.robot.guard(&xn).abs() < 1e-8, "v_d = {v}: x_N is not on the guard");
+
+        // the optimizer's J is the integrated cost: a 4x finer quadrature of
+        // the same trajectory agrees to the quadrature error
+        let rel = (g.fine_cost - g.sqp.objective).abs() / g.sqp.objective;
+        assert!(rel < 1e-3, "v_d = {v}: J = {} vs finer {} ({rel:e})", g.sqp.objective, g.fine_cost);
+
+        // it walks at about the desired speed (SPEC's cost tracks v_d softly)
+        let (mean_speed, _) = pipeline::gait_measures(&g.robot, &g.trajectory);
+        assert!((mean_speed - v).abs() < 0.15 * v, "v_d = {v}: mean speed {mean_speed}");
+    }
+    // faster walking costs more
+    for w in gaits.windows(2) {
+        assert!(w[1].1.sqp.objective > w[0].1.sqp.objective);
+    }
+}
+
+#[test]
+fn an_infeasible_torque_limit_is_reported_as_infeasible() {
+    let mut cfg = xtask::config::Config::default();
+    cfg.bounds.torque_limit = 1.0;
+    let robot = pipeline::robot(&cfg, 0.5, 0.0).expect("valid config");
+    let guess = pipeline::initial_guess(&robot, &cfg);
+    let (_, sol, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid problem");
+    assert_eq!(sol.status, SqpStatus::Infeasible, "{:?}", sol.history.last());
+    assert!(sol.max_violation > 1e-3, "an infeasible result keeps a clear violation: {}", sol.max_violation);
+    assert!(sol.status.describe().contains("infeasib"), "{}", sol.status.describe());
+}

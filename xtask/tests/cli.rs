@@ -1,0 +1,200 @@
+//! The command line end to end: `optimize` writes a gait file with its
+//! schema; each `evaluate` command runs on a short horizon and writes its
+//! artifact, CSVs and figures; a missing or stale gait file is refused with
+//! exit code 2 and the advice to run `cargo xtask optimize`; bad
+//! configurations are refused naming the key; the default configuration
+//! round-trips.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn xtask(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_xtask")).args(args).output().expect("run xtask")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// One `cargo xtask optimize` per test binary, into a temporary directory.
+fn optimized() -> &'static Path {
+    static DIR: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    let (_, p) = DIR.get_or_init(|| {
+        let d = tempfile::tempdir().expect("temporary directory");
+        let p = d.path().to_path_buf();
+        let o = xtask(&["optimize", "--quiet", "--out", p.to_str().expect("utf-8 path")]);
+        assert!(o.status.success(), "optimize failed: {}", stderr(&o));
+        (d, p)
+    });
+    p
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).expect("valid JSON")
+}
+
+#[test]
+fn optimize_writes_the_gait_file_with_its_schema_and_figures() {
+    let dir = optimized();
+    let g = json(&dir.join("gait.json"));
+    assert_eq!(g["schema"], "gait/1");
+    assert_eq!(g["collocation"]["status"], "converged");
+    assert_eq!(g["ddp"]["status"], "converged");
+    let n = g["ddp"]["controls"].as_array().expect("controls").len();
+    assert_eq!(n, 100);
+    assert_eq!(g["ddp"]["states"].as_array().expect("states").len(), n + 1);
+    assert_eq!(g["ddp"]["gains"].as_array().expect("gains").len(), n);
+    assert!(g["period"].as_f64().expect("period") > 0.3);
+    for f in ["fig2a", "fig2b", "fig2c", "fig2d"] {
+        for ext in ["svg", "png"] {
+            let p = dir.join(format!("{f}.{ext}"));
+            assert!(std::fs::metadata(&p).map(|m| m.len() > 1000).unwrap_or(false), "{} missing", p.display());
+        }
+    }
+    let csv = std::fs::read_to_string(dir.join("gait.csv")).expect("gait.csv");
+    assert_eq!(csv.lines().count(), n + 2, "header and N + 1 rows");
+    // no temporary files are left behind by the atomic writer
+    for e in std::fs::read_dir(dir).expect("dir") {
+        let name = e.expect("entry").file_name().to_string_lossy().into_owned();
+        assert!(!name.contains(".tmp"), "left over {name}");
+    }
+}
+
+fn evaluate(which: &str, extra: &[&str]) -> (Output, tempfile::TempDir) {
+    let src = optimized();
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let out = dir.path();
+    let gait = src.join("gait.json");
+    let mut args = vec!["evaluate", which, "--quiet", "--gait", gait.to_str().expect("utf-8"), "--out"];
+    args.push(out.to_str().expect("utf-8"));
+    args.extend_from_slice(extra);
+    (xtask(&args), dir)
+}
+
+#[test]
+fn evaluate_push_writes_its_artifact() {
+    let (o, dir) = evaluate("push", &["--horizon", "4"]);
+    // exit 0, or 1 when the configured controller fell (its artifact is still written)
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let out = dir.path();
+    let a = json(&out.join("evaluate-push.json"));
+    assert_eq!(a["schema"], "evaluate-push/1");
+    assert_eq!(a["impulse"], 30.0);
+    let cases = a["cases"].as_array().expect("cases");
+    assert_eq!(cases.len(), 5, "every controller");
+    for c in cases {
+        assert!(c["torque_cost"].as_f64().expect("torque cost") > 0.0);
+        assert!(c["survived"].is_boolean());
+    }
+    let fell = cases.iter().any(|c| c["controller"] == "proposed" && c["survived"] == false);
+    assert_eq!(o.status.code() == Some(1), fell, "exit 1 exactly when the configured controller fell");
+    for f in ["fig3a.svg", "fig3a.png", "fig3b.svg", "fig3b.png", "evaluate-push-proposed.csv"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+}
+
+#[test]
+fn evaluate_incline_writes_its_artifact() {
+    let (o, dir) = evaluate("incline", &["--horizon", "3", "--degrees", "2"]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let out = dir.path();
+    let a = json(&out.join("evaluate-incline.json"));
+    assert_eq!(a["schema"], "evaluate-incline/1");
+    assert_eq!(a["degrees"], 2.0);
+    assert_eq!(a["cases"].as_array().expect("cases").len(), 5);
+    for f in ["fig4a.svg", "fig4a.png", "fig4b.svg", "fig4b.png", "evaluate-incline-pd.csv"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+}
+
+#[test]
+fn evaluate_pd_writes_the_table_and_the_limits() {
+    let (o, dir) = evaluate("pd", &["--horizon", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a = json(&dir.path().join("evaluate-pd.json"));
+    assert_eq!(a["schema"], "evaluate-pd/1");
+    assert_eq!(a["horizon"], 2.0);
+    let cases = a["cases"].as_array().expect("cases");
+    assert_eq!(cases.len(), 15, "three cases for five controllers");
+    for key in ["max_push", "max_incline", "max_push_contact", "max_incline_contact"] {
+        assert!(a[key]["pd"].is_object(), "{key}");
+    }
+    assert_eq!(a["paper"]["normal"]["pd"], 16270.0);
+}
+
+#[test]
+fn a_missing_or_stale_gait_file_exits_2_and_says_to_optimize() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let missing = dir.path().join("nothing.json");
+    let stale = dir.path().join("stale.json");
+    std::fs::write(&stale, r#"{"schema": "gait/0", "robot": "biped5"}"#).expect("write");
+    let foreign = dir.path().join("foreign.json");
+    std::fs::write(&foreign, r#"{"schema": "config/3"}"#).expect("write");
+    for which in ["push", "incline", "pd"] {
+        for f in [&missing, &stale, &foreign] {
+            let o = xtask(&[
+                "evaluate",
+                which,
+                "--gait",
+                f.to_str().expect("utf-8"),
+                "--out",
+                dir.path().to_str().expect("utf-8"),
+            ]);
+            assert_eq!(o.status.code(), Some(2), "{which} {}: {}", f.display(), stderr(&o));
+            assert!(stderr(&o).contains("cargo xtask optimize"), "{}", stderr(&o));
+        }
+    }
+}
+
+#[test]
+fn the_default_configuration_round_trips() {
+    let o = xtask(&["config", "--print-default"]);
+    assert!(o.status.success());
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let p = dir.path().join("default.toml");
+    std::fs::write(&p, &o.stdout).expect("write");
+    let checked = xtask(&["config", "--check", p.to_str().expect("utf-8")]);
+    assert!(checked.status.success(), "{}", stderr(&checked));
+    // the resolved configuration of the printed defaults is the default
+    let resolved = xtask(&["config", "--check", dir.path().join("absent-keys.toml").to_str().expect("utf-8")]);
+    assert_eq!(resolved.status.code(), Some(2), "a missing file is bad input");
+    std::fs::write(dir.path().join("empty.toml"), "").expect("write");
+    let empty = xtask(&["config", "--check", dir.path().join("empty.toml").to_str().expect("utf-8")]);
+    assert!(empty.status.success());
+    assert_eq!(empty.stdout, checked.stdout, "an empty file and the printed defaults resolve alike");
+}
+
+#[test]
+fn bad_configurations_are_refused_naming_the_key() {
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let p = dir.path().join("c.toml");
+    for (body, needles) in [
+        ("[robot]\ngravty = 9.8\n", vec!["gravty"]),
+        ("[robot.calf]\nmas = 7.0\n", vec!["mas"]),
+        ("[robot.calf]\nmass = \"heavy\"\n", vec!["mass", "string"]),
+        ("[robot.calf]\nmass = -1.0\n", vec!["calf.mass", "positive"]),
+        ("[robot.calf]\nmass = nan\n", vec!["calf.mass", "NaN"]),
+        ("[bounds]\njoint_lower = [0.5, 0, 0, 0, 0]\njoint_upper = [-0.5, 1, 1, 1, 1]\n", vec!["joint_lower[0]"]),
+        ("[ddp]\ngrid = 30\n", vec!["ddp.grid"]),
+        ("[ddp.solver]\nmax_iterations = 1.5\n", vec!["max_iterations"]),
+        ("[nonsense]\nx = 1\n", vec!["nonsense"]),
+    ] {
+        std::fs::write(&p, body).expect("write");
+        for args in [vec!["config", "--check"], vec!["optimize", "--quiet", "--config"]] {
+            let mut a = args.clone();
+            a.push(p.to_str().expect("utf-8"));
+            if a[0] == "optimize" {
+                a.extend_from_slice(&["--out", dir.path().to_str().expect("utf-8")]);
+            }
+            let o = xtask(&a);
+            assert_eq!(o.status.code(), Some(2), "{body:?} with {args:?}: {}", stderr(&o));
+            let e = stderr(&o);
+            for n in &needles {
+                assert!(e.contains(n), "{body:?}: message {e:?} lacks {n:?}");
+            }
+            assert!(!e.contains("panicked"), "{e}");
+        }
+    }
+}
