@@ -1,0 +1,68 @@
+//! The biped's pipeline, stage by stage (the speed targets of issues 3-5):
+//! the N = 20 gait solve, one DDP iteration (Gauss-Newton and full second
+//! order) and the whole refinement at N = 100, a 10 s closed-loop simulation
+//! with the local-model controller, and one nearest-model query. Run:
+//! `cargo bench -p xtask --bench pipeline`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use ddp::DdpSettings;
+use nalgebra::SVector;
+use sim::{SimSettings, Simulator};
+use xtask::config::Config;
+use xtask::evaluate::{Controller, policy};
+use xtask::pipeline;
+
+fn bench(c: &mut Criterion) {
+    let cfg = Config::default();
+    let robot = pipeline::robot(&cfg, cfg.cost.desired_speed, 0.0).expect("default config");
+    let guess = pipeline::initial_guess(&robot, &cfg);
+
+    let mut g = c.benchmark_group("biped");
+    g.sample_size(10);
+    g.bench_function("gait solve N=20 (SQP from the default guess)", |b| {
+        b.iter(|| black_box(pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid").1.objective))
+    });
+    let (traj, sqp, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid");
+    let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid);
+    let problem = pipeline::ddp_problem(&cfg, xs, us, dt);
+    let d = pipeline::run_ddp(&robot, &cfg, &problem, &mut |_| true).expect("valid");
+    // one iteration from the converged trajectory (derivatives, backward sweeps, forward pass)
+    let at = ddp::PeriodicProblem { states: d.states.clone(), controls: d.controls.clone(), ..problem.clone() };
+    for (name, second_order) in [("Gauss-Newton", false), ("full second-order", true)] {
+        let s = DdpSettings {
+            second_order,
+            gauss_newton_warmup: false,
+            max_iterations: 1,
+            feedback_penalties: None,
+            ..cfg.ddp.solver.clone()
+        };
+        g.bench_function(format!("DDP N=100: one {name} iteration"), |b| {
+            b.iter(|| black_box(ddp::solve_periodic(&robot, &at, &s, &mut |_| true).expect("valid").states[1]))
+        });
+    }
+    g.bench_function("DDP N=100: whole refinement from the collocation gait (default settings)", |b| {
+        b.iter(|| black_box(pipeline::run_ddp(&robot, &cfg, &problem, &mut |_| true).expect("valid").iterations))
+    });
+    let floquet = ddp::floquet_multipliers(&robot, &d.models, &d.states[d.states.len() - 1], dt);
+    let file = pipeline::gait_file(&robot, &cfg, &traj, &sqp, &d, dt, &floquet);
+    g.finish();
+
+    let sim = Simulator::new(&robot, SimSettings { record: false, ..SimSettings::default() }).expect("valid");
+    let x0 = SVector::from(file.ddp.states[0]);
+    let mut g = c.benchmark_group("closed loop");
+    g.sample_size(30);
+    for ctl in [Controller::Proposed, Controller::ProposedScaled, Controller::Pd] {
+        g.bench_function(format!("10 s at 1 ms, {} controller, no recording", ctl.name()), |b| {
+            b.iter(|| {
+                let mut p = policy(&file, &cfg, ctl).expect("valid models");
+                black_box(sim.run(&mut *p, &x0, 10.0, &[]).torque_cost)
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
