@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use sim::{Policy, Push, Run, SimSettings, Simulator};
 
+use crate::animation;
 use crate::artifact::{self, GaitFile};
 use crate::config::Config;
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
@@ -317,12 +318,20 @@ fn com_series(run: &Run<10, 5>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, 
     let cx = run.output("com_x").unwrap_or_default();
     let cv = run.output("com_vx").unwrap_or_default();
     let cop = run.output("cop").unwrap_or_default();
-    let t = &run.times;
-    (
-        t.iter().zip(&cx).map(|(a, b)| (*a, *b)).collect(),
-        t.iter().zip(&cv).map(|(a, b)| (*a, *b)).collect(),
-        t.iter().zip(&cop).map(|(a, b)| (*a, b.clamp(-0.5, 0.5))).collect(),
-    )
+    let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
+    let gap = (f64::NAN, f64::NAN);
+    for (k, t) in run.times.iter().enumerate() {
+        // break the lines at every impact (the stance ankle moves)
+        if k > 0 && run.stance_positions[k] != run.stance_positions[k - 1] {
+            a.push(gap);
+            b.push(gap);
+            c.push(gap);
+        }
+        a.push((*t, cx[k]));
+        b.push((*t, cv[k]));
+        c.push((*t, cop[k].clamp(-0.5, 0.5)));
+    }
+    (a, b, c)
 }
 
 /// The nominal limit cycle in the COM phase plane (x, xdot relative to the ankle).
@@ -407,6 +416,33 @@ fn limits_json(lim: &[(Controller, f64, f64)], a: &str, b: &str) -> serde_json::
     serde_json::Value::Object(m)
 }
 
+/// Writes the animation of `runs` (one lane per controller) to `path`.
+pub fn animate_runs(
+    cfg: &Config,
+    g: &GaitFile,
+    slope_deg: f64,
+    runs: &[(Controller, Run<10, 5>)],
+    title: &str,
+    push: Option<animation::PushMark>,
+    path: &Path,
+) -> anyhow::Result<()> {
+    let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
+    let lanes: Vec<animation::Lane<'_>> = runs
+        .iter()
+        .map(|(c, r)| animation::Lane {
+            label: c.name().to_string(),
+            robot: &robot,
+            times: &r.times,
+            states: &r.states,
+            stance: &r.stance_positions,
+            outcome: r.outcome.reason().map(|why| format!("fell at {:.2} s: {why}", r.final_time)),
+        })
+        .collect();
+    animation::write_svg(path, title, &lanes, push)?;
+    let stem = path.file_stem().map_or("animation".into(), |s| s.to_string_lossy().into_owned());
+    animation::write_filmstrip(&path.with_file_name(format!("{stem}-frames.svg")), title, &lanes, 0.25)
+}
+
 /// `evaluate push` (Fig. 3).
 pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
     let e = &cfg.evaluation;
@@ -441,6 +477,15 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
     for (c, r) in &runs {
         time_series_csv(r, &out.join(format!("evaluate-push-{}.csv", c.name())))?;
     }
+    animate_runs(
+        cfg,
+        g,
+        0.0,
+        &runs,
+        &format!("{impulse} N s push on the hip at t = {at} s"),
+        Some(animation::PushMark { start: at, duration, impulse }),
+        &out.join("evaluate-push.svg"),
+    )?;
     // Fig. 3: the three local-model controllers
     let marks = vec![(at, "push".to_string()), (at + duration, String::new())];
     let mut pa = Panel {
@@ -571,6 +616,15 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     for (c, r) in &runs {
         time_series_csv(r, &out.join(format!("evaluate-incline-{}.csv", c.name())))?;
     }
+    animate_runs(
+        cfg,
+        g,
+        deg,
+        &runs,
+        &format!("walking a {deg} degree slope"),
+        None,
+        &out.join("evaluate-incline.svg"),
+    )?;
     let mut pa = Panel {
         title: format!("(a) COM horizontal position rel. to the stance ankle, {deg} degree incline"),
         xlabel: "t [s]".into(),

@@ -2,6 +2,7 @@
 //! binary is a thin command line over this library, so the end-to-end tests
 //! call the same code).
 
+pub mod animation;
 pub mod artifact;
 pub mod cli_error;
 pub mod config;

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use crate::artifact::{self, GaitFile};
 use crate::config::Config;
+use crate::evaluate::{self, Controller};
 use crate::pipeline;
 use crate::{Output, goal_failed};
 
@@ -193,8 +194,22 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, output: Output) -> any
     )?;
     let robot = crate::pipeline::robot(cfg, g.speed, g.slope_degrees)?;
     crate::figures::fig2(&robot, g, out)?;
+    // the closed loop of the paper's controller, and of the scaled-metric variant, for 4 s
+    let runs: Vec<(Controller, sim::Run<10, 5>)> = [Controller::Proposed, Controller::ProposedScaled]
+        .into_iter()
+        .map(|c| evaluate::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
+        .collect::<anyhow::Result<_>>()?;
+    evaluate::animate_runs(
+        cfg,
+        g,
+        g.slope_degrees,
+        &runs,
+        &format!("optimal gait at {} m/s under the local-model controller", g.speed),
+        None,
+        &out.join("gait.svg"),
+    )?;
     if output.verbose() {
-        println!("wrote {}/gait.json, gait.csv, fig2a..fig2d (.svg, .png)", out.display());
+        println!("wrote {}/gait.json, gait.csv, fig2a..fig2d (.svg, .png), gait.svg (animation)", out.display());
     }
     if g.collocation.status != "converged" {
         return Err(goal_failed(format!(

@@ -144,17 +144,28 @@ where
                 .map_err(|e| anyhow::anyhow!("drawing the mesh: {e}"))?;
             let mut any_label = false;
             for s in &p.series {
-                let pts: Vec<(f64, f64)> = s
-                    .points
-                    .iter()
-                    .copied()
-                    .filter(|(a, b)| a.is_finite() && b.is_finite() && (!p.log_y || *b > 0.0))
-                    .collect();
+                // a non-finite point breaks a line (e.g. across an impact)
+                let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+                for &(a, b) in &s.points {
+                    if a.is_finite() && b.is_finite() && (!p.log_y || b > 0.0) {
+                        if let Some(last) = runs.last_mut() {
+                            last.push((a, b));
+                        }
+                    } else if runs.last().is_some_and(|r| !r.is_empty()) {
+                        runs.push(Vec::new());
+                    }
+                }
                 let color = s.color;
+                let width = if s.style == Style::Line { 2 } else { 1 };
                 let ann = match s.style {
-                    Style::Line => $chart.draw_series(LineSeries::new(pts, color.stroke_width(2))),
-                    Style::Thin => $chart.draw_series(LineSeries::new(pts, color.stroke_width(1))),
-                    Style::Points => $chart.draw_series(pts.into_iter().map(|q| Circle::new(q, 2, color.filled()))),
+                    Style::Line | Style::Thin => $chart.draw_series(
+                        runs.into_iter()
+                            .filter(|r| !r.is_empty())
+                            .map(|r| PathElement::new(r, color.stroke_width(width))),
+                    ),
+                    Style::Points => {
+                        $chart.draw_series(runs.into_iter().flatten().map(|q| Circle::new(q, 2, color.filled())))
+                    }
                 }
                 .map_err(|e| anyhow::anyhow!("drawing a series: {e}"))?;
                 if !s.label.is_empty() {
