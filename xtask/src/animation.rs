@@ -17,7 +17,7 @@ pub struct Lane<'a> {
     pub label: String,
     /// The robot (its slope sets the ground line).
     pub robot: &'a Biped,
-    /// Sample times [s].
+    /// Sample times \[s\].
     pub times: &'a [f64],
     /// States at the samples.
     pub states: &'a [SVector<f64, 10>],
@@ -27,12 +27,12 @@ pub struct Lane<'a> {
     pub outcome: Option<String>,
 }
 
-/// A horizontal push to draw: start [s], duration [s], impulse [N s].
+/// A horizontal push to draw: start \[s\], duration \[s\], impulse [N s].
 #[derive(Debug, Clone, Copy)]
 pub struct PushMark {
-    /// Start [s].
+    /// Start \[s\].
     pub start: f64,
-    /// Duration [s].
+    /// Duration \[s\].
     pub duration: f64,
     /// Impulse [N s] (sign: direction).
     pub impulse: f64,

@@ -57,7 +57,7 @@ pub struct CollocationPart {
     pub max_violation: f64,
     /// SQP iterations.
     pub iterations: usize,
-    /// Solve time [s].
+    /// Solve time \[s\].
     pub seconds: f64,
     /// Solver status.
     pub status: String,
@@ -72,7 +72,7 @@ pub struct CollocationPart {
 /// The DDP part of the gait file (SPEC section 12).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DdpPart {
-    /// Grid step [s].
+    /// Grid step \[s\].
     pub dt: f64,
     /// States x_0..x_N (N+1 x 10).
     pub states: Vec<[f64; 10]>,
@@ -92,7 +92,7 @@ pub struct DdpPart {
     pub note: Option<String>,
     /// Iterations.
     pub iterations: usize,
-    /// Time [s].
+    /// Time \[s\].
     pub seconds: f64,
     /// Status.
     pub status: String,
@@ -111,13 +111,13 @@ pub struct GaitFile {
     pub schema: String,
     /// The robot model the gait is for.
     pub robot: String,
-    /// Ground slope the gait was optimised on [degrees].
+    /// Ground slope the gait was optimised on \[degrees\].
     pub slope_degrees: f64,
     /// Desired speed v_d [m/s].
     pub speed: f64,
-    /// Period T [s].
+    /// Period T \[s\].
     pub period: f64,
-    /// Step length [m].
+    /// Step length \[m\].
     pub step_length: f64,
     /// Mean hip speed over the step [m/s].
     pub mean_speed: f64,

@@ -18,7 +18,7 @@ pub struct CollocationConfig {
     pub intervals: usize,
     /// RK4 substeps per interval, default 4.
     pub substeps: usize,
-    /// Typical joint angle [rad] (variable scaling), default 0.5.
+    /// Typical joint angle \[rad\] (variable scaling), default 0.5.
     pub angle_scale: f64,
     /// Typical joint velocity [rad/s], default 2.
     pub velocity_scale: f64,
@@ -66,21 +66,21 @@ impl Default for DdpConfig {
 pub struct EvaluationConfig {
     /// Push impulse [N s], default 30.
     pub push_impulse: f64,
-    /// Push start [s], default 3.0.
+    /// Push start \[s\], default 3.0.
     pub push_at: f64,
-    /// Push duration [s], default 0.01.
+    /// Push duration \[s\], default 0.01.
     pub push_duration: f64,
-    /// Run length after the push starts [s] (survival window), default 10.
+    /// Run length after the push starts \[s\] (survival window), default 10.
     pub survival_window: f64,
-    /// Incline [degrees], default 10.
+    /// Incline \[degrees\], default 10.
     pub incline_degrees: f64,
-    /// Length of incline runs [s], default 10.
+    /// Length of incline runs \[s\], default 10.
     pub incline_duration: f64,
-    /// Horizon of the torque cost (integral of u^T u) [s], default 6.
+    /// Horizon of the torque cost (integral of u^T u) \[s\], default 6.
     pub torque_cost_horizon: f64,
     /// Push of the PD table [N s], default 5.
     pub table_push: f64,
-    /// Incline of the PD table [degrees], default 3.
+    /// Incline of the PD table \[degrees\], default 3.
     pub table_incline: f64,
     /// PD proportional gain, default 1000.
     pub pd_kp: f64,
@@ -88,11 +88,11 @@ pub struct EvaluationConfig {
     pub pd_kd: f64,
     /// Largest push a sweep tries [N s], default 120.
     pub sweep_push_max: f64,
-    /// Steepest slope a sweep tries [degrees], default 45.
+    /// Steepest slope a sweep tries \[degrees\], default 45.
     pub sweep_slope_max: f64,
     /// Resolution of the push bisection [N s], default 0.5.
     pub sweep_push_resolution: f64,
-    /// Resolution of the slope bisection [degrees], default 0.5.
+    /// Resolution of the slope bisection \[degrees\], default 0.5.
     pub sweep_slope_resolution: f64,
     /// Sample the proposed controller at the DDP grid step from each impact
     /// (held in between), the rate its local models were computed for; false
@@ -111,7 +111,7 @@ pub struct EvaluationConfig {
     /// (10 positive numbers); empty (the default) is the paper's Euclidean distance.
     pub metric_weights: Vec<f64>,
     /// The foot-aware criterion: a run also fails when the contact is
-    /// infeasible for longer than this without interruption [s]. Default 0.02.
+    /// infeasible for longer than this without interruption \[s\]. Default 0.02.
     pub contact_grace: f64,
 }
 
@@ -149,7 +149,7 @@ impl Default for EvaluationConfig {
 pub struct LibraryConfig {
     /// Walking speeds [m/s], default 0.3 to 0.9 in 7 steps.
     pub speeds: Vec<f64>,
-    /// Ground slopes [degrees], default -10 to 30 in 5 steps.
+    /// Ground slopes \[degrees\], default -10 to 30 in 5 steps.
     pub slopes: Vec<f64>,
 }
 

@@ -24,17 +24,17 @@ use crate::{Output, pipeline};
 pub struct Options {
     /// Push impulse [N s].
     pub impulse: Option<f64>,
-    /// Push start [s].
+    /// Push start \[s\].
     pub at: Option<f64>,
-    /// Push duration [s].
+    /// Push duration \[s\].
     pub duration: Option<f64>,
     /// Push backward.
     pub backward: bool,
-    /// Slope [degrees].
+    /// Slope \[degrees\].
     pub degrees: Option<f64>,
     /// Run the limit sweeps.
     pub sweep: bool,
-    /// Shorter simulated horizon [s] (tests).
+    /// Shorter simulated horizon \[s\] (tests).
     pub horizon: Option<f64>,
     /// Printing.
     pub output: Output,
@@ -184,7 +184,7 @@ pub struct CaseResult {
     pub survived: bool,
     /// Why it fell, if it did.
     pub fall_reason: Option<String>,
-    /// Time of the fall [s].
+    /// Time of the fall \[s\].
     pub fall_time: Option<f64>,
     /// Impacts.
     pub impacts: usize,
@@ -192,12 +192,12 @@ pub struct CaseResult {
     pub contact_violations: usize,
     /// Ground-contact feasibility.
     pub feasibility: Feasibility,
-    /// Distance walked [m] (stance ankle).
+    /// Distance walked \[m\] (stance ankle).
     pub distance: f64,
     /// Survived and the contact stayed feasible (no infeasible stretch longer
     /// than `evaluation.contact_grace`): the stricter, foot-aware criterion.
     pub survived_contact: bool,
-    /// When the contact became persistently infeasible [s].
+    /// When the contact became persistently infeasible \[s\].
     pub contact_failure_time: Option<f64>,
 }
 
@@ -278,9 +278,9 @@ pub struct Limits {
     pub forward: f64,
     /// Largest backward push survived [N s].
     pub backward: f64,
-    /// Steepest uphill slope walked [degrees].
+    /// Steepest uphill slope walked \[degrees\].
     pub uphill: f64,
-    /// Steepest downhill slope walked [degrees].
+    /// Steepest downhill slope walked \[degrees\].
     pub downhill: f64,
 }
 

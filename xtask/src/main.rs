@@ -56,6 +56,9 @@ enum Command {
         /// Walking speed v_d [m/s] (default: cost.desired_speed of the config, 0.5).
         #[arg(long, allow_hyphen_values = true)]
         speed: Option<f64>,
+        /// Ground slope \[degrees\], uphill positive (default 0: the paper's flat gait).
+        #[arg(long, allow_hyphen_values = true, default_value_t = 0.0)]
+        slope: f64,
         #[command(flatten)]
         common: Common,
     },
@@ -69,22 +72,22 @@ enum Command {
         /// Push impulse [N s] (push).
         #[arg(long, allow_hyphen_values = true)]
         impulse: Option<f64>,
-        /// Push start [s] (push).
+        /// Push start \[s\] (push).
         #[arg(long)]
         at: Option<f64>,
-        /// Push duration [s] (push).
+        /// Push duration \[s\] (push).
         #[arg(long)]
         duration: Option<f64>,
         /// Push direction (push).
         #[arg(long, value_enum, default_value_t = Direction::Forward)]
         direction: Direction,
-        /// Slope [degrees] (incline).
+        /// Slope \[degrees\] (incline).
         #[arg(long, allow_hyphen_values = true)]
         degrees: Option<f64>,
         /// Also find each controller's limit by bisection (push, incline).
         #[arg(long)]
         sweep: bool,
-        /// Simulated time [s] of the runs (shortens the experiments, e.g. for tests).
+        /// Simulated time \[s\] of the runs (shortens the experiments, e.g. for tests).
         #[arg(long)]
         horizon: Option<f64>,
         #[command(flatten)]
@@ -124,13 +127,16 @@ enum Direction {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Model(a) => model_cmd::run(&a),
-        Command::Optimize { speed, common } => {
+        Command::Optimize { speed, slope, common } => {
             let cfg = xtask::load_config(common.config.as_deref())?;
             let speed = speed.unwrap_or(cfg.cost.desired_speed);
             if !(speed.is_finite() && speed > 0.05 && speed < 3.0) {
                 return Err(bad_input(format!("--speed must be in (0.05, 3) m/s, got {speed}")));
             }
-            let g = xtask::optimize::optimize_gait(&cfg, speed, 0.0, common.output())?;
+            if !(slope.is_finite() && slope.abs() < 45.0) {
+                return Err(bad_input(format!("--slope must be in (-45, 45) degrees, got {slope}")));
+            }
+            let g = xtask::optimize::optimize_gait(&cfg, speed, slope, common.output())?;
             let res = xtask::optimize::write_gait(&g, &cfg, &common.out, common.output());
             if common.json {
                 println!(

@@ -17,7 +17,7 @@ pub type X = SVector<f64, 10>;
 /// Controls of the biped.
 pub type U = SVector<f64, 5>;
 
-/// The robot of a configuration at `speed` [m/s] on `slope_deg` [degrees].
+/// The robot of a configuration at `speed` [m/s] on `slope_deg` \[degrees\].
 pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> anyhow::Result<Biped> {
     let mut cost = cfg.cost;
     cost.desired_speed = speed;
@@ -154,7 +154,7 @@ pub fn active_constraints(robot: &Biped, cfg: &Config, t: &PeriodicTrajectory<10
     out
 }
 
-/// Mean hip speed [m/s] and step length [m] of a trajectory.
+/// Mean hip speed [m/s] and step length \[m\] of a trajectory.
 pub fn gait_measures(robot: &Biped, t: &PeriodicTrajectory<10, 5>) -> (f64, f64) {
     let ph = &t.phases[0];
     let n = ph.controls.len();

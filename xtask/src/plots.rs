@@ -76,7 +76,7 @@ pub struct Figure {
     pub panels: Vec<Panel>,
     /// Columns of the grid.
     pub columns: usize,
-    /// Size of one panel [px].
+    /// Size of one panel \[px\].
     pub panel_size: (u32, u32),
 }
 

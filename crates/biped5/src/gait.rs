@@ -10,21 +10,21 @@ use crate::{Biped, Error, model};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GaitBounds {
-    /// Lower joint limits [rad], default (-1, 0, -1.5, -1.5, -2.5).
+    /// Lower joint limits \[rad\], default (-1, 0, -1.5, -1.5, -2.5).
     pub joint_lower: [f64; 5],
-    /// Upper joint limits [rad], default (1, 2.5, 1.5, 1.5, 0).
+    /// Upper joint limits \[rad\], default (1, 2.5, 1.5, 1.5, 0).
     pub joint_upper: [f64; 5],
     /// `|qdot_i| <=` this [rad/s], default 10.
     pub velocity_limit: f64,
     /// `|u_i| <=` this [N m], default 300.
     pub torque_limit: f64,
-    /// Shortest period [s], default 0.2.
+    /// Shortest period \[s\], default 0.2.
     pub period_min: f64,
-    /// Longest period [s], default 1.5.
+    /// Longest period \[s\], default 1.5.
     pub period_max: f64,
     /// Friction coefficient `mu`, default 0.8.
     pub friction: f64,
-    /// `|x_cop| <=` this [m], default 0.1.
+    /// `|x_cop| <=` this \[m\], default 0.1.
     pub cop_limit: f64,
 }
 
@@ -93,9 +93,9 @@ impl GaitBounds {
 /// An initial guess of a periodic gait on the uniform grid of `n` intervals.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GaitGuess {
-    /// Step period [s].
+    /// Step period \[s\].
     pub period: f64,
-    /// Step length [m].
+    /// Step length \[m\].
     pub step_length: f64,
     /// Nodes `x_0..x_n` (post-impact to pre-impact).
     pub states: Vec<SVector<f64, 10>>,
@@ -103,7 +103,7 @@ pub struct GaitGuess {
     pub controls: Vec<SVector<f64, 5>>,
 }
 
-/// Step length [m] the guess uses at speed `v` [m/s]: `0.2 + 0.22 v`
+/// Step length \[m\] the guess uses at speed `v` [m/s]: `0.2 + 0.22 v`
 /// (0.27 m at 0.3 m/s, 0.31 m at 0.5 m/s, 0.40 m at 0.9 m/s, close to human
 /// step lengths scaled to this robot's 0.77 m legs).
 pub fn guess_step_length(speed: f64) -> f64 {

@@ -127,18 +127,18 @@ pub struct Kinematics {
 /// Stance-foot contact quantities at one state and control (SPEC section 4).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Contact {
-    /// f1 in the world frame [N].
+    /// f1 in the world frame \[N\].
     pub force: [f64; 2],
-    /// Normal component `f1 . n` [N].
+    /// Normal component `f1 . n` \[N\].
     pub normal: f64,
-    /// Tangential component `f1 . t` [N].
+    /// Tangential component `f1 . t` \[N\].
     pub tangential: f64,
-    /// Centre of pressure along the ground, `u1 / f_n` [m] (non-finite if `f_n = 0`).
+    /// Centre of pressure along the ground, `u1 / f_n` \[m\] (non-finite if `f_n = 0`).
     pub cop: f64,
 }
 
 impl Biped {
-    /// A biped with the given parameters on a ground of slope `slope` [rad].
+    /// A biped with the given parameters on a ground of slope `slope` \[rad\].
     pub fn new(params: BipedParams, cost: CostWeights, contact: ContactParams, slope: f64) -> Result<Self, Error> {
         params.validate()?;
         cost.validate()?;
@@ -153,7 +153,7 @@ impl Biped {
         Ok(Self { chain: Chain::new(&params), params, cost, contact, slope, tan_slope: slope.tan() })
     }
 
-    /// The same robot on another slope [rad].
+    /// The same robot on another slope \[rad\].
     pub fn with_slope(&self, slope: f64) -> Result<Self, Error> {
         Self::new(self.params, self.cost, self.contact, slope)
     }
@@ -170,7 +170,7 @@ impl Biped {
         Self::new(self.params, cost, self.contact, self.slope)
     }
 
-    /// Ground slope [rad], uphill positive.
+    /// Ground slope \[rad\], uphill positive.
     pub fn slope(&self) -> f64 {
         self.slope
     }
@@ -268,7 +268,7 @@ impl Biped {
         Contact { force: f, normal, tangential, cop: u[0] / normal }
     }
 
-    /// Kinetic and potential energy [J] (potential zero at the stance ankle height).
+    /// Kinetic and potential energy \[J\] (potential zero at the stance ankle height).
     pub fn energy(&self, x: &SVector<f64, 10>) -> (f64, f64) {
         let (th, om) = model::absolute_state(x);
         let m = self.chain.mass_matrix_abs(&th);

@@ -45,7 +45,7 @@ pub struct Chain {
     pub inertias: [f64; NQ],
     /// `L` of each link's centre of mass, row per link.
     pub com_rows: [[f64; NQ]; NQ],
-    /// Total mass [kg].
+    /// Total mass \[kg\].
     pub total_mass: f64,
     /// Gravity [m/s^2].
     pub gravity: f64,

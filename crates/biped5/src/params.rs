@@ -9,13 +9,13 @@ use crate::Error;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Link {
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: f64,
     /// Moment of inertia about the link's own centre of mass [kg m^2].
     pub inertia: f64,
-    /// Length [m].
+    /// Length \[m\].
     pub length: f64,
-    /// Distance of the centre of mass from the proximal joint [m] (the knee
+    /// Distance of the centre of mass from the proximal joint \[m\] (the knee
     /// for a calf, the hip for a thigh and for the torso; SPEC section 2).
     pub com: f64,
 }
@@ -97,7 +97,7 @@ fn check(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Resu
 }
 
 impl BipedParams {
-    /// Total mass [kg] (75.16 for Table 1).
+    /// Total mass \[kg\] (75.16 for Table 1).
     pub fn total_mass(&self) -> f64 {
         2.0 * self.calf.mass + 2.0 * self.thigh.mass + self.torso.mass
     }
@@ -132,7 +132,7 @@ pub struct CostWeights {
     pub ground_force: f64,
     /// `w_c`, swing foot clearance below `h_d`, default 1e4.
     pub clearance: f64,
-    /// `h_d` [m], desired clearance, default 0.05.
+    /// `h_d` \[m\], desired clearance, default 0.05.
     pub clearance_height: f64,
     /// `w_t`, torso angular velocity, default 10.
     pub torso_rate: f64,
@@ -189,7 +189,7 @@ impl CostWeights {
 pub struct ContactParams {
     /// Static friction coefficient `mu`, default 0.8.
     pub friction: f64,
-    /// Half length of the foot support region [m]: `|x_cop| <= this`, default 0.1.
+    /// Half length of the foot support region \[m\]: `|x_cop| <= this`, default 0.1.
     pub cop_limit: f64,
 }
 

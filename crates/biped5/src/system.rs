@@ -338,7 +338,7 @@ impl HybridSystem<10, 5> for Biped {
 }
 
 impl SimulationModel<10, 5> for Biped {
-    /// The flow under a force `(F_h, F_v)` [N] on the hip: `u + J_hip^T F`.
+    /// The flow under a force `(F_h, F_v)` \[N\] on the hip: `u + J_hip^T F`.
     fn forced_flow(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &[f64; 2]) -> SVector<f64, 10> {
         if force[0] == 0.0 && force[1] == 0.0 {
             return self.flow(x, u);

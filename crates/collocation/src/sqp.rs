@@ -86,7 +86,7 @@ pub struct SqpSettings {
     pub qp_max_iterations: u32,
     /// clarabel feasibility and gap tolerance. Default 1e-10.
     pub qp_tolerance: f64,
-    /// Wall-clock limit [s]. Default infinity.
+    /// Wall-clock limit \[s\]. Default infinity.
     pub time_limit: f64,
     /// Initial and largest step box `|d|_inf` of the QP (scaled variables):
     /// after a backtracked step the box shrinks to the accepted step, after a
@@ -269,7 +269,7 @@ pub struct IterationRecord {
     pub elastic: bool,
     /// Whether the step was a second-order correction.
     pub second_order_correction: bool,
-    /// Wall-clock time since the start [s].
+    /// Wall-clock time since the start \[s\].
     pub seconds: f64,
     /// Augmentation weight `rho` of the QP Hessian (negative: element-wise projection).
     pub augmentation: f64,
@@ -294,15 +294,15 @@ pub struct SqpSolution {
     pub stationarity: f64,
     /// Iterations taken.
     pub iterations: usize,
-    /// Wall-clock time [s].
+    /// Wall-clock time \[s\].
     pub seconds: f64,
     /// One record per iteration.
     pub history: Vec<IterationRecord>,
-    /// Where the time went [s].
+    /// Where the time went \[s\].
     pub profile: Profile,
 }
 
-/// Wall-clock time spent in each part of the solve [s].
+/// Wall-clock time spent in each part of the solve \[s\].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Profile {
     /// Problem evaluations (values and Jacobians), line search included.

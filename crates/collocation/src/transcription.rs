@@ -44,7 +44,7 @@ pub struct TranscriptionSettings<const NX: usize, const NU: usize> {
     pub intervals: Vec<usize>,
     /// RK4 steps per interval.
     pub substeps: usize,
-    /// Bounds of each phase's duration [s].
+    /// Bounds of each phase's duration \[s\].
     pub duration_bounds: Vec<(f64, f64)>,
     /// Lower state bounds at every node.
     pub state_lower: SVector<f64, NX>,
@@ -126,7 +126,7 @@ pub struct Phase<const NX: usize, const NU: usize> {
     pub states: Vec<SVector<f64, NX>>,
     /// Controls `u_0..u_{N-1}`.
     pub controls: Vec<SVector<f64, NU>>,
-    /// Duration [s].
+    /// Duration \[s\].
     pub duration: f64,
 }
 

@@ -24,22 +24,28 @@ fn bench(c: &mut Criterion) {
                 }
             })
             .collect();
-        let ctl = LocalModelController::new(models).unwrap();
-        let queries: Vec<SVector<f64, 10>> =
+        let ctl = LocalModelController::new(models.clone()).unwrap();
+        // queries as the controller sees them: states near the orbit (a model
+        // state plus a perturbation of 0.05 per component), and uniform ones
+        let near: Vec<SVector<f64, 10>> =
+            (0..256).map(|k| models[(k * 7919) % n].x + SVector::from_fn(|_, _| rng.gen_range(-0.05..0.05))).collect();
+        let uniform: Vec<SVector<f64, 10>> =
             (0..256).map(|_| SVector::from_fn(|_, _| rng.gen_range(-1.0..1.0))).collect();
-        let mut i = 0;
-        c.bench_function(&format!("nearest model, k-d tree, {n} models"), |b| {
-            b.iter(|| {
-                i = (i + 1) % queries.len();
-                black_box(ctl.nearest(&queries[i]))
-            })
-        });
-        c.bench_function(&format!("nearest model, brute force, {n} models"), |b| {
-            b.iter(|| {
-                i = (i + 1) % queries.len();
-                black_box(ctl.nearest_brute_force(&queries[i]))
-            })
-        });
+        for (label, queries) in [("near the orbit", &near), ("uniform in the box", &uniform)] {
+            let mut i = 0;
+            c.bench_function(&format!("nearest model, k-d tree, {n} models, queries {label}"), |b| {
+                b.iter(|| {
+                    i = (i + 1) % queries.len();
+                    black_box(ctl.nearest(&queries[i]))
+                })
+            });
+            c.bench_function(&format!("nearest model, brute force, {n} models, queries {label}"), |b| {
+                b.iter(|| {
+                    i = (i + 1) % queries.len();
+                    black_box(ctl.nearest_brute_force(&queries[i]))
+                })
+            });
+        }
     }
 }
 

@@ -43,7 +43,7 @@ pub struct LocalModel<const NX: usize, const NU: usize> {
     pub u: SVector<f64, NU>,
     /// Feedback gain.
     pub gain: SMatrix<f64, NU, NX>,
-    /// Phase of the model in its step [s] (time since the impact), for [`Selection::PhaseWindow`].
+    /// Phase of the model in its step \[s\] (time since the impact), for [`Selection::PhaseWindow`].
     pub phase: f64,
 }
 
@@ -70,10 +70,10 @@ pub enum Metric {
 pub enum Selection {
     /// The single nearest model (eq. 30; the default).
     Nearest,
-    /// The nearest model among those whose phase is within `window` [s] of
+    /// The nearest model among those whose phase is within `window` \[s\] of
     /// the time since the last impact.
     PhaseWindow {
-        /// Half width of the window [s].
+        /// Half width of the window \[s\].
         window: f64,
     },
     /// An inverse-squared-distance blend of the `k` nearest models' controls.
@@ -229,7 +229,7 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LocalModelController<N
 pub struct SampleHold<P> {
     /// The policy sampled.
     pub inner: P,
-    /// Sampling period [s].
+    /// Sampling period \[s\].
     pub period: f64,
 }
 
@@ -255,7 +255,7 @@ impl<P: Policy<NX, NU>, const NX: usize, const NU: usize> Policy<NX, NU> for Sam
 /// linearly interpolated on its grid and held at its end.
 #[derive(Debug, Clone)]
 pub struct PdServo<const NQ: usize, const NX: usize, const NU: usize> {
-    /// Grid step of the reference [s].
+    /// Grid step of the reference \[s\].
     pub dt: f64,
     /// Reference states on the grid.
     pub states: Vec<SVector<f64, NX>>,

@@ -30,7 +30,7 @@
 //!   starting trajectory.
 //!
 //! The result holds the local models `(x_bar_k, u_bar_k, K_k, V_x, V_xx)` of
-//! eq. (29) and the Floquet multipliers of the closed loop ([`floquet`]).
+//! eq. (29) and the Floquet multipliers of the closed loop ([`floquet_multipliers`]).
 //!
 //! Because the first forward pass already applies the feedback of a backward
 //! pass along the starting trajectory, an open-loop unstable starting gait is
@@ -316,7 +316,7 @@ pub enum InitialState {
 /// The periodic problem: grid, bounds and the starting trajectory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeriodicProblem<const NX: usize, const NU: usize> {
-    /// Step of the grid [s] (the period is `N dt`).
+    /// Step of the grid \[s\] (the period is `N dt`).
     pub dt: f64,
     /// Starting states `x_0..x_N` (`x_N` the pre-impact state).
     pub states: Vec<SVector<f64, NX>>,
@@ -390,7 +390,7 @@ pub struct DdpIteration {
     pub periodicity: f64,
     /// Largest constraint violation (path, bounds, guard, impact).
     pub violation: f64,
-    /// Time since the start [s].
+    /// Time since the start \[s\].
     pub seconds: f64,
 }
 
@@ -409,7 +409,7 @@ pub struct LocalModel<const NX: usize, const NU: usize> {
     pub v_xx: SMatrix<f64, NX, NX>,
 }
 
-/// Time spent in each part [s].
+/// Time spent in each part \[s\].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct DdpProfile {
     /// Step derivatives and penalty derivatives (parallel).
@@ -437,7 +437,7 @@ pub struct DdpSolution<const NX: usize, const NU: usize> {
     pub history: Vec<DdpIteration>,
     /// Iterations taken.
     pub iterations: usize,
-    /// Wall-clock time [s].
+    /// Wall-clock time \[s\].
     pub seconds: f64,
     /// Where the time went.
     pub profile: DdpProfile,

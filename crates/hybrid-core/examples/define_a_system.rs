@@ -15,7 +15,7 @@ use hybrid_core::{HybridSystem, Rk4, Scalar};
 use nalgebra::{SVector, vector};
 
 struct RimlessWheel {
-    /// Half the angle between spokes [rad].
+    /// Half the angle between spokes \[rad\].
     alpha: f64,
     /// g / l [1/s^2].
     g_over_l: f64,

@@ -7,7 +7,7 @@ use crate::{HybridSystem, Scalar, SimulationModel};
 
 /// A ball bouncing on the ground with an actuated vertical acceleration.
 ///
-/// State `x = (height y [m], velocity v [m/s])`, control `u` [m/s^2]:
+/// State `x = (height y \[m\], velocity v [m/s])`, control `u` [m/s^2]:
 /// `ydot = v`, `vdot = u - g`. The guard is the height; the reset is
 /// `(y, v) -> (y, -e v)` with restitution `e`. The running cost is `r u^2`
 /// with a discount `beta`; the impact cost is `w_i v^2`.

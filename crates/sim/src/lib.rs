@@ -58,11 +58,11 @@ pub enum Error {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimSettings {
-    /// Step [s], default 1e-3.
+    /// Step \[s\], default 1e-3.
     pub dt: f64,
-    /// Event location tolerance [s], default 1e-10.
+    /// Event location tolerance \[s\], default 1e-10.
     pub event_tolerance: f64,
-    /// Stop with a failure when no event happened for this long [s], default 2.0.
+    /// Stop with a failure when no event happened for this long \[s\], default 2.0.
     /// (Not a failure for systems without events: set it to infinity.)
     pub max_time_without_event: f64,
     /// Record the state, control and outputs at every step (default true);
@@ -103,7 +103,7 @@ impl SimSettings {
 /// What a policy knows besides time and state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PolicyContext {
-    /// Time since the last event (or since the start) [s].
+    /// Time since the last event (or since the start) \[s\].
     pub time_since_event: f64,
     /// Number of events so far.
     pub events: usize,
@@ -139,7 +139,7 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for ZeroControl {
 /// one is held after the end.
 #[derive(Debug, Clone)]
 pub struct OpenLoop<const NU: usize> {
-    /// Interval of the sequence [s].
+    /// Interval of the sequence \[s\].
     pub dt: f64,
     /// The controls.
     pub controls: Vec<SVector<f64, NU>>,
@@ -172,16 +172,16 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LinearFeedback<NX, NU>
 /// A constant external force on the model over `[start, start + duration)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Push {
-    /// Start time [s].
+    /// Start time \[s\].
     pub start: f64,
-    /// Duration [s].
+    /// Duration \[s\].
     pub duration: f64,
-    /// Force (model-defined, for the biped the hip force (F_h, F_v) [N]).
+    /// Force (model-defined, for the biped the hip force (F_h, F_v) \[N\]).
     pub force: [f64; 2],
 }
 
 impl Push {
-    /// A horizontal push of `impulse` [N s] spread over `duration` [s].
+    /// A horizontal push of `impulse` [N s] spread over `duration` \[s\].
     pub fn horizontal(start: f64, duration: f64, impulse: f64) -> Self {
         Self { start, duration, force: [impulse / duration, 0.0] }
     }
@@ -190,7 +190,7 @@ impl Push {
 /// One event of a run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EventRecord<const NX: usize> {
-    /// Time of the event [s].
+    /// Time of the event \[s\].
     pub time: f64,
     /// State before the event.
     pub x_minus: [f64; NX],
@@ -211,7 +211,7 @@ pub enum Outcome {
     Completed,
     /// The model failed (fell) at `time` for `reason`.
     Failed {
-        /// Time of the failure [s].
+        /// Time of the failure \[s\].
         time: f64,
         /// The named reason.
         reason: String,
@@ -251,7 +251,7 @@ pub struct Run<const NX: usize, const NU: usize> {
     pub events: Vec<EventRecord<NX>>,
     /// How the run ended.
     pub outcome: Outcome,
-    /// Final time [s].
+    /// Final time \[s\].
     pub final_time: f64,
     /// Final state.
     pub final_state: SVector<f64, NX>,
