@@ -62,6 +62,31 @@ pub enum Controller {
     /// PD servo plus the optimal torque.
     #[serde(rename = "pd+ff")]
     PdFf,
+    /// The library controller over every gait of `--library` (scaled metric).
+    #[serde(rename = "library")]
+    Library,
+    /// The library controller with the paper's Euclidean metric.
+    #[serde(rename = "library-euclidean")]
+    LibraryEuclidean,
+}
+
+static LIBRARY: std::sync::OnceLock<crate::library::LibraryFile> = std::sync::OnceLock::new();
+
+/// Makes the library of `--library` available to the evaluations: the
+/// library controllers then join every comparison. Set once per process
+/// (the command line does it before evaluating); `Err` if already set.
+pub fn set_library(lib: crate::library::LibraryFile) -> anyhow::Result<()> {
+    LIBRARY.set(lib).map_err(|_| anyhow::anyhow!("the library is already set"))
+}
+
+/// The controllers compared: [`Controller::ALL`], plus the library
+/// controllers when a library was given.
+pub fn controllers() -> Vec<Controller> {
+    let mut v = Controller::ALL.to_vec();
+    if LIBRARY.get().is_some() {
+        v.extend([Controller::Library, Controller::LibraryEuclidean]);
+    }
+    v
 }
 
 impl Controller {
@@ -77,6 +102,8 @@ impl Controller {
             Self::ProposedPhase => "proposed-phase",
             Self::Pd => "pd",
             Self::PdFf => "pd+ff",
+            Self::Library => "library",
+            Self::LibraryEuclidean => "library-euclidean",
         }
     }
 }
@@ -100,6 +127,13 @@ pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> anyhow::Result<Box<d
             };
             let c = LocalModelController::with_options(pipeline::controller_models(g), metric, selection, None)?;
             if cfg.evaluation.sample_at_ddp_grid { Box::new(SampleHold::new(c, g.ddp.dt)) } else { Box::new(c) }
+        }
+        Controller::Library | Controller::LibraryEuclidean => {
+            let lib = LIBRARY
+                .get()
+                .ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"))?;
+            let c = crate::library::controller(lib, cfg, c == Controller::Library)?;
+            Box::new(c)
         }
         Controller::Pd | Controller::PdFf => Box::new(PdServo::<5, 10, 5> {
             dt: g.ddp.dt,
@@ -284,9 +318,16 @@ pub struct Limits {
     pub downhill: f64,
 }
 
-fn push_limits(cfg: &Config, g: &GaitFile, at: f64, window: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+fn push_limits(
+    cfg: &Config,
+    g: &GaitFile,
+    list: &[Controller],
+    at: f64,
+    window: f64,
+    contact: bool,
+) -> Vec<(Controller, f64, f64)> {
     let e = &cfg.evaluation;
-    let jobs: Vec<(Controller, f64)> = Controller::ALL.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
+    let jobs: Vec<(Controller, f64)> = list.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
     let res: Vec<f64> = jobs
         .par_iter()
         .map(|(c, sign)| {
@@ -295,12 +336,18 @@ fn push_limits(cfg: &Config, g: &GaitFile, at: f64, window: f64, contact: bool) 
             })
         })
         .collect();
-    Controller::ALL.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
+    list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
 }
 
-fn slope_limits(cfg: &Config, g: &GaitFile, duration: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+fn slope_limits(
+    cfg: &Config,
+    g: &GaitFile,
+    list: &[Controller],
+    duration: f64,
+    contact: bool,
+) -> Vec<(Controller, f64, f64)> {
     let e = &cfg.evaluation;
-    let jobs: Vec<(Controller, f64)> = Controller::ALL.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
+    let jobs: Vec<(Controller, f64)> = list.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
     let res: Vec<f64> = jobs
         .par_iter()
         .map(|(c, sign)| {
@@ -309,7 +356,7 @@ fn slope_limits(cfg: &Config, g: &GaitFile, duration: f64, contact: bool) -> Vec
             })
         })
         .collect();
-    Controller::ALL.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
+    list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
 }
 
 /// COM horizontal position and velocity relative to the stance ankle and the
@@ -463,7 +510,7 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
             impulse / duration
         );
     }
-    let runs: Vec<(Controller, Run<10, 5>)> = Controller::ALL
+    let runs: Vec<(Controller, Run<10, 5>)> = controllers()
         .par_iter()
         .map(|c| simulate(cfg, g, *c, 0.0, &[push], at + window, true).map(|r| (*c, r)))
         .collect::<anyhow::Result<_>>()?;
@@ -528,8 +575,8 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
     save(&Figure { panels: vec![pa, pv, pc], columns: 1, panel_size: (900, 300) }, &out.join("fig3a.svg"))?;
     save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join("fig3b.svg"))?;
     let (max_push, max_push_contact) = if o.sweep {
-        let lim = push_limits(cfg, g, at, window, false);
-        let limc = push_limits(cfg, g, at, window, true);
+        let lim = push_limits(cfg, g, &controllers(), at, window, false);
+        let limc = push_limits(cfg, g, &controllers(), at, window, true);
         if v {
             println!(
                 "largest push survived (bisection to {} N s, {window} s after the push; SPEC criterion | also keeping the contact feasible):",
@@ -603,7 +650,7 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     if v {
         println!("walking onto a {deg} degree slope for {duration} s from the flat gait's start");
     }
-    let runs: Vec<(Controller, Run<10, 5>)> = Controller::ALL
+    let runs: Vec<(Controller, Run<10, 5>)> = controllers()
         .par_iter()
         .map(|c| simulate(cfg, g, *c, deg, &[], duration, true).map(|r| (*c, r)))
         .collect::<anyhow::Result<_>>()?;
@@ -668,8 +715,8 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     let ev = &runs[0].1.events;
     let period = (ev.len() >= 3).then(|| (ev[ev.len() - 1].time - ev[ev.len() - 3].time) / 2.0);
     let (max_incline, max_incline_contact) = if o.sweep {
-        let lim = slope_limits(cfg, g, duration, false);
-        let limc = slope_limits(cfg, g, duration, true);
+        let lim = slope_limits(cfg, g, &controllers(), duration, false);
+        let limc = slope_limits(cfg, g, &controllers(), duration, true);
         if v {
             println!(
                 "steepest slope walked for {duration} s (bisection to {} degrees; SPEC criterion | also keeping the contact feasible):",
@@ -740,7 +787,7 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
     let v = o.output.verbose();
     let jobs: Vec<(&str, Controller)> = ["normal", "push-5", "incline-3"]
         .iter()
-        .flat_map(|case| Controller::ALL.iter().map(move |c| (*case, *c)))
+        .flat_map(|case| controllers().into_iter().map(move |c| (*case, c)))
         .collect();
     let results: Vec<CaseResult> = jobs
         .par_iter()
@@ -754,10 +801,10 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
         })
         .collect::<anyhow::Result<_>>()?;
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
-    let pl = push_limits(cfg, g, at, window, false);
-    let sl = slope_limits(cfg, g, o.horizon.unwrap_or(e.incline_duration), false);
-    let plc = push_limits(cfg, g, at, window, true);
-    let slc = slope_limits(cfg, g, o.horizon.unwrap_or(e.incline_duration), true);
+    let pl = push_limits(cfg, g, &controllers(), at, window, false);
+    let sl = slope_limits(cfg, g, &controllers(), o.horizon.unwrap_or(e.incline_duration), false);
+    let plc = push_limits(cfg, g, &controllers(), at, window, true);
+    let slc = slope_limits(cfg, g, &controllers(), o.horizon.unwrap_or(e.incline_duration), true);
     let paper = serde_json::json!({
         "normal": {"pd": 16270.0, "proposed": 4588.0},
         "push-5": {"pd": 22676.0, "proposed": 4714.0},
@@ -851,6 +898,167 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
         println!("{}", serde_json::to_string(&art)?);
     } else if v {
         println!("wrote {}/evaluate-pd.json", out.display());
+    }
+    Ok(())
+}
+
+/// One row of `evaluate compare`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CompareRow {
+    /// `single`, `library`, `pd`, `pd+ff` (and the Euclidean variants in `extra_rows`).
+    pub controller: String,
+    /// Which controller of this crate the row is.
+    pub implementation: &'static str,
+    /// Largest forward push survived [N s] (SPEC criterion).
+    pub max_push_forward: f64,
+    /// Largest backward push survived [N s].
+    pub max_push_backward: f64,
+    /// Steepest uphill slope walked \[degrees\].
+    pub max_uphill: f64,
+    /// Steepest downhill slope walked \[degrees\].
+    pub max_downhill: f64,
+    /// The same four limits keeping the contact feasible.
+    pub feasible_contact: [f64; 4],
+    /// Integral of u^T u dt over the horizon per paper case.
+    pub torque_cost: std::collections::BTreeMap<String, f64>,
+    /// Whether the run of each paper case survived.
+    pub survived: std::collections::BTreeMap<String, bool>,
+    /// Contact feasibility of the normal-walking run.
+    pub normal_feasibility: Feasibility,
+}
+
+#[derive(Serialize)]
+struct CompareArtifact {
+    schema: &'static str,
+    horizon: f64,
+    gaits_in_library: usize,
+    rows: Vec<CompareRow>,
+    extra_rows: Vec<CompareRow>,
+}
+
+/// `evaluate compare`: the single-gait controller, the library controller and
+/// both PD variants side by side (issue 7). "single" is the single-gait
+/// controller with the same scaled metric as "library"; the paper's Euclidean
+/// variants of both are in `extra_rows`.
+pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+    let lib =
+        LIBRARY.get().ok_or_else(|| crate::bad_input("`evaluate compare` needs `--library results/library.json`"))?;
+    let e = &cfg.evaluation;
+    let horizon = o.horizon.unwrap_or(e.torque_cost_horizon);
+    let at = e.push_at.min(horizon / 2.0);
+    let window = o.horizon.map_or(e.survival_window, |h| h - at);
+    let slope_horizon = o.horizon.unwrap_or(e.incline_duration);
+    let named: [(&str, Controller); 6] = [
+        ("single", Controller::ProposedScaled),
+        ("library", Controller::Library),
+        ("pd", Controller::Pd),
+        ("pd+ff", Controller::PdFf),
+        ("single-euclidean", Controller::Proposed),
+        ("library-euclidean", Controller::LibraryEuclidean),
+    ];
+    let list: Vec<Controller> = named.iter().map(|(_, c)| *c).collect();
+    let cases = ["normal", "push-5", "incline-3"];
+    let jobs: Vec<(&str, Controller)> = cases.iter().flat_map(|k| list.iter().map(move |c| (*k, *c))).collect();
+    let results: Vec<CaseResult> = jobs
+        .par_iter()
+        .map(|(case, c)| {
+            let (slope, pushes) = match *case {
+                "push-5" => (0.0, vec![Push::horizontal(at, e.push_duration, e.table_push)]),
+                "incline-3" => (e.table_incline, vec![]),
+                _ => (0.0, vec![]),
+            };
+            simulate(cfg, g, *c, slope, &pushes, horizon, true).map(|r| case_result(case, *c, &r, cfg))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let pl = push_limits(cfg, g, &list, at, window, false);
+    let sl = slope_limits(cfg, g, &list, slope_horizon, false);
+    let plc = push_limits(cfg, g, &list, at, window, true);
+    let slc = slope_limits(cfg, g, &list, slope_horizon, true);
+    let rows: Vec<CompareRow> = named
+        .iter()
+        .enumerate()
+        .map(|(i, (name, c))| {
+            let mine: Vec<&CaseResult> = results.iter().filter(|r| r.controller == c.name()).collect();
+            CompareRow {
+                controller: (*name).into(),
+                implementation: c.name(),
+                max_push_forward: pl[i].1,
+                max_push_backward: pl[i].2,
+                max_uphill: sl[i].1,
+                max_downhill: sl[i].2,
+                feasible_contact: [plc[i].1, plc[i].2, slc[i].1, slc[i].2],
+                torque_cost: mine.iter().map(|r| (r.case.clone(), r.torque_cost)).collect(),
+                survived: mine.iter().map(|r| (r.case.clone(), r.survived)).collect(),
+                normal_feasibility: mine
+                    .iter()
+                    .find(|r| r.case == "normal")
+                    .map(|r| r.feasibility)
+                    .expect("every controller ran the normal case"),
+            }
+        })
+        .collect();
+    if o.output.verbose() {
+        println!(
+            "single gait ({:.2} m/s, {} deg) vs a library of {} gaits; torque cost over {horizon} s, limits by bisection (SPEC survival | feasible contact):",
+            g.speed,
+            g.slope_degrees,
+            lib.gaits.len()
+        );
+        println!(
+            "  {:<18} {:>9} {:>9} {:>9} | {:>7} {:>7} {:>6} {:>6} | {:>7} {:>7} {:>6} {:>6} | {:>6} {:>6} {:>6}",
+            "controller",
+            "normal",
+            "push-5",
+            "incl-3",
+            "push+",
+            "push-",
+            "up",
+            "down",
+            "push+",
+            "push-",
+            "up",
+            "down",
+            "pull",
+            "slip",
+            "CoP"
+        );
+        for r in &rows {
+            let tc = |k: &str| {
+                let v = r.torque_cost.get(k).copied().unwrap_or(f64::NAN);
+                if r.survived.get(k).copied().unwrap_or(false) { format!("{v:.0}") } else { "fell".into() }
+            };
+            println!(
+                "  {:<18} {:>9} {:>9} {:>9} | {:>7.1} {:>7.1} {:>6.1} {:>6.1} | {:>7.1} {:>7.1} {:>6.1} {:>6.1} | {:>5.1}% {:>5.1}% {:>5.1}%",
+                r.controller,
+                tc("normal"),
+                tc("push-5"),
+                tc("incline-3"),
+                r.max_push_forward,
+                r.max_push_backward,
+                r.max_uphill,
+                r.max_downhill,
+                r.feasible_contact[0],
+                r.feasible_contact[1],
+                r.feasible_contact[2],
+                r.feasible_contact[3],
+                100.0 * r.normal_feasibility.pulling,
+                100.0 * r.normal_feasibility.slipping,
+                100.0 * r.normal_feasibility.cop_outside
+            );
+        }
+    }
+    let (rows, extra_rows) = {
+        let mut rows = rows;
+        let extra = rows.split_off(4);
+        (rows, extra)
+    };
+    let art =
+        CompareArtifact { schema: "evaluate-compare/1", horizon, gaits_in_library: lib.gaits.len(), rows, extra_rows };
+    artifact::write_json(&out.join("evaluate-compare.json"), &art)?;
+    if o.output == Output::Json {
+        println!("{}", serde_json::to_string(&art)?);
+    } else if o.output.verbose() {
+        println!("wrote {}/evaluate-compare.json", out.display());
     }
     Ok(())
 }

@@ -8,6 +8,7 @@ pub mod cli_error;
 pub mod config;
 pub mod evaluate;
 pub mod figures;
+pub mod library;
 pub mod optimize;
 pub mod pipeline;
 pub mod plots;

@@ -4,6 +4,9 @@
 //! partial artifact is still written); 2 bad input (bad flag, malformed or
 //! unknown config key, missing gait file).
 
+// clap shows these doc comments as help text, where units are written `[s]`
+#![allow(rustdoc::broken_intra_doc_links)]
+
 mod model_cmd;
 
 use std::path::PathBuf;
@@ -56,7 +59,7 @@ enum Command {
         /// Walking speed v_d [m/s] (default: cost.desired_speed of the config, 0.5).
         #[arg(long, allow_hyphen_values = true)]
         speed: Option<f64>,
-        /// Ground slope \[degrees\], uphill positive (default 0: the paper's flat gait).
+        /// Ground slope [degrees], uphill positive (default 0: the paper's flat gait).
         #[arg(long, allow_hyphen_values = true, default_value_t = 0.0)]
         slope: f64,
         #[command(flatten)]
@@ -72,24 +75,32 @@ enum Command {
         /// Push impulse [N s] (push).
         #[arg(long, allow_hyphen_values = true)]
         impulse: Option<f64>,
-        /// Push start \[s\] (push).
+        /// Push start [s] (push).
         #[arg(long)]
         at: Option<f64>,
-        /// Push duration \[s\] (push).
+        /// Push duration [s] (push).
         #[arg(long)]
         duration: Option<f64>,
         /// Push direction (push).
         #[arg(long, value_enum, default_value_t = Direction::Forward)]
         direction: Direction,
-        /// Slope \[degrees\] (incline).
+        /// Slope [degrees] (incline).
         #[arg(long, allow_hyphen_values = true)]
         degrees: Option<f64>,
         /// Also find each controller's limit by bisection (push, incline).
         #[arg(long)]
         sweep: bool,
-        /// Simulated time \[s\] of the runs (shortens the experiments, e.g. for tests).
+        /// Simulated time [s] of the runs (shortens the experiments, e.g. for tests).
         #[arg(long)]
         horizon: Option<f64>,
+        /// A gait library (`cargo xtask library`): its controllers join the comparison.
+        #[arg(long)]
+        library: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Optimize a library of gaits over the speeds and slopes of `[library]` in the config.
+    Library {
         #[command(flatten)]
         common: Common,
     },
@@ -113,6 +124,8 @@ enum Experiment {
     Incline,
     /// The torque table against the PD servo.
     Pd,
+    /// Single-gait controller vs library controller vs PD (needs --library).
+    Compare,
 }
 
 /// Push direction.
@@ -151,7 +164,38 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             res
         }
-        Command::Evaluate { which, gait, impulse, at, duration, direction, degrees, sweep, horizon, common } => {
+        Command::Library { common } => {
+            let cfg = xtask::load_config(common.config.as_deref())?;
+            let lib = xtask::library::run(&cfg, &common.out, common.output())?;
+            if common.json {
+                let rows: Vec<serde_json::Value> = lib
+                    .gaits
+                    .iter()
+                    .map(|g| serde_json::json!({"speed": g.speed, "slope": g.slope_degrees, "period": g.period, "step_length": g.step_length, "cost": g.collocation.cost, "ddp_iterations": g.ddp.iterations}))
+                    .collect();
+                println!(
+                    "{}",
+                    serde_json::json!({"library": common.out.join("library.json"), "gaits": rows, "failures": lib.failures, "seconds": lib.seconds})
+                );
+            }
+            if lib.gaits.is_empty() {
+                return Err(xtask::goal_failed("no gait of the grid converged; see the failures above"));
+            }
+            Ok(())
+        }
+        Command::Evaluate {
+            which,
+            gait,
+            impulse,
+            at,
+            duration,
+            direction,
+            degrees,
+            sweep,
+            horizon,
+            library,
+            common,
+        } => {
             let cfg = xtask::load_config(common.config.as_deref())?;
             let opts = xtask::evaluate::Options {
                 impulse,
@@ -164,7 +208,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 output: common.output(),
             };
             let g = xtask::artifact::read_gait(&gait)?;
+            if let Some(p) = &library {
+                xtask::evaluate::set_library(xtask::library::read_library(p)?)?;
+            } else if which == Experiment::Compare {
+                return Err(bad_input(
+                    "`evaluate compare` needs `--library results/library.json` (run `cargo xtask library`)",
+                ));
+            }
             match which {
+                Experiment::Compare => xtask::evaluate::compare(&cfg, &g, &opts, &common.out),
                 Experiment::Push => xtask::evaluate::push(&cfg, &g, &opts, &common.out),
                 Experiment::Incline => xtask::evaluate::incline(&cfg, &g, &opts, &common.out),
                 Experiment::Pd => xtask::evaluate::pd_table(&cfg, &g, &opts, &common.out),

@@ -12,7 +12,7 @@ use xtask::bad_input;
 /// Arguments of `cargo xtask model`.
 #[derive(Args, Debug)]
 pub struct ModelArgs {
-    /// Joint angles q1..q5 \[rad\], comma separated.
+    /// Joint angles q1..q5 [rad], comma separated.
     #[arg(long, allow_hyphen_values = true)]
     q: String,
     /// Joint velocities qdot1..qdot5 [rad/s], comma separated.
@@ -21,7 +21,7 @@ pub struct ModelArgs {
     /// Joint torques u1..u5 [N m], comma separated (default zero).
     #[arg(long, allow_hyphen_values = true)]
     u: Option<String>,
-    /// Ground slope \[degrees\], uphill positive.
+    /// Ground slope [degrees], uphill positive.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     slope: f64,
     /// Apply the impact map regardless of the guard value.

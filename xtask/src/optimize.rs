@@ -5,6 +5,8 @@ use std::path::Path;
 
 use crate::artifact::{self, GaitFile};
 use crate::config::Config;
+use collocation::transcription::PeriodicTrajectory;
+
 use crate::evaluate::{self, Controller};
 use crate::pipeline;
 use crate::{Output, goal_failed};
@@ -12,9 +14,21 @@ use crate::{Output, goal_failed};
 /// Runs both stages for `cfg` at `speed` on `slope_deg`, prints progress per
 /// `out`, and returns the gait (not written).
 pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, output: Output) -> anyhow::Result<GaitFile> {
+    optimize_gait_from(cfg, speed, slope_deg, None, output)
+}
+
+/// [`optimize_gait`] from a given collocation guess (`None`: the default
+/// inverse-dynamics guess), e.g. a neighbouring gait for continuation.
+pub fn optimize_gait_from(
+    cfg: &Config,
+    speed: f64,
+    slope_deg: f64,
+    guess: Option<PeriodicTrajectory<10, 5>>,
+    output: Output,
+) -> anyhow::Result<GaitFile> {
     let v = output.verbose();
     let robot = pipeline::robot(cfg, speed, slope_deg)?;
-    let guess = pipeline::initial_guess(&robot, cfg);
+    let guess = guess.unwrap_or_else(|| pipeline::initial_guess(&robot, cfg));
     if v {
         println!(
             "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg); guess T = {:.3} s",

@@ -295,3 +295,80 @@ impl<const NQ: usize, const NX: usize, const NU: usize> Policy<NX, NU> for PdSer
         u
     }
 }
+
+/// The controller of a trajectory library (the paper's section 5, future
+/// work): eq. (30) over the local models of several optimal periodic
+/// trajectories (gaits), each sampled on its own DDP grid.
+///
+/// At every sample the nearest model over *all* gaits is chosen (with the
+/// inner controller's metric and selection); the next sample is taken at the
+/// next grid time, counted from the last impact, of the gait that model
+/// belongs to (gaits differ in period, so in grid step). With a one-gait
+/// library this is exactly [`SampleHold`] of a [`LocalModelController`].
+///
+/// The metric matters more than for one gait: gaits of different speeds and
+/// slopes lie close together in angle space and differ mostly in velocities,
+/// so an unscaled Euclidean distance is dominated by velocities; the xtask
+/// library controller uses the scaled metric (each component divided by the
+/// width of its bounds) by default and offers the paper's Euclidean one.
+#[derive(Debug)]
+pub struct LibraryController<const NX: usize, const NU: usize> {
+    inner: LocalModelController<NX, NU>,
+    gait_of_model: Vec<usize>,
+    gait_dt: Vec<f64>,
+    last_gait: usize,
+}
+
+impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
+    /// A controller over `gaits`, each `(grid step dt, its models)`, with the
+    /// given metric and selection (phases are per gait: time since the impact).
+    pub fn new(
+        gaits: Vec<(f64, Vec<LocalModel<NX, NU>>)>,
+        metric: Metric,
+        selection: Selection,
+        saturation: Option<f64>,
+    ) -> Result<Self, Error> {
+        if gaits.is_empty() {
+            return Err(Error::NoModels);
+        }
+        let mut models = Vec::new();
+        let mut gait_of_model = Vec::new();
+        let mut gait_dt = Vec::new();
+        for (g, (dt, ms)) in gaits.into_iter().enumerate() {
+            if !(dt.is_finite() && dt > 0.0) {
+                return Err(Error::Invalid(format!("gait {g}: grid step {dt} must be positive")));
+            }
+            if ms.is_empty() {
+                return Err(Error::Invalid(format!("gait {g} has no models")));
+            }
+            gait_dt.push(dt);
+            gait_of_model.extend(std::iter::repeat_n(g, ms.len()));
+            models.extend(ms);
+        }
+        let inner = LocalModelController::with_options(models, metric, selection, saturation)?;
+        Ok(Self { inner, gait_of_model, gait_dt, last_gait: 0 })
+    }
+
+    /// The gait of the model applied last.
+    pub fn last_gait(&self) -> usize {
+        self.last_gait
+    }
+
+    /// The inner controller over all models.
+    pub fn models(&self) -> &LocalModelController<NX, NU> {
+        &self.inner
+    }
+}
+
+impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, NU> {
+    fn control(&mut self, _t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU> {
+        let u = self.inner.control_at(x, ctx.time_since_event);
+        self.last_gait = self.gait_of_model[self.inner.last_model];
+        u
+    }
+
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        let period = self.gait_dt[self.last_gait];
+        Some(((time_since_event / period + 1e-9).floor() + 1.0) * period)
+    }
+}

@@ -62,3 +62,55 @@ fn bad_models_are_refused() {
     m[1].gain[(0, 0)] = f64::NAN;
     assert!(LocalModelController::new(m).unwrap_err().to_string().contains("non-finite"));
 }
+
+#[test]
+fn a_one_gait_library_is_the_single_gait_controller() {
+    use controller::{LibraryController, SampleHold};
+    use sim::{Policy, PolicyContext};
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let models = random_models(&mut rng, 60);
+    let dt = 0.0066;
+    for metric in [Metric::Euclidean, Metric::Weighted(vec![2.0; 10])] {
+        let mut single = SampleHold::new(
+            LocalModelController::with_options(models.clone(), metric.clone(), Selection::Nearest, None).unwrap(),
+            dt,
+        );
+        let mut lib = LibraryController::new(vec![(dt, models.clone())], metric, Selection::Nearest, None).unwrap();
+        for k in 0..500 {
+            let x: SVector<f64, 10> = SVector::from_fn(|_, _| rng.gen_range(-1.2..1.2));
+            let tau = rng.gen_range(0.0..0.7);
+            let ctx = PolicyContext { time_since_event: tau, events: k };
+            assert_eq!(single.control(0.0, &x, &ctx), lib.control(0.0, &x, &ctx));
+            assert_eq!(single.next_sample(tau), lib.next_sample(tau));
+        }
+    }
+}
+
+#[test]
+fn a_library_samples_on_the_grid_of_the_gait_it_chose() {
+    use controller::LibraryController;
+    use sim::{Policy, PolicyContext};
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let a = random_models(&mut rng, 30);
+    let mut b = random_models(&mut rng, 30);
+    for m in &mut b {
+        m.x += SVector::repeat(10.0); // far from gait a
+    }
+    let mut lib = LibraryController::new(
+        vec![(0.01, a.clone()), (0.007, b.clone())],
+        Metric::Euclidean,
+        Selection::Nearest,
+        None,
+    )
+    .unwrap();
+    let ctx = PolicyContext { time_since_event: 0.0305, events: 0 };
+    let u = lib.control(0.0, &b[3].x, &ctx);
+    assert_eq!(lib.last_gait(), 1);
+    assert_eq!(u, b[3].u, "exactly on a model: its nominal torque");
+    assert!((lib.next_sample(0.0305).unwrap() - 0.035).abs() < 1e-12);
+    let u = lib.control(0.0, &a[5].x, &ctx);
+    assert_eq!((lib.last_gait(), u), (0, a[5].u));
+    assert!((lib.next_sample(0.0305).unwrap() - 0.04).abs() < 1e-12);
+    assert!(LibraryController::<10, 5>::new(vec![], Metric::Euclidean, Selection::Nearest, None).is_err());
+    assert!(LibraryController::new(vec![(0.0, a)], Metric::Euclidean, Selection::Nearest, None).is_err());
+}

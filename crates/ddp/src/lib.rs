@@ -153,6 +153,10 @@ pub struct DdpSettings {
     pub regularization_min: f64,
     /// Largest regularisation before giving up. Default 1e10.
     pub regularization_max: f64,
+    /// Convergence is declared only while the regularisation is at most this:
+    /// a heavily regularised pass expects little improvement because its
+    /// steps are short, not because the trajectory is optimal. Default 1.
+    pub converged_regularization_max: f64,
     /// Growth factor of the regularisation schedule. Default 2.
     pub regularization_factor: f64,
     /// Smallest line-search step `epsilon`. Default 1e-4.
@@ -196,6 +200,7 @@ impl Default for DdpSettings {
             regularization_initial: 1e-6,
             regularization_min: 1e-9,
             regularization_max: 1e10,
+            converged_regularization_max: 1.0,
             regularization_factor: 2.0,
             min_step: 1e-4,
             acceptance: 1e-4,
@@ -241,6 +246,7 @@ impl DdpSettings {
         nonneg("regularization_initial", self.regularization_initial)?;
         pos("regularization_min", self.regularization_min)?;
         pos("regularization_max", self.regularization_max)?;
+        pos("converged_regularization_max", self.converged_regularization_max)?;
         if !(self.regularization_factor > 1.0) {
             return Err(Error::InvalidSetting {
                 name: "regularization_factor",
@@ -342,6 +348,10 @@ pub enum DdpStatus {
     MaxIterations,
     /// No step was accepted even at the largest regularisation.
     LineSearchFailed,
+    /// No step was accepted and the regularisation needed to make the
+    /// backward pass well posed is above `converged_regularization_max`:
+    /// the run stalled away from a verified optimum.
+    Stalled,
     /// The starting trajectory evaluated to a non-finite cost.
     NonFinite,
     /// The observer asked to stop.
@@ -355,6 +365,9 @@ impl DdpStatus {
             Self::Converged => "converged: expected and actual improvements below the tolerance",
             Self::MaxIterations => "stopped at the iteration limit before convergence",
             Self::LineSearchFailed => "no acceptable step even at the largest regularisation",
+            Self::Stalled => {
+                "stalled: no acceptable step, and only a heavily regularised backward pass (not a verified optimum)"
+            }
             Self::NonFinite => "the starting trajectory has a non-finite cost",
             Self::Stopped => "stopped by the observer",
         }

@@ -632,6 +632,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                 let stop = !observer(&rec);
                 let small = (merit0 - m) / scale < settings.tolerance
                     && expected.abs() / scale < settings.tolerance
+                    && mu <= settings.converged_regularization_max
                     && (settings.initial_state != InitialState::Close || per <= settings.periodicity_tolerance);
                 xbar = xs;
                 ubar = us;
@@ -679,7 +680,11 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                     rec.seconds = t0.elapsed().as_secs_f64();
                     history.push(rec);
                     observer(&rec);
-                    status = DdpStatus::Converged;
+                    status = if mu <= settings.converged_regularization_max {
+                        DdpStatus::Converged
+                    } else {
+                        DdpStatus::Stalled
+                    };
                     break;
                 }
                 need_derivatives = false;

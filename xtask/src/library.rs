@@ -1,0 +1,317 @@
+//! `cargo xtask library`: a family of optimal periodic gaits over a grid of
+//! walking speeds and ground slopes (the paper's section 5, future work),
+//! built by continuation, and the library controller over all their local
+//! models.
+//!
+//! Continuation: the grid point nearest to `(cost.desired_speed, 0 deg)` is
+//! solved first from the default guess; then rings of grid points around it
+//! (Chebyshev distance in grid steps) are solved in parallel, each warm-started
+//! from the collocation solution of its nearest solved neighbour (distance in
+//! units of 0.1 m/s and 10 degrees); if that start fails, the default guess
+//! is tried. A gait is kept only when DDP converged from a feasible
+//! collocation gait (max violation <= 1e-8; the SQP status is recorded, since
+//! on slopes it often stops at its iteration limit at a feasible point);
+//! everything else is listed in `failures` with its reason, never kept.
+
+use std::path::Path;
+use std::time::Instant;
+
+use collocation::transcription::{PeriodicTrajectory, Phase};
+use controller::{LibraryController, Metric, Selection};
+use nalgebra::SVector;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::artifact::{self, GAIT_SCHEMA, GaitFile, ROBOT_ID};
+use crate::config::Config;
+use crate::plots::{Figure, PALETTE, Panel, Series, save};
+use crate::{Output, bad_input, optimize, pipeline};
+
+/// Schema of the library file.
+pub const LIBRARY_SCHEMA: &str = "library/1";
+
+/// A grid point that did not give a gait.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Failure {
+    /// Speed [m/s].
+    pub speed: f64,
+    /// Slope \[degrees\].
+    pub slope: f64,
+    /// Why it was left out.
+    pub reason: String,
+}
+
+/// The library file `results/library.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LibraryFile {
+    /// `"library/1"`.
+    pub schema: String,
+    /// The robot model.
+    pub robot: String,
+    /// The speed grid [m/s].
+    pub speeds: Vec<f64>,
+    /// The slope grid \[degrees\].
+    pub slopes: Vec<f64>,
+    /// The gaits kept, each as in `gait.json`.
+    pub gaits: Vec<GaitFile>,
+    /// The grid points left out.
+    pub failures: Vec<Failure>,
+    /// Build time [s].
+    pub seconds: f64,
+    /// The resolved configuration (TOML).
+    pub config: String,
+    /// When the file was written (seconds since the Unix epoch).
+    pub created_unix: u64,
+}
+
+fn trajectory_of(g: &GaitFile) -> PeriodicTrajectory<10, 5> {
+    PeriodicTrajectory {
+        phases: vec![Phase {
+            states: g.collocation.states.iter().map(|x| SVector::from(*x)).collect(),
+            controls: g.collocation.controls.iter().map(|u| SVector::from(*u)).collect(),
+            duration: g.period,
+        }],
+    }
+}
+
+/// Why a gait is not kept (`None`: keep it).
+fn rejection(g: &GaitFile) -> Option<String> {
+    if g.collocation.max_violation > 1e-8 || !g.collocation.max_violation.is_finite() {
+        return Some(format!(
+            "collocation {} with violation {:.1e}",
+            g.collocation.status, g.collocation.max_violation
+        ));
+    }
+    if g.ddp.status != "converged" {
+        return Some(format!("DDP {}", g.ddp.status));
+    }
+    None
+}
+
+fn solve_point(cfg: &Config, speed: f64, slope: f64, neighbour: Option<&GaitFile>) -> (Option<GaitFile>, Vec<String>) {
+    let mut why = Vec::new();
+    let starts: Vec<(&str, Option<PeriodicTrajectory<10, 5>>)> = match neighbour {
+        Some(n) => vec![("neighbour", Some(trajectory_of(n))), ("default guess", None)],
+        None => vec![("default guess", None)],
+    };
+    for (name, guess) in starts {
+        match optimize::optimize_gait_from(cfg, speed, slope, guess, Output::Quiet) {
+            Ok(g) => match rejection(&g) {
+                None => return (Some(g), why),
+                Some(r) => why.push(format!("from the {name}: {r}")),
+            },
+            Err(e) => why.push(format!("from the {name}: {e:#}")),
+        }
+    }
+    (None, why)
+}
+
+/// Builds the library over `cfg.library.speeds` x `cfg.library.slopes`.
+pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
+    let t0 = Instant::now();
+    let (speeds, slopes) = (&cfg.library.speeds, &cfg.library.slopes);
+    if speeds.is_empty() || slopes.is_empty() {
+        return Err(bad_input("config keys `library.speeds` and `library.slopes` must not be empty"));
+    }
+    for (key, vals, lo, hi) in [("library.speeds", speeds, 0.05, 3.0), ("library.slopes", slopes, -45.0, 45.0)] {
+        if let Some(v) = vals.iter().find(|v| !(v.is_finite() && **v > lo && **v < hi)) {
+            return Err(bad_input(format!("config key `{key}`: {v} is outside ({lo}, {hi})")));
+        }
+    }
+    let points: Vec<(usize, usize)> = (0..speeds.len()).flat_map(|i| (0..slopes.len()).map(move |j| (i, j))).collect();
+    let d2 = |a: (f64, f64), b: (f64, f64)| ((a.0 - b.0) / 0.1).powi(2) + ((a.1 - b.1) / 10.0).powi(2);
+    let at = |p: (usize, usize)| (speeds[p.0], slopes[p.1]);
+    let seed = *points
+        .iter()
+        .min_by(|a, b| {
+            d2(at(**a), (cfg.cost.desired_speed, 0.0)).total_cmp(&d2(at(**b), (cfg.cost.desired_speed, 0.0)))
+        })
+        .expect("the grid is not empty");
+    let ring = |p: (usize, usize)| p.0.abs_diff(seed.0).max(p.1.abs_diff(seed.1));
+    let max_ring = points.iter().map(|p| ring(*p)).max().unwrap_or(0);
+    let v = output.verbose();
+    if v {
+        println!(
+            "library: {} speeds x {} slopes = {} gaits, continuation outward from v = {} m/s, slope {} deg",
+            speeds.len(),
+            slopes.len(),
+            points.len(),
+            speeds[seed.0],
+            slopes[seed.1]
+        );
+    }
+    let bar = (output == Output::Normal).then(|| {
+        let b = indicatif::ProgressBar::new(points.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("  {bar:40} {pos}/{len} gaits  {elapsed_precise}  {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let mut solved: Vec<((usize, usize), GaitFile)> = Vec::new();
+    let mut failures = Vec::new();
+    for r in 0..=max_ring {
+        let wave: Vec<(usize, usize)> = points.iter().copied().filter(|p| ring(*p) == r).collect();
+        let results: Vec<((usize, usize), (Option<GaitFile>, Vec<String>))> = wave
+            .par_iter()
+            .map(|p| {
+                let neighbour =
+                    solved.iter().min_by(|a, b| d2(at(a.0), at(*p)).total_cmp(&d2(at(b.0), at(*p)))).map(|(_, g)| g);
+                let res = solve_point(cfg, at(*p).0, at(*p).1, neighbour);
+                if let Some(b) = &bar {
+                    b.inc(1);
+                    b.set_message(format!("last: {} m/s, {} deg", at(*p).0, at(*p).1));
+                }
+                (*p, res)
+            })
+            .collect();
+        for (p, (g, why)) in results {
+            match g {
+                Some(g) => solved.push((p, g)),
+                None => failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") }),
+            }
+        }
+    }
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    solved.sort_by_key(|a| a.0);
+    Ok(LibraryFile {
+        schema: LIBRARY_SCHEMA.into(),
+        robot: ROBOT_ID.into(),
+        speeds: speeds.clone(),
+        slopes: slopes.clone(),
+        gaits: solved.into_iter().map(|(_, g)| g).collect(),
+        failures,
+        seconds: t0.elapsed().as_secs_f64(),
+        config: cfg.to_toml(),
+        created_unix: artifact::now_unix(),
+    })
+}
+
+/// Spectral radius of a gait's closed-loop Floquet multipliers.
+fn spectral_radius(g: &GaitFile) -> f64 {
+    g.ddp.floquet_multipliers.iter().map(|m| m[0].hypot(m[1])).fold(0.0, f64::max)
+}
+
+/// Prints the summary table.
+pub fn print_summary(lib: &LibraryFile) {
+    println!(
+        "  {:>6} {:>7} {:>8} {:>8} {:>10} {:>10} {:>8} {:>9} {:>9}",
+        "v_d", "slope", "T [s]", "step [m]", "J", "V(x0)", "DDP its", "rho", "SQP"
+    );
+    for g in &lib.gaits {
+        println!(
+            "  {:>6.2} {:>7.1} {:>8.4} {:>8.4} {:>10.4} {:>10.4} {:>8} {:>9.4} {:>9}",
+            g.speed,
+            g.slope_degrees,
+            g.period,
+            g.step_length,
+            g.collocation.cost,
+            g.ddp.value.unwrap_or(f64::NAN),
+            g.ddp.iterations,
+            spectral_radius(g),
+            g.collocation.status
+        );
+    }
+    for f in &lib.failures {
+        println!("  {:>6.2} {:>7.1}  left out: {}", f.speed, f.slope, f.reason);
+    }
+    println!(
+        "  {} of {} gaits kept, {} left out, built in {:.1} s",
+        lib.gaits.len(),
+        lib.gaits.len() + lib.failures.len(),
+        lib.failures.len(),
+        lib.seconds
+    );
+}
+
+/// The figure of J, T and step length over the grid (one line per slope).
+pub fn figure(lib: &LibraryFile, out: &Path) -> anyhow::Result<()> {
+    let mut panels = Vec::new();
+    for (title, ylabel, f) in [
+        ("cost J of the gaits", "J", (|g: &GaitFile| g.collocation.cost) as fn(&GaitFile) -> f64),
+        ("period T", "T [s]", |g: &GaitFile| g.period),
+        ("step length", "step [m]", |g: &GaitFile| g.step_length),
+    ] {
+        let mut p =
+            Panel { title: title.into(), xlabel: "v_d [m/s]".into(), ylabel: ylabel.into(), ..Default::default() };
+        for (k, s) in lib.slopes.iter().enumerate() {
+            let pts: Vec<(f64, f64)> =
+                lib.gaits.iter().filter(|g| g.slope_degrees == *s).map(|g| (g.speed, f(g))).collect();
+            if !pts.is_empty() {
+                let mut ser = Series::line(format!("slope {s} deg"), pts, PALETTE[k % PALETTE.len()]);
+                ser.style = crate::plots::Style::Line;
+                p.series.push(ser);
+            }
+        }
+        panels.push(p);
+    }
+    save(&Figure { panels, columns: 3, panel_size: (520, 420) }, &out.join("library.svg"))
+}
+
+/// Reads a library file, refusing a missing file, another schema, another
+/// robot or inconsistent gaits with a message saying what to do.
+pub fn read_library(path: &Path) -> anyhow::Result<LibraryFile> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        bad_input(format!("cannot read the library file {}: {e}; run `cargo xtask library` first", path.display()))
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        bad_input(format!("{} is not valid JSON ({e}); run `cargo xtask library` to write a new one", path.display()))
+    })?;
+    let schema = v.get("schema").and_then(|s| s.as_str()).unwrap_or("<none>");
+    if schema != LIBRARY_SCHEMA {
+        return Err(bad_input(format!(
+            "{} has schema `{schema}`, this tool reads `{LIBRARY_SCHEMA}`; run `cargo xtask library` to write a new one",
+            path.display()
+        )));
+    }
+    let robot = v.get("robot").and_then(|s| s.as_str()).unwrap_or("<none>");
+    if robot != ROBOT_ID {
+        return Err(bad_input(format!(
+            "{} is a library of robot `{robot}`, not `{ROBOT_ID}`; run `cargo xtask library`",
+            path.display()
+        )));
+    }
+    let lib: LibraryFile = serde_json::from_value(v).map_err(|e| {
+        bad_input(format!("{} is a malformed library file ({e}); run `cargo xtask library`", path.display()))
+    })?;
+    if lib.gaits.is_empty() {
+        return Err(bad_input(format!("{} holds no gait; run `cargo xtask library`", path.display())));
+    }
+    for (i, g) in lib.gaits.iter().enumerate() {
+        if g.schema != GAIT_SCHEMA
+            || g.ddp.controls.is_empty()
+            || g.ddp.states.len() != g.ddp.controls.len() + 1
+            || g.ddp.gains.len() != g.ddp.controls.len()
+            || !(g.ddp.dt > 0.0)
+        {
+            return Err(bad_input(format!(
+                "{}: gait {i} is inconsistent; run `cargo xtask library` to write a new one",
+                path.display()
+            )));
+        }
+    }
+    Ok(lib)
+}
+
+/// The library controller over every gait (see [`LibraryController`]):
+/// `scaled` selects with each state component divided by its bound width,
+/// otherwise by the paper's Euclidean distance.
+pub fn controller(lib: &LibraryFile, cfg: &Config, scaled: bool) -> anyhow::Result<LibraryController<10, 5>> {
+    let gaits = lib.gaits.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
+    let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
+    Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?)
+}
+
+/// `cargo xtask library`: builds, prints, writes `library.json` and `library.{svg,png}`.
+pub fn run(cfg: &Config, out: &Path, output: Output) -> anyhow::Result<LibraryFile> {
+    let lib = build(cfg, output)?;
+    artifact::write_json(&out.join("library.json"), &lib)?;
+    figure(&lib, out)?;
+    if output.verbose() {
+        print_summary(&lib);
+        println!("wrote {}/library.json, library.svg, library.png", out.display());
+    }
+    Ok(lib)
+}

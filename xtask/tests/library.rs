@@ -1,0 +1,116 @@
+//! The gait library end to end: a 2 x 2 library is built by continuation and
+//! every grid point is either kept or reported; a one-gait library's
+//! controller behaves exactly like the single-gait controller in every
+//! experiment of `evaluate compare`; a corrupted or mismatched library file
+//! is refused with exit code 2.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn xtask(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_xtask")).args(args).output().expect("run xtask")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("read")).expect("valid JSON")
+}
+
+#[test]
+fn a_two_by_two_library_keeps_or_reports_every_grid_point() {
+    let d = tempfile::tempdir().expect("temporary directory");
+    let cfg = d.path().join("lib.toml");
+    std::fs::write(&cfg, "[library]\nspeeds = [0.45, 0.55]\nslopes = [0.0, 2.0]\n").expect("write");
+    let o = xtask(&["library", "--quiet", "--config", s(&cfg), "--out", s(d.path())]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lib = json(&d.path().join("library.json"));
+    assert_eq!(lib["schema"], "library/1");
+    let gaits = lib["gaits"].as_array().expect("gaits");
+    let failures = lib["failures"].as_array().expect("failures");
+    assert_eq!(gaits.len() + failures.len(), 4, "every grid point is kept or reported");
+    assert!(gaits.len() >= 2, "most of this easy grid converges: {failures:?}");
+    for g in gaits {
+        assert_eq!(g["schema"], "gait/1");
+        assert_eq!(g["ddp"]["status"], "converged");
+        assert!(g["collocation"]["max_violation"].as_f64().expect("violation") <= 1e-8);
+        assert_eq!(g["ddp"]["controls"].as_array().expect("controls").len(), 100);
+    }
+    for f in failures {
+        assert!(!f["reason"].as_str().expect("reason").is_empty());
+    }
+    assert!(d.path().join("library.png").exists() && d.path().join("library.svg").exists());
+}
+
+#[test]
+fn a_one_gait_library_controller_is_the_single_gait_controller() {
+    let d = tempfile::tempdir().expect("temporary directory");
+    let out = d.path();
+    let o = xtask(&["optimize", "--quiet", "--out", s(out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cfg = out.join("lib.toml");
+    std::fs::write(&cfg, "[library]\nspeeds = [0.5]\nslopes = [0.0]\n").expect("write");
+    let o = xtask(&["library", "--quiet", "--config", s(&cfg), "--out", s(out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let gait = out.join("gait.json");
+    let lib = out.join("library.json");
+    let o = xtask(&[
+        "evaluate",
+        "compare",
+        "--quiet",
+        "--gait",
+        s(&gait),
+        "--library",
+        s(&lib),
+        "--horizon",
+        "3",
+        "--out",
+        s(out),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a = json(&out.join("evaluate-compare.json"));
+    assert_eq!(a["schema"], "evaluate-compare/1");
+    let rows = a["rows"].as_array().expect("rows");
+    let names: Vec<&str> = rows.iter().map(|r| r["controller"].as_str().expect("name")).collect();
+    assert_eq!(names, ["single", "library", "pd", "pd+ff"]);
+    for key in ["max_push_forward", "max_push_backward", "max_uphill", "max_downhill", "torque_cost", "survived"] {
+        assert_eq!(rows[0][key], rows[1][key], "{key}: single {} vs library {}", rows[0][key], rows[1][key]);
+        assert!(!rows[2][key].is_null(), "pd has {key}");
+    }
+    let extra = a["extra_rows"].as_array().expect("extra rows");
+    assert_eq!(extra[0]["torque_cost"], extra[1]["torque_cost"], "the Euclidean variants agree too");
+}
+
+#[test]
+fn corrupted_or_mismatched_libraries_exit_2() {
+    let d = tempfile::tempdir().expect("temporary directory");
+    let gait = d.path().join("gait.json");
+    let o = xtask(&["optimize", "--quiet", "--out", s(d.path())]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for (name, body, needle) in [
+        ("truncated.json", r#"{"schema": "library/1", "robot": "#, "not valid JSON"),
+        ("old.json", r#"{"schema": "library/0"}"#, "schema `library/0`"),
+        ("robot.json", r#"{"schema": "library/1", "robot": "compass-gait"}"#, "robot `compass-gait`"),
+        ("gait.json", "", "schema `gait/1`"),
+    ] {
+        let p = d.path().join(name);
+        if !body.is_empty() {
+            std::fs::write(&p, body).expect("write");
+        }
+        let o = xtask(&["evaluate", "compare", "--gait", s(&gait), "--library", s(&p), "--out", s(d.path())]);
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains("cargo xtask library"), "{name}: {}", stderr(&o));
+    }
+    let missing = d.path().join("none.json");
+    let o = xtask(&["evaluate", "push", "--gait", s(&gait), "--library", s(&missing), "--out", s(d.path())]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = xtask(&["evaluate", "compare", "--gait", s(&gait), "--out", s(d.path())]);
+    assert_eq!(o.status.code(), Some(2), "compare without a library is bad input");
+}
