@@ -487,6 +487,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     let max_iterations = iteration_offset + settings.max_iterations;
     let mut need_derivatives = true;
     let mut just_closed = false;
+    let mut rolled_out = false;
     let mut term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
     loop {
         // derivatives along the nominal (parallel over the steps)
@@ -674,6 +675,26 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                     break;
                 }
             }
+            None if !rolled_out => {
+                // the start need not be a trajectory of the discrete dynamics
+                // (e.g. a collocation gait integrated with finer substeps), and
+                // then no step can improve on its merit: replace it once by its
+                // closed-loop rollout under the current feedback (epsilon = 0)
+                rolled_out = true;
+                if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, xbar[0], 0.0) {
+                    rec.seconds = t0.elapsed().as_secs_f64();
+                    history.push(rec);
+                    if !observer(&rec) {
+                        status = DdpStatus::Stopped;
+                        break;
+                    }
+                    xbar = xs;
+                    ubar = us;
+                    costs = cs;
+                    need_derivatives = true;
+                    iter += 1;
+                }
+            }
             None => {
                 // nothing acceptable: converged if the model expects nothing, else regularise more
                 if first_expected.abs() / scale < settings.tolerance {
@@ -766,7 +787,7 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         let mut vn = term.value + tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh));
         let mut vx = term.gx + term.jump.tr_mul(&vx0);
         let mut vxx = term.hxx + term.jump.tr_mul(&(tail.vxx * term.jump));
-        if set.impact_second_order {
+        if set.impact_second_order && set.second_order {
             vxx += events::reset_hessian(ctx.sys, &xbar[n], &vx0);
         }
         vxx = (vxx + vxx.transpose()) * 0.5;
