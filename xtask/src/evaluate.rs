@@ -68,6 +68,10 @@ pub enum Controller {
     /// The library controller with the paper's Euclidean metric.
     #[serde(rename = "library-euclidean")]
     LibraryEuclidean,
+    /// The library controller restricted to the gaits of the grid slope
+    /// nearest the ground's true slope (terrain-aware; scaled metric).
+    #[serde(rename = "library-terrain")]
+    LibraryTerrain,
 }
 
 static LIBRARY: std::sync::OnceLock<crate::library::LibraryFile> = std::sync::OnceLock::new();
@@ -84,7 +88,7 @@ pub fn set_library(lib: crate::library::LibraryFile) -> anyhow::Result<()> {
 pub fn controllers() -> Vec<Controller> {
     let mut v = Controller::ALL.to_vec();
     if LIBRARY.get().is_some() {
-        v.extend([Controller::Library, Controller::LibraryEuclidean]);
+        v.extend([Controller::Library, Controller::LibraryEuclidean, Controller::LibraryTerrain]);
     }
     v
 }
@@ -104,12 +108,24 @@ impl Controller {
             Self::PdFf => "pd+ff",
             Self::Library => "library",
             Self::LibraryEuclidean => "library-euclidean",
+            Self::LibraryTerrain => "library-terrain",
         }
     }
 }
 
 /// A policy of a gait file.
 pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> anyhow::Result<Box<dyn Policy<10, 5> + Send>> {
+    policy_on(g, cfg, c, 0.0)
+}
+
+/// [`policy`] for a run on a ground of `slope_deg` (only the terrain-aware
+/// library controller uses it).
+pub fn policy_on(
+    g: &GaitFile,
+    cfg: &Config,
+    c: Controller,
+    slope_deg: f64,
+) -> anyhow::Result<Box<dyn Policy<10, 5> + Send>> {
     Ok(match c {
         Controller::Proposed | Controller::ProposedScaled | Controller::ProposedPhase => {
             let name = if c == Controller::ProposedPhase { "phase_window" } else { cfg.evaluation.selection.as_str() };
@@ -128,11 +144,12 @@ pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> anyhow::Result<Box<d
             let c = LocalModelController::with_options(pipeline::controller_models(g), metric, selection, None)?;
             if cfg.evaluation.sample_at_ddp_grid { Box::new(SampleHold::new(c, g.ddp.dt)) } else { Box::new(c) }
         }
-        Controller::Library | Controller::LibraryEuclidean => {
+        Controller::Library | Controller::LibraryEuclidean | Controller::LibraryTerrain => {
             let lib = LIBRARY
                 .get()
                 .ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"))?;
-            let c = crate::library::controller(lib, cfg, c == Controller::Library)?;
+            let terrain = (c == Controller::LibraryTerrain).then_some(slope_deg);
+            let c = crate::library::controller(lib, cfg, c != Controller::LibraryEuclidean, terrain)?;
             Box::new(c)
         }
         Controller::Pd | Controller::PdFf => Box::new(PdServo::<5, 10, 5> {
@@ -248,7 +265,7 @@ pub fn simulate(
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
     let settings = SimSettings { record, ..cfg.simulation };
     let sim = Simulator::new(&robot, settings)?;
-    let mut p = policy(g, cfg, c)?;
+    let mut p = policy_on(g, cfg, c, slope_deg)?;
     let x0 = SVector::from(g.ddp.states[0]);
     Ok(sim.run(p.as_mut(), &x0, duration, pushes))
 }
@@ -286,23 +303,32 @@ fn survives_slope(cfg: &Config, g: &GaitFile, c: Controller, deg: f64, duration:
     simulate(cfg, g, c, deg, &[], duration, contact).is_ok_and(|r| survived(&r, cfg, contact))
 }
 
-/// The largest value in [0, max] for which `ok` holds, by bisection to
-/// `resolution` (assuming survival is monotone in the magnitude). `ok(0)` is
-/// assumed; returns `max` when `ok(max)` holds.
+/// The largest value in [0, max] up to which `ok` holds, by bisection to
+/// `resolution`. `ok(0)` is assumed. Survival need not be monotone in the
+/// magnitude (a library controller may fall on 3 degrees and walk 20), so
+/// the bisection's answer is checked at eight evenly spaced magnitudes below
+/// it; at the first failure the boundary is bisected again below it. The
+/// result is then the first failure found, not a lucky survivor above one.
 fn bisect(max: f64, resolution: f64, ok: impl Fn(f64) -> bool) -> f64 {
-    if ok(max) {
-        return max;
-    }
-    let (mut lo, mut hi) = (0.0, max);
-    while hi - lo > resolution {
-        let m = 0.5 * (lo + hi);
-        if ok(m) {
-            lo = m;
-        } else {
-            hi = m;
+    let between = |mut lo: f64, mut hi: f64| {
+        while hi - lo > resolution {
+            let m = 0.5 * (lo + hi);
+            if ok(m) {
+                lo = m;
+            } else {
+                hi = m;
+            }
+        }
+        lo
+    };
+    let top = if ok(max) { max } else { between(0.0, max) };
+    for i in 1..8 {
+        let x = top * i as f64 / 8.0;
+        if x > resolution && !ok(x) {
+            return between(top * (i - 1) as f64 / 8.0, x);
         }
     }
-    lo
+    top
 }
 
 /// Limits of each controller: largest forward/backward push, steepest up/down slope.
@@ -934,6 +960,70 @@ struct CompareArtifact {
     gaits_in_library: usize,
     rows: Vec<CompareRow>,
     extra_rows: Vec<CompareRow>,
+    selection: Vec<SelectionReport>,
+}
+
+/// Which gaits the library controller uses along one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct SelectionReport {
+    /// Ground slope of the run \[degrees\].
+    pub slope: f64,
+    /// Samples of the controller.
+    pub samples: usize,
+    /// Changes of the gait between consecutive samples.
+    pub gait_switches: usize,
+    /// The gait used most: speed [m/s], slope \[degrees\], fraction of the samples.
+    pub most_used: (f64, f64, f64),
+    /// Distinct gaits used.
+    pub gaits_used: usize,
+    /// Whether the run survived.
+    pub survived: bool,
+}
+
+/// Logs the gait the library controller chose at every sample.
+struct SelectionLog {
+    inner: controller::LibraryController<10, 5>,
+    log: Vec<usize>,
+}
+
+impl Policy<10, 5> for SelectionLog {
+    fn control(&mut self, t: f64, x: &SVector<f64, 10>, ctx: &sim::PolicyContext) -> SVector<f64, 5> {
+        let u = self.inner.control(t, x, ctx);
+        self.log.push(self.inner.last_gait());
+        u
+    }
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        self.inner.next_sample(time_since_event)
+    }
+}
+
+/// Runs the (scaled) library controller on `slope_deg` and reports its gait selection.
+pub fn library_selection(
+    cfg: &Config,
+    g: &GaitFile,
+    lib: &crate::library::LibraryFile,
+    slope_deg: f64,
+    horizon: f64,
+) -> anyhow::Result<SelectionReport> {
+    let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
+    let sim = Simulator::new(&robot, SimSettings { record: false, ..cfg.simulation })?;
+    let mut p = SelectionLog { inner: crate::library::controller(lib, cfg, true, None)?, log: Vec::new() };
+    let run = sim.run(&mut p, &SVector::from(g.ddp.states[0]), horizon, &[]);
+    let log = &p.log;
+    let switches = log.windows(2).filter(|w| w[0] != w[1]).count();
+    let mut counts = vec![0usize; lib.gaits.len()];
+    for i in log {
+        counts[*i] += 1;
+    }
+    let (best, n) = counts.iter().enumerate().max_by_key(|(_, c)| **c).map_or((0, 0), |(i, c)| (i, *c));
+    Ok(SelectionReport {
+        slope: slope_deg,
+        samples: log.len(),
+        gait_switches: switches,
+        most_used: (lib.gaits[best].speed, lib.gaits[best].slope_degrees, n as f64 / log.len().max(1) as f64),
+        gaits_used: counts.iter().filter(|c| **c > 0).count(),
+        survived: run.outcome.survived(),
+    })
 }
 
 /// `evaluate compare`: the single-gait controller, the library controller and
@@ -948,13 +1038,14 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     let at = e.push_at.min(horizon / 2.0);
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
     let slope_horizon = o.horizon.unwrap_or(e.incline_duration);
-    let named: [(&str, Controller); 6] = [
+    let named: [(&str, Controller); 7] = [
         ("single", Controller::ProposedScaled),
         ("library", Controller::Library),
         ("pd", Controller::Pd),
         ("pd+ff", Controller::PdFf),
         ("single-euclidean", Controller::Proposed),
         ("library-euclidean", Controller::LibraryEuclidean),
+        ("library-terrain", Controller::LibraryTerrain),
     ];
     let list: Vec<Controller> = named.iter().map(|(_, c)| *c).collect();
     let cases = ["normal", "push-5", "incline-3"];
@@ -1047,13 +1138,39 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             );
         }
     }
+    let selection: Vec<SelectionReport> = [0.0, e.table_incline, e.incline_degrees]
+        .par_iter()
+        .map(|s| library_selection(cfg, g, lib, *s, horizon))
+        .collect::<anyhow::Result<_>>()?;
+    if o.output.verbose() {
+        println!("gait selection of the library controller (scaled metric) over {horizon} s:");
+        for r in &selection {
+            println!(
+                "  slope {:>5.1} deg: {} samples, {} gait switches, {} gaits used, most used ({:.2} m/s, {:.0} deg) {:.0}% of the samples, {}",
+                r.slope,
+                r.samples,
+                r.gait_switches,
+                r.gaits_used,
+                r.most_used.0,
+                r.most_used.1,
+                100.0 * r.most_used.2,
+                if r.survived { "survived" } else { "fell" }
+            );
+        }
+    }
     let (rows, extra_rows) = {
         let mut rows = rows;
         let extra = rows.split_off(4);
         (rows, extra)
     };
-    let art =
-        CompareArtifact { schema: "evaluate-compare/1", horizon, gaits_in_library: lib.gaits.len(), rows, extra_rows };
+    let art = CompareArtifact {
+        schema: "evaluate-compare/1",
+        horizon,
+        gaits_in_library: lib.gaits.len(),
+        rows,
+        extra_rows,
+        selection,
+    };
     artifact::write_json(&out.join("evaluate-compare.json"), &art)?;
     if o.output == Output::Json {
         println!("{}", serde_json::to_string(&art)?);

@@ -56,7 +56,7 @@ pub struct LibraryFile {
     pub gaits: Vec<GaitFile>,
     /// The grid points left out.
     pub failures: Vec<Failure>,
-    /// Build time [s].
+    /// Build time \[s\].
     pub seconds: f64,
     /// The resolved configuration (TOML).
     pub config: String,
@@ -238,7 +238,7 @@ pub fn figure(lib: &LibraryFile, out: &Path) -> anyhow::Result<()> {
             Panel { title: title.into(), xlabel: "v_d [m/s]".into(), ylabel: ylabel.into(), ..Default::default() };
         for (k, s) in lib.slopes.iter().enumerate() {
             let pts: Vec<(f64, f64)> =
-                lib.gaits.iter().filter(|g| g.slope_degrees == *s).map(|g| (g.speed, f(g))).collect();
+                lib.gaits.iter().filter(|g| (g.slope_degrees - *s).abs() < 1e-6).map(|g| (g.speed, f(g))).collect();
             if !pts.is_empty() {
                 let mut ser = Series::line(format!("slope {s} deg"), pts, PALETTE[k % PALETTE.len()]);
                 ser.style = crate::plots::Style::Line;
@@ -297,9 +297,29 @@ pub fn read_library(path: &Path) -> anyhow::Result<LibraryFile> {
 
 /// The library controller over every gait (see [`LibraryController`]):
 /// `scaled` selects with each state component divided by its bound width,
-/// otherwise by the paper's Euclidean distance.
-pub fn controller(lib: &LibraryFile, cfg: &Config, scaled: bool) -> anyhow::Result<LibraryController<10, 5>> {
-    let gaits = lib.gaits.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
+/// otherwise by the paper's Euclidean distance. With `terrain = Some(slope)`
+/// only the gaits of the grid slope nearest `slope` are used (the state of
+/// the model does not contain the slope, so gaits of different slopes are
+/// told apart only by their velocities; a robot that knows its ground can
+/// restrict the choice).
+pub fn controller(
+    lib: &LibraryFile,
+    cfg: &Config,
+    scaled: bool,
+    terrain: Option<f64>,
+) -> anyhow::Result<LibraryController<10, 5>> {
+    let nearest_slope = terrain.map(|s| {
+        lib.gaits
+            .iter()
+            .map(|g| g.slope_degrees)
+            .fold(f64::NAN, |best, v| if best.is_nan() || (v - s).abs() < (best - s).abs() { v } else { best })
+    });
+    let gaits = lib
+        .gaits
+        .iter()
+        .filter(|g| nearest_slope.is_none_or(|s| g.slope_degrees == s))
+        .map(|g| (g.ddp.dt, pipeline::controller_models(g)))
+        .collect();
     let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
     Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?)
 }
