@@ -138,35 +138,7 @@ pub struct GaitFile {
 /// Reads a gait file, refusing a missing file, another schema or another robot
 /// with a message saying what to do.
 pub fn read_gait(path: &Path) -> anyhow::Result<GaitFile> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        bad_input(format!(
-            "cannot read the gait file {}: {e}; run `cargo xtask optimize` first (or pass --gait FILE)",
-            path.display()
-        ))
-    })?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
-        bad_input(format!("{} is not valid JSON ({e}); run `cargo xtask optimize` to write a new one", path.display()))
-    })?;
-    let schema = v.get("schema").and_then(|s| s.as_str()).unwrap_or("<none>");
-    if schema != GAIT_SCHEMA {
-        return Err(bad_input(format!(
-            "{} has schema `{schema}`, this tool reads `{GAIT_SCHEMA}`: it is stale or not a gait file; run `cargo xtask optimize` to write a new one",
-            path.display()
-        )));
-    }
-    let robot = v.get("robot").and_then(|s| s.as_str()).unwrap_or("<none>");
-    if robot != ROBOT_ID {
-        return Err(bad_input(format!(
-            "{} is a gait of robot `{robot}`, not `{ROBOT_ID}`; run `cargo xtask optimize` for this robot",
-            path.display()
-        )));
-    }
-    let g: GaitFile = serde_json::from_value(v).map_err(|e| {
-        bad_input(format!(
-            "{} is a malformed gait file ({e}); run `cargo xtask optimize` to write a new one",
-            path.display()
-        ))
-    })?;
+    let g: GaitFile = read_artifact(path, GAIT_SCHEMA, "gait", "cargo xtask optimize")?;
     if g.ddp.states.len() != g.ddp.controls.len() + 1
         || g.ddp.gains.len() != g.ddp.controls.len()
         || g.ddp.controls.is_empty()
@@ -177,6 +149,39 @@ pub fn read_gait(path: &Path) -> anyhow::Result<GaitFile> {
         )));
     }
     Ok(g)
+}
+
+/// Reads a JSON artifact of `schema` for this robot, refusing a missing or
+/// unreadable file, another schema, another robot or a malformed body with a
+/// message that names `remedy` (the command that writes a new one).
+pub fn read_artifact<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    schema: &str,
+    what: &str,
+    remedy: &str,
+) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| bad_input(format!("cannot read the {what} file {}: {e}; run `{remedy}` first", path.display())))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        bad_input(format!("{} is not valid JSON ({e}); run `{remedy}` to write a new one", path.display()))
+    })?;
+    let found = v.get("schema").and_then(|s| s.as_str()).unwrap_or("<none>");
+    if found != schema {
+        return Err(bad_input(format!(
+            "{} has schema `{found}`, this tool reads `{schema}`: it is stale or not a {what} file; run `{remedy}` to write a new one",
+            path.display()
+        )));
+    }
+    let robot = v.get("robot").and_then(|s| s.as_str()).unwrap_or("<none>");
+    if robot != ROBOT_ID {
+        return Err(bad_input(format!(
+            "{} is a {what} of robot `{robot}`, not `{ROBOT_ID}`; run `{remedy}` for this robot",
+            path.display()
+        )));
+    }
+    serde_json::from_value(v).map_err(|e| {
+        bad_input(format!("{} is a malformed {what} file ({e}); run `{remedy}` to write a new one", path.display()))
+    })
 }
 
 /// Writes a CSV (header + rows) atomically.

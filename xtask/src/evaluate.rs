@@ -805,18 +805,19 @@ struct PdArtifact {
     paper: serde_json::Value,
 }
 
-/// `evaluate pd`: the torque table of section 4 and each controller's limits.
-pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+/// The paper's three cases (normal walking, a 5 N s push at `at`, a 3 degree
+/// incline) over `horizon` for every controller of `list`, in parallel.
+fn paper_cases(
+    cfg: &Config,
+    g: &GaitFile,
+    list: &[Controller],
+    horizon: f64,
+    at: f64,
+) -> anyhow::Result<Vec<CaseResult>> {
     let e = &cfg.evaluation;
-    let horizon = o.horizon.unwrap_or(e.torque_cost_horizon);
-    let at = e.push_at.min(horizon / 2.0);
-    let v = o.output.verbose();
-    let jobs: Vec<(&str, Controller)> = ["normal", "push-5", "incline-3"]
-        .iter()
-        .flat_map(|case| controllers().into_iter().map(move |c| (*case, c)))
-        .collect();
-    let results: Vec<CaseResult> = jobs
-        .par_iter()
+    let jobs: Vec<(&str, Controller)> =
+        ["normal", "push-5", "incline-3"].iter().flat_map(|case| list.iter().map(move |c| (*case, *c))).collect();
+    jobs.par_iter()
         .map(|(case, c)| {
             let (slope, pushes) = match *case {
                 "push-5" => (0.0, vec![Push::horizontal(at, e.push_duration, e.table_push)]),
@@ -825,7 +826,16 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
             };
             simulate(cfg, g, *c, slope, &pushes, horizon, true).map(|r| case_result(case, *c, &r, cfg))
         })
-        .collect::<anyhow::Result<_>>()?;
+        .collect()
+}
+
+/// `evaluate pd`: the torque table of section 4 and each controller's limits.
+pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+    let e = &cfg.evaluation;
+    let horizon = o.horizon.unwrap_or(e.torque_cost_horizon);
+    let at = e.push_at.min(horizon / 2.0);
+    let v = o.output.verbose();
+    let results = paper_cases(cfg, g, &controllers(), horizon, at)?;
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
     let pl = push_limits(cfg, g, &controllers(), at, window, false);
     let sl = slope_limits(cfg, g, &controllers(), o.horizon.unwrap_or(e.incline_duration), false);
@@ -1048,19 +1058,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         ("library-terrain", Controller::LibraryTerrain),
     ];
     let list: Vec<Controller> = named.iter().map(|(_, c)| *c).collect();
-    let cases = ["normal", "push-5", "incline-3"];
-    let jobs: Vec<(&str, Controller)> = cases.iter().flat_map(|k| list.iter().map(move |c| (*k, *c))).collect();
-    let results: Vec<CaseResult> = jobs
-        .par_iter()
-        .map(|(case, c)| {
-            let (slope, pushes) = match *case {
-                "push-5" => (0.0, vec![Push::horizontal(at, e.push_duration, e.table_push)]),
-                "incline-3" => (e.table_incline, vec![]),
-                _ => (0.0, vec![]),
-            };
-            simulate(cfg, g, *c, slope, &pushes, horizon, true).map(|r| case_result(case, *c, &r, cfg))
-        })
-        .collect::<anyhow::Result<_>>()?;
+    let results = paper_cases(cfg, g, &list, horizon, at)?;
     let pl = push_limits(cfg, g, &list, at, window, false);
     let sl = slope_limits(cfg, g, &list, slope_horizon, false);
     let plc = push_limits(cfg, g, &list, at, window, true);

@@ -253,29 +253,7 @@ pub fn figure(lib: &LibraryFile, out: &Path) -> anyhow::Result<()> {
 /// Reads a library file, refusing a missing file, another schema, another
 /// robot or inconsistent gaits with a message saying what to do.
 pub fn read_library(path: &Path) -> anyhow::Result<LibraryFile> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        bad_input(format!("cannot read the library file {}: {e}; run `cargo xtask library` first", path.display()))
-    })?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
-        bad_input(format!("{} is not valid JSON ({e}); run `cargo xtask library` to write a new one", path.display()))
-    })?;
-    let schema = v.get("schema").and_then(|s| s.as_str()).unwrap_or("<none>");
-    if schema != LIBRARY_SCHEMA {
-        return Err(bad_input(format!(
-            "{} has schema `{schema}`, this tool reads `{LIBRARY_SCHEMA}`; run `cargo xtask library` to write a new one",
-            path.display()
-        )));
-    }
-    let robot = v.get("robot").and_then(|s| s.as_str()).unwrap_or("<none>");
-    if robot != ROBOT_ID {
-        return Err(bad_input(format!(
-            "{} is a library of robot `{robot}`, not `{ROBOT_ID}`; run `cargo xtask library`",
-            path.display()
-        )));
-    }
-    let lib: LibraryFile = serde_json::from_value(v).map_err(|e| {
-        bad_input(format!("{} is a malformed library file ({e}); run `cargo xtask library`", path.display()))
-    })?;
+    let lib: LibraryFile = artifact::read_artifact(path, LIBRARY_SCHEMA, "library", "cargo xtask library")?;
     if lib.gaits.is_empty() {
         return Err(bad_input(format!("{} holds no gait; run `cargo xtask library`", path.display())));
     }
