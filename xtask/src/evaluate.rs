@@ -72,6 +72,10 @@ pub enum Controller {
     /// nearest the ground's true slope (terrain-aware; scaled metric).
     #[serde(rename = "library-terrain")]
     LibraryTerrain,
+    /// The terrain-restricted library choosing one gait per step (at the
+    /// impact, the gait whose orbit starts nearest), then models within it.
+    #[serde(rename = "library-step")]
+    LibraryStep,
 }
 
 static LIBRARY: std::sync::OnceLock<crate::library::LibraryFile> = std::sync::OnceLock::new();
@@ -88,7 +92,12 @@ pub fn set_library(lib: crate::library::LibraryFile) -> anyhow::Result<()> {
 pub fn controllers() -> Vec<Controller> {
     let mut v = Controller::ALL.to_vec();
     if LIBRARY.get().is_some() {
-        v.extend([Controller::Library, Controller::LibraryEuclidean, Controller::LibraryTerrain]);
+        v.extend([
+            Controller::Library,
+            Controller::LibraryEuclidean,
+            Controller::LibraryTerrain,
+            Controller::LibraryStep,
+        ]);
     }
     v
 }
@@ -109,6 +118,7 @@ impl Controller {
             Self::Library => "library",
             Self::LibraryEuclidean => "library-euclidean",
             Self::LibraryTerrain => "library-terrain",
+            Self::LibraryStep => "library-step",
         }
     }
 }
@@ -144,13 +154,13 @@ pub fn policy_on(
             let c = LocalModelController::with_options(pipeline::controller_models(g), metric, selection, None)?;
             if cfg.evaluation.sample_at_ddp_grid { Box::new(SampleHold::new(c, g.ddp.dt)) } else { Box::new(c) }
         }
-        Controller::Library | Controller::LibraryEuclidean | Controller::LibraryTerrain => {
+        Controller::Library | Controller::LibraryEuclidean | Controller::LibraryTerrain | Controller::LibraryStep => {
             let lib = LIBRARY
                 .get()
                 .ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"))?;
-            let terrain = (c == Controller::LibraryTerrain).then_some(slope_deg);
-            let c = crate::library::controller(lib, cfg, c != Controller::LibraryEuclidean, terrain)?;
-            Box::new(c)
+            let terrain = matches!(c, Controller::LibraryTerrain | Controller::LibraryStep).then_some(slope_deg);
+            let lc = crate::library::controller(lib, cfg, c != Controller::LibraryEuclidean, terrain)?;
+            if c == Controller::LibraryStep { Box::new(lc.per_step()) } else { Box::new(lc) }
         }
         Controller::Pd | Controller::PdFf => Box::new(PdServo::<5, 10, 5> {
             dt: g.ddp.dt,
@@ -1048,7 +1058,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     let at = e.push_at.min(horizon / 2.0);
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
     let slope_horizon = o.horizon.unwrap_or(e.incline_duration);
-    let named: [(&str, Controller); 7] = [
+    let named: [(&str, Controller); 8] = [
         ("single", Controller::ProposedScaled),
         ("library", Controller::Library),
         ("pd", Controller::Pd),
@@ -1056,6 +1066,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         ("single-euclidean", Controller::Proposed),
         ("library-euclidean", Controller::LibraryEuclidean),
         ("library-terrain", Controller::LibraryTerrain),
+        ("library-step", Controller::LibraryStep),
     ];
     let list: Vec<Controller> = named.iter().map(|(_, c)| *c).collect();
     let results = paper_cases(cfg, g, &list, horizon, at)?;

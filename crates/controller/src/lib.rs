@@ -147,6 +147,21 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
         (nn.item as usize, nn.distance)
     }
 
+    /// The control of model `i` at `x`, saturated as configured.
+    pub fn control_of(&self, i: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
+        let u = self.models[i].control(x);
+        match self.saturation {
+            Some(s) => u.map(|v| v.clamp(-s, s)),
+            None => u,
+        }
+    }
+
+    /// Squared distance (in the controller's metric) from `x` to model `i`.
+    pub fn distance2(&self, i: usize, x: &SVector<f64, NX>) -> f64 {
+        let m = &self.models[i];
+        (0..NX).map(|j| ((m.x[j] - x[j]) * self.weights[j]).powi(2)).sum()
+    }
+
     /// Index and squared distance of the nearest model by brute force (the reference).
     pub fn nearest_brute_force(&self, x: &SVector<f64, NX>) -> (usize, f64) {
         let q = self.key(x);
@@ -316,7 +331,10 @@ pub struct LibraryController<const NX: usize, const NU: usize> {
     inner: LocalModelController<NX, NU>,
     gait_of_model: Vec<usize>,
     gait_dt: Vec<f64>,
+    gait_start: Vec<usize>,
     last_gait: usize,
+    per_step: bool,
+    step_gait: Option<(usize, usize)>,
 }
 
 impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
@@ -334,6 +352,7 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         let mut models = Vec::new();
         let mut gait_of_model = Vec::new();
         let mut gait_dt = Vec::new();
+        let mut gait_start = Vec::new();
         for (g, (dt, ms)) in gaits.into_iter().enumerate() {
             if !(dt.is_finite() && dt > 0.0) {
                 return Err(Error::Invalid(format!("gait {g}: grid step {dt} must be positive")));
@@ -342,11 +361,23 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
                 return Err(Error::Invalid(format!("gait {g} has no models")));
             }
             gait_dt.push(dt);
+            gait_start.push(models.len());
             gait_of_model.extend(std::iter::repeat_n(g, ms.len()));
             models.extend(ms);
         }
+        gait_start.push(models.len());
         let inner = LocalModelController::with_options(models, metric, selection, saturation)?;
-        Ok(Self { inner, gait_of_model, gait_dt, last_gait: 0 })
+        Ok(Self { inner, gait_of_model, gait_dt, gait_start, last_gait: 0, per_step: false, step_gait: None })
+    }
+
+    /// Per-step gait selection: at the first sample of every step (after each
+    /// event, and at the start) the gait whose first model (the post-impact
+    /// state of its orbit) is nearest is chosen, and for the rest of the step
+    /// only that gait's models are used (nearest within the gait). Removes the
+    /// chattering between gaits within a step.
+    pub fn per_step(mut self) -> Self {
+        self.per_step = true;
+        self
     }
 
     /// The gait of the model applied last.
@@ -362,9 +393,29 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
 
 impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, NU> {
     fn control(&mut self, _t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU> {
-        let u = self.inner.control_at(x, ctx.time_since_event);
-        self.last_gait = self.gait_of_model[self.inner.last_model];
-        u
+        if !self.per_step {
+            let u = self.inner.control_at(x, ctx.time_since_event);
+            self.last_gait = self.gait_of_model[self.inner.last_model];
+            return u;
+        }
+        let gait = match self.step_gait {
+            Some((events, g)) if events == ctx.events => g,
+            _ => {
+                let starts = &self.gait_start[..self.gait_dt.len()];
+                let g = (0..starts.len())
+                    .min_by(|a, b| self.inner.distance2(starts[*a], x).total_cmp(&self.inner.distance2(starts[*b], x)))
+                    .unwrap_or(0);
+                self.step_gait = Some((ctx.events, g));
+                g
+            }
+        };
+        let range = self.gait_start[gait]..self.gait_start[gait + 1];
+        let i = range
+            .min_by(|a, b| self.inner.distance2(*a, x).total_cmp(&self.inner.distance2(*b, x)))
+            .unwrap_or(self.gait_start[gait]);
+        self.inner.last_model = i;
+        self.last_gait = gait;
+        self.inner.control_of(i, x)
     }
 
     fn next_sample(&self, time_since_event: f64) -> Option<f64> {

@@ -114,3 +114,44 @@ fn a_library_samples_on_the_grid_of_the_gait_it_chose() {
     assert!(LibraryController::<10, 5>::new(vec![], Metric::Euclidean, Selection::Nearest, None).is_err());
     assert!(LibraryController::new(vec![(0.0, a)], Metric::Euclidean, Selection::Nearest, None).is_err());
 }
+
+#[test]
+fn per_step_selection_keeps_the_gait_until_the_next_impact() {
+    use controller::LibraryController;
+    use sim::{Policy, PolicyContext};
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let a = random_models(&mut rng, 30);
+    let mut b = random_models(&mut rng, 30);
+    for m in &mut b {
+        m.x += SVector::repeat(10.0);
+    }
+    let mut lib = LibraryController::new(
+        vec![(0.01, a.clone()), (0.007, b.clone())],
+        Metric::Euclidean,
+        Selection::Nearest,
+        None,
+    )
+    .unwrap()
+    .per_step();
+    let step0 = PolicyContext { time_since_event: 0.0, events: 0 };
+    assert_eq!(lib.control(0.0, &b[0].x, &step0), b[0].u);
+    assert_eq!(lib.last_gait(), 1);
+    // within the same step a state near gait a still uses gait b's models
+    let later = PolicyContext { time_since_event: 0.05, events: 0 };
+    let _ = lib.control(0.05, &a[4].x, &later);
+    assert_eq!(lib.last_gait(), 1, "no switch within a step");
+    // after the impact the gait is chosen again
+    let next = PolicyContext { time_since_event: 0.0, events: 1 };
+    assert_eq!(lib.control(0.3, &a[0].x, &next), a[0].u);
+    assert_eq!(lib.last_gait(), 0);
+    // with one gait, per-step selection is the plain nearest model
+    let mut one = LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest, None).unwrap();
+    let mut one_step = LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest, None)
+        .unwrap()
+        .per_step();
+    for k in 0..200 {
+        let x: SVector<f64, 10> = SVector::from_fn(|_, _| rng.gen_range(-1.2..1.2));
+        let ctx = PolicyContext { time_since_event: 0.01 * (k % 7) as f64, events: k / 7 };
+        assert_eq!(one.control(0.0, &x, &ctx), one_step.control(0.0, &x, &ctx));
+    }
+}
