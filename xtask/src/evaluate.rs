@@ -981,6 +981,7 @@ struct CompareArtifact {
     rows: Vec<CompareRow>,
     extra_rows: Vec<CompareRow>,
     selection: Vec<SelectionReport>,
+    basin: Vec<(String, usize, usize)>,
 }
 
 /// Which gaits the library controller uses along one run.
@@ -1044,6 +1045,61 @@ pub fn library_selection(
         gaits_used: counts.iter().filter(|c| **c > 0).count(),
         survived: run.outcome.survived(),
     })
+}
+
+/// Survival over a grid of (push impulse, push start within one period after
+/// `at`) for each controller of `list`: one panel per controller, survived
+/// in green, fell in red (the basin figure of issue 7).
+fn basin_figure(
+    cfg: &Config,
+    g: &GaitFile,
+    list: &[(&str, Controller)],
+    at: f64,
+    window: f64,
+    path: &Path,
+) -> anyhow::Result<Vec<(String, usize, usize)>> {
+    let impulses: Vec<f64> = (-8..=8).map(|k| 7.5 * k as f64).collect();
+    let phases: Vec<f64> = (0..10).map(|k| k as f64 / 10.0).collect();
+    let mut panels = Vec::new();
+    let mut counts = Vec::new();
+    for (name, c) in list {
+        let jobs: Vec<(f64, f64)> = impulses.iter().flat_map(|j| phases.iter().map(move |p| (*j, *p))).collect();
+        let ok: Vec<bool> = jobs
+            .par_iter()
+            .map(|(j, p)| {
+                let start = at + p * g.period;
+                let push = Push::horizontal(start, cfg.evaluation.push_duration, *j);
+                simulate(cfg, g, *c, 0.0, &[push], start + window, false).is_ok_and(|r| r.outcome.survived())
+            })
+            .collect();
+        let pts = |want: bool| -> Vec<(f64, f64)> {
+            jobs.iter().zip(&ok).filter(|(_, o)| **o == want).map(|((j, p), _)| (*p, *j)).collect()
+        };
+        let n_ok = ok.iter().filter(|o| **o).count();
+        counts.push(((*name).to_string(), n_ok, ok.len()));
+        panels.push(Panel {
+            title: format!("{name}: survived {n_ok} of {}", ok.len()),
+            xlabel: "push start after t = 3 s [fraction of the period]".into(),
+            ylabel: "impulse [N s] (+ forward)".into(),
+            series: vec![
+                Series {
+                    label: "survived".into(),
+                    points: pts(true),
+                    color: PALETTE[2],
+                    style: crate::plots::Style::Points,
+                },
+                Series {
+                    label: "fell".into(),
+                    points: pts(false),
+                    color: PALETTE[3],
+                    style: crate::plots::Style::Points,
+                },
+            ],
+            ..Default::default()
+        });
+    }
+    save(&Figure { panels, columns: list.len(), panel_size: (560, 460) }, path)?;
+    Ok(counts)
 }
 
 /// `evaluate compare`: the single-gait controller, the library controller and
@@ -1147,6 +1203,19 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             );
         }
     }
+    let basin = basin_figure(
+        cfg,
+        g,
+        &[("single", Controller::ProposedScaled), ("library-step", Controller::LibraryStep)],
+        at,
+        window,
+        &out.join("basin.svg"),
+    )?;
+    if o.output.verbose() {
+        for (name, n, of) in &basin {
+            println!("basin (impulse -60..60 N s x push time over one period): {name} survived {n} of {of}");
+        }
+    }
     let selection: Vec<SelectionReport> = [0.0, e.table_incline, e.incline_degrees]
         .par_iter()
         .map(|s| library_selection(cfg, g, lib, *s, horizon))
@@ -1179,6 +1248,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         rows,
         extra_rows,
         selection,
+        basin,
     };
     artifact::write_json(&out.join("evaluate-compare.json"), &art)?;
     if o.output == Output::Json {

@@ -21,6 +21,7 @@ use controller::{LibraryController, Metric, Selection};
 use nalgebra::SVector;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use sim::{Policy, PolicyContext, SimSettings, Simulator};
 
 use crate::artifact::{self, GAIT_SCHEMA, GaitFile, ROBOT_ID};
 use crate::config::Config;
@@ -312,4 +313,143 @@ pub fn run(cfg: &Config, out: &Path, output: Output) -> anyhow::Result<LibraryFi
         println!("wrote {}/library.json, library.svg, library.png", out.display());
     }
     Ok(lib)
+}
+
+/// A commanded speed profile followed by the library controller: at every
+/// impact the gait of the commanded speed (nearest speed among the flat
+/// gaits) is chosen for the step, and its models are used within the step.
+struct SpeedCommand {
+    inner: LibraryController<10, 5>,
+    speeds: Vec<f64>,
+    profile: fn(f64) -> f64,
+    step: Option<usize>,
+}
+
+impl Policy<10, 5> for SpeedCommand {
+    fn control(&mut self, t: f64, x: &SVector<f64, 10>, ctx: &PolicyContext) -> SVector<f64, 5> {
+        if self.step != Some(ctx.events) {
+            let v = (self.profile)(t);
+            let g = (0..self.speeds.len())
+                .min_by(|a, b| (self.speeds[*a] - v).abs().total_cmp(&(self.speeds[*b] - v).abs()))
+                .unwrap_or(0);
+            self.inner.choose_gait(g, ctx.events);
+            self.step = Some(ctx.events);
+        }
+        self.inner.control(t, x, ctx)
+    }
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        self.inner.next_sample(time_since_event)
+    }
+}
+
+/// The speed profile of the speed-change run: 0.4 m/s, a ramp to 0.8 m/s
+/// over 4-8 s, 0.8 m/s to 12 s, a ramp back to 0.4 m/s by 16 s, then 0.4.
+pub fn speed_profile(t: f64) -> f64 {
+    let ramp = |a: f64, b: f64, t0: f64, t1: f64| a + (b - a) * ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+    if t < 10.0 { ramp(0.4, 0.8, 4.0, 8.0) } else { ramp(0.8, 0.4, 12.0, 16.0) }
+}
+
+/// Result of the speed-change run.
+#[derive(Debug, Clone, Serialize)]
+pub struct SpeedRun {
+    /// `"evaluate-speed/1"`.
+    pub schema: &'static str,
+    /// Simulated time \[s\].
+    pub duration: f64,
+    /// Whether the walker completed the run, and why not.
+    pub survived: bool,
+    /// The fall reason, if any.
+    pub fall_reason: Option<String>,
+    /// Per step: (impact time \[s\], commanded speed at the step's start, mean hip speed over the step) [m/s].
+    pub steps: Vec<[f64; 3]>,
+    /// Mean |commanded - actual| over the steps [m/s].
+    pub mean_abs_error: f64,
+    /// Torque cost of the run.
+    pub torque_cost: f64,
+}
+
+/// `cargo xtask evaluate speed --library`: the speed-change run and its figure.
+pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output) -> anyhow::Result<SpeedRun> {
+    let flat: Vec<&GaitFile> = lib.gaits.iter().filter(|g| g.slope_degrees.abs() < 1e-6).collect();
+    let Some(start) = flat.iter().min_by(|a, b| (a.speed - 0.4).abs().total_cmp(&(b.speed - 0.4).abs())) else {
+        return Err(bad_input("the library has no flat-ground gait for the speed-change run"));
+    };
+    let gaits = flat.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
+    let metric = Metric::Weighted(crate::evaluate::scaled_weights(cfg));
+    let inner = LibraryController::new(gaits, metric, Selection::Nearest, None)?.per_step();
+    let mut policy =
+        SpeedCommand { inner, speeds: flat.iter().map(|g| g.speed).collect(), profile: speed_profile, step: None };
+    let robot = pipeline::robot(cfg, start.speed, 0.0)?;
+    let sim = Simulator::new(&robot, SimSettings { record: true, ..cfg.simulation })?;
+    let duration = 20.0;
+    let run = sim.run(&mut policy, &SVector::from(start.ddp.states[0]), duration, &[]);
+    let hip_x = run.output("hip_x").unwrap_or_default();
+    let hip_v = run.output("hip_vx").unwrap_or_default();
+    // mean hip speed per step: world hip displacement over the step's duration
+    let world_hip: Vec<f64> = hip_x.iter().zip(&run.stance_positions).map(|(h, s)| h + s[0]).collect();
+    let mut bounds = vec![0.0];
+    bounds.extend(run.events.iter().map(|e| e.time));
+    let at = |t: f64| run.times.partition_point(|s| *s < t).min(run.times.len().saturating_sub(1));
+    let steps: Vec<[f64; 3]> = bounds
+        .windows(2)
+        .filter(|w| w[1] - w[0] > 1e-3)
+        .map(|w| {
+            let (i, j) = (at(w[0]), at(w[1]) - 1);
+            [w[1], speed_profile(w[0]), (world_hip[j] - world_hip[i]) / (run.times[j] - run.times[i])]
+        })
+        .collect();
+    let mean_abs_error = steps.iter().map(|s| (s[1] - s[2]).abs()).sum::<f64>() / steps.len().max(1) as f64;
+    let res = SpeedRun {
+        schema: "evaluate-speed/1",
+        duration,
+        survived: run.outcome.survived(),
+        fall_reason: run.outcome.reason().map(str::to_string),
+        steps,
+        mean_abs_error,
+        torque_cost: run.torque_cost,
+    };
+    let command: Vec<(f64, f64)> = (0..=200).map(|k| (k as f64 * 0.1, speed_profile(k as f64 * 0.1))).collect();
+    let actual: Vec<(f64, f64)> = run.times.iter().zip(&hip_v).step_by(5).map(|(t, v)| (*t, *v)).collect();
+    let per_step: Vec<(f64, f64)> = res.steps.iter().map(|s| (s[0], s[2])).collect();
+    let panel = Panel {
+        title: format!(
+            "speed change with the library controller (gait per step by commanded speed){}",
+            res.fall_reason.as_ref().map(|r| format!(": fell, {r}")).unwrap_or_default()
+        ),
+        xlabel: "t [s]".into(),
+        ylabel: "hip speed [m/s]".into(),
+        series: vec![
+            Series {
+                label: "hip velocity".into(),
+                points: actual,
+                color: PALETTE[0],
+                style: crate::plots::Style::Thin,
+            },
+            Series::line("commanded", command, PALETTE[1]),
+            Series {
+                label: "mean per step".into(),
+                points: per_step,
+                color: PALETTE[2],
+                style: crate::plots::Style::Points,
+            },
+        ],
+        ..Default::default()
+    };
+    save(&Figure { panels: vec![panel], columns: 1, panel_size: (1100, 420) }, &out.join("speed-change.svg"))?;
+    artifact::write_json(&out.join("evaluate-speed.json"), &res)?;
+    if output.verbose() {
+        println!(
+            "speed change 0.4 -> 0.8 -> 0.4 m/s over {duration} s: {}, {} steps, mean |commanded - actual| per step {:.3} m/s, torque cost {:.0}",
+            if res.survived {
+                "completed".to_string()
+            } else {
+                format!("fell ({})", res.fall_reason.clone().unwrap_or_default())
+            },
+            res.steps.len(),
+            res.mean_abs_error,
+            res.torque_cost
+        );
+        println!("wrote {}/evaluate-speed.json, speed-change.svg, speed-change.png", out.display());
+    }
+    Ok(res)
 }

@@ -126,6 +126,8 @@ enum Experiment {
     Pd,
     /// Single-gait controller vs library controller vs PD (needs --library).
     Compare,
+    /// The speed-change run of the library controller (needs --library).
+    Speed,
 }
 
 /// Push direction.
@@ -207,19 +209,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 horizon,
                 output: common.output(),
             };
+            if matches!(which, Experiment::Compare | Experiment::Speed) && library.is_none() {
+                return Err(bad_input(
+                    "`evaluate compare` and `evaluate speed` need `--library results/library.json` (run `cargo xtask library`)",
+                ));
+            }
+            if which == Experiment::Speed {
+                let lib = xtask::library::read_library(library.as_deref().expect("checked above"))?;
+                let r = xtask::library::speed_change(&cfg, &lib, &common.out, common.output())?;
+                if common.json {
+                    println!("{}", serde_json::to_string(&r)?);
+                }
+                return if r.survived { Ok(()) } else { Err(xtask::goal_failed("the speed-change run fell")) };
+            }
             let g = xtask::artifact::read_gait(&gait)?;
             if let Some(p) = &library {
                 xtask::evaluate::set_library(xtask::library::read_library(p)?)?;
-            } else if which == Experiment::Compare {
-                return Err(bad_input(
-                    "`evaluate compare` needs `--library results/library.json` (run `cargo xtask library`)",
-                ));
             }
             match which {
                 Experiment::Compare => xtask::evaluate::compare(&cfg, &g, &opts, &common.out),
                 Experiment::Push => xtask::evaluate::push(&cfg, &g, &opts, &common.out),
                 Experiment::Incline => xtask::evaluate::incline(&cfg, &g, &opts, &common.out),
                 Experiment::Pd => xtask::evaluate::pd_table(&cfg, &g, &opts, &common.out),
+                Experiment::Speed => unreachable!("handled above"),
             }
         }
         Command::Config { print_default, check } => {

@@ -85,6 +85,17 @@ fn a_one_gait_library_controller_is_the_single_gait_controller() {
     }
     let extra = a["extra_rows"].as_array().expect("extra rows");
     assert_eq!(extra[0]["torque_cost"], extra[1]["torque_cost"], "the Euclidean variants agree too");
+    let basin = a["basin"].as_array().expect("basin");
+    assert_eq!(basin[0][1], basin[1][1], "one gait: the per-step library survives the same pushes");
+    assert!(out.join("basin.png").exists());
+    // the speed-change run needs flat gaits of several speeds; with one it holds 0.5 m/s
+    let o = xtask(&["evaluate", "speed", "--quiet", "--library", s(&lib), "--out", s(out)]);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let sp = json(&out.join("evaluate-speed.json"));
+    assert_eq!(sp["schema"], "evaluate-speed/1");
+    assert_eq!(sp["survived"].as_bool(), Some(o.status.success()));
+    assert!(!sp["steps"].as_array().expect("steps").is_empty());
+    assert!(out.join("speed-change.png").exists());
 }
 
 #[test]

@@ -380,6 +380,17 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         self
     }
 
+    /// Per-step mode: use `gait` for the step that began with event number
+    /// `events` (e.g. the gait of a commanded speed), instead of the nearest.
+    pub fn choose_gait(&mut self, gait: usize, events: usize) {
+        self.step_gait = Some((events, gait.min(self.gait_dt.len() - 1)));
+    }
+
+    /// Number of gaits.
+    pub fn num_gaits(&self) -> usize {
+        self.gait_dt.len()
+    }
+
     /// The gait of the model applied last.
     pub fn last_gait(&self) -> usize {
         self.last_gait
