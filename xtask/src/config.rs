@@ -151,11 +151,30 @@ pub struct LibraryConfig {
     pub speeds: Vec<f64>,
     /// Ground slopes \[degrees\], default -10 to 30 in 5 steps.
     pub slopes: Vec<f64>,
+    /// Spacing [m/s] of the gaits interpolated between neighbouring
+    /// flat-ground library gaits for the speed-change run
+    /// (`controller::interpolate_gait`); 0 uses the library gaits only.
+    /// Default 0.01.
+    pub interpolation_step: f64,
+    /// Largest change of the gait's mean speed from one step to the next in
+    /// the speed-change run [m/s per step]. Default 0.04.
+    pub speed_change_rate: f64,
+    /// How gaits are warm-started: "fallback" (every point from the default
+    /// guess, then from its nearest solved neighbour where that fails; the
+    /// default) or "always" (rings outward from the desired speed on flat
+    /// ground, each from its nearest solved neighbour first).
+    pub continuation: String,
 }
 
 impl Default for LibraryConfig {
     fn default() -> Self {
-        Self { speeds: vec![0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9], slopes: vec![-10.0, 0.0, 10.0, 20.0, 30.0] }
+        Self {
+            speeds: vec![0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9],
+            slopes: vec![-10.0, 0.0, 10.0, 20.0, 30.0],
+            interpolation_step: 0.01,
+            speed_change_rate: 0.04,
+            continuation: "fallback".into(),
+        }
     }
 }
 
@@ -283,6 +302,19 @@ impl Config {
         for v in &l.slopes {
             range("library.slopes", *v, v.abs() < 45.0, "each in (-45, 45) degrees")?;
         }
+        if !matches!(l.continuation.as_str(), "fallback" | "always") {
+            return Err(bad_input(format!(
+                "config key `library.continuation` = \"{}\" must be \"fallback\" or \"always\"",
+                l.continuation
+            )));
+        }
+        range("library.speed_change_rate", l.speed_change_rate, l.speed_change_rate > 0.0, "> 0 m/s per step")?;
+        range(
+            "library.interpolation_step",
+            l.interpolation_step,
+            (0.0..=1.0).contains(&l.interpolation_step),
+            "in [0, 1] m/s (0: no interpolation)",
+        )?;
         Ok(())
     }
 
@@ -409,6 +441,13 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "library" => "The trajectory library (cargo xtask library).",
         "library.speeds" => "Walking speeds [m/s].",
         "library.slopes" => "Ground slopes [degrees].",
+        "library.continuation" => {
+            "Warm starts: \"fallback\" (default guess, then the nearest solved neighbour) or \"always\" (neighbour first)."
+        }
+        "library.speed_change_rate" => "Largest change of the gait's mean speed per step in `evaluate speed` [m/s].",
+        "library.interpolation_step" => {
+            "Spacing of gaits interpolated between flat library gaits for `evaluate speed` [m/s]; 0: none."
+        }
         _ => return None,
     })
 }

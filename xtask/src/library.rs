@@ -1,17 +1,28 @@
 //! `cargo xtask library`: a family of optimal periodic gaits over a grid of
 //! walking speeds and ground slopes (the paper's section 5, future work),
-//! built by continuation, and the library controller over all their local
+//! built with continuation, and the library controller over all their local
 //! models.
 //!
-//! Continuation: the grid point nearest to `(cost.desired_speed, 0 deg)` is
-//! solved first from the default guess; then rings of grid points around it
-//! (Chebyshev distance in grid steps) are solved in parallel, each warm-started
-//! from the collocation solution of its nearest solved neighbour (distance in
-//! units of 0.1 m/s and 10 degrees); if that start fails, the default guess
-//! is tried. A gait is kept only when DDP converged from a feasible
-//! collocation gait (max violation <= 1e-8; the SQP status is recorded, since
-//! on slopes it often stops at its iteration limit at a feasible point);
-//! everything else is listed in `failures` with its reason, never kept.
+//! Continuation (`library.continuation`):
+//!
+//! * `"fallback"` (default): every grid point is first solved from the
+//!   default guess, all in parallel; a point where that fails is then
+//!   warm-started from the collocation solution of its nearest solved
+//!   neighbour (distance in units of 0.1 m/s and 10 degrees), in waves, each
+//!   point retried whenever a nearer neighbour has been solved. Measured on
+//!   the default 7 x 5 grid (RESULTS.md): the default guess converges in
+//!   fewer SQP iterations than a neighbour's gait at 25 of the 35 points (at
+//!   0.6 m/s on flat ground 83 iterations against 200 without converging),
+//!   so starting every point from a neighbour costs time and gaits.
+//! * `"always"`: the literal scheme: the point nearest to
+//!   `(cost.desired_speed, 0 deg)` from the default guess, then rings of grid
+//!   points around it (Chebyshev distance in grid steps) in parallel, each
+//!   from its nearest solved neighbour, the default guess if that fails.
+//!
+//! A gait is kept only when DDP converged from a feasible collocation gait
+//! (max violation <= 1e-8; the SQP status is recorded, since on slopes it
+//! often stops at its iteration limit at a feasible point); everything else
+//! is listed in `failures` with its reasons (every start tried), never kept.
 
 use std::path::Path;
 use std::time::Instant;
@@ -89,19 +100,21 @@ fn rejection(g: &GaitFile) -> Option<String> {
     None
 }
 
-fn solve_point(cfg: &Config, speed: f64, slope: f64, neighbour: Option<&GaitFile>) -> (Option<GaitFile>, Vec<String>) {
+/// Solves one grid point from each start in turn until a gait is kept
+/// (`None`: the default guess).
+fn solve_point(cfg: &Config, speed: f64, slope: f64, starts: &[Option<&GaitFile>]) -> (Option<GaitFile>, Vec<String>) {
     let mut why = Vec::new();
-    let starts: Vec<(&str, Option<PeriodicTrajectory<10, 5>>)> = match neighbour {
-        Some(n) => vec![("neighbour", Some(trajectory_of(n))), ("default guess", None)],
-        None => vec![("default guess", None)],
-    };
-    for (name, guess) in starts {
+    for start in starts {
+        let (name, guess) = match start {
+            Some(n) => (format!("the neighbour ({} m/s, {} deg)", n.speed, n.slope_degrees), Some(trajectory_of(n))),
+            None => ("the default guess".to_string(), None),
+        };
         match optimize::optimize_gait_from(cfg, speed, slope, guess, Output::Quiet) {
             Ok(g) => match rejection(&g) {
                 None => return (Some(g), why),
-                Some(r) => why.push(format!("from the {name}: {r}")),
+                Some(r) => why.push(format!("from {name}: {r}")),
             },
-            Err(e) => why.push(format!("from the {name}: {e:#}")),
+            Err(e) => why.push(format!("from {name}: {e:#}")),
         }
     }
     (None, why)
@@ -132,14 +145,12 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
     let max_ring = points.iter().map(|p| ring(*p)).max().unwrap_or(0);
     let v = output.verbose();
     if v {
-        println!(
-            "library: {} speeds x {} slopes = {} gaits, continuation outward from v = {} m/s, slope {} deg",
-            speeds.len(),
-            slopes.len(),
-            points.len(),
-            speeds[seed.0],
-            slopes[seed.1]
-        );
+        let how = if cfg.library.continuation == "always" {
+            format!("continuation outward from v = {} m/s, slope {} deg", speeds[seed.0], slopes[seed.1])
+        } else {
+            "each from the default guess, then from its nearest solved neighbour where that fails".to_string()
+        };
+        println!("library: {} speeds x {} slopes = {} gaits, {how}", speeds.len(), slopes.len(), points.len());
     }
     let bar = (output == Output::Normal).then(|| {
         let b = indicatif::ProgressBar::new(points.len() as u64);
@@ -149,28 +160,103 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
         );
         b
     });
+    type Attempt = ((usize, usize), (Option<GaitFile>, Vec<String>));
+    let tick = |p: (usize, usize)| {
+        if let Some(b) = &bar {
+            b.inc(1);
+            b.set_message(format!("last: {} m/s, {} deg", at(p).0, at(p).1));
+        }
+    };
+    // index in `solved` of the solved point nearest to `p`
+    let nearest = |solved: &[((usize, usize), GaitFile)], p: (usize, usize)| {
+        (0..solved.len()).min_by(|a, b| d2(at(solved[*a].0), at(p)).total_cmp(&d2(at(solved[*b].0), at(p))))
+    };
     let mut solved: Vec<((usize, usize), GaitFile)> = Vec::new();
     let mut failures = Vec::new();
-    for r in 0..=max_ring {
-        let wave: Vec<(usize, usize)> = points.iter().copied().filter(|p| ring(*p) == r).collect();
-        let results: Vec<((usize, usize), (Option<GaitFile>, Vec<String>))> = wave
+    if cfg.library.continuation == "always" {
+        for r in 0..=max_ring {
+            let wave: Vec<(usize, usize)> = points.iter().copied().filter(|p| ring(*p) == r).collect();
+            let results: Vec<Attempt> = wave
+                .par_iter()
+                .map(|p| {
+                    let n = nearest(&solved, *p).map(|i| &solved[i].1);
+                    let starts: Vec<Option<&GaitFile>> = if n.is_some() { vec![n, None] } else { vec![None] };
+                    let res = solve_point(cfg, at(*p).0, at(*p).1, &starts);
+                    tick(*p);
+                    (*p, res)
+                })
+                .collect();
+            for (p, (g, why)) in results {
+                match g {
+                    Some(g) => solved.push((p, g)),
+                    None => failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") }),
+                }
+            }
+        }
+    } else {
+        // every point from the default guess, all at once
+        let results: Vec<Attempt> = points
             .par_iter()
             .map(|p| {
-                let neighbour =
-                    solved.iter().min_by(|a, b| d2(at(a.0), at(*p)).total_cmp(&d2(at(b.0), at(*p)))).map(|(_, g)| g);
-                let res = solve_point(cfg, at(*p).0, at(*p).1, neighbour);
-                if let Some(b) = &bar {
-                    b.inc(1);
-                    b.set_message(format!("last: {} m/s, {} deg", at(*p).0, at(*p).1));
-                }
+                let res = solve_point(cfg, at(*p).0, at(*p).1, &[None]);
+                tick(*p);
                 (*p, res)
             })
             .collect();
+        // (point, reasons so far, neighbours tried)
+        let mut pending: Vec<((usize, usize), Vec<String>, Vec<(usize, usize)>)> = Vec::new();
         for (p, (g, why)) in results {
             match g {
                 Some(g) => solved.push((p, g)),
-                None => failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") }),
+                None => pending.push((p, why, Vec::new())),
             }
+        }
+        // continuation for the rest: waves, each point from its nearest solved
+        // neighbour not tried yet, until a wave has nothing new to try
+        loop {
+            let wave: Vec<usize> = (0..pending.len())
+                .filter(|k| {
+                    // only when the nearest solved point overall is new to this point
+                    let p = &pending[*k];
+                    nearest(&solved, p.0).is_some_and(|i| !p.2.contains(&solved[i].0))
+                })
+                .collect();
+            if wave.is_empty() {
+                break;
+            }
+            if let Some(b) = &bar {
+                b.inc_length(wave.len() as u64);
+            }
+            let results: Vec<(usize, (usize, usize), (Option<GaitFile>, Vec<String>))> = wave
+                .par_iter()
+                .map(|k| {
+                    let p = pending[*k].0;
+                    // the wave holds only points with a solved neighbour
+                    let i = nearest(&solved, p).expect("a solved neighbour");
+                    let res = solve_point(cfg, at(p).0, at(p).1, &[Some(&solved[i].1)]);
+                    tick(p);
+                    (*k, solved[i].0, res)
+                })
+                .collect();
+            let mut done = Vec::new();
+            for (k, q, (g, why)) in results {
+                pending[k].2.push(q);
+                match g {
+                    Some(g) => {
+                        solved.push((pending[k].0, g));
+                        done.push(k);
+                    }
+                    None => pending[k].1.extend(why),
+                }
+            }
+            let mut k = 0;
+            pending.retain(|_| {
+                k += 1;
+                !done.contains(&(k - 1))
+            });
+        }
+        for (p, why, _) in pending {
+            failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") });
         }
     }
     if let Some(b) = &bar {
@@ -316,24 +402,64 @@ pub fn run(cfg: &Config, out: &Path, output: Output) -> anyhow::Result<LibraryFi
 }
 
 /// A commanded speed profile followed by the library controller: at every
-/// impact the gait of the commanded speed (nearest speed among the flat
-/// gaits) is chosen for the step, and its models are used within the step.
+/// impact the gait whose mean speed (step length / period) is nearest to the
+/// commanded speed, but within `rate` of the last step's gait, is chosen for
+/// the step (among the flat gaits and those interpolated between them), and
+/// its models are used within the step.
 struct SpeedCommand {
     inner: LibraryController<10, 5>,
     speeds: Vec<f64>,
     profile: fn(f64) -> f64,
     step: Option<usize>,
+    /// Per step: (start time, speed of the chosen gait).
+    chosen: Vec<(f64, f64)>,
+    /// Largest change of the chosen gait's speed from one step to the next [m/s].
+    rate: f64,
+}
+
+/// The flat gaits sorted by mean speed, with gaits interpolated every
+/// `step` m/s between neighbours (`step` = 0: none): (mean speeds, (dt,
+/// models) per gait).
+#[allow(clippy::type_complexity)]
+fn speed_family(
+    flat: &[&GaitFile],
+    step: f64,
+) -> anyhow::Result<(Vec<f64>, Vec<(f64, Vec<controller::LocalModel<10, 5>>)>)> {
+    let mut sorted: Vec<(f64, f64, Vec<controller::LocalModel<10, 5>>)> =
+        flat.iter().map(|g| (g.mean_speed, g.ddp.dt, pipeline::controller_models(g))).collect();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut speeds = Vec::new();
+    let mut gaits = Vec::new();
+    for (k, (v, dt, models)) in sorted.iter().enumerate() {
+        speeds.push(*v);
+        gaits.push((*dt, models.clone()));
+        let Some((vn, dtn, next)) = sorted.get(k + 1) else { break };
+        if step <= 0.0 || next.len() != models.len() {
+            continue;
+        }
+        let n = ((vn - v) / step).round() as usize;
+        for i in 1..n {
+            let w = i as f64 / n as f64;
+            gaits.push(controller::interpolate_gait((*dt, models), (*dtn, next), w)?);
+            speeds.push(v + w * (vn - v));
+        }
+    }
+    Ok((speeds, gaits))
 }
 
 impl Policy<10, 5> for SpeedCommand {
     fn control(&mut self, t: f64, x: &SVector<f64, 10>, ctx: &PolicyContext) -> SVector<f64, 5> {
         if self.step != Some(ctx.events) {
-            let v = (self.profile)(t);
+            let mut v = (self.profile)(t);
+            if let Some(&(_, last)) = self.chosen.last() {
+                v = v.clamp(last - self.rate - 1e-9, last + self.rate + 1e-9);
+            }
             let g = (0..self.speeds.len())
                 .min_by(|a, b| (self.speeds[*a] - v).abs().total_cmp(&(self.speeds[*b] - v).abs()))
                 .unwrap_or(0);
             self.inner.choose_gait(g, ctx.events);
             self.step = Some(ctx.events);
+            self.chosen.push((t, self.speeds[g]));
         }
         self.inner.control(t, x, ctx)
     }
@@ -352,7 +478,7 @@ pub fn speed_profile(t: f64) -> f64 {
 /// Result of the speed-change run.
 #[derive(Debug, Clone, Serialize)]
 pub struct SpeedRun {
-    /// `"evaluate-speed/1"`.
+    /// `"evaluate-speed/2"`.
     pub schema: &'static str,
     /// Simulated time \[s\].
     pub duration: f64,
@@ -362,6 +488,10 @@ pub struct SpeedRun {
     pub fall_reason: Option<String>,
     /// Per step: (impact time \[s\], commanded speed at the step's start, mean hip speed over the step) [m/s].
     pub steps: Vec<[f64; 3]>,
+    /// Per step: (start time \[s\], speed of the gait used for it [m/s]).
+    pub gait_speeds: Vec<[f64; 2]>,
+    /// Gaits the controller chose from (library gaits and interpolated ones).
+    pub gaits: usize,
     /// Mean |commanded - actual| over the steps [m/s].
     pub mean_abs_error: f64,
     /// Torque cost of the run.
@@ -371,14 +501,21 @@ pub struct SpeedRun {
 /// `cargo xtask evaluate speed --library`: the speed-change run and its figure.
 pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output) -> anyhow::Result<SpeedRun> {
     let flat: Vec<&GaitFile> = lib.gaits.iter().filter(|g| g.slope_degrees.abs() < 1e-6).collect();
-    let Some(start) = flat.iter().min_by(|a, b| (a.speed - 0.4).abs().total_cmp(&(b.speed - 0.4).abs())) else {
+    let v0 = speed_profile(0.0);
+    let Some(start) = flat.iter().min_by(|a, b| (a.mean_speed - v0).abs().total_cmp(&(b.mean_speed - v0).abs())) else {
         return Err(bad_input("the library has no flat-ground gait for the speed-change run"));
     };
-    let gaits = flat.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
+    let (speeds, gaits) = speed_family(&flat, cfg.library.interpolation_step)?;
     let metric = Metric::Weighted(crate::evaluate::scaled_weights(cfg));
     let inner = LibraryController::new(gaits, metric, Selection::Nearest, None)?.per_step();
-    let mut policy =
-        SpeedCommand { inner, speeds: flat.iter().map(|g| g.speed).collect(), profile: speed_profile, step: None };
+    let mut policy = SpeedCommand {
+        inner,
+        speeds: speeds.clone(),
+        profile: speed_profile,
+        step: None,
+        chosen: Vec::new(),
+        rate: cfg.library.speed_change_rate,
+    };
     let robot = pipeline::robot(cfg, start.speed, 0.0)?;
     let sim = Simulator::new(&robot, SimSettings { record: true, ..cfg.simulation })?;
     let duration = 20.0;
@@ -400,11 +537,13 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
         .collect();
     let mean_abs_error = steps.iter().map(|s| (s[1] - s[2]).abs()).sum::<f64>() / steps.len().max(1) as f64;
     let res = SpeedRun {
-        schema: "evaluate-speed/1",
+        schema: "evaluate-speed/2",
         duration,
         survived: run.outcome.survived(),
         fall_reason: run.outcome.reason().map(str::to_string),
         steps,
+        gait_speeds: policy.chosen.iter().map(|(t, v)| [*t, *v]).collect(),
+        gaits: speeds.len(),
         mean_abs_error,
         torque_cost: run.torque_cost,
     };
@@ -427,6 +566,12 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
             },
             Series::line("commanded", command, PALETTE[1]),
             Series {
+                label: "mean speed of the gait chosen for the step".into(),
+                points: res.gait_speeds.iter().map(|p| (p[0], p[1])).collect(),
+                color: PALETTE[3],
+                style: crate::plots::Style::Points,
+            },
+            Series {
                 label: "mean per step".into(),
                 points: per_step,
                 color: PALETTE[2],
@@ -439,7 +584,9 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
     artifact::write_json(&out.join("evaluate-speed.json"), &res)?;
     if output.verbose() {
         println!(
-            "speed change 0.4 -> 0.8 -> 0.4 m/s over {duration} s: {}, {} steps, mean |commanded - actual| per step {:.3} m/s, torque cost {:.0}",
+            "speed change 0.4 -> 0.8 -> 0.4 m/s over {duration} s ({} gaits, {:.3} m/s apart at most): {}, {} steps, mean |commanded - actual| per step {:.3} m/s, torque cost {:.0}",
+            res.gaits,
+            speeds.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max),
             if res.survived {
                 "completed".to_string()
             } else {

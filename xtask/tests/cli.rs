@@ -180,6 +180,9 @@ fn bad_configurations_are_refused_naming_the_key() {
         ("[ddp]\ngrid = 30\n", vec!["ddp.grid"]),
         ("[ddp.solver]\nmax_iterations = 1.5\n", vec!["max_iterations"]),
         ("[nonsense]\nx = 1\n", vec!["nonsense"]),
+        ("[library]\ncontinuation = \"sometimes\"\n", vec!["library.continuation", "fallback"]),
+        ("[library]\nspeed_change_rate = 0.0\n", vec!["library.speed_change_rate"]),
+        ("[library]\ninterpolation_step = -0.01\n", vec!["library.interpolation_step"]),
     ] {
         std::fs::write(&p, body).expect("write");
         for args in [vec!["config", "--check"], vec!["optimize", "--quiet", "--config"]] {

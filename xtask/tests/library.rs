@@ -92,8 +92,12 @@ fn a_one_gait_library_controller_is_the_single_gait_controller() {
     let o = xtask(&["evaluate", "speed", "--quiet", "--library", s(&lib), "--out", s(out)]);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
     let sp = json(&out.join("evaluate-speed.json"));
-    assert_eq!(sp["schema"], "evaluate-speed/1");
+    assert_eq!(sp["schema"], "evaluate-speed/2");
     assert_eq!(sp["survived"].as_bool(), Some(o.status.success()));
+    assert_eq!(sp["gaits"], 1, "nothing to interpolate between with one flat gait");
+    let mean_speed = &json(&lib)["gaits"][0]["mean_speed"];
+    assert!(mean_speed.as_f64().is_some_and(|v| v > 0.4 && v < 0.5), "{mean_speed}");
+    assert!(sp["gait_speeds"].as_array().expect("gait speeds").iter().all(|p| p[1] == *mean_speed));
     assert!(!sp["steps"].as_array().expect("steps").is_empty());
     assert!(out.join("speed-change.png").exists());
 }

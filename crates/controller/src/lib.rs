@@ -54,6 +54,46 @@ impl<const NX: usize, const NU: usize> LocalModel<NX, NU> {
     }
 }
 
+/// A gait between two gaits of a library: the models of `a` and `b` (each
+/// `(grid step dt, models)` on grids of the same length) blended at equal
+/// grid index, i.e. equal fraction of the period, with weight `w` in
+/// `[0, 1]`: `x = (1 - w) x_a + w x_b`, likewise `u`, `K` and `dt`.
+///
+/// Not part of the paper. The blend is not an optimal trajectory and its
+/// models are not DDP's; it is the usual gait interpolation of trajectory
+/// libraries, good when the two gaits are close (neighbouring speeds of one
+/// slope), and it lets a commanded speed change the gait in small steps
+/// instead of jumping between library points.
+pub fn interpolate_gait<const NX: usize, const NU: usize>(
+    a: (f64, &[LocalModel<NX, NU>]),
+    b: (f64, &[LocalModel<NX, NU>]),
+    w: f64,
+) -> Result<(f64, Vec<LocalModel<NX, NU>>), Error> {
+    if !(w.is_finite() && (0.0..=1.0).contains(&w)) {
+        return Err(Error::Invalid(format!("interpolation weight {w} must be in [0, 1]")));
+    }
+    if a.1.len() != b.1.len() || a.1.is_empty() {
+        return Err(Error::Invalid(format!(
+            "gaits to interpolate need grids of one non-zero length, got {} and {}",
+            a.1.len(),
+            b.1.len()
+        )));
+    }
+    let dt = (1.0 - w) * a.0 + w * b.0;
+    let models =
+        a.1.iter()
+            .zip(b.1)
+            .enumerate()
+            .map(|(k, (ma, mb))| LocalModel {
+                x: ma.x.lerp(&mb.x, w),
+                u: ma.u.lerp(&mb.u, w),
+                gain: ma.gain * (1.0 - w) + mb.gain * w,
+                phase: k as f64 * dt,
+            })
+            .collect();
+    Ok((dt, models))
+}
+
 /// The distance used to pick models.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

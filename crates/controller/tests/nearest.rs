@@ -155,3 +155,34 @@ fn per_step_selection_keeps_the_gait_until_the_next_impact() {
         assert_eq!(one.control(0.0, &x, &ctx), one_step.control(0.0, &x, &ctx));
     }
 }
+
+#[test]
+fn gait_interpolation_ends_at_the_gaits_and_is_affine_between() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (a, b) = (random_models(&mut rng, 50), random_models(&mut rng, 50));
+    let (da, db) = (0.006, 0.0072);
+    for (w, dt_expected) in [(0.0, da), (1.0, db)] {
+        let (dt, m) = controller::interpolate_gait((da, &a), (db, &b), w).unwrap();
+        let end = if w == 0.0 { &a } else { &b };
+        assert_eq!(dt, dt_expected);
+        for (k, (mi, ei)) in m.iter().zip(end).enumerate() {
+            assert_eq!((mi.x, mi.u, mi.gain), (ei.x, ei.u, ei.gain), "w = {w}, model {k}");
+            assert!((mi.phase - k as f64 * dt).abs() < 1e-15);
+        }
+    }
+    let (dt, m) = controller::interpolate_gait((da, &a), (db, &b), 0.25).unwrap();
+    assert!((dt - (0.75 * da + 0.25 * db)).abs() < 1e-15);
+    for k in [0, 17, 49] {
+        let x = 0.75 * a[k].x + 0.25 * b[k].x;
+        let gain = 0.75 * a[k].gain + 0.25 * b[k].gain;
+        assert!((m[k].x - x).norm() < 1e-12 && (m[k].gain - gain).norm() < 1e-10);
+        // the blended model's control is the blend of the two controls only at
+        // the blended state's own nominal; check the law, not a tautology
+        let q = a[k].x;
+        let expect = 0.75 * a[k].u + 0.25 * b[k].u - gain * (q - x);
+        assert!((m[k].control(&q) - expect).norm() < 1e-9);
+    }
+    assert!(controller::interpolate_gait((da, &a), (db, &b[..49]), 0.5).is_err());
+    assert!(controller::interpolate_gait((da, &a), (db, &b), 1.5).is_err());
+    assert!(controller::interpolate_gait((da, &a), (db, &b), f64::NAN).is_err());
+}
