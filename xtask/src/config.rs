@@ -159,10 +159,11 @@ pub struct LibraryConfig {
     /// Largest change of the gait's mean speed from one step to the next in
     /// the speed-change run [m/s per step]. Default 0.04.
     pub speed_change_rate: f64,
-    /// How gaits are warm-started: "fallback" (every point from the default
-    /// guess, then from its nearest solved neighbour where that fails; the
-    /// default) or "always" (rings outward from the desired speed on flat
-    /// ground, each from its nearest solved neighbour first).
+    /// How gaits are warm-started: "always" (the default: rings outward from
+    /// the desired speed on flat ground, each from its nearest solved
+    /// neighbour first) or "fallback" (every point from the default guess,
+    /// all at once, then from its nearest solved neighbour where that fails;
+    /// faster, but it keeps other local optima, see RESULTS.md).
     pub continuation: String,
 }
 
@@ -173,7 +174,7 @@ impl Default for LibraryConfig {
             slopes: vec![-10.0, 0.0, 10.0, 20.0, 30.0],
             interpolation_step: 0.01,
             speed_change_rate: 0.04,
-            continuation: "fallback".into(),
+            continuation: "always".into(),
         }
     }
 }
@@ -304,7 +305,7 @@ impl Config {
         }
         if !matches!(l.continuation.as_str(), "fallback" | "always") {
             return Err(bad_input(format!(
-                "config key `library.continuation` = \"{}\" must be \"fallback\" or \"always\"",
+                "config key `library.continuation` = \"{}\" must be \"always\" or \"fallback\"",
                 l.continuation
             )));
         }
@@ -442,7 +443,7 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "library.speeds" => "Walking speeds [m/s].",
         "library.slopes" => "Ground slopes [degrees].",
         "library.continuation" => {
-            "Warm starts: \"fallback\" (default guess, then the nearest solved neighbour) or \"always\" (neighbour first)."
+            "Warm starts: \"always\" (nearest solved neighbour first) or \"fallback\" (default guess first; faster)."
         }
         "library.speed_change_rate" => "Largest change of the gait's mean speed per step in `evaluate speed` [m/s].",
         "library.interpolation_step" => {

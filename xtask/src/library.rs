@@ -5,19 +5,20 @@
 //!
 //! Continuation (`library.continuation`):
 //!
-//! * `"fallback"` (default): every grid point is first solved from the
-//!   default guess, all in parallel; a point where that fails is then
-//!   warm-started from the collocation solution of its nearest solved
-//!   neighbour (distance in units of 0.1 m/s and 10 degrees), in waves, each
-//!   point retried whenever a nearer neighbour has been solved. Measured on
-//!   the default 7 x 5 grid (RESULTS.md): the default guess converges in
-//!   fewer SQP iterations than a neighbour's gait at 25 of the 35 points (at
-//!   0.6 m/s on flat ground 83 iterations against 200 without converging),
-//!   so starting every point from a neighbour costs time and gaits.
-//! * `"always"`: the literal scheme: the point nearest to
+//! * `"always"` (default, the scheme): the point nearest to
 //!   `(cost.desired_speed, 0 deg)` from the default guess, then rings of grid
 //!   points around it (Chebyshev distance in grid steps) in parallel, each
-//!   from its nearest solved neighbour, the default guess if that fails.
+//!   warm-started from the collocation solution of its nearest solved
+//!   neighbour (distance in units of 0.1 m/s and 10 degrees), the default
+//!   guess if that start fails.
+//! * `"fallback"`: every grid point first from the default guess, all in
+//!   parallel; a point where that fails is then warm-started from its
+//!   nearest solved neighbour, in waves, retried whenever a nearer neighbour
+//!   has been solved. Measured on the default 7 x 5 grid (RESULTS.md): 54 s
+//!   and 33 gaits against 93 s and 32 (the default guess needs fewer SQP
+//!   iterations than a neighbour's gait at most points), but the gaits are
+//!   other local optima, and the library controller does worse with them on
+//!   the 10 degree incline.
 //!
 //! A gait is kept only when DDP converged from a feasible collocation gait
 //! (max violation <= 1e-8; the SQP status is recorded, since on slopes it

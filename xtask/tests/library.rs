@@ -25,9 +25,16 @@ fn json(path: &Path) -> serde_json::Value {
 
 #[test]
 fn a_two_by_two_library_keeps_or_reports_every_grid_point() {
+    for continuation in ["always", "fallback"] {
+        two_by_two(continuation);
+    }
+}
+
+fn two_by_two(continuation: &str) {
     let d = tempfile::tempdir().expect("temporary directory");
     let cfg = d.path().join("lib.toml");
-    std::fs::write(&cfg, "[library]\nspeeds = [0.45, 0.55]\nslopes = [0.0, 2.0]\n").expect("write");
+    let body = format!("[library]\nspeeds = [0.45, 0.55]\nslopes = [0.0, 2.0]\ncontinuation = \"{continuation}\"\n");
+    std::fs::write(&cfg, body).expect("write");
     let o = xtask(&["library", "--quiet", "--config", s(&cfg), "--out", s(d.path())]);
     assert!(o.status.success(), "{}", stderr(&o));
     let lib = json(&d.path().join("library.json"));
@@ -35,7 +42,7 @@ fn a_two_by_two_library_keeps_or_reports_every_grid_point() {
     let gaits = lib["gaits"].as_array().expect("gaits");
     let failures = lib["failures"].as_array().expect("failures");
     assert_eq!(gaits.len() + failures.len(), 4, "every grid point is kept or reported");
-    assert!(gaits.len() >= 2, "most of this easy grid converges: {failures:?}");
+    assert!(gaits.len() >= 2, "{continuation}: most of this easy grid converges: {failures:?}");
     for g in gaits {
         assert_eq!(g["schema"], "gait/1");
         assert_eq!(g["ddp"]["status"], "converged");
