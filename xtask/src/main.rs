@@ -220,7 +220,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if common.json {
                     println!("{}", serde_json::to_string(&r)?);
                 }
-                return if r.survived { Ok(()) } else { Err(xtask::goal_failed("the speed-change run fell")) };
+                return if r.survived {
+                    Ok(())
+                } else {
+                    Err(xtask::goal_failed(
+                        "the speed-change run fell; on the default library that is expected: its flat gaits have two \
+                     swing patterns that do not blend, and one family (`cargo xtask library --config \
+                     configs/speed-family.toml`) walks it (RESULTS.md)",
+                    ))
+                };
             }
             let g = xtask::artifact::read_gait(&gait)?;
             if let Some(p) = &library {
