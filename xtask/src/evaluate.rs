@@ -499,6 +499,40 @@ fn limits_json(lim: &[(Controller, f64, f64)], a: &str, b: &str) -> serde_json::
     serde_json::Value::Object(m)
 }
 
+/// How a sweep's limits are printed: the heading, the two directions, the
+/// unit, the number width and the paper's values.
+struct LimitsReport<'a> {
+    heading: String,
+    directions: (&'a str, &'a str),
+    unit: &'a str,
+    width: usize,
+    paper: &'a str,
+}
+
+impl LimitsReport<'_> {
+    /// Prints (when `verbose`) the limits under SPEC's criterion beside those
+    /// keeping the contact feasible, and returns both as JSON.
+    fn emit(
+        &self,
+        lim: &[(Controller, f64, f64)],
+        limc: &[(Controller, f64, f64)],
+        verbose: bool,
+    ) -> (Option<serde_json::Value>, Option<serde_json::Value>) {
+        let (a, b, u, w) = (self.directions.0, self.directions.1, self.unit, self.width);
+        if verbose {
+            println!("{}", self.heading);
+            for ((c, x, y), (_, xc, yc)) in lim.iter().zip(limc) {
+                println!(
+                    "  {:<15} {a} {x:>w$.1} {u}  {b} {y:>w$.1} {u} | {a} {xc:>w$.1} {u}  {b} {yc:>w$.1} {u}",
+                    c.name()
+                );
+            }
+            println!("  (paper: {})", self.paper);
+        }
+        (Some(limits_json(lim, a, b)), Some(limits_json(limc, a, b)))
+    }
+}
+
 /// Writes the animation of `runs` (one lane per controller) to `path`.
 pub fn animate_runs(
     cfg: &Config,
@@ -613,24 +647,17 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
     let (max_push, max_push_contact) = if o.sweep {
         let lim = push_limits(cfg, g, &controllers(), at, window, false);
         let limc = push_limits(cfg, g, &controllers(), at, window, true);
-        if v {
-            println!(
+        LimitsReport {
+            heading: format!(
                 "largest push survived (bisection to {} N s, {window} s after the push; SPEC criterion | also keeping the contact feasible):",
                 e.sweep_push_resolution
-            );
-            for ((c, f, b), (_, fc, bc)) in lim.iter().zip(&limc) {
-                println!(
-                    "  {:<15} forward {:>6.1} N s  backward {:>6.1} N s | forward {:>6.1} N s  backward {:>6.1} N s",
-                    c.name(),
-                    f,
-                    b,
-                    fc,
-                    bc
-                );
-            }
-            println!("  (paper: PD 5 N s, proposed 36 N s)");
+            ),
+            directions: ("forward", "backward"),
+            unit: "N s",
+            width: 6,
+            paper: "PD 5 N s, proposed 36 N s",
         }
-        (Some(limits_json(&lim, "forward", "backward")), Some(limits_json(&limc, "forward", "backward")))
+        .emit(&lim, &limc, v)
     } else {
         (None, None)
     };
@@ -753,24 +780,17 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     let (max_incline, max_incline_contact) = if o.sweep {
         let lim = slope_limits(cfg, g, &controllers(), duration, false);
         let limc = slope_limits(cfg, g, &controllers(), duration, true);
-        if v {
-            println!(
+        LimitsReport {
+            heading: format!(
                 "steepest slope walked for {duration} s (bisection to {} degrees; SPEC criterion | also keeping the contact feasible):",
                 e.sweep_slope_resolution
-            );
-            for ((c, u, d), (_, uc, dc)) in lim.iter().zip(&limc) {
-                println!(
-                    "  {:<15} uphill {:>5.1} deg  downhill {:>5.1} deg | uphill {:>5.1} deg  downhill {:>5.1} deg",
-                    c.name(),
-                    u,
-                    d,
-                    uc,
-                    dc
-                );
-            }
-            println!("  (paper: PD 3 degrees, proposed 30 degrees)");
+            ),
+            directions: ("uphill", "downhill"),
+            unit: "deg",
+            width: 5,
+            paper: "PD 3 degrees, proposed 30 degrees",
         }
-        (Some(limits_json(&lim, "uphill", "downhill")), Some(limits_json(&limc, "uphill", "downhill")))
+        .emit(&lim, &limc, v)
     } else {
         (None, None)
     };

@@ -239,22 +239,14 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
                     (*k, solved[i].0, res)
                 })
                 .collect();
-            let mut done = Vec::new();
             for (k, q, (g, why)) in results {
                 pending[k].2.push(q);
                 match g {
-                    Some(g) => {
-                        solved.push((pending[k].0, g));
-                        done.push(k);
-                    }
+                    Some(g) => solved.push((pending[k].0, g)),
                     None => pending[k].1.extend(why),
                 }
             }
-            let mut k = 0;
-            pending.retain(|_| {
-                k += 1;
-                !done.contains(&(k - 1))
-            });
+            pending.retain(|(p, ..)| !solved.iter().any(|(q, _)| q == p));
         }
         for (p, why, _) in pending {
             failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") });
