@@ -412,6 +412,14 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     Ok(sol)
 }
 
+/// Stamps `rec` with the time since `t0` and appends it to the history;
+/// returns the stamped record (for the observer).
+fn record(history: &mut Vec<DdpIteration>, mut rec: DdpIteration, t0: Instant) -> DdpIteration {
+    rec.seconds = t0.elapsed().as_secs_f64();
+    history.push(rec);
+    rec
+}
+
 fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     problem: &PeriodicProblem<NX, NU>,
@@ -529,15 +537,12 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
             seconds: 0.0,
         };
         if !backward_ok {
-            rec.seconds = t0.elapsed().as_secs_f64();
-            history.push(rec);
+            record(&mut history, rec, t0);
             status = DdpStatus::LineSearchFailed;
             break;
         }
         if iter == max_iterations {
-            rec.seconds = t0.elapsed().as_secs_f64();
-            history.push(rec);
-            observer(&rec);
+            observer(&record(&mut history, rec, t0));
             break;
         }
         // initial-state update (eq. 27) on the merit's model in x_0: V(x_0) plus
@@ -583,9 +588,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
             // close the orbit: restart the period at H(x_N) under the feedback law
             let x0 = term.h;
             if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, x0, 0.0) {
-                rec.seconds = t0.elapsed().as_secs_f64();
-                history.push(rec);
-                if !observer(&rec) {
+                if !observer(&record(&mut history, rec, t0)) {
                     status = DdpStatus::Stopped;
                     break;
                 }
@@ -628,9 +631,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                 rec.merit_after = m;
                 rec.expected = expected;
                 rec.epsilon = eps;
-                rec.seconds = t0.elapsed().as_secs_f64();
-                history.push(rec);
-                let stop = !observer(&rec);
+                let stop = !observer(&record(&mut history, rec, t0));
                 let small = (merit0 - m) / scale < settings.tolerance
                     && expected.abs() / scale < settings.tolerance
                     && mu <= settings.converged_regularization_max
@@ -682,9 +683,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                 // closed-loop rollout under the current feedback (epsilon = 0)
                 rolled_out = true;
                 if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, xbar[0], 0.0) {
-                    rec.seconds = t0.elapsed().as_secs_f64();
-                    history.push(rec);
-                    if !observer(&rec) {
+                    if !observer(&record(&mut history, rec, t0)) {
                         status = DdpStatus::Stopped;
                         break;
                     }
@@ -698,9 +697,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
             None => {
                 // nothing acceptable: converged if the model expects nothing, else regularise more
                 if first_expected.abs() / scale < settings.tolerance {
-                    rec.seconds = t0.elapsed().as_secs_f64();
-                    history.push(rec);
-                    observer(&rec);
+                    observer(&record(&mut history, rec, t0));
                     status = if mu <= settings.converged_regularization_max {
                         DdpStatus::Converged
                     } else {
@@ -712,8 +709,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                 mu_delta = (mu_delta * settings.regularization_factor).max(settings.regularization_factor);
                 mu = (mu * mu_delta).max(settings.regularization_min);
                 if mu > settings.regularization_max {
-                    rec.seconds = t0.elapsed().as_secs_f64();
-                    history.push(rec);
+                    record(&mut history, rec, t0);
                     status = DdpStatus::LineSearchFailed;
                     break;
                 }
