@@ -29,7 +29,11 @@ impl Biped {
     }
 
     fn swing_height<S: Scalar>(&self, th: &[S; NQ]) -> S {
-        let p = model::point(&self.chain().swing_foot, &model::Trig::new(th));
+        self.swing_height_trig(&model::Trig::new(th))
+    }
+
+    fn swing_height_trig<S: Scalar>(&self, tr: &model::Trig<S>) -> S {
+        let p = model::point(&self.chain().swing_foot, tr);
         p[1] - p[0] * self.tan_slope
     }
 
@@ -350,25 +354,30 @@ impl SimulationModel<10, 5> for Biped {
     /// SPEC section 10: hip below 0.5 m, torso |phi3| > 1.2 rad, a knee on
     /// the ground, or a non-finite state.
     fn failure(&self, x: &SVector<f64, 10>) -> Option<&'static str> {
-        if !x.iter().all(|v| v.is_finite()) {
-            return Some("non-finite state");
-        }
+        self.guard_and_failure(x).1
+    }
+
+    /// The swing-foot height ([`HybridSystem::guard`]) and [`Self::failure`]
+    /// from one evaluation of the sines and cosines.
+    fn guard_and_failure(&self, x: &SVector<f64, 10>) -> (f64, Option<&'static str>) {
         let ch = self.chain();
         let tr = model::Trig::new(&model::to_absolute(&x.as_slice()[..5]));
-        if self.height_above_ground(&model::point(&ch.hip, &tr)) < 0.5 {
-            return Some("hip below 0.5 m above the ground");
+        let guard = self.swing_height_trig(&tr);
+        if !x.iter().all(|v| v.is_finite()) {
+            return (guard, Some("non-finite state"));
         }
-        let phi3 = x[0] + x[1] + x[2];
-        if phi3.abs() > 1.2 {
-            return Some("torso pitched beyond 1.2 rad");
-        }
-        if self.height_above_ground(&model::point(&ch.stance_knee, &tr)) <= 0.0 {
-            return Some("stance knee touched the ground");
-        }
-        if self.height_above_ground(&model::point(&ch.swing_knee, &tr)) <= 0.0 {
-            return Some("swing knee touched the ground");
-        }
-        None
+        let failure = if self.height_above_ground(&model::point(&ch.hip, &tr)) < 0.5 {
+            Some("hip below 0.5 m above the ground")
+        } else if (x[0] + x[1] + x[2]).abs() > 1.2 {
+            Some("torso pitched beyond 1.2 rad")
+        } else if self.height_above_ground(&model::point(&ch.stance_knee, &tr)) <= 0.0 {
+            Some("stance knee touched the ground")
+        } else if self.height_above_ground(&model::point(&ch.swing_knee, &tr)) <= 0.0 {
+            Some("swing knee touched the ground")
+        } else {
+            None
+        };
+        (guard, failure)
     }
 
     fn event_report(&self, x_minus: &SVector<f64, 10>) -> EventReport {

@@ -34,6 +34,14 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
         None
     }
 
+    /// The guard value and the failure reason of one state together (the
+    /// simulator needs both after every step). Default: [`HybridSystem::guard`]
+    /// and [`Self::failure`]; override it when the two share work (the
+    /// biped's share the sines and cosines of its angles).
+    fn guard_and_failure(&self, x: &SVector<f64, NX>) -> (f64, Option<&'static str>) {
+        (self.guard(x), self.failure(x))
+    }
+
     /// The report of an event at the pre-event state `x_minus`. Default: empty.
     fn event_report(&self, x_minus: &SVector<f64, NX>) -> EventReport {
         let _ = x_minus;

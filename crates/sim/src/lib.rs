@@ -7,7 +7,8 @@
 //!   each step and its torque held (zero-order hold).
 //! * Event location: when the guard goes from positive to non-positive
 //!   inside a step (and the model's `guard_enabled` holds at the crossing),
-//!   the crossing time is located by bisection on `s -> g(RK4(x, u, s))` to
+//!   the crossing time is located on `s -> g(RK4(x, u, s))` (a bracket
+//!   closed by Illinois regula falsi) to
 //!   [`SimSettings::event_tolerance`] (1e-10 s), the reset is applied there,
 //!   the policy is evaluated again at the post-event state (the old torque
 //!   is in the old coordinates), and the rest of the step is integrated. An
@@ -348,6 +349,8 @@ impl<Sys> Simulator<'_, Sys> {
             |policy: &P, last_event: f64, t: f64| policy.next_sample(t - last_event).map(|s| last_event + s);
         let mut next_sample: Option<f64> = None;
         let mut u = SVector::<f64, NU>::zeros();
+        // the guard at the current state, carried from step to step
+        let mut g0 = self.sys.guard(&st.x);
         for k in 0..steps {
             let t0 = k as f64 * dt;
             let t1 = ((k + 1) as f64 * dt).min(duration);
@@ -367,7 +370,6 @@ impl<Sys> Simulator<'_, Sys> {
                 run.stance_positions.push(st.stance);
             }
             // integrate [t0, t1] piecewise between push boundaries and events
-            let mut g0 = self.sys.guard(&st.x);
             while st.t < t1 - 1e-15 {
                 let mut tb = next_boundary(pushes, st.t, t1);
                 if let Some(ts) = next_sample {
@@ -383,10 +385,11 @@ impl<Sys> Simulator<'_, Sys> {
                 let force = push_force(pushes, st.t);
                 let h = tb - st.t;
                 let x_end = self.step(&st.x, &u, &force, h);
-                let g1 = self.sys.guard(&x_end);
+                let (g1, failure_end) = self.sys.guard_and_failure(&x_end);
+                let mut failure = failure_end;
                 let mut advanced = false;
                 if g0 > 0.0 && g1 <= 0.0 {
-                    let s = self.locate(&st.x, &u, &force, h);
+                    let s = self.locate(&st.x, &u, &force, h, (g0, g1));
                     let xm = self.step(&st.x, &u, &force, s);
                     if self.sys.guard_enabled(&xm) {
                         run.torque_cost += u.norm_squared() * s;
@@ -406,7 +409,7 @@ impl<Sys> Simulator<'_, Sys> {
                             stance_position: st.stance,
                         });
                         st.x = xp;
-                        g0 = self.sys.guard(&st.x);
+                        (g0, failure) = self.sys.guard_and_failure(&st.x);
                         let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
                         u = policy.control(st.t, &st.x, &ctx);
                         next_sample = sample_after(policy, st.last_event, st.t);
@@ -420,7 +423,7 @@ impl<Sys> Simulator<'_, Sys> {
                     st.t = tb;
                     g0 = g1;
                 }
-                if let Some(reason) = self.sys.failure(&st.x) {
+                if let Some(reason) = failure {
                     let time = st.t;
                     return self.finish(run, st, Outcome::Failed { time, reason: reason.to_string() });
                 }
@@ -471,24 +474,50 @@ impl<Sys> Simulator<'_, Sys> {
         x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
     }
 
-    /// Bisection on `s -> g(RK4(x, u, s))` over `(0, h]`, to the tolerance.
+    /// The crossing time of `s -> g(RK4(x, u, s))` in `(0, h]`, given the
+    /// guard at both ends (`g_start > 0 >= g_end`): a bracket
+    /// `g(a) > 0 >= g(b)` shrunk by the Illinois variant of regula falsi
+    /// (superlinear on the smooth guard, about 6 guard evaluations instead of
+    /// bisection's 24 for a 1 ms step), each trial point kept at least half
+    /// the tolerance inside the bracket so that it closes to the tolerance;
+    /// a bisection step whenever the secant point is unusable. Returns `b`.
     fn locate<const NX: usize, const NU: usize>(
         &self,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
         force: &[f64; 2],
         h: f64,
+        (g_start, g_end): (f64, f64),
     ) -> f64
     where
         Sys: SimulationModel<NX, NU>,
     {
+        let tol = self.settings.event_tolerance;
+        let g = |s: f64| self.sys.guard(&self.step(x, u, force, s));
         let (mut a, mut b) = (0.0, h);
-        while b - a > self.settings.event_tolerance {
-            let m = 0.5 * (a + b);
-            if self.sys.guard(&self.step(x, u, force, m)) > 0.0 {
-                a = m;
+        let (mut ga, mut gb) = (g_start, g_end);
+        // which end the previous trial point replaced (Illinois halves the other's value)
+        let mut last_side = 0i8;
+        while b - a > tol {
+            let secant = b - gb * (b - a) / (gb - ga);
+            let m = if secant.is_finite() && ga > 0.0 && gb <= 0.0 {
+                secant.clamp(a + 0.5 * tol, b - 0.5 * tol)
             } else {
-                b = m;
+                0.5 * (a + b)
+            };
+            let gm = g(m);
+            if gm > 0.0 {
+                (a, ga) = (m, gm);
+                if last_side == 1 {
+                    gb *= 0.5;
+                }
+                last_side = 1;
+            } else {
+                (b, gb) = (m, gm);
+                if last_side == -1 {
+                    ga *= 0.5;
+                }
+                last_side = -1;
             }
         }
         b

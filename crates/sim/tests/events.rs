@@ -190,3 +190,42 @@ fn bad_settings_are_refused() {
     let e = Simulator::new(&ball, SimSettings { event_tolerance: f64::NAN, ..Default::default() }).unwrap_err();
     assert!(e.to_string().contains("event_tolerance"));
 }
+
+/// The bouncing ball, counting its guard evaluations.
+struct CountingBall {
+    ball: BouncingBall,
+    guards: std::sync::atomic::AtomicUsize,
+}
+
+impl HybridSystem<2, 1> for CountingBall {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> SVector<S, 2> {
+        self.ball.flow(x, u)
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        self.guards.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.ball.guard(x)
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        self.ball.reset(x)
+    }
+}
+
+impl SimulationModel<2, 1> for CountingBall {}
+
+#[test]
+fn event_location_closes_its_bracket_in_a_few_guard_evaluations() {
+    let counting = CountingBall { ball: BouncingBall::default(), guards: 0.into() };
+    let settings = SimSettings { max_time_without_event: f64::INFINITY, record: false, ..Default::default() };
+    let sim = Simulator::new(&counting, settings).unwrap();
+    let run = sim.run(&mut ZeroControl, &vector![1.0, 0.0], 2.5, &[]);
+    let expected: Vec<f64> = bounce_times(1.0, &counting.ball, 20).into_iter().filter(|t| *t < 2.5).collect();
+    assert_eq!(run.events.len(), expected.len());
+    for (e, t) in run.events.iter().zip(&expected) {
+        assert!((e.time - t).abs() < 1e-9, "event at {} expected {}", e.time, t);
+    }
+    // every one of the 2500 steps evaluates the guard once at its end; the
+    // rest is event location (bisection from 1 ms to 1e-10 s would need 24 per event)
+    let steps = 2500;
+    let locate = counting.guards.load(std::sync::atomic::Ordering::Relaxed) - steps;
+    assert!(locate <= 8 * run.events.len(), "{locate} guard evaluations for {} events", run.events.len());
+}
