@@ -42,6 +42,16 @@ fn bench(c: &mut Criterion) {
             b.iter(|| black_box(ddp::solve_periodic(&robot, &at, &s, &mut |_| true).expect("valid").states[1]))
         });
     }
+    // per iteration in a real run: a whole solve in one mode from the
+    // interpolated collocation gait, divided (in BENCHMARKS.md) by its
+    // iteration count, which the name states (the solve is deterministic)
+    for (name, second_order) in [("Gauss-Newton", false), ("full second-order", true)] {
+        let s = DdpSettings { second_order, gauss_newton_warmup: false, ..cfg.ddp.solver.clone() };
+        let k = ddp::solve_periodic(&robot, &problem, &s, &mut |_| true).expect("valid").iterations;
+        g.bench_function(format!("DDP N=100: {name} solve from the collocation gait ({k} iterations)"), |b| {
+            b.iter(|| black_box(ddp::solve_periodic(&robot, &problem, &s, &mut |_| true).expect("valid").iterations))
+        });
+    }
     g.bench_function("DDP N=100: whole refinement from the collocation gait (default settings)", |b| {
         b.iter(|| black_box(pipeline::run_ddp(&robot, &cfg, &problem, &mut |_| true).expect("valid").iterations))
     });

@@ -406,6 +406,9 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "ddp.grid" => "Grid points of the period (a multiple of collocation.intervals).",
         "ddp.solver" => "DDP settings (see the ddp crate's DdpSettings docs).",
         "ddp.solver.second_order" => "Include V_x F_xx, V_x F_xu, V_x F_uu (false: Gauss-Newton).",
+        "ddp.solver.wrap_acceleration" => {
+            "Jump to the wrap's fixed point for each sweep's gains (false: plain value iteration)."
+        }
         "ddp.solver.initial_state" => "\"fixed\", \"newton\" (eq. 27) or \"close\".",
         "ddp.solver.penalties" => "Weights of the quadratic constraint penalties.",
         "simulation" => "The fixed-step simulator.",

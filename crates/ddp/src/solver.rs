@@ -770,6 +770,10 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
     let lambda = ctx.lambda;
     let n = nodes.len();
     let mut reuse = false;
+    // the acceleration stays on while the sweeps it starts contract (with a
+    // large regularisation its linear model of the sweep is poor)
+    let mut accelerate = set.periodic_wrap && set.wrap_acceleration;
+    let mut last_change = f64::INFINITY;
     for _ in 0..set.max_sweeps {
         *sweeps += 1;
         // terminal value through the impact map (eqs. 24-26)
@@ -790,18 +794,18 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         // the expected change is that of one period (the tail model is fixed in the merit)
         let mut dv1 = 0.0;
         let mut dv2 = 0.0;
-        let mut hs = StepHessian::<NX, NU>::default();
+        // the closed-loop map over the period under this sweep's gains,
+        // prod_k (F_x - F_u K)_k, for the wrap's acceleration
+        let mut closed_loop = SMatrix::<f64, NX, NX>::identity();
         for k in (0..n).rev() {
             let node = &mut nodes[k];
-            let d = &node.step;
             let lvx = vx * lambda;
             let lvxx = vxx * lambda;
             if set.second_order && !reuse {
-                ctx.rk4.hessian(ctx.sys, d, &lvx, 1.0, &mut hs);
-                node.lzz = hs;
-            } else {
-                hs = node.lzz;
+                ctx.rk4.hessian(ctx.sys, &node.step, &lvx, 1.0, &mut node.lzz);
             }
+            let d = &node.step;
+            let hs = &node.lzz;
             let p = &node.pen;
             let qx = d.lx + p.gx + d.fx.tr_mul(&lvx);
             let qu = d.lu + p.gu + d.fu.tr_mul(&lvx);
@@ -823,6 +827,12 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
             dv1 = -qu.dot(&du) + lambda * dv1;
             dv2 = 0.5 * du.dot(&(quu * du)) + lambda * dv2;
             vn = lambda * vn + d.cost + p.value;
+            if accelerate {
+                // with the regularisation the sweep's V_x responds to the
+                // tail's through F_x - F_u (K + mu Q_reg^-1 K), not F_x - F_u K
+                let k_eff = if mu > 0.0 { kk + ch.solve(&kk) * mu } else { kk };
+                closed_loop *= d.fx - d.fu * k_eff;
+            }
             node.k = kk;
             node.du = du;
             node.vx = vx;
@@ -834,14 +844,85 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         let gchange = (vx - wrap.vx).amax() / (1.0 + vx.amax());
         let change = gchange + (vxx - wrap.vxx).amax() / (1.0 + vxx.amax());
         reuse = set.second_order && gchange < set.reuse_hessian_below;
-        *wrap = Wrap { v: vn, vx, vxx, dv1, dv2 };
+        let swept = Wrap { v: vn, vx, vxx, dv1, dv2 };
         if !set.periodic_wrap {
             // finite horizon: the tail is zero, one sweep is exact
+            *wrap = swept;
             break;
         }
         if change < set.sweep_tolerance {
+            *wrap = swept;
             break;
         }
+        if change > 0.5 * last_change {
+            accelerate = false;
+        }
+        last_change = change;
+        let discount = lambda.powi(n as i32);
+        *wrap = if accelerate {
+            accelerated_wrap(&tail, &swept, &(term.jump * closed_loop), discount).unwrap_or(swept)
+        } else {
+            swept
+        };
     }
     Ok(())
 }
+
+/// The fixed point of the wrap for the gains of the last sweep (the
+/// acceleration of [`DdpSettings::wrap_acceleration`]).
+///
+/// With the gains `K_k` fixed, a sweep maps the value model it starts from
+/// (`tail`, at `x_0` after the impact) affinely to the one it ends with
+/// (`swept`): `V_x <- c + a B^T V_x`, `V_xx <- W + a B^T V_xx B` with
+/// `B = J prod_k (F_x - F_u K)_k` (the closed loop over one period and the
+/// impact Jacobian `J`) and `a = lambda^N`. (In the Gauss-Newton mode
+/// without regularisation this is the exact derivative of the Riccati sweep,
+/// since `dK` does not change the value to first order; the second-order
+/// terms make it approximate.) Its fixed point solves the linear equation
+/// `(I - a B^T) V_x = V_x^swept - a B^T V_x^tail` and the discrete Lyapunov
+/// (Stein) equation `E = D + a B^T E B` for `E = V_xx - V_xx^tail`, `D =
+/// V_xx^swept - V_xx^tail`, solved by doubling (Smith's method); the value
+/// itself by `v = (v^swept - a v^tail) / (1 - a)`. (The linear solve is the
+/// product form of the Neumann series; it converges when `a rho(B) < 1`, the
+/// Lyapunov series when `a rho(B)^2 < 1`.) The sweeps then continue
+/// from this point until a sweep changes the model by less than
+/// [`DdpSettings::sweep_tolerance`], so the accepted wrap is the same fixed
+/// point as plain value iteration's; only fewer sweeps reach it. `None` when
+/// the closed loop is not contractive enough for the series (the plain sweep
+/// is used then).
+fn accelerated_wrap<const NX: usize>(
+    tail: &Wrap<NX>,
+    swept: &Wrap<NX>,
+    monodromy: &SMatrix<f64, NX, NX>,
+    discount: f64,
+) -> Option<Wrap<NX>> {
+    // Smith's doubling, 2^i terms of both series after i steps:
+    // V_x - V_x^tail = sum_j G^j r with G = a B^T, r = V_x^swept - V_x^tail
+    // (the product form (I + G)(I + G^2)(I + G^4)...), and
+    // E = sum_j C^T^j D C^j with C = sqrt(a) B
+    let mut g = monodromy.transpose() * discount;
+    let mut y = swept.vx - tail.vx;
+    let mut c = monodromy * discount.sqrt();
+    let mut e = swept.vxx - tail.vxx;
+    let mut converged = false;
+    for _ in 0..MAX_DOUBLINGS {
+        let gy = g * y;
+        let term = c.transpose() * e * c;
+        y += gy;
+        e += term;
+        g = g * g;
+        c = c * c;
+        if gy.amax() <= 1e-15 * (1.0 + y.amax()) && term.amax() <= 1e-15 * (1.0 + e.amax()) {
+            converged = true;
+            break;
+        }
+    }
+    let vx = tail.vx + y;
+    let vxx = tail.vxx + (e + e.transpose()) * 0.5;
+    let v = (swept.v - discount * tail.v) / (1.0 - discount);
+    let finite = vx.iter().chain(vxx.iter()).all(|z| z.is_finite()) && v.is_finite();
+    (converged && finite).then_some(Wrap { v, vx, vxx, dv1: swept.dv1, dv2: swept.dv2 })
+}
+
+/// Doubling steps of the Stein equation (2^20 terms of its series).
+const MAX_DOUBLINGS: usize = 20;

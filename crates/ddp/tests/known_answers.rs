@@ -278,3 +278,28 @@ fn second_order_backward_pass_matches_the_cost_to_go_expansion() {
         }
     }
 }
+
+#[test]
+fn wrap_acceleration_reaches_the_same_fixed_point_in_fewer_sweeps() {
+    let reset = SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7);
+    let pimp = SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2);
+    let sys = lti(reset, pimp);
+    let prob = problem(6, 0.08);
+    let run = |wrap_acceleration: bool| {
+        let s = DdpSettings { wrap_acceleration, sweep_tolerance: 1e-13, ..exact_settings() };
+        let sol = solve_periodic(&sys, &prob, &s, &mut |_| true).unwrap();
+        assert_eq!(sol.status, DdpStatus::Converged);
+        let sweeps: usize = sol.history.iter().map(|h| h.sweeps).sum();
+        (sol, sweeps)
+    };
+    let (plain, plain_sweeps) = run(false);
+    let (fast, fast_sweeps) = run(true);
+    for (a, b) in plain.models.iter().zip(&fast.models) {
+        assert!((a.v_xx - b.v_xx).amax() < 1e-10 * a.v_xx.amax(), "V_xx {} vs {}", a.v_xx, b.v_xx);
+        assert!((a.gain - b.gain).amax() < 1e-10 * a.gain.amax(), "K {} vs {}", a.gain, b.gain);
+    }
+    assert!(
+        2 * fast_sweeps <= plain_sweeps,
+        "accelerated {fast_sweeps} sweeps against plain value iteration's {plain_sweeps}"
+    );
+}
