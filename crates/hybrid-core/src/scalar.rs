@@ -25,14 +25,24 @@ pub struct NotPositiveDefinite {
 /// and `b` by the solution). Works for every [`Scalar`], including nested
 /// duals that do not implement nalgebra's `RealField`.
 pub fn spd_solve<S: Scalar, const N: usize>(a: &mut [[S; N]; N], b: &mut [S; N]) -> Result<(), NotPositiveDefinite> {
-    ldl_factor(a)?;
-    ldl_solve(a, b);
+    let inv = factor(a)?;
+    forward_substitution(a, b);
+    for i in 0..N {
+        b[i] *= inv[i];
+    }
+    back_substitution(a, b);
     Ok(())
 }
 
 /// In-place LDL^T factorisation of the lower triangle of `a`: afterwards
 /// `a[i][i]` holds `D_i` and `a[i][j]` (`j < i`) holds `L_ij`.
 pub fn ldl_factor<S: Scalar, const N: usize>(a: &mut [[S; N]; N]) -> Result<(), NotPositiveDefinite> {
+    factor(a).map(|_| ())
+}
+
+/// [`ldl_factor`], returning the pivots' reciprocals `1 / D_i` as well.
+fn factor<S: Scalar, const N: usize>(a: &mut [[S; N]; N]) -> Result<[S; N], NotPositiveDefinite> {
+    let mut inverses = [S::zero(); N];
     for j in 0..N {
         let mut d = a[j][j];
         for k in 0..j {
@@ -43,6 +53,7 @@ pub fn ldl_factor<S: Scalar, const N: usize>(a: &mut [[S; N]; N]) -> Result<(), 
         }
         a[j][j] = d;
         let inv = d.recip();
+        inverses[j] = inv;
         for i in (j + 1)..N {
             let mut s = a[i][j];
             for k in 0..j {
@@ -51,11 +62,10 @@ pub fn ldl_factor<S: Scalar, const N: usize>(a: &mut [[S; N]; N]) -> Result<(), 
             a[i][j] = s * inv;
         }
     }
-    Ok(())
+    Ok(inverses)
 }
 
-/// Solves with factors produced by [`ldl_factor`].
-pub fn ldl_solve<S: Scalar, const N: usize>(f: &[[S; N]; N], b: &mut [S; N]) {
+fn forward_substitution<S: Scalar, const N: usize>(f: &[[S; N]; N], b: &mut [S; N]) {
     for i in 0..N {
         let mut s = b[i];
         for k in 0..i {
@@ -63,9 +73,9 @@ pub fn ldl_solve<S: Scalar, const N: usize>(f: &[[S; N]; N], b: &mut [S; N]) {
         }
         b[i] = s;
     }
-    for i in 0..N {
-        b[i] /= f[i][i];
-    }
+}
+
+fn back_substitution<S: Scalar, const N: usize>(f: &[[S; N]; N], b: &mut [S; N]) {
     for i in (0..N).rev() {
         let mut s = b[i];
         for k in (i + 1)..N {
@@ -73,6 +83,15 @@ pub fn ldl_solve<S: Scalar, const N: usize>(f: &[[S; N]; N], b: &mut [S; N]) {
         }
         b[i] = s;
     }
+}
+
+/// Solves with factors produced by [`ldl_factor`].
+pub fn ldl_solve<S: Scalar, const N: usize>(f: &[[S; N]; N], b: &mut [S; N]) {
+    forward_substitution(f, b);
+    for i in 0..N {
+        b[i] /= f[i][i];
+    }
+    back_substitution(f, b);
 }
 
 #[cfg(test)]
