@@ -7,15 +7,16 @@
 //!
 //! * `"always"` (default, the scheme): the point nearest to
 //!   `(cost.desired_speed, 0 deg)` from the default guess, then rings of grid
-//!   points around it (Chebyshev distance in grid steps) in parallel, each
-//!   warm-started from the collocation solution of its nearest solved
-//!   neighbour (distance in units of 0.1 m/s and 10 degrees), the default
-//!   guess if that start fails.
+//!   points around it (Chebyshev distance in grid steps), each warm-started
+//!   from the collocation solution of its nearest solved point of the inner
+//!   rings (distance in units of 0.1 m/s and 10 degrees), the default guess
+//!   if that start fails. Points run in parallel as soon as their start is
+//!   settled (not ring by ring; the starts are the same).
 //! * `"fallback"`: every grid point first from the default guess, all in
 //!   parallel; a point where that fails is then warm-started from its
 //!   nearest solved neighbour, in waves, retried whenever a nearer neighbour
-//!   has been solved. Measured on the default 7 x 5 grid (RESULTS.md): 54 s
-//!   and 33 gaits against 93 s and 32 (the default guess needs fewer SQP
+//!   has been solved. Measured on the default 7 x 5 grid (RESULTS.md): 47 s
+//!   and 33 gaits against 78 s and 32 (the default guess needs fewer SQP
 //!   iterations than a neighbour's gait at most points), but the gaits are
 //!   other local optima, and the library controller does worse with them on
 //!   the 10 degree incline.
@@ -121,6 +122,142 @@ fn solve_point(cfg: &Config, speed: f64, slope: f64, starts: &[Option<&GaitFile>
     (None, why)
 }
 
+/// One grid point's slot in [`continuation_outward`].
+enum Slot<G> {
+    Waiting,
+    Running,
+    Solved(Box<G>),
+    Failed(Vec<String>),
+}
+
+/// A solve of one grid point from the given starts (a gait `G` or the
+/// default guess), tried in order: the gait or the reasons it failed.
+type SolvePoint<'a, G> = dyn Fn((usize, usize), &[Option<&G>]) -> (Option<G>, Vec<String>) + Sync + 'a;
+
+/// The state of [`continuation_outward`].
+struct Outward<'a, G> {
+    /// The points in (ring, grid) order.
+    order: Vec<(usize, usize)>,
+    /// For each point, the points of the inner rings, nearest first.
+    candidates: Vec<Vec<usize>>,
+    slots: std::sync::Mutex<Vec<Slot<G>>>,
+    solve: &'a SolvePoint<'a, G>,
+}
+
+impl<G: Clone + Send + Sync> Outward<'_, G> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Slot<G>>> {
+        // a panic in one solve poisons the lock; the others then finish with what is there
+        self.slots.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The start of point `k` once settled: `Some(Some(c))` from point `c`,
+    /// `Some(None)` from the default guess; `None` while a nearer inner point
+    /// that may succeed is not done.
+    fn settled(&self, slots: &[Slot<G>], k: usize) -> Option<Option<usize>> {
+        for &c in &self.candidates[k] {
+            match slots[c] {
+                Slot::Solved(_) => return Some(Some(c)),
+                Slot::Failed(_) => {}
+                Slot::Waiting | Slot::Running => return None,
+            }
+        }
+        Some(None)
+    }
+
+    /// Marks every waiting point whose start is settled as running; returns them with their start gaits.
+    fn take_ready(&self, slots: &mut [Slot<G>]) -> Vec<(usize, Option<G>)> {
+        let ready: Vec<(usize, Option<usize>)> = (0..slots.len())
+            .filter(|&k| matches!(slots[k], Slot::Waiting))
+            .filter_map(|k| self.settled(slots, k).map(|start| (k, start)))
+            .collect();
+        ready
+            .into_iter()
+            .map(|(k, start)| {
+                slots[k] = Slot::Running;
+                let gait = start.and_then(|c| match &slots[c] {
+                    Slot::Solved(g) => Some(g.as_ref().clone()),
+                    _ => None,
+                });
+                (k, gait)
+            })
+            .collect()
+    }
+
+    /// Solves point `k`, then spawns the points its result settled.
+    fn run<'s>(&'s self, scope: &rayon::Scope<'s>, k: usize, start: Option<G>) {
+        let starts: Vec<Option<&G>> = match &start {
+            Some(g) => vec![Some(g), None],
+            None => vec![None],
+        };
+        let (gait, why) = (self.solve)(self.order[k], &starts);
+        let next = {
+            let mut slots = self.lock();
+            slots[k] = match gait {
+                Some(g) => Slot::Solved(Box::new(g)),
+                None => Slot::Failed(why),
+            };
+            self.take_ready(&mut slots)
+        };
+        for (j, g) in next {
+            scope.spawn(move |s| self.run(s, j, g));
+        }
+    }
+}
+
+/// The `"always"` continuation: each point is warm-started from its nearest
+/// solved point of the inner rings (`dist`; ties to the inner ring, then to
+/// grid order), the default guess after it (`solve(p, starts)` tries the
+/// starts in order), or from the default guess alone when no inner point was
+/// solved. Every point starts as soon as that choice is settled, i.e. when
+/// its nearest inner point that did not fail is solved, not when its whole
+/// ring is done: each finished point spawns the points it settled as rayon
+/// tasks (the solves' own parallel loops share the pool). The starts, and so
+/// the gaits, are those of solving ring by ring; only the idle time waiting
+/// for the slowest gait of a ring is gone. Returns every point, in (ring,
+/// grid) order, with its gait or the reasons it failed.
+fn continuation_outward<G: Clone + Send + Sync>(
+    points: &[(usize, usize)],
+    ring: &(dyn Fn((usize, usize)) -> usize + Sync),
+    dist: &(dyn Fn((usize, usize), (usize, usize)) -> f64 + Sync),
+    solve: &SolvePoint<'_, G>,
+) -> Vec<((usize, usize), Result<G, Vec<String>>)> {
+    let mut order = points.to_vec();
+    order.sort_by_key(|p| ring(*p));
+    let n = order.len();
+    // the stable sort keeps (ring, grid) order on ties, as the ring-by-ring `nearest` does
+    let candidates: Vec<Vec<usize>> = order
+        .iter()
+        .map(|p| {
+            let mut c: Vec<usize> = (0..n).filter(|&k| ring(order[k]) < ring(*p)).collect();
+            c.sort_by(|&a, &b| dist(order[a], *p).total_cmp(&dist(order[b], *p)));
+            c
+        })
+        .collect();
+    let outward =
+        Outward { order, candidates, slots: std::sync::Mutex::new((0..n).map(|_| Slot::Waiting).collect()), solve };
+    rayon::scope(|scope| {
+        let first = outward.take_ready(&mut outward.lock());
+        for (k, g) in first {
+            let o = &outward;
+            scope.spawn(move |s| o.run(s, k, g));
+        }
+    });
+    let Outward { order, slots, .. } = outward;
+    let slots = slots.into_inner().unwrap_or_else(|e| e.into_inner());
+    order
+        .into_iter()
+        .zip(slots)
+        .map(|(p, slot)| {
+            let res = match slot {
+                Slot::Solved(g) => Ok(*g),
+                Slot::Failed(why) => Err(why),
+                Slot::Waiting | Slot::Running => Err(vec!["not solved (a solve panicked)".to_string()]),
+            };
+            (p, res)
+        })
+        .collect()
+}
+
 /// Builds the library over `cfg.library.speeds` x `cfg.library.slopes`.
 pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
     let t0 = Instant::now();
@@ -143,7 +280,6 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
         })
         .expect("the grid is not empty");
     let ring = |p: (usize, usize)| p.0.abs_diff(seed.0).max(p.1.abs_diff(seed.1));
-    let max_ring = points.iter().map(|p| ring(*p)).max().unwrap_or(0);
     let v = output.verbose();
     if v {
         let how = if cfg.library.continuation == "always" {
@@ -175,23 +311,14 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
     let mut solved: Vec<((usize, usize), GaitFile)> = Vec::new();
     let mut failures = Vec::new();
     if cfg.library.continuation == "always" {
-        for r in 0..=max_ring {
-            let wave: Vec<(usize, usize)> = points.iter().copied().filter(|p| ring(*p) == r).collect();
-            let results: Vec<Attempt> = wave
-                .par_iter()
-                .map(|p| {
-                    let n = nearest(&solved, *p).map(|i| &solved[i].1);
-                    let starts: Vec<Option<&GaitFile>> = if n.is_some() { vec![n, None] } else { vec![None] };
-                    let res = solve_point(cfg, at(*p).0, at(*p).1, &starts);
-                    tick(*p);
-                    (*p, res)
-                })
-                .collect();
-            for (p, (g, why)) in results {
-                match g {
-                    Some(g) => solved.push((p, g)),
-                    None => failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") }),
-                }
+        for (p, res) in continuation_outward(&points, &ring, &|a, b| d2(at(a), at(b)), &|p, starts| {
+            let res = solve_point(cfg, at(p).0, at(p).1, starts);
+            tick(p);
+            res
+        }) {
+            match res {
+                Ok(g) => solved.push((p, g)),
+                Err(why) => failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") }),
             }
         }
     } else {
@@ -592,4 +719,65 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
         println!("wrote {}/evaluate-speed.json, speed-change.svg, speed-change.png", out.display());
     }
     Ok(res)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A stand-in solve whose result records the start chain, failing at
+    /// some points from a neighbour's start and at others from the guess.
+    fn solve(p: (usize, usize), starts: &[Option<&String>]) -> (Option<String>, Vec<String>) {
+        let mut why = Vec::new();
+        for s in starts {
+            let fails = match s {
+                Some(_) => (p.0 * 7 + p.1 * 3).is_multiple_of(4),
+                None => (p.0 + 2 * p.1).is_multiple_of(5),
+            };
+            if fails {
+                why.push(format!("{p:?} failed from {s:?}"));
+            } else {
+                return (Some(format!("{p:?} <- {}", s.map_or("guess", |g| g.as_str()))), why);
+            }
+        }
+        (None, why)
+    }
+
+    #[test]
+    fn outward_continuation_takes_the_starts_of_the_ring_by_ring_schedule() {
+        let points: Vec<(usize, usize)> = (0..6).flat_map(|i| (0..5).map(move |j| (i, j))).collect();
+        let seed = (2, 1);
+        let ring = |p: (usize, usize)| p.0.abs_diff(seed.0).max(p.1.abs_diff(seed.1));
+        let dist = |a: (usize, usize), b: (usize, usize)| {
+            (a.0 as f64 - b.0 as f64).powi(2) + (0.8 * (a.1 as f64 - b.1 as f64)).powi(2)
+        };
+        // the reference: ring by ring, each from the nearest solved point so far (first on ties)
+        let mut solved: Vec<((usize, usize), String)> = Vec::new();
+        let mut expected = Vec::new();
+        for r in 0..=points.iter().map(|p| ring(*p)).max().unwrap_or(0) {
+            let wave: Vec<(usize, usize)> = points.iter().copied().filter(|p| ring(*p) == r).collect();
+            let results: Vec<_> = wave
+                .iter()
+                .map(|p| {
+                    let n = (0..solved.len())
+                        .min_by(|a, b| dist(solved[*a].0, *p).total_cmp(&dist(solved[*b].0, *p)))
+                        .map(|i| &solved[i].1);
+                    let starts: Vec<Option<&String>> = if n.is_some() { vec![n, None] } else { vec![None] };
+                    (*p, solve(*p, &starts))
+                })
+                .collect();
+            for (p, (g, why)) in results {
+                if let Some(g) = &g {
+                    solved.push((p, g.clone()));
+                }
+                expected.push((p, g.ok_or(why)));
+            }
+        }
+        let got = continuation_outward(&points, &ring, &dist, &solve);
+        assert_eq!(got, expected);
+        // the stand-in exercises every branch: failures, guess fallbacks, chains
+        assert!(got.iter().any(|(_, r)| r.is_err()));
+        assert!(got.iter().any(|(_, r)| r.as_ref().is_ok_and(|g| g.matches("<-").count() > 2)));
+        assert!(got.iter().any(|(p, r)| ring(*p) > 0 && r.as_ref().is_ok_and(|g| g.ends_with("<- guess"))));
+    }
 }
