@@ -146,9 +146,13 @@ impl Chain {
 
     /// Absolute angular accelerations `alpha = M_theta^{-1} (tau - h_theta)`.
     pub fn accel_abs<S: Scalar>(&self, th: &[S; NQ], om: &[S; NQ], tau: &[S; NQ]) -> [S; NQ] {
-        let t = Trig::new(th);
-        let mut m = self.mass_matrix_trig(&t);
-        let h = self.bias_trig(&t, om);
+        self.accel_trig(&Trig::new(th), om, tau)
+    }
+
+    /// [`Chain::accel_abs`] from the sines and cosines of the angles.
+    pub fn accel_trig<S: Scalar>(&self, t: &Trig<S>, om: &[S; NQ], tau: &[S; NQ]) -> [S; NQ] {
+        let mut m = self.mass_matrix_trig(t);
+        let h = self.bias_trig(t, om);
         let mut r = [S::zero(); NQ];
         for k in 0..NQ {
             r[k] = tau[k] - h[k];
@@ -171,9 +175,14 @@ impl Chain {
 
     /// Ground reaction force on the stance foot, `f1 = (sum m_i xddot_ci, sum m_i (yddot_ci + g))`.
     pub fn ground_force<S: Scalar>(&self, th: &[S; NQ], om: &[S; NQ], al: &[S; NQ]) -> [S; 2] {
+        self.ground_force_trig(&Trig::new(th), om, al)
+    }
+
+    /// [`Chain::ground_force`] from the sines and cosines of the angles.
+    pub fn ground_force_trig<S: Scalar>(&self, t: &Trig<S>, om: &[S; NQ], al: &[S; NQ]) -> [S; 2] {
         let mut f = [S::zero(), S::from(self.total_mass * self.gravity)];
         for k in 0..NQ {
-            let (s, c) = th[k].sin_cos();
+            let (s, c) = (t.s[k], t.c[k]);
             let w2 = om[k] * om[k];
             f[0] += (s * w2 - c * al[k]) * self.b[k];
             f[1] -= (c * w2 + s * al[k]) * self.b[k];

@@ -119,13 +119,17 @@ fn add_outer(out: &mut [[f64; NZ]; NZ], w: f64, a: &[f64; NZ]) {
     }
 }
 
+/// `xdot = (qdot, qddot)` from the absolute angular accelerations.
+fn state_derivative<S: Scalar>(x: &SVector<S, 10>, al: &[S; 5]) -> SVector<S, 10> {
+    let a = model::to_relative(al);
+    SVector::from_fn(|i, _| if i < 5 { x[5 + i] } else { a[i - 5] })
+}
+
 impl HybridSystem<10, 5> for Biped {
     fn flow<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> SVector<S, 10> {
         let (th, om) = model::absolute_state(x);
         let tau = model::torques_to_absolute(u.as_slice());
-        let al = self.chain().accel_abs(&th, &om, &tau);
-        let a = model::to_relative(&al);
-        SVector::from_fn(|i, _| if i < 5 { x[5 + i] } else { a[i - 5] })
+        state_derivative(x, &self.chain().accel_abs(&th, &om, &tau))
     }
 
     /// Swing-foot height above the ground line, `p2v - p2h tan(alpha)`.
@@ -141,25 +145,32 @@ impl HybridSystem<10, 5> for Biped {
     /// SPEC section 6: `u^T W_u u + w_v (p3h_dot - v_d)^2 + w_r f1h^2 +
     /// w_c min(0, height - h_d)^2 + w_t (qdot1 + qdot2 + qdot3)^2`.
     fn running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
+        self.flow_and_running_cost(x, u).1
+    }
+
+    /// One evaluation of the angles' sines and cosines and of the
+    /// accelerations for both (the running cost needs the ground force).
+    fn flow_and_running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> (SVector<S, 10>, S) {
         let w = &self.cost;
         let ch = self.chain();
         let (th, om) = model::absolute_state(x);
+        let tr = model::Trig::new(&th);
+        let tau = model::torques_to_absolute(u.as_slice());
+        let al = ch.accel_trig(&tr, &om, &tau);
         let mut c = S::zero();
         for i in 0..5 {
             c += u[i] * u[i] * w.torque[i];
         }
-        let vh = ch.point_velocity(&ch.hip, &th, &om)[0] - w.desired_speed;
+        let vh = model::point_velocity(&ch.hip, &tr, &om)[0] - w.desired_speed;
         c += vh * vh * w.speed;
-        let tau = model::torques_to_absolute(u.as_slice());
-        let al = ch.accel_abs(&th, &om, &tau);
-        let f1 = ch.ground_force(&th, &om, &al);
+        let f1 = ch.ground_force_trig(&tr, &om, &al);
         c += f1[0] * f1[0] * w.ground_force;
-        let d = self.swing_height(&th) - w.clearance_height;
+        let d = self.swing_height_trig(&tr) - w.clearance_height;
         if d.re() < 0.0 {
             c += d * d * w.clearance;
         }
         c += om[2] * om[2] * w.torso_rate;
-        c
+        (state_derivative(x, &al), c)
     }
 
     /// `w_I (p2h_dot)^2` at the pre-impact state.

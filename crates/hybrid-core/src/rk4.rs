@@ -185,9 +185,10 @@ impl Rk4 {
             let mut acc = S::zero();
             for i in 0..4 {
                 let y = if i == 0 { xs } else { xs + k[i - 1] * (h * C[i]) };
-                k[i] = sys.flow(&y, u);
+                let (ky, l) = sys.flow_and_running_cost(&y, u);
+                k[i] = ky;
                 let e = (h * (-beta * (j as f64 + C[i]))).exp();
-                acc += e * sys.running_cost(&y, u) * MW[i];
+                acc += e * l * MW[i];
             }
             let incr = (k[0] + k[1] * S::from(2.0) + k[2] * S::from(2.0) + k[3]) * (h / 6.0);
             xs += incr;

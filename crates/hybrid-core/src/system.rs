@@ -39,6 +39,15 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
         S::zero()
     }
 
+    /// The flow and the running cost at one point together (an RK4 step with
+    /// its cost quadrature needs both at every stage). Default:
+    /// [`Self::flow`] and [`Self::running_cost`]; override it when the two
+    /// share work (the biped's share the accelerations: its cost contains the
+    /// ground force).
+    fn flow_and_running_cost<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> (SVector<S, NX>, S) {
+        (self.flow(x, u), self.running_cost(x, u))
+    }
+
     /// The impact cost `phi(x-)` of eq. (9), charged at the pre-impact state. Default: zero.
     fn impact_cost<S: Scalar>(&self, x: &SVector<S, NX>) -> S {
         let _ = x;
