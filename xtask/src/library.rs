@@ -146,7 +146,8 @@ struct Outward<'a, G> {
 
 impl<G: Clone + Send + Sync> Outward<'_, G> {
     fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Slot<G>>> {
-        // a panic in one solve poisons the lock; the others then finish with what is there
+        // a panic in one solve poisons the lock while the other tasks finish;
+        // `rayon::scope` then resumes the panic
         self.slots.lock().unwrap_or_else(|e| e.into_inner())
     }
 
@@ -243,17 +244,17 @@ fn continuation_outward<G: Clone + Send + Sync>(
         }
     });
     let Outward { order, slots, .. } = outward;
-    let slots = slots.into_inner().unwrap_or_else(|e| e.into_inner());
+    // the scope resumes any panic of a task, so the lock is not poisoned here
+    let slots = slots.into_inner().expect("not poisoned: rayon::scope resumed no panic");
     order
         .into_iter()
         .zip(slots)
-        .map(|(p, slot)| {
-            let res = match slot {
-                Slot::Solved(g) => Ok(*g),
-                Slot::Failed(why) => Err(why),
-                Slot::Waiting | Slot::Running => Err(vec!["not solved (a solve panicked)".to_string()]),
-            };
-            (p, res)
+        .map(|(p, slot)| match slot {
+            Slot::Solved(g) => (p, Ok(*g)),
+            Slot::Failed(why) => (p, Err(why)),
+            // every point is settled once the inner rings are done, and the
+            // scope waits for every task it spawned
+            Slot::Waiting | Slot::Running => unreachable!("the scope ended with point {p:?} unsolved"),
         })
         .collect()
 }

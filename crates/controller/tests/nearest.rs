@@ -86,23 +86,32 @@ fn a_one_gait_library_is_the_single_gait_controller() {
     }
 }
 
-#[test]
-fn a_library_samples_on_the_grid_of_the_gait_it_chose() {
-    use controller::LibraryController;
-    use sim::{Policy, PolicyContext};
-    let mut rng = ChaCha8Rng::seed_from_u64(8);
-    let a = random_models(&mut rng, 30);
-    let mut b = random_models(&mut rng, 30);
+/// Two random gaits of 30 models, the second far from the first (every state
+/// shifted by 10), grid steps 0.01 and 0.007 s, and their library controller.
+fn two_gaits(
+    rng: &mut ChaCha8Rng,
+) -> (Vec<LocalModel<10, 5>>, Vec<LocalModel<10, 5>>, controller::LibraryController<10, 5>) {
+    let a = random_models(rng, 30);
+    let mut b = random_models(rng, 30);
     for m in &mut b {
-        m.x += SVector::repeat(10.0); // far from gait a
+        m.x += SVector::repeat(10.0);
     }
-    let mut lib = LibraryController::new(
+    let lib = controller::LibraryController::new(
         vec![(0.01, a.clone()), (0.007, b.clone())],
         Metric::Euclidean,
         Selection::Nearest,
         None,
     )
     .unwrap();
+    (a, b, lib)
+}
+
+#[test]
+fn a_library_samples_on_the_grid_of_the_gait_it_chose() {
+    use controller::LibraryController;
+    use sim::{Policy, PolicyContext};
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let (a, b, mut lib) = two_gaits(&mut rng);
     let ctx = PolicyContext { time_since_event: 0.0305, events: 0 };
     let u = lib.control(0.0, &b[3].x, &ctx);
     assert_eq!(lib.last_gait(), 1);
@@ -120,19 +129,8 @@ fn per_step_selection_keeps_the_gait_until_the_next_impact() {
     use controller::LibraryController;
     use sim::{Policy, PolicyContext};
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let a = random_models(&mut rng, 30);
-    let mut b = random_models(&mut rng, 30);
-    for m in &mut b {
-        m.x += SVector::repeat(10.0);
-    }
-    let mut lib = LibraryController::new(
-        vec![(0.01, a.clone()), (0.007, b.clone())],
-        Metric::Euclidean,
-        Selection::Nearest,
-        None,
-    )
-    .unwrap()
-    .per_step();
+    let (a, b, lib) = two_gaits(&mut rng);
+    let mut lib = lib.per_step();
     let step0 = PolicyContext { time_since_event: 0.0, events: 0 };
     assert_eq!(lib.control(0.0, &b[0].x, &step0), b[0].u);
     assert_eq!(lib.last_gait(), 1);

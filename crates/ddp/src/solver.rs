@@ -899,19 +899,20 @@ fn accelerated_wrap<const NX: usize>(
     // Smith's doubling, 2^i terms of both series after i steps:
     // V_x - V_x^tail = sum_j G^j r with G = a B^T, r = V_x^swept - V_x^tail
     // (the product form (I + G)(I + G^2)(I + G^4)...), and
-    // E = sum_j C^T^j D C^j with C = sqrt(a) B
-    let mut g = monodromy.transpose() * discount;
-    let mut y = swept.vx - tail.vx;
+    // E = sum_j C^T^j D C^j with C = sqrt(a) B; the powers share one matrix,
+    // G^m = sqrt(a)^m (C^m)^T, so only C^(2^i) and the scalar sqrt(a)^(2^i) are kept
     let mut c = monodromy * discount.sqrt();
+    let mut scale = discount.sqrt();
+    let mut y = swept.vx - tail.vx;
     let mut e = swept.vxx - tail.vxx;
     let mut converged = false;
     for _ in 0..MAX_DOUBLINGS {
-        let gy = g * y;
+        let gy = c.tr_mul(&y) * scale;
         let term = c.transpose() * e * c;
         y += gy;
         e += term;
-        g = g * g;
         c = c * c;
+        scale *= scale;
         if gy.amax() <= 1e-15 * (1.0 + y.amax()) && term.amax() <= 1e-15 * (1.0 + e.amax()) {
             converged = true;
             break;

@@ -385,8 +385,7 @@ impl<Sys> Simulator<'_, Sys> {
                 let force = push_force(pushes, st.t);
                 let h = tb - st.t;
                 let x_end = self.step(&st.x, &u, &force, h);
-                let (g1, failure_end) = self.sys.guard_and_failure(&x_end);
-                let mut failure = failure_end;
+                let (g1, mut failure) = self.sys.guard_and_failure(&x_end);
                 let mut advanced = false;
                 if g0 > 0.0 && g1 <= 0.0 {
                     let s = self.locate(&st.x, &u, &force, h, (g0, g1));
@@ -477,10 +476,11 @@ impl<Sys> Simulator<'_, Sys> {
     /// The crossing time of `s -> g(RK4(x, u, s))` in `(0, h]`, given the
     /// guard at both ends (`g_start > 0 >= g_end`): a bracket
     /// `g(a) > 0 >= g(b)` shrunk by the Illinois variant of regula falsi
-    /// (superlinear on the smooth guard, about 6 guard evaluations instead of
+    /// (superlinear on the smooth guard, about 4 guard evaluations instead of
     /// bisection's 24 for a 1 ms step), each trial point kept at least half
     /// the tolerance inside the bracket so that it closes to the tolerance;
-    /// a bisection step whenever the secant point is unusable. Returns `b`.
+    /// a bisection step when the secant point is not finite (a non-finite
+    /// guard). Returns `b`.
     fn locate<const NX: usize, const NU: usize>(
         &self,
         x: &SVector<f64, NX>,
@@ -500,11 +500,7 @@ impl<Sys> Simulator<'_, Sys> {
         let mut last_side = 0i8;
         while b - a > tol {
             let secant = b - gb * (b - a) / (gb - ga);
-            let m = if secant.is_finite() && ga > 0.0 && gb <= 0.0 {
-                secant.clamp(a + 0.5 * tol, b - 0.5 * tol)
-            } else {
-                0.5 * (a + b)
-            };
+            let m = if secant.is_finite() { secant.clamp(a + 0.5 * tol, b - 0.5 * tol) } else { 0.5 * (a + b) };
             let gm = g(m);
             if gm > 0.0 {
                 (a, ga) = (m, gm);
