@@ -79,3 +79,28 @@ fn an_infeasible_torque_limit_is_reported_as_infeasible() {
     assert!(sol.max_violation > 1e-3, "an infeasible result keeps a clear violation: {}", sol.max_violation);
     assert!(sol.status.describe().contains("infeasib"), "{}", sol.status.describe());
 }
+
+/// The active-set shortcut of the QP subproblems (issue 3's speed) changes
+/// what the gait costs to compute, not the gait: the same SQP iterations, the
+/// same J and the same trajectory as with clarabel solving every QP.
+#[test]
+fn the_active_set_shortcut_leaves_the_gait_unchanged() {
+    let with = collocation_gait(0.5);
+    let mut cfg = xtask::config::Config::default();
+    cfg.collocation.solver.active_set_shortcut = false;
+    let robot = pipeline::robot(&cfg, 0.5, 0.0).expect("valid config");
+    let guess = pipeline::initial_guess(&robot, &cfg);
+    let (traj, sqp, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid problem");
+    assert_eq!(sqp.status, SqpStatus::Converged);
+    assert_eq!(with.sqp.iterations, sqp.iterations);
+    assert_eq!(sqp.profile.qp_shortcuts, 0);
+    let p = with.sqp.profile;
+    assert!(2 * p.qp_shortcuts > p.qp_solves, "the shortcut solved only {} of {} QPs", p.qp_shortcuts, p.qp_solves);
+    assert!((with.sqp.objective - sqp.objective).abs() < 1e-9 * sqp.objective);
+    let worst = with.trajectory.phases[0]
+        .states
+        .iter()
+        .zip(&traj.phases[0].states)
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).amax()));
+    assert!(worst < 1e-7, "the gaits differ by {worst:e}");
+}

@@ -402,6 +402,9 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "collocation.solver.qp_direct_solver" => "clarabel's linear solver: \"faer\" or \"qdldl\".",
         "collocation.solver.convexification" => "\"augmented\" (exact Hessian near the solution) or \"elementwise\".",
         "collocation.solver.time_limit" => "Wall-clock limit [s].",
+        "collocation.solver.active_set_shortcut" => {
+            "Try each QP on the last QP's active set first (one KKT factorisation; same steps, less time)."
+        }
         "ddp" => "The DDP refinement.",
         "ddp.grid" => "Grid points of the period (a multiple of collocation.intervals).",
         "ddp.solver" => "DDP settings (see the ddp crate's DdpSettings docs).",

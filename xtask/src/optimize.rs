@@ -82,12 +82,13 @@ pub fn optimize_gait_from(
             sqp.max_violation
         );
         println!(
-            "  time: evaluation {:.3} s, Hessian {:.3} s, convexification {:.3} s, QP {:.3} s ({} clarabel solves)",
+            "  time: evaluation {:.3} s, Hessian {:.3} s, convexification {:.3} s, QP {:.3} s ({} QP solves, {} of them by the active-set shortcut, the rest by clarabel)",
             sqp.profile.evaluation,
             sqp.profile.hessian,
             sqp.profile.convexification,
             sqp.profile.qp,
-            sqp.profile.qp_solves
+            sqp.profile.qp_solves,
+            sqp.profile.qp_shortcuts
         );
         if active.is_empty() {
             println!("  active constraints: none");

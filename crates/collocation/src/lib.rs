@@ -14,6 +14,7 @@
 //!   bounds, path and node inequalities, and the discounted infinite-horizon
 //!   cost, with exact sparse derivatives.
 
+mod active_set;
 pub mod nlp;
 pub mod sparse;
 pub mod sqp;

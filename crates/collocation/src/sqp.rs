@@ -19,9 +19,13 @@
 //!      step and converges quadratically; a step it cannot take whole sends
 //!      the method back to the global model;
 //! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0`, bounds and a
-//!    step box, with clarabel; the QP's pattern is fixed, so clarabel's KKT
-//!    symbolic factorisation is made once and only values are updated
-//!    (`update_data`); an infeasible QP is replaced by its elastic (l1)
+//!    step box: first by the active-set shortcut (the equality-constrained QP
+//!    on the last QP's active set, one sparse LDL^T factorisation, corrected
+//!    a few times as in a primal-dual active-set method and kept only if it
+//!    satisfies the QP's KKT conditions, so it is the QP's solution), else
+//!    with clarabel; the QP's pattern is fixed, so the symbolic factorisations
+//!    (the shortcut's and clarabel's) are made once and only values are
+//!    updated (`update_data`); an infeasible QP is replaced by its elastic (l1)
 //!    relaxation, and a stalled elastic step triggers a feasibility test that
 //!    reports a locally infeasible problem;
 //! 4. takes a backtracking line search on the l1 merit function
@@ -47,6 +51,7 @@ use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
+use crate::active_set::ActiveSet;
 use crate::nlp::{Evaluation, HessianElement, NlpProblem};
 use crate::sparse::PatternMatrix;
 use faer::Side;
@@ -104,6 +109,12 @@ pub struct SqpSettings {
     /// Largest augmentation weight before falling back to element-wise
     /// shift (scaled problem). Default 1e4.
     pub max_augmentation: f64,
+    /// Try each QP first on the working set of the last QP's solution: one
+    /// sparse KKT factorisation, kept only when the result satisfies the QP's
+    /// KKT conditions (to `10 qp_tolerance`), so the steps are those of
+    /// clarabel; it only makes them cheaper (module docs of `active_set`).
+    /// Default true.
+    pub active_set_shortcut: bool,
 }
 
 /// How the QP's Hessian is made convex.
@@ -148,6 +159,7 @@ impl Default for SqpSettings {
             step_box: 10.0,
             restoration_after: 25,
             restoration_iterations: 50,
+            active_set_shortcut: true,
         }
     }
 }
@@ -263,7 +275,8 @@ pub struct IterationRecord {
     pub alpha: f64,
     /// Merit penalty.
     pub penalty: f64,
-    /// clarabel iterations of the QP that led here.
+    /// clarabel iterations of the QP that led here (0: the active-set
+    /// shortcut solved it).
     pub qp_iterations: u32,
     /// Whether the step came from the elastic QP.
     pub elastic: bool,
@@ -315,6 +328,18 @@ pub struct Profile {
     pub qp: f64,
     /// QP solves.
     pub qp_solves: usize,
+    /// Of those, the ones the active-set shortcut solved (one KKT
+    /// factorisation, no clarabel iterations). Absent (0) in files written
+    /// before the shortcut existed.
+    #[serde(default)]
+    pub qp_shortcuts: usize,
+}
+
+impl Profile {
+    fn count_qp(&mut self, shortcut: bool) {
+        self.qp_solves += 1;
+        self.qp_shortcuts += usize::from(shortcut);
+    }
 }
 
 /// The QP in clarabel form with a fixed pattern.
@@ -331,10 +356,34 @@ struct Qp {
     b: Vec<f64>,
     cones: Vec<SupportedConeT<f64>>,
     solver: Option<DefaultSolver<f64>>,
+    /// The active-set shortcut on this pattern (made on first use).
+    active: Option<ActiveSet>,
+}
+
+/// A QP solution: status, primal, multipliers, clarabel iterations (0 when
+/// the active-set shortcut solved it) and whether the shortcut solved it.
+struct QpResult {
+    status: QpStatus,
+    x: Vec<f64>,
+    z: Vec<f64>,
+    iterations: u32,
+    shortcut: bool,
 }
 
 impl Qp {
-    fn solve(&mut self, settings: &SqpSettings) -> Result<(QpStatus, Vec<f64>, Vec<f64>, u32), Error> {
+    /// Solves the QP with its current data: by the active-set shortcut of the
+    /// last solution's working set when that gives the QP's solution, else by clarabel.
+    fn solve(&mut self, settings: &SqpSettings) -> Result<QpResult, Error> {
+        if settings.active_set_shortcut {
+            let m_eq = match self.cones.first() {
+                Some(SupportedConeT::ZeroConeT(k)) => *k,
+                _ => 0,
+            };
+            let act = self.active.get_or_insert_with(|| ActiveSet::new(&self.p, &self.a, m_eq));
+            if let Some((x, z)) = act.solve(&self.p, &self.a, &self.q, &self.b, 10.0 * settings.qp_tolerance) {
+                return Ok(QpResult { status: QpStatus::Solved, x, z, iterations: 0, shortcut: true });
+            }
+        }
         let upd = match self.solver.as_mut() {
             Some(s) => s.update_data(&self.p.nzval, &self.q, &self.a.nzval, &self.b).is_ok(),
             None => false,
@@ -361,7 +410,16 @@ impl Qp {
         let s = self.solver.as_mut().expect("solver exists");
         s.solve();
         let sol = &s.solution;
-        Ok((sol.status, sol.x.clone(), sol.z.clone(), sol.iterations))
+        if let (true, Some(act)) = (matches!(sol.status, QpStatus::Solved), self.active.as_mut()) {
+            act.set_working(&sol.z, &sol.s);
+        }
+        Ok(QpResult {
+            status: sol.status,
+            x: sol.x.clone(),
+            z: sol.z.clone(),
+            iterations: sol.iterations,
+            shortcut: false,
+        })
     }
 }
 
@@ -475,7 +533,7 @@ fn build_qp(lay: &Layout, jac: &[(usize, usize)], elements: &[Vec<usize>], elast
     if nn > 0 {
         cones.push(SupportedConeT::NonnegativeConeT(nn));
     }
-    Qp { emap, jtj, llt: None, q: vec![0.0; nx], b: vec![0.0; row], p, a, cones, solver: None }
+    Qp { emap, jtj, llt: None, q: vec![0.0; nx], b: vec![0.0; row], p, a, cones, solver: None, active: None }
 }
 
 impl Qp {
@@ -1017,8 +1075,8 @@ pub fn solve<P: NlpProblem>(
         for _attempt in 0..4 {
             fill_b(&sqp, &sc.c, &wh, &mut qp.b, None);
             set_q(&mut qp, rho.max(0.0));
-            let (st, x, z, it) = qp.solve(settings)?;
-            prof.qp_solves += 1;
+            let QpResult { status: st, x, z, iterations: it, shortcut } = qp.solve(settings)?;
+            prof.count_qp(shortcut);
             match st {
                 QpStatus::Solved | QpStatus::AlmostSolved => {
                     solved = Some((x, z, it, false));
@@ -1063,8 +1121,8 @@ pub fn solve<P: NlpProblem>(
             for k in 0..(2 * m_e + m_i) {
                 eqp.b[m + nb + k] = 0.0;
             }
-            let (st, x, z, it) = eqp.solve(settings)?;
-            prof.qp_solves += 1;
+            let QpResult { status: st, x, z, iterations: it, shortcut } = eqp.solve(settings)?;
+            prof.count_qp(shortcut);
             if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
                 prof.qp += tq.elapsed().as_secs_f64();
                 return Ok(finish(&sqp, SqpStatus::QpFailed, &wh, &y, &ev, stat, history, prof));
@@ -1129,28 +1187,22 @@ pub fn solve<P: NlpProblem>(
                     // with the augmentation, q must see the shifted right-hand sides too
                     set_q(&mut qp, rho.max(0.0));
                     let tq = Instant::now();
-                    if let Some(s) = qp.solver.as_mut() {
-                        if s.update_q(&qp.q).is_ok() && s.update_b(&qp.b).is_ok() {
-                            s.solve();
-                            prof.qp_solves += 1;
-                            prof.qp += tq.elapsed().as_secs_f64();
-                            if matches!(s.solution.status, QpStatus::Solved | QpStatus::AlmostSolved) {
-                                let ds = s.solution.x[..n].to_vec();
-                                let ws: Vec<f64> =
-                                    (0..n).map(|i| (wh[i] + ds[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
-                                let mut ev_s = Evaluation::new(n, m, nnz);
-                                let te = Instant::now();
-                                let ok = sqp.evaluate(&ws, &mut ev_s);
-                                prof.evaluation += te.elapsed().as_secs_f64();
-                                if ok {
-                                    let ss = sqp.scaled(&ev_s);
-                                    if sqp.merit(&ss, nu) <= phi0 + settings.armijo * dd {
-                                        ev_t = ev_s;
-                                        accepted = Some((ws, ss));
-                                        soc_used = true;
-                                        break;
-                                    }
-                                }
+                    let soc = qp.solve(settings)?;
+                    prof.count_qp(soc.shortcut);
+                    prof.qp += tq.elapsed().as_secs_f64();
+                    if matches!(soc.status, QpStatus::Solved | QpStatus::AlmostSolved) {
+                        let ws: Vec<f64> = (0..n).map(|i| (wh[i] + soc.x[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+                        let mut ev_s = Evaluation::new(n, m, nnz);
+                        let te = Instant::now();
+                        let ok = sqp.evaluate(&ws, &mut ev_s);
+                        prof.evaluation += te.elapsed().as_secs_f64();
+                        if ok {
+                            let ss = sqp.scaled(&ev_s);
+                            if sqp.merit(&ss, nu) <= phi0 + settings.armijo * dd {
+                                ev_t = ev_s;
+                                accepted = Some((ws, ss));
+                                soc_used = true;
+                                break;
                             }
                         }
                     }
@@ -1243,7 +1295,7 @@ fn feasibility_step<P: NlpProblem>(
     for k in 0..(2 * sqp.lay.m_e + sqp.lay.m_i) {
         eqp.b[m + nb + k] = 0.0;
     }
-    let (st, x, _, _) = eqp.solve(settings)?;
+    let QpResult { status: st, x, .. } = eqp.solve(settings)?;
     if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
         return Ok(None);
     }

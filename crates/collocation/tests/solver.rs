@@ -67,9 +67,8 @@ fn quiet() -> impl FnMut(&collocation::IterationRecord) -> bool {
 }
 
 /// Hock-Schittkowski 71: optimum f* = 17.0140173 at (1, 4.7429994, 3.8211503, 1.3794082).
-#[test]
-fn hock_schittkowski_71() {
-    let mut p = Dense {
+fn hs71() -> Dense {
+    Dense {
         n: 4,
         m_e: 1,
         m_i: 1,
@@ -120,7 +119,12 @@ fn hock_schittkowski_71() {
                 .collect();
             (vec![ce, ci], vec![je, ji], vec![he, hi])
         },
-    };
+    }
+}
+
+#[test]
+fn hock_schittkowski_71() {
+    let mut p = hs71();
     let sol = solve(&mut p, &[1.0, 5.0, 5.0, 1.0], &SqpSettings::default(), &mut quiet()).unwrap();
     assert_eq!(sol.status, SqpStatus::Converged, "{:?}", sol.history.last());
     let x = [1.0, 4.74299963, 3.82114998, 1.37940829];
@@ -132,10 +136,9 @@ fn hock_schittkowski_71() {
     eprintln!("HS71: {} iterations", sol.iterations);
 }
 
-/// Hock-Schittkowski 21: optimum f* = -99.96 at (2, 0), from an infeasible start.
-#[test]
-fn hock_schittkowski_21() {
-    let mut p = Dense {
+/// Hock-Schittkowski 21: optimum f* = -99.96 at (2, 0).
+fn hs21() -> Dense {
+    Dense {
         n: 2,
         m_e: 0,
         m_i: 1,
@@ -143,7 +146,13 @@ fn hock_schittkowski_21() {
         hi: vec![50.0, 50.0],
         f: |x| (0.01 * x[0] * x[0] + x[1] * x[1] - 100.0, vec![0.02 * x[0], 2.0 * x[1]], vec![0.02, 0.0, 0.0, 2.0]),
         c: |x| (vec![10.0 - 10.0 * x[0] + x[1]], vec![vec![-10.0, 1.0]], vec![vec![vec![0.0; 2]; 2]]),
-    };
+    }
+}
+
+/// HS21 from an infeasible start.
+#[test]
+fn hock_schittkowski_21() {
+    let mut p = hs21();
     let sol = solve(&mut p, &[-1.0, -1.0], &SqpSettings::default(), &mut quiet()).unwrap();
     assert_eq!(sol.status, SqpStatus::Converged);
     assert!((sol.w[0] - 2.0).abs() < 1e-7 && sol.w[1].abs() < 1e-7, "{:?}", sol.w);
@@ -244,4 +253,32 @@ fn misuse_is_an_error_not_a_panic() {
     assert!(e.to_string().contains("starting point"), "{e}");
     let bad = SqpSettings { tol_primal: -1.0, ..Default::default() };
     assert!(solve(&mut p, &[0.0, 0.0], &bad, &mut quiet()).unwrap_err().to_string().contains("tol_primal"));
+}
+
+/// The active-set shortcut only makes QPs cheaper: with and without it the
+/// SQP takes the same steps (to the QP tolerance) and ends at the same point,
+/// and it does solve QPs here.
+#[test]
+fn the_active_set_shortcut_changes_the_cost_not_the_steps() {
+    let off = SqpSettings { active_set_shortcut: false, ..SqpSettings::default() };
+    let on = SqpSettings::default();
+    let mut shortcuts = 0;
+    for (name, make, w0) in
+        [("HS71", hs71 as fn() -> Dense, vec![1.0, 5.0, 5.0, 1.0]), ("HS21", hs21, vec![-1.0, -1.0])]
+    {
+        let a = solve(&mut make(), &w0, &off, &mut quiet()).unwrap();
+        let b = solve(&mut make(), &w0, &on, &mut quiet()).unwrap();
+        assert_eq!(a.status, SqpStatus::Converged, "{name}");
+        assert_eq!(b.status, a.status, "{name}");
+        assert_eq!(b.iterations, a.iterations, "{name}");
+        assert_eq!(a.profile.qp_shortcuts, 0, "{name}: the shortcut is off");
+        for (x, y) in a.w.iter().zip(&b.w) {
+            assert!((x - y).abs() < 1e-8, "{name}: {:?} vs {:?}", a.w, b.w);
+        }
+        for (ra, rb) in a.history.iter().zip(&b.history) {
+            assert!((ra.objective - rb.objective).abs() <= 1e-8 * (1.0 + ra.objective.abs()), "{name}");
+        }
+        shortcuts += b.profile.qp_shortcuts;
+    }
+    assert!(shortcuts > 0, "the shortcut solved no QP");
 }

@@ -1,0 +1,366 @@
+//! The active-set shortcut of the SQP's QP subproblem.
+//!
+//! Near a solution the SQP's QPs keep their active set from one iteration to
+//! the next. With the working set `W` of the last QP solved on the same
+//! pattern (its equalities and the inequality rows whose multiplier exceeded
+//! their slack), the candidate step solves the equality-constrained QP
+//!
+//! ```text
+//! [ P    A_W^T ] [d]   [ -q  ]
+//! [ A_W  0     ] [z] = [ b_W ]
+//! ```
+//!
+//! (clarabel's sign convention: `A d + s = b`, `s` in the cone, `P d + q +
+//! A^T z = 0`). If `d` is feasible on the inequality rows outside `W` and the
+//! multipliers of the inequality rows in `W` are non-negative, `(d, z)`
+//! satisfies the KKT conditions of the convex QP, which are sufficient: it
+//! *is* the QP's solution, found with one sparse LDL^T factorisation instead
+//! of an interior-point solve. Otherwise the caller solves the QP with
+//! clarabel, so the shortcut never changes which step the SQP takes, only
+//! what it costs.
+//!
+//! The KKT matrix holds every row of the QP so that its pattern (and the
+//! symbolic factorisation, clarabel's faer LDL^T with an AMD ordering) is
+//! fixed: a row outside `W` has its `A` entries set to zero and `-1` on the
+//! diagonal (so its multiplier is zero); faer's sparse LDL^T with an AMD
+//! ordering is analysed once per pattern and refactorised numerically per QP.
+//! The matrix is made quasi-definite (so that any pivot order is stable) by a
+//! static regularisation `+-eps` on the diagonal, which iterative refinement
+//! against the exact system then removes; a system the refinement cannot
+//! solve to the tolerance (a singular working set) is handed to clarabel too.
+
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+};
+use faer::{Conj, MatMut, Par, Side};
+
+use crate::sparse::PatternMatrix;
+
+/// Static regularisation of the KKT diagonal (removed by refinement).
+const STATIC_REGULARIZATION: f64 = 1e-9;
+/// Iterative refinement steps at most.
+const MAX_REFINEMENT: usize = 10;
+/// Equality-constrained solves per QP at most (working-set corrections).
+const MAX_ROUNDS: usize = 6;
+
+/// The working-set KKT system of one QP pattern.
+pub(crate) struct ActiveSet {
+    nx: usize,
+    rows: usize,
+    /// Equality rows (the first rows of the QP).
+    m_eq: usize,
+    /// The KKT matrix (upper triangle) and its symbolic factorisation
+    /// (`None` if faer could not analyse the pattern: the shortcut is off).
+    kkt: PatternMatrix,
+    symbolic: Option<SymbolicCholesky<usize>>,
+    l_values: Vec<f64>,
+    work: MemBuffer,
+    /// KKT slot of every entry of P, of A (as `A^T` above the diagonal), of
+    /// the primal diagonal and of the constraint diagonal.
+    p_slot: Vec<usize>,
+    a_slot: Vec<usize>,
+    primal_diag: Vec<usize>,
+    dual_diag: Vec<usize>,
+    /// The working set: `Some` once a QP on this pattern was solved.
+    pub(crate) working: Option<Vec<bool>>,
+    sol: Vec<f64>,
+    rhs: Vec<f64>,
+    res: Vec<f64>,
+    step: Vec<f64>,
+    ad: Vec<f64>,
+}
+
+impl ActiveSet {
+    /// The KKT pattern of the QP with Hessian pattern `p` (upper triangle)
+    /// and constraint pattern `a` (`m_eq` equality rows first).
+    pub(crate) fn new(p: &PatternMatrix, a: &PatternMatrix, m_eq: usize) -> Self {
+        let nx = p.ncols;
+        let rows = a.nrows;
+        let dim = nx + rows;
+        let mut entries = Vec::with_capacity(p.nzval.len() + a.nzval.len() + dim);
+        for j in 0..nx {
+            for k in p.colptr[j]..p.colptr[j + 1] {
+                entries.push((p.rowval[k], j));
+            }
+        }
+        for j in 0..a.ncols {
+            for k in a.colptr[j]..a.colptr[j + 1] {
+                entries.push((j, nx + a.rowval[k]));
+            }
+        }
+        entries.extend((0..dim).map(|i| (i, i)));
+        let pat = PatternMatrix::new(dim, dim, &entries);
+        let (np, na) = (p.nzval.len(), a.nzval.len());
+        let p_slot = pat.slots[..np].to_vec();
+        let a_slot = pat.slots[np..np + na].to_vec();
+        let primal_diag = pat.slots[np + na..np + na + nx].to_vec();
+        let dual_diag = pat.slots[np + na + nx..].to_vec();
+        let symbolic = factorize_symbolic_cholesky(
+            pat.as_faer().symbolic(),
+            Side::Upper,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .ok();
+        let (l_values, req) = match &symbolic {
+            Some(sym) => (
+                vec![0.0; sym.len_val()],
+                StackReq::any_of(&[
+                    sym.factorize_numeric_ldlt_scratch::<f64>(Par::Seq, Default::default()),
+                    sym.solve_in_place_scratch::<f64>(1, Par::Seq),
+                ]),
+            ),
+            None => (Vec::new(), StackReq::EMPTY),
+        };
+        Self {
+            nx,
+            rows,
+            m_eq,
+            kkt: pat,
+            symbolic,
+            l_values,
+            work: MemBuffer::new(req),
+            p_slot,
+            a_slot,
+            primal_diag,
+            dual_diag,
+            working: None,
+            sol: vec![0.0; dim],
+            rhs: vec![0.0; dim],
+            res: vec![0.0; dim],
+            step: vec![0.0; dim],
+            ad: vec![0.0; rows],
+        }
+    }
+
+    /// The working set of a QP solution `(z, s)` from clarabel.
+    pub(crate) fn set_working(&mut self, z: &[f64], s: &[f64]) {
+        let w = (0..self.rows).map(|r| r < self.m_eq || z[r] > s[r]).collect();
+        self.working = Some(w);
+    }
+
+    /// Solves the QP `min 1/2 d'Pd + q'd  s.t.  A d (=, <=) b` on the working
+    /// set; `Some((d, z))` only if that is the QP's solution to `tol`
+    /// (relative to the largest of `|q|`, `|b|` and 1). A working set that
+    /// gives no solution is corrected as in a primal-dual active-set method
+    /// (rows of `W` with a negative multiplier leave, violated rows outside
+    /// enter) for at most `MAX_ROUNDS` equality-constrained solves.
+    pub(crate) fn solve(
+        &mut self,
+        p: &PatternMatrix,
+        a: &PatternMatrix,
+        q: &[f64],
+        b: &[f64],
+        tol: f64,
+    ) -> Option<(Vec<f64>, Vec<f64>)> {
+        let mut w = self.working.take()?;
+        let mut result = None;
+        for _ in 0..MAX_ROUNDS {
+            match self.solve_on(&mut w, p, a, q, b, tol) {
+                Some(true) => {
+                    let (d, z) = self.sol.split_at(self.nx);
+                    let mut z = z.to_vec();
+                    z[self.m_eq..].iter_mut().for_each(|v| *v = v.max(0.0));
+                    result = Some((d.to_vec(), z));
+                    break;
+                }
+                Some(false) => {}
+                None => break,
+            }
+        }
+        self.working = Some(w);
+        result
+    }
+
+    /// One equality-constrained solve on `w`: `None` if it cannot be solved
+    /// to the tolerance, `Some(true)` if the result is the QP's solution,
+    /// `Some(false)` with `w` corrected otherwise.
+    fn solve_on(
+        &mut self,
+        w: &mut [bool],
+        p: &PatternMatrix,
+        a: &PatternMatrix,
+        q: &[f64],
+        b: &[f64],
+        tol: f64,
+    ) -> Option<bool> {
+        let sym = self.symbolic.as_ref()?;
+        let nx = self.nx;
+        let values = &mut self.kkt.nzval;
+        values.iter_mut().for_each(|v| *v = 0.0);
+        for (k, &s) in self.p_slot.iter().enumerate() {
+            values[s] += p.nzval[k];
+        }
+        for &s in &self.primal_diag {
+            values[s] += STATIC_REGULARIZATION;
+        }
+        for j in 0..a.ncols {
+            for k in a.colptr[j]..a.colptr[j + 1] {
+                if w[a.rowval[k]] {
+                    values[self.a_slot[k]] = a.nzval[k];
+                }
+            }
+        }
+        for (r, &s) in self.dual_diag.iter().enumerate() {
+            values[s] = if w[r] { -STATIC_REGULARIZATION } else { -1.0 };
+        }
+        let ldlt = sym
+            .factorize_numeric_ldlt(
+                &mut self.l_values,
+                self.kkt.as_faer(),
+                Side::Upper,
+                LdltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut self.work),
+                Default::default(),
+            )
+            .ok()?;
+        self.rhs[..nx].iter_mut().zip(q).for_each(|(r, q)| *r = -q);
+        for r in 0..self.rows {
+            self.rhs[nx + r] = if w[r] { b[r] } else { 0.0 };
+        }
+        let scale = q.iter().chain(b).fold(1.0f64, |m, v| m.max(v.abs()));
+        self.sol.iter_mut().for_each(|v| *v = 0.0);
+        self.res.copy_from_slice(&self.rhs);
+        // refine until the exact residual is 0.1 tol, or accept tol once it stalls
+        let mut converged = false;
+        let mut last = f64::INFINITY;
+        for _ in 0..MAX_REFINEMENT {
+            self.step.copy_from_slice(&self.res);
+            let dim = self.step.len();
+            ldlt.solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(&mut self.step, dim, 1),
+                Par::Seq,
+                MemStack::new(&mut self.work),
+            );
+            self.sol.iter_mut().zip(&self.step).for_each(|(x, d)| *x += d);
+            if self.sol.iter().any(|v| !v.is_finite()) {
+                return None;
+            }
+            exact_residual(p, a, w, &self.rhs, &self.sol, &mut self.res, &mut self.ad);
+            let norm = self.res.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if norm <= 0.1 * tol * scale {
+                converged = true;
+                break;
+            }
+            if norm > 0.5 * last {
+                converged = norm <= tol * scale;
+                break;
+            }
+            last = norm;
+        }
+        if !converged {
+            return None;
+        }
+        let (d, z) = self.sol.split_at(nx);
+        // slacks s = b - A d on the rows outside W, multipliers on the rows inside
+        self.ad.iter_mut().for_each(|v| *v = 0.0);
+        a.mul_add(d, &mut self.ad);
+        let mut optimal = true;
+        for r in self.m_eq..self.rows {
+            if w[r] && z[r] < -tol * scale {
+                w[r] = false;
+                optimal = false;
+            } else if !w[r] && b[r] - self.ad[r] < -tol * scale {
+                w[r] = true;
+                optimal = false;
+            }
+        }
+        Some(optimal)
+    }
+}
+
+/// `res = rhs - K x` for the exact (unregularised) working-set KKT matrix.
+fn exact_residual(
+    p: &PatternMatrix,
+    a: &PatternMatrix,
+    w: &[bool],
+    rhs: &[f64],
+    x: &[f64],
+    res: &mut [f64],
+    ad: &mut [f64],
+) {
+    let nx = p.ncols;
+    let (d, z) = x.split_at(nx);
+    res.copy_from_slice(rhs);
+    let (r1, r2) = res.split_at_mut(nx);
+    // P is stored as its upper triangle
+    for j in 0..nx {
+        for k in p.colptr[j]..p.colptr[j + 1] {
+            let i = p.rowval[k];
+            let v = p.nzval[k];
+            r1[i] -= v * d[j];
+            if i != j {
+                r1[j] -= v * d[i];
+            }
+        }
+    }
+    ad.iter_mut().for_each(|v| *v = 0.0);
+    for j in 0..a.ncols {
+        for k in a.colptr[j]..a.colptr[j + 1] {
+            let r = a.rowval[k];
+            if w[r] {
+                r1[j] -= a.nzval[k] * z[r];
+                ad[r] += a.nzval[k] * d[j];
+            }
+        }
+    }
+    for (r, (res, &in_w)) in r2.iter_mut().zip(w).enumerate() {
+        *res = if in_w { *res - ad[r] } else { z[r] };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `min 1/2 |d|^2 - d0 - d1` under `d0 <= 0.5`, `d1 <= 2`, `d0 + d1 <= 1.2`:
+    /// the optimum is `d = (0.5, 0.7)` with multipliers `z = (0.2, 0, 0.3)`.
+    fn small_qp() -> (PatternMatrix, PatternMatrix, Vec<f64>, Vec<f64>) {
+        let mut p = PatternMatrix::new(2, 2, &[(0, 0), (1, 1)]);
+        p.add(0, 1.0);
+        p.add(1, 1.0);
+        let mut a = PatternMatrix::new(3, 2, &[(0, 0), (1, 1), (2, 0), (2, 1)]);
+        for k in 0..4 {
+            a.add(k, 1.0);
+        }
+        (p, a, vec![-1.0, -1.0], vec![0.5, 2.0, 1.2])
+    }
+
+    #[test]
+    fn a_wrong_working_set_is_corrected_to_the_known_optimum() {
+        let (p, a, q, b) = small_qp();
+        let mut act = ActiveSet::new(&p, &a, 0);
+        assert!(act.solve(&p, &a, &q, &b, 1e-9).is_none(), "no working set before a first solution");
+        // clarabel's view of "nothing active": multipliers below the slacks
+        act.set_working(&[0.0; 3], &[1.0; 3]);
+        let (d, z) = act.solve(&p, &a, &q, &b, 1e-9).expect("two corrections reach the optimum");
+        for (x, e) in d.iter().zip([0.5, 0.7]) {
+            assert!((x - e).abs() < 1e-12, "d = {d:?}");
+        }
+        for (x, e) in z.iter().zip([0.2, 0.0, 0.3]) {
+            assert!((x - e).abs() < 1e-12, "z = {z:?}");
+        }
+        assert_eq!(act.working.as_deref(), Some(&[true, false, true][..]));
+        // the right working set solves a changed right-hand side at once: d0 <= 0.4 moves the optimum to (0.4, 0.8)
+        let b2 = [0.4, 2.0, 1.2];
+        let (d, _) = act.solve(&p, &a, &q, &b2, 1e-9).expect("same working set");
+        assert!((d[0] - 0.4).abs() < 1e-12 && (d[1] - 0.8).abs() < 1e-12, "d = {d:?}");
+    }
+
+    #[test]
+    fn an_inconsistent_working_set_is_handed_back() {
+        // d0 <= 0.5 and -d0 <= -0.6 both active: no solution, so no answer
+        let mut p = PatternMatrix::new(1, 1, &[(0, 0)]);
+        p.add(0, 1.0);
+        let mut a = PatternMatrix::new(2, 1, &[(0, 0), (1, 0)]);
+        a.add(0, 1.0);
+        a.add(1, -1.0);
+        let mut act = ActiveSet::new(&p, &a, 0);
+        act.set_working(&[1.0, 1.0], &[0.0, 0.0]);
+        assert!(act.solve(&p, &a, &[0.0], &[0.5, -0.6], 1e-9).is_none());
+    }
+}
