@@ -143,7 +143,8 @@ impl ActiveSet {
 
     /// Solves the QP `min 1/2 d'Pd + q'd  s.t.  A d (=, <=) b` on the working
     /// set; `Some((d, z))` only if that is the QP's solution to `tol`
-    /// (relative to the largest of `|q|`, `|b|` and 1). A working set that
+    /// (relative to `max(1, |q|_inf)` in the stationarity rows and the
+    /// multipliers, to `max(1, |b_r|)` in row `r`). A working set that
     /// gives no solution is corrected as in a primal-dual active-set method
     /// (rows of `W` with a negative multiplier leave, violated rows outside
     /// enter) for at most `MAX_ROUNDS` equality-constrained solves.
@@ -221,12 +222,13 @@ impl ActiveSet {
         for r in 0..self.rows {
             self.rhs[nx + r] = if w[r] { b[r] } else { 0.0 };
         }
-        let scale = q.iter().chain(b).fold(1.0f64, |m, v| m.max(v.abs()));
+        // residuals relative to |q| (dual rows) and to each row's |b_r| (primal rows)
+        let qscale = q.iter().fold(1.0f64, |m, v| m.max(v.abs()));
         self.sol.iter_mut().for_each(|v| *v = 0.0);
         self.res.copy_from_slice(&self.rhs);
-        // refine until the exact residual is 0.1 tol, or accept tol once it stalls
-        let mut converged = false;
-        let mut last = f64::INFINITY;
+        // refine to rounding (the SQP's tail needs the linearised constraints
+        // met to the last digits, not to the QP tolerance), accept within tol
+        let mut norm = f64::INFINITY;
         for _ in 0..MAX_REFINEMENT {
             self.step.copy_from_slice(&self.res);
             let dim = self.step.len();
@@ -241,17 +243,16 @@ impl ActiveSet {
                 return None;
             }
             exact_residual(p, a, w, &self.rhs, &self.sol, &mut self.res, &mut self.ad);
-            let norm = self.res.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            if norm <= 0.1 * tol * scale {
-                converged = true;
+            let (r1, r2) = self.res.split_at(nx);
+            let dual = r1.iter().fold(0.0f64, |m, v| m.max(v.abs())) / qscale;
+            let next = r2.iter().zip(b).fold(dual, |m, (v, b)| m.max(v.abs() / b.abs().max(1.0)));
+            let stalled = next > 0.5 * norm;
+            norm = next;
+            if stalled || norm <= 1e3 * f64::EPSILON {
                 break;
             }
-            if norm > 0.5 * last {
-                converged = norm <= tol * scale;
-                break;
-            }
-            last = norm;
         }
+        let converged = norm <= tol;
         if !converged {
             return None;
         }
@@ -261,10 +262,10 @@ impl ActiveSet {
         a.mul_add(d, &mut self.ad);
         let mut optimal = true;
         for r in self.m_eq..self.rows {
-            if w[r] && z[r] < -tol * scale {
+            if w[r] && z[r] < -tol * qscale {
                 w[r] = false;
                 optimal = false;
-            } else if !w[r] && b[r] - self.ad[r] < -tol * scale {
+            } else if !w[r] && b[r] - self.ad[r] < -tol * b[r].abs().max(1.0) {
                 w[r] = true;
                 optimal = false;
             }

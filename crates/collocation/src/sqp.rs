@@ -634,6 +634,48 @@ impl<P: NlpProblem> Sqp<'_, P> {
         }
     }
 
+    /// Relative stationarity and complementarity of the scaled problem at
+    /// `wh` with multipliers `y` (constraints) and `z_up`, `z_lo` (bounds).
+    #[allow(clippy::too_many_arguments)]
+    fn kkt_residuals(
+        &self,
+        ev: &Evaluation,
+        sc: &Scaled,
+        jac: &[(usize, usize)],
+        wh: &[f64],
+        y: &[f64],
+        z_up: &[f64],
+        z_lo: &[f64],
+    ) -> (f64, f64) {
+        let mut r = sc.g.clone();
+        for (k, &(row, c)) in jac.iter().enumerate() {
+            r[c] += ev.jacobian[k] * self.sigma_c[row] * self.scale[c] * y[row];
+        }
+        for (k, &i) in self.lay.upper.iter().enumerate() {
+            r[i] += z_up[k];
+        }
+        for (k, &i) in self.lay.lower.iter().enumerate() {
+            r[i] -= z_lo[k];
+        }
+        let gnorm = sc.g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let stat = r.iter().fold(0.0f64, |a, v| a.max(v.abs())) / gnorm.max(1.0);
+        let mut comp = 0.0f64;
+        for i in self.lay.m_e..y.len() {
+            comp = comp.max((y[i] * sc.c[i]).abs());
+        }
+        for (k, &i) in self.lay.upper.iter().enumerate() {
+            if self.hi[i].is_finite() {
+                comp = comp.max((z_up[k] * (self.hi[i] - wh[i])).abs());
+            }
+        }
+        for (k, &i) in self.lay.lower.iter().enumerate() {
+            if self.lo[i].is_finite() {
+                comp = comp.max((z_lo[k] * (wh[i] - self.lo[i])).abs());
+            }
+        }
+        (stat, comp)
+    }
+
     fn violation(&self, c: &[f64]) -> (f64, f64) {
         let (mut vmax, mut v1) = (0.0f64, 0.0);
         for (i, &ci) in c.iter().enumerate() {
@@ -844,39 +886,8 @@ pub fn solve<P: NlpProblem>(
     let mut sc = sqp.scaled(&ev);
     for iter in 0..=settings.max_iterations {
         // KKT check
-        let mut r = sc.g.clone();
-        {
-            let mut jt = vec![0.0; n];
-            for (k, &(row, c)) in jac.iter().enumerate() {
-                jt[c] += ev.jacobian[k] * sqp.sigma_c[row] * scale[c] * y[row];
-            }
-            for i in 0..n {
-                r[i] += jt[i];
-            }
-            for (k, &i) in sqp.lay.upper.iter().enumerate() {
-                r[i] += z_up[k];
-            }
-            for (k, &i) in sqp.lay.lower.iter().enumerate() {
-                r[i] -= z_lo[k];
-            }
-        }
-        let gnorm = sc.g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        let stat = r.iter().fold(0.0f64, |a, v| a.max(v.abs())) / gnorm.max(1.0);
+        let (stat, comp) = sqp.kkt_residuals(&ev, &sc, &jac, &wh, &y, &z_up, &z_lo);
         let (viol, _) = sqp.violation(&sc.c);
-        let mut comp = 0.0f64;
-        for i in m_e..m {
-            comp = comp.max((y[i] * sc.c[i]).abs());
-        }
-        for (k, &i) in sqp.lay.upper.iter().enumerate() {
-            if sqp.hi[i].is_finite() {
-                comp = comp.max((z_up[k] * (sqp.hi[i] - wh[i])).abs());
-            }
-        }
-        for (k, &i) in sqp.lay.lower.iter().enumerate() {
-            if sqp.lo[i].is_finite() {
-                comp = comp.max((z_lo[k] * (wh[i] - sqp.lo[i])).abs());
-            }
-        }
         let mut vun = 0.0f64;
         for (i, &ci) in ev.constraints.iter().enumerate() {
             vun = vun.max(if i < m_e { ci.abs() } else { ci.max(0.0) });
@@ -1139,7 +1150,19 @@ pub fn solve<P: NlpProblem>(
         let zl_qp: Vec<f64> =
             (0..n).map(|i| if wh[i] - sqp.lo[i] <= sqp.delta { z[m + nu_ + i] } else { 0.0 }).collect();
         let lin_viol = if elastic { x[n..].iter().map(|v| v.max(0.0)).sum::<f64>() } else { 0.0 };
-        let (_, v1) = sqp.violation(&sc.c);
+        let (viol0, v1) = sqp.violation(&sc.c);
+        if !elastic && viol0 <= settings.tol_primal {
+            // the QP's multipliers may prove the current point a KKT point: then its step is
+            // at the level of rounding, where a line search cannot judge it; stop here
+            let (stat_qp, comp_qp) = sqp.kkt_residuals(&ev, &sc, &jac, &wh, &y_qp, &zu_qp, &zl_qp);
+            if stat_qp <= settings.tol_stationarity && comp_qp <= settings.tol_complementarity {
+                y = y_qp;
+                z_up = zu_qp;
+                z_lo = zl_qp;
+                last = (0.0, 0.0, qp_it, false, false);
+                continue;
+            }
+        }
         let ymax = y_qp.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         if !elastic {
             nu = nu.max(1.1 * ymax + 1e-6);
