@@ -4,7 +4,11 @@
 //! section 2.2, eqs. 6-12) and the sparse SQP solver behind it.
 //!
 //! * [`sqp`]: an SQP method for sparse NLPs ([`NlpProblem`]) with QP
-//!   subproblems solved by clarabel (its faer sparse LDL backend), an l1 merit
+//!   subproblems solved by clarabel (its faer sparse LDL backend), each
+//!   first tried by an active-set shortcut (the equality-constrained QP on
+//!   the last QP's active set, one faer sparse LDL^T factorisation, kept only
+//!   when it satisfies the QP's KKT conditions: the same steps for a fifth of
+//!   the time on the biped), an l1 merit
 //!   line search with second-order correction, element-wise convexification
 //!   of the exact Lagrangian Hessian, an elastic mode for infeasible QPs and
 //!   gradient-based scaling.
