@@ -15,8 +15,8 @@
 //! * `"fallback"`: every grid point first from the default guess, all in
 //!   parallel; a point where that fails is then warm-started from its
 //!   nearest solved neighbour, in waves, retried whenever a nearer neighbour
-//!   has been solved. Measured on the default 7 x 5 grid (RESULTS.md): 47 s
-//!   and 33 gaits against 78 s and 32 (the default guess needs fewer SQP
+//!   has been solved. Measured on the default 7 x 5 grid (RESULTS.md): 22 s
+//!   and 33 gaits against 49 s and 32 (the default guess needs fewer SQP
 //!   iterations than a neighbour's gait at most points), but the gaits are
 //!   other local optima, and the library controller does worse with them on
 //!   the 10 degree incline.
