@@ -123,12 +123,17 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         let np = self.sys.num_path_constraints();
         if np > 0 && w.path > 0.0 {
             let mut b = [0.0; 64];
-            let mut bx = [0.0; 64 * 16];
-            let mut bu = [0.0; 64 * 16];
-            if derivatives {
-                self.sys.path_jacobian(x, u, &mut b[..np], &mut bx[..np * NX], &mut bu[..np * NU]);
-            } else {
-                self.sys.path_constraints(x, u, &mut b[..np]);
+            // the Jacobians only where they are needed: zeroing them is part of every call
+            let mut jac = if derivatives { Some(([[0.0; NX]; 64], [[0.0; NU]; 64])) } else { None };
+            match jac.as_mut() {
+                Some((bx, bu)) => self.sys.path_jacobian(
+                    x,
+                    u,
+                    &mut b[..np],
+                    &mut bx.as_flattened_mut()[..np * NX],
+                    &mut bu.as_flattened_mut()[..np * NU],
+                ),
+                None => self.sys.path_constraints(x, u, &mut b[..np]),
             }
             let mut weights = [0.0; 64];
             let mut any = false;
@@ -137,9 +142,9 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
                     any = true;
                     out.value += 0.5 * w.path * b[j] * b[j];
                     out.violation = out.violation.max(b[j]);
-                    if derivatives {
-                        let gx: SVector<f64, NX> = SVector::from_fn(|i, _| bx[j * NX + i]);
-                        let gu: SVector<f64, NU> = SVector::from_fn(|i, _| bu[j * NU + i]);
+                    if let Some((bx, bu)) = jac.as_ref() {
+                        let gx: SVector<f64, NX> = SVector::from_fn(|i, _| bx[j][i]);
+                        let gu: SVector<f64, NU> = SVector::from_fn(|i, _| bu[j][i]);
                         out.gx += gx * (w.path * b[j]);
                         out.gu += gu * (w.path * b[j]);
                         out.h.xx += gx * gx.transpose() * w.path;
@@ -159,8 +164,14 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         let nn = self.sys.num_node_constraints();
         if k >= 1 && nn > 0 && w.node > 0.0 {
             let mut s = [0.0; 64];
-            let mut sx = [0.0; 64 * 16];
-            events::node_constraints_jacobian(self.sys, x, &mut s[..nn], &mut sx[..nn * NX]);
+            // the merit needs only the values
+            let mut jac = if derivatives { Some([[0.0; NX]; 64]) } else { None };
+            match jac.as_mut() {
+                Some(sx) => {
+                    events::node_constraints_jacobian(self.sys, x, &mut s[..nn], &mut sx.as_flattened_mut()[..nn * NX])
+                }
+                None => self.sys.node_constraints(x, &mut s[..nn]),
+            }
             let mut weights = [0.0; 64];
             let mut any = false;
             for j in 0..nn {
@@ -168,7 +179,8 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
                     any = true;
                     out.value += 0.5 * w.node * s[j] * s[j];
                     out.violation = out.violation.max(s[j]);
-                    let g: SVector<f64, NX> = SVector::from_fn(|i, _| sx[j * NX + i]);
+                    let Some(sx) = jac.as_ref() else { continue };
+                    let g: SVector<f64, NX> = SVector::from_fn(|i, _| sx[j][i]);
                     out.gx += g * (w.node * s[j]);
                     out.h.xx += g * g.transpose() * w.node;
                     weights[j] = w.node * s[j];
