@@ -1,9 +1,9 @@
 //! The active-set shortcut of the SQP's QP subproblem.
 //!
-//! Near a solution the SQP's QPs keep their active set from one iteration to
-//! the next. With the working set `W` of the last QP solved on the same
-//! pattern (its equalities and the inequality rows whose multiplier exceeded
-//! their slack), the candidate step solves the equality-constrained QP
+//! From one SQP iteration to the next the QPs mostly keep their active set.
+//! With the working set `W` of the last QP solved on the same pattern (its
+//! equalities and the inequality rows whose multiplier exceeded their slack),
+//! the candidate step solves the equality-constrained QP
 //!
 //! ```text
 //! [ P    A_W^T ] [d]   [ -q  ]
@@ -15,19 +15,20 @@
 //! multipliers of the inequality rows in `W` are non-negative, `(d, z)`
 //! satisfies the KKT conditions of the convex QP, which are sufficient: it
 //! *is* the QP's solution, found with one sparse LDL^T factorisation instead
-//! of an interior-point solve. Otherwise the caller solves the QP with
-//! clarabel, so the shortcut never changes which step the SQP takes, only
-//! what it costs.
+//! of an interior-point solve. If not, `W` is corrected as in a primal-dual
+//! active-set method (rows with a negative multiplier leave, violated rows
+//! enter) a few times; if that does not end at the solution either, the
+//! caller solves the QP with clarabel. So the shortcut never changes which
+//! step the SQP takes (up to the QP tolerance), only what it costs.
 //!
-//! The KKT matrix holds every row of the QP so that its pattern (and the
-//! symbolic factorisation, clarabel's faer LDL^T with an AMD ordering) is
-//! fixed: a row outside `W` has its `A` entries set to zero and `-1` on the
-//! diagonal (so its multiplier is zero); faer's sparse LDL^T with an AMD
-//! ordering is analysed once per pattern and refactorised numerically per QP.
-//! The matrix is made quasi-definite (so that any pivot order is stable) by a
+//! The KKT matrix holds every row of the QP so that its pattern is fixed: a
+//! row outside `W` has its `A` entries set to zero and `-1` on the diagonal
+//! (so its multiplier is zero). faer's sparse LDL^T with an AMD ordering is
+//! analysed once per pattern and refactorised numerically per solve. The
+//! matrix is made quasi-definite (so that any pivot order is stable) by a
 //! static regularisation `+-eps` on the diagonal, which iterative refinement
-//! against the exact system then removes; a system the refinement cannot
-//! solve to the tolerance (a singular working set) is handed to clarabel too.
+//! against the exact system removes; a system the refinement cannot solve to
+//! the tolerance (an inconsistent working set) is handed to clarabel too.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::ldlt::factor::LdltRegularization;

@@ -112,7 +112,7 @@ pub struct SqpSettings {
     /// Try each QP first on the working set of the last QP's solution: one
     /// sparse KKT factorisation, kept only when the result satisfies the QP's
     /// KKT conditions (to `10 qp_tolerance`), so the steps are those of
-    /// clarabel; it only makes them cheaper (module docs of `active_set`).
+    /// clarabel; it only makes them cheaper (step 3 of the module docs).
     /// Default true.
     pub active_set_shortcut: bool,
 }
