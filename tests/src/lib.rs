@@ -26,7 +26,11 @@ pub struct Gait {
 
 /// Runs stage one (collocation) with the default configuration at `speed`.
 pub fn collocation_gait(speed: f64) -> Gait {
-    let cfg = Config::default();
+    collocation_gait_with(Config::default(), speed)
+}
+
+/// Runs stage one (collocation) with the configuration `cfg` at `speed`.
+pub fn collocation_gait_with(cfg: Config, speed: f64) -> Gait {
     let robot = pipeline::robot(&cfg, speed, 0.0).expect("default config is valid");
     let guess = pipeline::initial_guess(&robot, &cfg);
     let (trajectory, sqp, fine_cost) =

@@ -6,7 +6,7 @@
 
 use collocation::transcription::Transcription;
 use collocation::{Evaluation, NlpProblem, SqpStatus};
-use e2e_tests::{Gait, collocation_gait};
+use e2e_tests::{Gait, collocation_gait, collocation_gait_with};
 use hybrid_core::{HybridSystem, Rk4};
 use rayon::prelude::*;
 use xtask::pipeline;
@@ -88,9 +88,7 @@ fn the_active_set_shortcut_leaves_the_gait_unchanged() {
     let with = collocation_gait(0.5);
     let mut cfg = xtask::config::Config::default();
     cfg.collocation.solver.active_set_shortcut = false;
-    let robot = pipeline::robot(&cfg, 0.5, 0.0).expect("valid config");
-    let guess = pipeline::initial_guess(&robot, &cfg);
-    let (traj, sqp, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid problem");
+    let Gait { trajectory: traj, sqp, .. } = collocation_gait_with(cfg, 0.5);
     assert_eq!(sqp.status, SqpStatus::Converged);
     assert_eq!(with.sqp.iterations, sqp.iterations);
     assert_eq!(sqp.profile.qp_shortcuts, 0);

@@ -257,10 +257,9 @@ impl ActiveSet {
         if !converged {
             return None;
         }
-        let (d, z) = self.sol.split_at(nx);
-        // slacks s = b - A d on the rows outside W, multipliers on the rows inside
-        self.ad.iter_mut().for_each(|v| *v = 0.0);
-        a.mul_add(d, &mut self.ad);
+        let z = &self.sol[nx..];
+        // slacks s = b - A d on the rows outside W (A d is the last residual's),
+        // multipliers on the rows inside
         let mut optimal = true;
         for r in self.m_eq..self.rows {
             if w[r] && z[r] < -tol * qscale {
@@ -275,7 +274,8 @@ impl ActiveSet {
     }
 }
 
-/// `res = rhs - K x` for the exact (unregularised) working-set KKT matrix.
+/// `res = rhs - K x` for the exact (unregularised) working-set KKT matrix,
+/// and `ad = A d` over all rows.
 fn exact_residual(
     p: &PatternMatrix,
     a: &PatternMatrix,
@@ -304,9 +304,9 @@ fn exact_residual(
     for j in 0..a.ncols {
         for k in a.colptr[j]..a.colptr[j + 1] {
             let r = a.rowval[k];
+            ad[r] += a.nzval[k] * d[j];
             if w[r] {
                 r1[j] -= a.nzval[k] * z[r];
-                ad[r] += a.nzval[k] * d[j];
             }
         }
     }

@@ -375,11 +375,14 @@ impl Qp {
     /// last solution's working set when that gives the QP's solution, else by clarabel.
     fn solve(&mut self, settings: &SqpSettings) -> Result<QpResult, Error> {
         if settings.active_set_shortcut {
-            let m_eq = match self.cones.first() {
-                Some(SupportedConeT::ZeroConeT(k)) => *k,
-                _ => 0,
-            };
-            let act = self.active.get_or_insert_with(|| ActiveSet::new(&self.p, &self.a, m_eq));
+            let (p, a, cones) = (&self.p, &self.a, &self.cones);
+            let act = self.active.get_or_insert_with(|| {
+                let m_eq = match cones.first() {
+                    Some(SupportedConeT::ZeroConeT(k)) => *k,
+                    _ => 0,
+                };
+                ActiveSet::new(p, a, m_eq)
+            });
             if let Some((x, z)) = act.solve(&self.p, &self.a, &self.q, &self.b, 10.0 * settings.qp_tolerance) {
                 return Ok(QpResult { status: QpStatus::Solved, x, z, iterations: 0, shortcut: true });
             }
