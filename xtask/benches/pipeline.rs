@@ -28,19 +28,24 @@ fn bench(c: &mut Criterion) {
     let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid);
     let problem = pipeline::ddp_problem(&cfg, xs, us, dt);
     let d = pipeline::run_ddp(&robot, &cfg, &problem, &mut |_| true).expect("valid");
-    // one iteration from the converged trajectory (derivatives, backward sweeps, forward pass)
+    // one iteration from the converged trajectory: a solve with one iteration
+    // minus a solve with none (both: the start's derivatives, its sweeps to the
+    // wrap's fixed point and the final local models) is one forward pass, one
+    // derivative pass and one backward sweep (BENCHMARKS.md takes the difference)
     let at = ddp::PeriodicProblem { states: d.states.clone(), controls: d.controls.clone(), ..problem.clone() };
     for (name, second_order) in [("Gauss-Newton", false), ("full second-order", true)] {
-        let s = DdpSettings {
-            second_order,
-            gauss_newton_warmup: false,
-            max_iterations: 1,
-            feedback_penalties: None,
-            ..cfg.ddp.solver.clone()
-        };
-        g.bench_function(format!("DDP N=100: one {name} iteration"), |b| {
-            b.iter(|| black_box(ddp::solve_periodic(&robot, &at, &s, &mut |_| true).expect("valid").states[1]))
-        });
+        for k in [0, 1] {
+            let s = DdpSettings {
+                second_order,
+                gauss_newton_warmup: false,
+                max_iterations: k,
+                feedback_penalties: None,
+                ..cfg.ddp.solver.clone()
+            };
+            g.bench_function(format!("DDP N=100: {name} solve with {k} iterations from the converged gait"), |b| {
+                b.iter(|| black_box(ddp::solve_periodic(&robot, &at, &s, &mut |_| true).expect("valid").states[1]))
+            });
+        }
     }
     // per iteration in a real run: a whole solve in one mode from the
     // interpolated collocation gait, divided (in BENCHMARKS.md) by its

@@ -144,15 +144,26 @@ pub fn optimize_gait_from(
     let g = pipeline::gait_file(&robot, cfg, &traj, &sqp, &d, dt, &floquet);
     if v {
         let its = d.iterations.max(1) as f64;
+        let p = &d.profile;
+        let (pd, pb, pf) = p.iteration_parts();
         println!(
-            "stage 2: {} after {} iterations in {:.3} s ({:.2} ms per iteration: derivatives {:.3} s, backward {:.3} s, forward {:.3} s)",
+            "stage 2: {} after {} iterations in {:.3} s ({:.2} ms per iteration: derivatives {:.3} s in {} passes, \
+             backward {:.3} s in {} sweeps, forward {:.3} s in {} rollouts; one pass + one sweep + one rollout = \
+             {:.3} + {:.3} + {:.3} = {:.3} ms)",
             d.status.describe(),
             d.iterations,
             d.seconds,
             1e3 * d.seconds / its,
-            d.profile.derivatives,
-            d.profile.backward,
-            d.profile.forward
+            p.derivatives,
+            p.derivative_passes,
+            p.backward,
+            p.sweeps,
+            p.forward,
+            p.rollouts,
+            1e3 * pd,
+            1e3 * pb,
+            1e3 * pf,
+            1e3 * (pd + pb + pf)
         );
         if let Some(note) = &d.phase_note {
             println!("  note: {note}");

@@ -34,6 +34,13 @@ fn bench(c: &mut Criterion) {
             black_box(data.fx[(3, 4)])
         })
     });
+    let mut gn = hybrid_core::StepHessian::default();
+    c.bench_function("rk4 step + F_x, F_u + Gauss-Newton cost Hessian", |b| {
+        b.iter(|| {
+            rk4.linearize_gauss_newton(&robot, black_box(&x), black_box(&u), dt, &mut data, &mut gn);
+            black_box(gn.blocks.xx[(3, 4)])
+        })
+    });
     rk4.linearize(&robot, &x, &u, dt, &mut data);
     let w = SVector::<f64, 10>::from_fn(|i, _| 0.1 * i as f64 - 0.3);
     let mut h = StepHessian::default();

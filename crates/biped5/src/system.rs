@@ -2,7 +2,9 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use hybrid_core::{EventReport, HessianBlocks, HybridSystem, Scalar, SimulationModel, StageFirstOrder, StageWeights};
+use hybrid_core::{
+    CostResidualRows, EventReport, HessianBlocks, HybridSystem, Scalar, SimulationModel, StageFirstOrder, StageWeights,
+};
 
 use crate::Biped;
 use crate::expansion::{Expansion, ForceFunctional, NZ, to_joint_gradient, to_joint_hessian};
@@ -10,6 +12,9 @@ use crate::model::{self, NQ};
 
 /// Number of path constraints (SPEC section 7, see the crate docs for the order).
 pub const NUM_PATH: usize = 5;
+
+/// Number of running-cost residuals ([`HybridSystem::cost_residuals`]).
+pub const NUM_RESIDUALS: usize = 9;
 
 impl Biped {
     /// Directions `gamma` of the force functionals of the path constraints
@@ -35,6 +40,47 @@ impl Biped {
     fn swing_height_trig<S: Scalar>(&self, tr: &model::Trig<S>) -> S {
         let p = model::point(&self.chain().swing_foot, tr);
         p[1] - p[0] * self.tan_slope
+    }
+
+    /// Flow, cost and first derivatives; returns the cost terms (for the
+    /// Gauss-Newton Hessian).
+    fn first_order(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, out: &mut StageFirstOrder<10, 5>) -> CostTerms {
+        let e = self.expansion(x, u);
+        // alpha_z J (rows of the Jacobian over (q, v, u)), then a = T^{-1} alpha
+        let mut rows = [[0.0; NZ]; NQ];
+        for k in 0..NQ {
+            rows[k] = to_joint_gradient(&e.dalpha[k]);
+        }
+        let a = model::to_relative(&e.alpha);
+        out.fx = SMatrix::zeros();
+        out.fu = SMatrix::zeros();
+        for i in 0..5 {
+            out.f[i] = x[5 + i];
+            out.f[5 + i] = a[i];
+            out.fx[(i, 5 + i)] = 1.0;
+            for j in 0..NZ {
+                let v = if i == 0 { rows[0][j] } else { rows[i][j] - rows[i - 1][j] };
+                if j < 10 {
+                    out.fx[(5 + i, j)] = v;
+                } else {
+                    out.fu[(5 + i, j - 10)] = v;
+                }
+            }
+        }
+        let ct = self.cost_terms(&e);
+        let g = to_joint_gradient(&ct.grad);
+        let mut c = ct.val;
+        for i in 0..5 {
+            c += self.cost.torque[i] * u[i] * u[i];
+        }
+        out.c = c;
+        for j in 0..10 {
+            out.cx[j] = g[j];
+        }
+        for j in 0..5 {
+            out.cu[j] = g[10 + j] + 2.0 * self.cost.torque[j] * u[j];
+        }
+        ct
     }
 
     fn expansion(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>) -> Expansion {
@@ -89,7 +135,7 @@ impl Biped {
         let wt = e.om[2];
         val += w.torso_rate * wt * wt;
         grad[NQ + 2] += 2.0 * w.torso_rate * wt;
-        CostTerms { val, grad, ev, gvh, f1h, gf, dc, gh }
+        CostTerms { val, grad, ev, gvh, f1h, gf, dc, gh, om2: wt }
     }
 }
 
@@ -102,6 +148,7 @@ struct CostTerms {
     gf: [f64; NZ],
     dc: f64,
     gh: [f64; NZ],
+    om2: f64,
 }
 
 fn add_outer(out: &mut [[f64; NZ]; NZ], w: f64, a: &[f64; NZ]) {
@@ -116,6 +163,26 @@ fn add_outer(out: &mut [[f64; NZ]; NZ], w: f64, a: &[f64; NZ]) {
         for j in 0..NZ {
             out[i][j] += wa * a[j];
         }
+    }
+}
+
+/// The Hessian `h` over `z = (theta, omega, tau)` in the joint coordinates
+/// `(q, qdot, u)`, plus the torque term's `2 w_c W_u`.
+fn write_joint_hessian(h: &[[f64; NZ]; NZ], torque: &[f64; 5], wc: f64, out: &mut HessianBlocks<10, 5>) {
+    let hq = to_joint_hessian(h);
+    for i in 0..10 {
+        for j in 0..10 {
+            out.xx[(i, j)] = hq[i][j];
+        }
+        for j in 0..5 {
+            out.xu[(i, j)] = hq[i][10 + j];
+        }
+    }
+    for i in 0..5 {
+        for j in 0..5 {
+            out.uu[(i, j)] = hq[10 + i][10 + j];
+        }
+        out.uu[(i, i)] += 2.0 * wc * torque[i];
     }
 }
 
@@ -226,42 +293,69 @@ impl HybridSystem<10, 5> for Biped {
         out[1] = -p[0];
     }
 
+    /// Nine residuals, `c = |r|^2`: `sqrt(W_u) u` (5), `sqrt(w_v) (p3h_dot -
+    /// v_d)`, `sqrt(w_r) f1h`, `sqrt(w_c) min(0, p2v - h_d)`, `sqrt(w_t)
+    /// (qdot1 + qdot2 + qdot3)` (SPEC section 6).
+    fn num_cost_residuals(&self) -> usize {
+        NUM_RESIDUALS
+    }
+
+    fn cost_residuals<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+        let w = &self.cost;
+        let ch = self.chain();
+        let (th, om) = model::absolute_state(x);
+        let tr = model::Trig::new(&th);
+        let tau = model::torques_to_absolute(u.as_slice());
+        let al = ch.accel_trig(&tr, &om, &tau);
+        for i in 0..5 {
+            out[i] = u[i] * w.torque[i].sqrt();
+        }
+        out[5] = (model::point_velocity(&ch.hip, &tr, &om)[0] - w.desired_speed) * w.speed.sqrt();
+        out[6] = ch.ground_force_trig(&tr, &om, &al)[0] * w.ground_force.sqrt();
+        let d = self.swing_height_trig(&tr) - w.clearance_height;
+        out[7] = if d.re() < 0.0 { d * w.clearance.sqrt() } else { S::zero() };
+        out[8] = om[2] * w.torso_rate.sqrt();
+    }
+
+    /// The residual rows from the gradients that the first order computes anyway.
+    fn stage_first_order_residuals(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        out: &mut StageFirstOrder<10, 5>,
+        rows: &mut CostResidualRows<10, 5>,
+    ) {
+        let ct = self.first_order(x, u, out);
+        let w = &self.cost;
+        rows.len = NUM_RESIDUALS;
+        for i in 0..5 {
+            let s = w.torque[i].sqrt();
+            rows.r[i] = s * u[i];
+            rows.rx[i] = SVector::zeros();
+            rows.ru[i] = SVector::zeros();
+            rows.ru[i][i] = s;
+        }
+        let mut torso = [0.0; NZ];
+        torso[NQ + 2] = 1.0;
+        let dc = ct.dc.min(0.0);
+        let terms = [(w.speed, ct.ev, &ct.gvh), (w.ground_force, ct.f1h, &ct.gf), (w.clearance, dc, &ct.gh)];
+        for (i, (weight, value, grad)) in terms.into_iter().enumerate() {
+            let s = weight.sqrt();
+            // an inactive clearance term has a zero residual and a zero row
+            let g = if i == 2 && ct.dc >= 0.0 { [0.0; NZ] } else { to_joint_gradient(grad) };
+            rows.r[5 + i] = s * value;
+            rows.rx[5 + i] = SVector::from_fn(|j, _| s * g[j]);
+            rows.ru[5 + i] = SVector::from_fn(|j, _| s * g[10 + j]);
+        }
+        let s = w.torso_rate.sqrt();
+        let g = to_joint_gradient(&torso);
+        rows.r[8] = s * ct.om2;
+        rows.rx[8] = SVector::from_fn(|j, _| s * g[j]);
+        rows.ru[8] = SVector::from_fn(|j, _| s * g[10 + j]);
+    }
+
     fn stage_first_order(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, out: &mut StageFirstOrder<10, 5>) {
-        let e = self.expansion(x, u);
-        // alpha_z J (rows of the Jacobian over (q, v, u)), then a = T^{-1} alpha
-        let mut rows = [[0.0; NZ]; NQ];
-        for k in 0..NQ {
-            rows[k] = to_joint_gradient(&e.dalpha[k]);
-        }
-        let a = model::to_relative(&e.alpha);
-        out.fx = SMatrix::zeros();
-        out.fu = SMatrix::zeros();
-        for i in 0..5 {
-            out.f[i] = x[5 + i];
-            out.f[5 + i] = a[i];
-            out.fx[(i, 5 + i)] = 1.0;
-            for j in 0..NZ {
-                let v = if i == 0 { rows[0][j] } else { rows[i][j] - rows[i - 1][j] };
-                if j < 10 {
-                    out.fx[(5 + i, j)] = v;
-                } else {
-                    out.fu[(5 + i, j - 10)] = v;
-                }
-            }
-        }
-        let ct = self.cost_terms(&e);
-        let g = to_joint_gradient(&ct.grad);
-        let mut c = ct.val;
-        for i in 0..5 {
-            c += self.cost.torque[i] * u[i] * u[i];
-        }
-        out.c = c;
-        for j in 0..10 {
-            out.cx[j] = g[j];
-        }
-        for j in 0..5 {
-            out.cu[j] = g[10 + j] + 2.0 * self.cost.torque[j] * u[j];
-        }
+        self.first_order(x, u, out);
     }
 
     fn stage_hessian(
@@ -322,21 +416,7 @@ impl HybridSystem<10, 5> for Biped {
             }
         }
         e.add_contracted_hessian(ch, &mu, &mut h);
-        let hq = to_joint_hessian(&h);
-        for i in 0..10 {
-            for j in 0..10 {
-                out.xx[(i, j)] = hq[i][j];
-            }
-            for j in 0..5 {
-                out.xu[(i, j)] = hq[i][10 + j];
-            }
-        }
-        for i in 0..5 {
-            for j in 0..5 {
-                out.uu[(i, j)] = hq[10 + i][10 + j];
-            }
-            out.uu[(i, i)] += 2.0 * wc * self.cost.torque[i];
-        }
+        write_joint_hessian(&h, &self.cost.torque, wc, out);
     }
 
     fn path_jacobian(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, b: &mut [f64], jx: &mut [f64], ju: &mut [f64]) {

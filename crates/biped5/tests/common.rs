@@ -47,6 +47,12 @@ impl HybridSystem<10, 5> for AdBiped {
     fn discount_rate(&self) -> f64 {
         self.0.discount_rate()
     }
+    fn num_cost_residuals(&self) -> usize {
+        self.0.num_cost_residuals()
+    }
+    fn cost_residuals<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+        self.0.cost_residuals(x, u, out)
+    }
     fn num_path_constraints(&self) -> usize {
         self.0.num_path_constraints()
     }

@@ -6,7 +6,7 @@ mod common;
 use biped5::Biped;
 use common::{AdBiped, random_control, random_state};
 use hybrid_core::numdiff::check_system;
-use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageFirstOrder, StageWeights};
+use hybrid_core::{CostResidualRows, HessianBlocks, HybridSystem, Rk4, StageFirstOrder, StageWeights};
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -35,6 +35,20 @@ fn analytic_hooks_equal_automatic_differentiation() {
             assert!((a.c - b.c).abs() < 1e-10 * b.c.abs().max(1.0));
             assert!((a.cx - b.cx).amax() < 1e-9 * b.cx.amax().max(1.0), "cx {} vs {}", a.cx, b.cx);
             assert!((a.cu - b.cu).amax() < 1e-9 * b.cu.amax().max(1.0));
+
+            // the residual hook against the default's num-dual residual Jacobian
+            let (mut ga, mut gb) = (StageFirstOrder::default(), StageFirstOrder::default());
+            let (mut ra, mut rb) = (CostResidualRows::default(), CostResidualRows::default());
+            robot.stage_first_order_residuals(&x, &u, &mut ga, &mut ra);
+            ad.stage_first_order_residuals(&x, &u, &mut gb, &mut rb);
+            assert_eq!(ga, a);
+            assert_eq!(ra.len, rb.len);
+            let scale = rb.rx.iter().map(|r| r.amax()).chain(rb.ru.iter().map(|r| r.amax())).fold(0.0, f64::max);
+            for i in 0..rb.len {
+                assert!((ra.r[i] - rb.r[i]).abs() < 1e-10 * rb.r[i].abs().max(1.0), "residual {i}");
+                assert!((ra.rx[i] - rb.rx[i]).amax() < 1e-10 * scale, "residual {i} x-row");
+                assert!((ra.ru[i] - rb.ru[i]).amax() < 1e-10 * scale, "residual {i} u-row");
+            }
 
             let mu = SVector::<f64, 10>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
             let path: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();

@@ -13,17 +13,29 @@
 //!   including the second-order dynamics terms `V_x F_xx`, `V_x F_xu`,
 //!   `V_x F_uu` (computed as one contracted Hessian per step, see
 //!   [`hybrid_core::Rk4::hessian`]), or without them
-//!   ([`DdpSettings::second_order`] = false: Gauss-Newton);
+//!   ([`DdpSettings::second_order`] = false: Gauss-Newton). The Gauss-Newton
+//!   mode also takes the one-step cost's Hessian in Gauss-Newton form
+//!   ([`hybrid_core::Rk4::linearize_gauss_newton`]: the RK4 stage points
+//!   taken as linear in `(x, u)`, and for a running cost declared as a sum of
+//!   squares, [`hybrid_core::HybridSystem::cost_residuals`], the residuals'
+//!   own curvature dropped, as Crocoddyl's residual costs do), so it needs no
+//!   second derivatives at all;
 //! * the pass through the impact map, eqs. (24)-(26), with the impact cost;
 //! * the periodic wrap: the value after the impact is the value at the start
-//!   of the period; the backward pass is swept around the cycle until the
-//!   value at the start stops changing (value iteration to the fixed point of
-//!   the infinite-horizon problem, warm-started from the previous iteration),
-//!   each sweep followed by a jump to the fixed point for that sweep's gains
-//!   through the closed-loop monodromy (a linear solve for `V_x`, a discrete
-//!   Lyapunov equation for `V_xx`; [`DdpSettings::wrap_acceleration`]), which
-//!   reaches the same fixed point in 3-6 sweeps instead of 8-15 (not in the
-//!   paper; off, the sweeps are plain value iteration);
+//!   of the period (infinite-horizon value iteration around the cycle). Each
+//!   backward sweep is followed by a jump to the fixed point for that sweep's
+//!   gains through the closed-loop monodromy (a linear solve for `V_x`, a
+//!   discrete Lyapunov equation for `V_xx`; [`DdpSettings::wrap_acceleration`],
+//!   not in the paper), which reaches the fixed point in 3-6 sweeps where
+//!   plain value iteration takes 8-15. The first iteration sweeps to the fixed
+//!   point; later ones take one sweep each and carry the wrap to the next
+//!   iteration ([`DdpSettings::sweeps_per_iteration`]), so the wrap converges
+//!   with the trajectory (convergence requires both), and the local models of
+//!   the result are swept to the fixed point again;
+//! * through the impact, the iterations pull the value back with `H_x`
+//!   (eqs. 25-26: the derivative of the merit they minimise) and the local
+//!   models of the result with [`DdpSettings::impact_jacobian`] (default the
+//!   saltation matrix, see there);
 //! * the initial-state update, eq. (27), and the forward pass with the linear
 //!   feedback law, eq. (28), under an adaptive line search on `epsilon` with
 //!   an expected-improvement acceptance test and Levenberg-Marquardt
@@ -114,7 +126,9 @@ impl Default for Penalties {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DdpSettings {
-    /// Maximum iterations. Default 200.
+    /// Maximum iterations. 0 takes no step: the result holds the local models
+    /// along the start itself (one derivative pass and the backward sweeps to
+    /// the wrap's fixed point). Default 200.
     pub max_iterations: usize,
     /// Converged when the expected and the actual relative improvement fall
     /// below this. Default 1e-9.
@@ -135,14 +149,34 @@ pub struct DdpSettings {
     pub feedback_penalties: Option<Penalties>,
     /// Include `V_x H_xx` at the impact (eq. 26 omits it). Default false.
     pub impact_second_order: bool,
-    /// The Jacobian that pulls the value back through the impact. Default
-    /// [`ImpactJacobian::Saltation`]: a labelled deviation from eqs. (25)-(26),
-    /// which use `H_x` ([`ImpactJacobian::Reset`]); see the crate README for
-    /// the evidence (the event-triggered local models cost 2 to 200 times less
-    /// torque on inclines and need a tenth of the terminal penalty weights).
+    /// The Jacobian that pulls the value back through the impact in the
+    /// backward pass that gives the local models of the result (the feedback
+    /// law). Default [`ImpactJacobian::Saltation`]: a labelled deviation from
+    /// eqs. (25)-(26), which use `H_x` ([`ImpactJacobian::Reset`]): the
+    /// event-triggered local models cost 2 to 200 times less torque on
+    /// inclines and need a tenth of the terminal penalty weights (measured
+    /// on 2026-12-14 when the option was added; that comparison is not in
+    /// RESULTS.md and was not repeated since).
+    /// The iterations themselves always use `H_x`, the derivative of the
+    /// merit they minimise (the grid's impact is at step N whatever the
+    /// state): with the saltation matrix their expected improvement is not the
+    /// merit's, and with one sweep per iteration they cycle without
+    /// converging (measured on the biped: a 6-iteration cycle up to the
+    /// 200-iteration limit, against convergence in 20 with `H_x`).
     pub impact_jacobian: ImpactJacobian,
     /// Maximum backward sweeps around the cycle per iteration. Default 60.
     pub max_sweeps: usize,
+    /// Backward sweeps per iteration after a run's first (whose sweeps go on
+    /// to the wrap's fixed point, up to `max_sweeps`); 0 means up to
+    /// `max_sweeps` in every iteration. An iteration whose sweeps stop short
+    /// of the fixed point takes its gains, expected improvement and merit
+    /// from the wrap it started from, and the next iteration starts from the
+    /// fixed point of the last sweep's gains (the acceleration, see
+    /// `wrap_acceleration`): the wrap converges along with the trajectory,
+    /// and the run is converged only once a sweep changes the wrap by less
+    /// than `sweep_tolerance` (the final local models always come from the
+    /// fixed point). Default 1.
+    pub sweeps_per_iteration: usize,
     /// In later sweeps of an iteration, reuse each step's contracted
     /// second-order term `lambda V_x . F_zz` of the previous sweep once the
     /// value gradient at the start changed by less than this (relative) in the
@@ -208,6 +242,7 @@ impl Default for DdpSettings {
             impact_second_order: false,
             impact_jacobian: ImpactJacobian::Saltation,
             max_sweeps: 60,
+            sweeps_per_iteration: 1,
             reuse_hessian_below: 1e-4,
             sweep_tolerance: 1e-9,
             wrap_acceleration: true,
@@ -245,12 +280,8 @@ impl DdpSettings {
                 Err(Error::InvalidSetting { name, value: v, reason: "must be a non-negative number" })
             }
         };
-        if self.max_iterations == 0 || self.max_sweeps == 0 {
-            return Err(Error::InvalidSetting {
-                name: "max_iterations",
-                value: 0.0,
-                reason: "iterations and sweeps must be >= 1",
-            });
+        if self.max_sweeps == 0 {
+            return Err(Error::InvalidSetting { name: "max_sweeps", value: 0.0, reason: "must be >= 1" });
         }
         pos("tolerance", self.tolerance)?;
         nonneg("reuse_hessian_below", self.reuse_hessian_below)?;
@@ -443,8 +474,42 @@ pub struct DdpProfile {
     pub derivatives: f64,
     /// Backward sweeps (contracted Hessians included).
     pub backward: f64,
-    /// Forward passes.
+    /// Forward passes of the line search, each with its merit.
     pub forward: f64,
+    /// Derivative passes along a trajectory (N steps each).
+    #[serde(default)]
+    pub derivative_passes: usize,
+    /// Backward sweeps around the cycle.
+    #[serde(default)]
+    pub sweeps: usize,
+    /// Line-search rollouts (a forward pass and its merit).
+    #[serde(default)]
+    pub rollouts: usize,
+}
+
+impl DdpProfile {
+    /// The sum of two profiles (two phases of a run).
+    pub fn add(&self, other: &Self) -> Self {
+        Self {
+            derivatives: self.derivatives + other.derivatives,
+            backward: self.backward + other.backward,
+            forward: self.forward + other.forward,
+            derivative_passes: self.derivative_passes + other.derivative_passes,
+            sweeps: self.sweeps + other.sweeps,
+            rollouts: self.rollouts + other.rollouts,
+        }
+    }
+
+    /// One iteration as the issue defines it, one derivative pass, one
+    /// backward sweep and one rollout, from the mean time of each \[s\].
+    pub fn iteration_parts(&self) -> (f64, f64, f64) {
+        let per = |t: f64, k: usize| if k > 0 { t / k as f64 } else { 0.0 };
+        (
+            per(self.derivatives, self.derivative_passes),
+            per(self.backward, self.sweeps),
+            per(self.forward, self.rollouts),
+        )
+    }
 }
 
 /// The result of a run.

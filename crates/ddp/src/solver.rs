@@ -32,8 +32,9 @@ impl<const NX: usize, const NU: usize> Default for NodePenalty<NX, NU> {
 struct Node<const NX: usize, const NU: usize> {
     step: StepData<NX, NU>,
     pen: NodePenalty<NX, NU>,
-    /// l_zz for the Gauss-Newton mode (the running cost's own Hessian), or the
-    /// last contracted second-order term in the full mode.
+    /// l_zz for the Gauss-Newton mode (the Gauss-Newton Hessian of the
+    /// one-step cost, [`Rk4::linearize_gauss_newton`]), or the last
+    /// contracted second-order term in the full mode.
     lzz: StepHessian<NX, NU>,
     k: SMatrix<f64, NU, NX>,
     du: SVector<f64, NU>,
@@ -123,17 +124,21 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         let np = self.sys.num_path_constraints();
         if np > 0 && w.path > 0.0 {
             let mut b = [0.0; 64];
-            // the Jacobians only where they are needed: zeroing them is part of every call
-            let mut jac = if derivatives { Some(([[0.0; NX]; 64], [[0.0; NU]; 64])) } else { None };
-            match jac.as_mut() {
-                Some((bx, bu)) => self.sys.path_jacobian(
+            self.sys.path_constraints(x, u, &mut b[..np]);
+            // the Jacobians only where a penalty is active (zeroing them is part of every call)
+            let mut jac = if derivatives && b[..np].iter().any(|v| *v > 0.0) {
+                Some(([[0.0; NX]; 64], [[0.0; NU]; 64]))
+            } else {
+                None
+            };
+            if let Some((bx, bu)) = jac.as_mut() {
+                self.sys.path_jacobian(
                     x,
                     u,
                     &mut b[..np],
                     &mut bx.as_flattened_mut()[..np * NX],
                     &mut bu.as_flattened_mut()[..np * NU],
-                ),
-                None => self.sys.path_constraints(x, u, &mut b[..np]),
+                );
             }
             let mut weights = [0.0; 64];
             let mut any = false;
@@ -164,13 +169,10 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         let nn = self.sys.num_node_constraints();
         if k >= 1 && nn > 0 && w.node > 0.0 {
             let mut s = [0.0; 64];
-            // the merit needs only the values
-            let mut jac = if derivatives { Some([[0.0; NX]; 64]) } else { None };
-            match jac.as_mut() {
-                Some(sx) => {
-                    events::node_constraints_jacobian(self.sys, x, &mut s[..nn], &mut sx.as_flattened_mut()[..nn * NX])
-                }
-                None => self.sys.node_constraints(x, &mut s[..nn]),
+            self.sys.node_constraints(x, &mut s[..nn]);
+            let mut jac = if derivatives && s[..nn].iter().any(|v| *v > 0.0) { Some([[0.0; NX]; 64]) } else { None };
+            if let Some(sx) = jac.as_mut() {
+                events::node_constraints_jacobian(self.sys, x, &mut s[..nn], &mut sx.as_flattened_mut()[..nn * NX]);
             }
             let mut weights = [0.0; 64];
             let mut any = false;
@@ -378,6 +380,11 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
 ) -> Result<DdpSolution<NX, NU>, Error> {
     settings.validate()?;
     let t0 = Instant::now();
+    let user_settings = settings;
+    // the iterations minimise the merit, whose derivative through the impact
+    // is H_x; the configured Jacobian is that of the local models (below)
+    let iteration_settings = DdpSettings { impact_jacobian: ImpactJacobian::Reset, ..settings.clone() };
+    let settings = &iteration_settings;
     let mut sol = if settings.second_order && settings.gauss_newton_warmup {
         let gn_settings = DdpSettings { second_order: false, ..settings.clone() };
         let gn = solve_inner(sys, problem, &gn_settings, observer, 0)?;
@@ -388,11 +395,7 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
             let full = solve_inner(sys, &start, &full_settings, observer, offset)?;
             let mut history = gn.history.clone();
             history.extend(full.history.iter().copied());
-            let profile = DdpProfile {
-                derivatives: gn.profile.derivatives + full.profile.derivatives,
-                backward: gn.profile.backward + full.profile.backward,
-                forward: gn.profile.forward + full.profile.forward,
-            };
+            let profile = gn.profile.add(&full.profile);
             let full_status = full.status;
             let mut chosen = if full_status == DdpStatus::Converged { full } else { gn };
             if full_status != DdpStatus::Converged {
@@ -412,8 +415,10 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     } else {
         solve_inner(sys, problem, settings, observer, 0)?
     };
-    if let Some(fp) = settings.feedback_penalties {
-        let fb = DdpSettings { penalties: fp, max_iterations: 1, ..settings.clone() };
+    let models_jacobian = user_settings.impact_jacobian;
+    if settings.feedback_penalties.is_some() || models_jacobian != ImpactJacobian::Reset {
+        let fp = settings.feedback_penalties.unwrap_or(settings.penalties);
+        let fb = DdpSettings { penalties: fp, max_iterations: 1, impact_jacobian: models_jacobian, ..settings.clone() };
         let at = PeriodicProblem { states: sol.states.clone(), controls: sol.controls.clone(), ..problem.clone() };
         let m = solve_inner(sys, &at, &DdpSettings { max_iterations: 0, ..fb }, &mut |_| true, 0)?;
         sol.models = m.models;
@@ -491,11 +496,12 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     let mut status = DdpStatus::MaxIterations;
     let linearize_all = |nodes: &mut [Node<NX, NU>], xbar: &[SVector<f64, NX>], ubar: &[SVector<f64, NU>]| {
         let work = |(k, node): (usize, &mut Node<NX, NU>)| {
-            ctx.rk4.linearize(sys, &xbar[k], &ubar[k], problem.dt, &mut node.step);
-            node.pen = ctx.node_penalty(k, &xbar[k], &ubar[k], true);
-            if !settings.second_order {
-                ctx.rk4.hessian(sys, &node.step, &SVector::zeros(), 1.0, &mut node.lzz);
+            if settings.second_order {
+                ctx.rk4.linearize(sys, &xbar[k], &ubar[k], problem.dt, &mut node.step);
+            } else {
+                ctx.rk4.linearize_gauss_newton(sys, &xbar[k], &ubar[k], problem.dt, &mut node.step, &mut node.lzz);
             }
+            node.pen = ctx.node_penalty(k, &xbar[k], &ubar[k], true);
         };
         if settings.parallel {
             nodes.par_iter_mut().enumerate().for_each(work);
@@ -509,20 +515,34 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     let mut just_closed = false;
     let mut rolled_out = false;
     let mut term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
+    // the wrap the next sweep starts from while it is not at its fixed point
+    let mut pending: Option<Wrap<NX>> = None;
     loop {
+        if let Some(next) = pending.take() {
+            wrap = next;
+        }
         // derivatives along the nominal (parallel over the steps)
         let td = Instant::now();
         if need_derivatives {
             linearize_all(&mut nodes, &xbar, &ubar);
             term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
+            prof.derivative_passes += 1;
         }
         prof.derivatives += td.elapsed().as_secs_f64();
         // backward sweeps around the cycle, with regularisation retries
         let tb = Instant::now();
         let mut sweeps = 0;
+        let sweep_cap = if iter == iteration_offset || settings.sweeps_per_iteration == 0 {
+            settings.max_sweeps
+        } else {
+            settings.sweeps_per_iteration.min(settings.max_sweeps)
+        };
         let backward_ok = loop {
-            match sweep_to_fixed_point(&ctx, &mut nodes, &term, &xbar, &mut wrap, mu, &mut sweeps) {
-                Ok(()) => break true,
+            match sweep_to_fixed_point(&ctx, &mut nodes, &term, &xbar, &mut wrap, mu, sweep_cap, &mut sweeps) {
+                Ok(next) => {
+                    pending = next;
+                    break true;
+                }
                 Err(()) => {
                     mu_delta = (mu_delta * settings.regularization_factor).max(settings.regularization_factor);
                     mu = (mu * mu_delta).max(settings.regularization_min);
@@ -533,11 +553,12 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
             }
         };
         prof.backward += tb.elapsed().as_secs_f64();
+        prof.sweeps += sweeps;
         let (merit0, periodic, viol, per) = ctx.merit(&xbar, &ubar, &costs, &xbar[0], &wrap);
         let mut rec = DdpIteration {
             iteration: iter,
             cost: periodic,
-            value: wrap.v,
+            value: pending.map_or(wrap.v, |w| w.v),
             merit: merit0,
             merit_after: merit0,
             expected: 0.0,
@@ -562,7 +583,12 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
         // lambda^N w (-(H - x_0)' d + 1/2 |d|^2 - d' H_x Phi d), Phi = dx_N/dx_0:
         // gradient V_x - lambda^N w (H - x_0), Hessian V_xx + lambda^N w (I - A - A^T), A = H_x Phi
         // of the closed loop
-        let (gx0, hx0) = {
+        let policy_expected = -(wrap.dv1 + wrap.dv2);
+        let policy_converged = policy_expected.abs() / (1.0 + merit0.abs()) < settings.initial_state_threshold;
+        let move_start = settings.initial_state == InitialState::Newton && policy_converged;
+        let (gx0, hx0) = if !move_start {
+            (SVector::zeros(), SMatrix::zeros())
+        } else {
             let lam_n = lambda.powi(n as i32);
             let wp = settings.penalties.periodicity;
             let mut phi = SMatrix::<f64, NX, NX>::identity();
@@ -575,11 +601,8 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
             (g, (h + h.transpose()) * 0.5)
         };
         // the start moves only once the policy has (nearly) converged for the
-        // current start: alternating the two blocks converges where moving both
-        // at once cycles (the periodicity couples them)
-        let policy_expected = -(wrap.dv1 + wrap.dv2);
-        let policy_converged = policy_expected.abs() / (1.0 + merit0.abs()) < settings.initial_state_threshold;
-        let move_start = settings.initial_state == InitialState::Newton && policy_converged;
+        // current start (`move_start` above): alternating the two blocks
+        // converges where moving both at once cycles (the periodicity couples them)
         let s0 = if move_start {
             let mut reg = 0.0;
             loop {
@@ -621,11 +644,16 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
         let mut eps = 1.0;
         let mut accepted = None;
         let mut first_expected = 0.0;
+        // the slope of the merit along the step at epsilon = 0 by the model
+        let slope = wrap.dv1 + g0;
+        let mut last_curvature = None;
         while eps >= settings.min_step {
-            let expected = -(eps * (wrap.dv1 + g0) + eps * eps * (wrap.dv2 + 0.5 * h0));
+            let expected = -(eps * slope + eps * eps * (wrap.dv2 + 0.5 * h0));
             if eps == 1.0 {
                 first_expected = expected;
             }
+            let mut curvature = None;
+            prof.rollouts += 1;
             if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, xbar[0] + s0 * eps, eps) {
                 let (m, _, _, _) = ctx.merit(&xs, &us, &cs, &xbar[0], &wrap);
                 let actual = merit0 - m;
@@ -633,7 +661,16 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                     accepted = Some((xs, us, cs, m, expected));
                     break;
                 }
+                if m.is_finite() && slope < 0.0 {
+                    curvature = Some((-actual - slope * eps) / (eps * eps));
+                }
             }
+            if let (Some(c), Some(c_prev)) = (curvature, last_curvature)
+                && hopeless_search(slope, c, c_prev, settings.min_step)
+            {
+                break;
+            }
+            last_curvature = curvature;
             eps *= 0.5;
         }
         prof.forward += tf.elapsed().as_secs_f64();
@@ -647,6 +684,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                 let small = (merit0 - m) / scale < settings.tolerance
                     && expected.abs() / scale < settings.tolerance
                     && mu <= settings.converged_regularization_max
+                    && pending.is_none()
                     && (settings.initial_state != InitialState::Close || per <= settings.periodicity_tolerance);
                 xbar = xs;
                 ubar = us;
@@ -662,12 +700,29 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                 if small {
                     status = DdpStatus::Converged;
                     // the models of the final trajectory
+                    let td = Instant::now();
                     linearize_all(&mut nodes, &xbar, &ubar);
                     term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
+                    prof.derivatives += td.elapsed().as_secs_f64();
+                    prof.derivative_passes += 1;
+                    let tb = Instant::now();
                     let mut sw = 0;
-                    while sweep_to_fixed_point(&ctx, &mut nodes, &term, &xbar, &mut wrap, mu, &mut sw).is_err() {
+                    while sweep_to_fixed_point(
+                        &ctx,
+                        &mut nodes,
+                        &term,
+                        &xbar,
+                        &mut wrap,
+                        mu,
+                        settings.max_sweeps,
+                        &mut sw,
+                    )
+                    .is_err()
+                    {
                         mu = (mu * 10.0).max(settings.regularization_min);
                     }
+                    prof.backward += tb.elapsed().as_secs_f64();
+                    prof.sweeps += sw;
                     let (m2, periodic, viol, per) = ctx.merit(&xbar, &ubar, &costs, &xbar[0], &wrap);
                     let fin = DdpIteration {
                         iteration: iter,
@@ -707,7 +762,17 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                 }
             }
             None => {
-                // nothing acceptable: converged if the model expects nothing, else regularise more
+                // nothing acceptable: converged if the model expects nothing
+                // (once the wrap is at its fixed point), else regularise more
+                if first_expected.abs() / scale < settings.tolerance && pending.is_some() {
+                    if !observer(&record(&mut history, rec, t0)) {
+                        status = DdpStatus::Stopped;
+                        break;
+                    }
+                    need_derivatives = false;
+                    iter += 1;
+                    continue;
+                }
                 if first_expected.abs() / scale < settings.tolerance {
                     observer(&record(&mut history, rec, t0));
                     status = if mu <= settings.converged_regularization_max {
@@ -776,8 +841,9 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
     xbar: &[SVector<f64, NX>],
     wrap: &mut Wrap<NX>,
     mu: f64,
+    max_sweeps: usize,
     sweeps: &mut usize,
-) -> Result<(), ()> {
+) -> Result<Option<Wrap<NX>>, ()> {
     let set = ctx.set;
     let lambda = ctx.lambda;
     let n = nodes.len();
@@ -786,7 +852,7 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
     // large regularisation its linear model of the sweep is poor)
     let mut accelerate = set.periodic_wrap && set.wrap_acceleration;
     let mut last_change = f64::INFINITY;
-    for _ in 0..set.max_sweeps {
+    for sweep in 0..max_sweeps {
         *sweeps += 1;
         // terminal value through the impact map (eqs. 24-26)
         let tail = if set.periodic_wrap {
@@ -860,24 +926,31 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         if !set.periodic_wrap {
             // finite horizon: the tail is zero, one sweep is exact
             *wrap = swept;
-            break;
+            return Ok(None);
         }
         if change < set.sweep_tolerance {
             *wrap = swept;
-            break;
+            return Ok(None);
         }
         if change > 0.5 * last_change {
             accelerate = false;
         }
         last_change = change;
         let discount = lambda.powi(n as i32);
-        *wrap = if accelerate {
+        let next = if accelerate {
             accelerated_wrap(&tail, &swept, &(term.jump * closed_loop), discount).unwrap_or(swept)
         } else {
             swept
         };
+        if sweep + 1 == max_sweeps {
+            // not converged: the gains are those of `tail`, so is the merit's
+            // model of the next period; the next sweep starts from `next`
+            *wrap = Wrap { dv1, dv2, ..tail };
+            return Ok(Some(next));
+        }
+        *wrap = next;
     }
-    Ok(())
+    Ok(Some(*wrap))
 }
 
 /// The fixed point of the wrap for the gains of the last sweep (the
@@ -937,5 +1010,41 @@ fn accelerated_wrap<const NX: usize>(
     (converged && finite).then_some(Wrap { v, vx, vxx, dv1: swept.dv1, dv2: swept.dv2 })
 }
 
+/// Whether the line search can stop early: two consecutive rejected trials
+/// (`eps` and `2 eps`) measured the same curvature of the merit along the step
+/// (`c` and `c_prev`, within a factor 2, from `m(t) = m(0) + slope t + c t^2`
+/// through each trial and the model's slope < 0 at zero), so the merit is
+/// quadratic there, and on that quadratic every step the search would still
+/// try is rejected: its accepted steps (improvement a positive fraction of
+/// the expected) lie below `-slope / c`, and that is below `min_step`. Each
+/// trial it saves is a rollout; after a gait's rollout under new feedback the
+/// Gauss-Newton model can miss curvature by a factor 1e5 (a constraint
+/// penalty that the step activates), and the search would halve 14 times.
+fn hopeless_search(slope: f64, c: f64, c_prev: f64, min_step: f64) -> bool {
+    c > 0.0 && c_prev > 0.0 && c <= 2.0 * c_prev && c_prev <= 2.0 * c && -slope / c < min_step
+}
+
 /// Doubling steps of the Stein equation (2^20 terms of its series).
 const MAX_DOUBLINGS: usize = 20;
+
+#[cfg(test)]
+mod tests {
+    use super::hopeless_search;
+
+    /// On `m(t) = m0 + slope t + c t^2` a step is accepted (improvement a
+    /// small fraction of the expected) for `t` below about `-slope / c`.
+    #[test]
+    fn the_line_search_stops_only_when_a_consistent_quadratic_rejects_every_step_left() {
+        let (slope, min_step) = (-1e-3, 1e-4);
+        // accepted only below 1e-5: hopeless
+        assert!(hopeless_search(slope, 100.0, 100.0, min_step));
+        assert!(hopeless_search(slope, 150.0, 100.0, min_step));
+        // accepted below 1e-3: keep halving
+        assert!(!hopeless_search(slope, 1.0, 1.0, min_step));
+        // the two trials disagree on the curvature: not a quadratic, keep halving
+        assert!(!hopeless_search(slope, 100.0, 1000.0, min_step));
+        assert!(!hopeless_search(slope, 1000.0, 100.0, min_step));
+        // no curvature (the merit fell short of the model for another reason)
+        assert!(!hopeless_search(slope, -5.0, -5.0, min_step));
+    }
+}

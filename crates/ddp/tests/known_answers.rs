@@ -303,3 +303,78 @@ fn wrap_acceleration_reaches_the_same_fixed_point_in_fewer_sweeps() {
         "accelerated {fast_sweeps} sweeps against plain value iteration's {plain_sweeps}"
     );
 }
+
+/// A start away from the optimum of the linear system with a linear reset
+/// (the trajectory must move; the start of the period is fixed).
+fn moving_problem() -> (LinearReset<2, 1>, PeriodicProblem<2, 1>) {
+    let sys = lti(SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7), SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2));
+    let n = 30;
+    let prob = PeriodicProblem {
+        states: (0..=n).map(|k| vector![0.5 + 0.3 * (k as f64 * 0.2).sin(), -0.4]).collect(),
+        controls: (0..n).map(|k| vector![0.2 * (k as f64 * 0.3).cos()]).collect(),
+        ..problem(n, 0.03)
+    };
+    (sys, prob)
+}
+
+#[test]
+fn one_sweep_per_iteration_converges_to_the_same_solution() {
+    let (sys, prob) = moving_problem();
+    let run = |sweeps_per_iteration: usize| {
+        let s = DdpSettings {
+            sweeps_per_iteration,
+            sweep_tolerance: 1e-12,
+            gauss_newton_warmup: false,
+            ..exact_settings()
+        };
+        let sol = solve_periodic(&sys, &prob, &s, &mut |_| true).unwrap();
+        assert_eq!(sol.status, DdpStatus::Converged, "sweeps_per_iteration = {sweeps_per_iteration}");
+        assert!(sol.iterations >= 2, "the start must move");
+        sol
+    };
+    let (one, full) = (run(1), run(0));
+    let x_scale = full.states.iter().map(|x| x.amax()).fold(0.0, f64::max);
+    for (a, b) in one.states.iter().zip(&full.states) {
+        assert!((a - b).amax() < 1e-8 * x_scale, "state {a} vs {b}");
+    }
+    for (a, b) in one.models.iter().zip(&full.models) {
+        assert!((a.gain - b.gain).amax() < 1e-8 * b.gain.amax(), "gain {} vs {}", a.gain, b.gain);
+        assert!((a.v_xx - b.v_xx).amax() < 1e-8 * b.v_xx.amax());
+    }
+    // every iteration between the first and the final models takes one sweep
+    let h = &one.history;
+    assert!(h[1..h.len() - 1].iter().all(|r| r.sweeps == 1), "{h:#?}");
+    assert!(one.profile.sweeps <= full.profile.sweeps, "{} vs {} sweeps", one.profile.sweeps, full.profile.sweeps);
+}
+
+#[test]
+fn the_iterations_use_the_reset_jacobian_and_the_models_the_configured_one() {
+    use ddp::ImpactJacobian;
+    let (sys, prob) = moving_problem();
+    let run = |impact_jacobian| {
+        let s = DdpSettings { impact_jacobian, ..exact_settings() };
+        solve_periodic(&sys, &prob, &s, &mut |_| true).unwrap()
+    };
+    let (reset, saltation) = (run(ImpactJacobian::Reset), run(ImpactJacobian::Saltation));
+    assert_eq!(reset.status, DdpStatus::Converged);
+    assert_eq!(reset.history.len(), saltation.history.len());
+    for (a, b) in reset.states.iter().zip(&saltation.states) {
+        assert_eq!(a, b, "the iterations do not depend on the models' impact Jacobian");
+    }
+    let diff = reset.models.iter().zip(&saltation.models).map(|(a, b)| (a.gain - b.gain).amax()).fold(0.0, f64::max);
+    assert!(diff > 1e-6, "the saltation matrix changes the feedback law (gain difference {diff:e})");
+}
+
+#[test]
+fn zero_iterations_give_the_local_models_of_the_start() {
+    let (sys, prob) = moving_problem();
+    let s = DdpSettings { max_iterations: 0, ..exact_settings() };
+    let sol = solve_periodic(&sys, &prob, &s, &mut |_| true).unwrap();
+    assert_eq!(sol.states, prob.states);
+    assert_eq!(sol.controls, prob.controls);
+    assert_eq!(sol.models.len(), prob.controls.len());
+    assert!(sol.models.iter().all(|m| m.gain.amax() > 0.0 && m.v_xx[(0, 0)] > 0.0));
+    // and the same models as a run's first backward pass along that start
+    let first = solve_periodic(&sys, &prob, &DdpSettings { max_iterations: 1, ..s.clone() }, &mut |_| true).unwrap();
+    assert_eq!(first.history[0].value, sol.history[0].value);
+}

@@ -13,8 +13,8 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 
 use crate::ad::HessianBlocks;
 use crate::events;
-use crate::rk4::{Rk4, StepHessian};
-use crate::system::{HybridSystem, StageFirstOrder, StageWeights};
+use crate::rk4::{Rk4, StepData, StepHessian};
+use crate::system::{CostResidualRows, HybridSystem, StageFirstOrder, StageWeights};
 
 /// Central-difference Jacobian of `f: R^n -> R^m` at `x` with step `h`.
 pub fn jacobian(f: impl Fn(&[f64]) -> Vec<f64>, x: &[f64], h: f64) -> DMatrix<f64> {
@@ -208,6 +208,41 @@ where
     let fdh = jacobian(grad_psi, &z0, h2);
     rep.push("stage hessian", &blocks_full(&hs), &fdh);
 
+    // cost residuals: |r|^2 = c, and the residual hook's values, rows and first order
+    let nr = sys.num_cost_residuals();
+    if nr > 0 {
+        let residuals = |z: &[f64]| -> Vec<f64> {
+            let (x, u) = split::<NX, NU>(z);
+            let mut r = vec![0.0; nr];
+            sys.cost_residuals(&x, &u, &mut r);
+            r
+        };
+        let r = residuals(&z0);
+        let c_of_r: f64 = r.iter().map(|v| v * v).sum();
+        rep.push(
+            "cost residuals |r|^2 = c",
+            &DMatrix::from_element(1, 1, c_of_r),
+            &DMatrix::from_element(1, 1, sys.running_cost(x, u)),
+        );
+        let mut first = StageFirstOrder::<NX, NU>::default();
+        let mut rows = CostResidualRows::<NX, NU>::default();
+        sys.stage_first_order_residuals(x, u, &mut first, &mut rows);
+        let first_row = |s: &StageFirstOrder<NX, NU>| {
+            let v: Vec<f64> = s.f.iter().chain(s.fx.iter()).chain(s.fu.iter()).copied().chain([s.c]).collect();
+            DMatrix::from_row_slice(1, v.len(), &v)
+        };
+        rep.push("residual hook: first order", &first_row(&first), &first_row(&st));
+        let n_rows = DMatrix::from_element(1, 1, rows.len as f64);
+        rep.push("residual hook: number of rows", &n_rows, &DMatrix::from_element(1, 1, nr as f64));
+        rep.push(
+            "residual hook: values",
+            &DMatrix::from_row_slice(1, nr, &rows.r[..nr]),
+            &DMatrix::from_row_slice(1, nr, &r),
+        );
+        let exact = DMatrix::from_fn(nr, NX + NU, |i, j| if j < NX { rows.rx[i][j] } else { rows.ru[i][j - NX] });
+        rep.push("residual hook: jacobian rows", &exact, &jacobian(residuals, &z0, h1));
+    }
+
     // path constraints
     if npc > 0 {
         let mut b = vec![0.0; npc];
@@ -257,6 +292,25 @@ where
     let (xn, l) = rk4.step_f64(sys, x, u, dt);
     rep.push("rk4 value", &DMatrix::from_column_slice(1, 1, &[l]), &DMatrix::from_column_slice(1, 1, &[data.cost]));
     rep.push("rk4 next state", &mat(&data.x_next), &mat(&xn));
+
+    // the Gauss-Newton step: the same first derivatives as linearize
+    let mut gn_data = rk4.create_data::<NX, NU>();
+    rk4.linearize_gauss_newton(sys, x, u, dt, &mut gn_data, &mut StepHessian::default());
+    let step_row = |d: &StepData<NX, NU>| {
+        let v: Vec<f64> = d
+            .x_next
+            .iter()
+            .chain(d.fx.iter())
+            .chain(d.fu.iter())
+            .chain(d.fdt.iter())
+            .chain(d.lx.iter())
+            .chain(d.lu.iter())
+            .copied()
+            .chain([d.cost, d.ldt])
+            .collect();
+        DMatrix::from_row_slice(1, v.len(), &v)
+    };
+    rep.push("rk4 gauss-newton: first derivatives", &step_row(&gn_data), &step_row(&data));
 
     // RK4 contracted Hessian: FD of the exact gradient of w_x.F + w_l l
     let mut sh = StepHessian::<NX, NU>::default();

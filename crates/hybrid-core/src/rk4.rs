@@ -26,7 +26,7 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::Scalar;
 use crate::ad::HessianBlocks;
-use crate::system::{HybridSystem, StageFirstOrder, StageWeights};
+use crate::system::{CostResidualRows, HybridSystem, StageFirstOrder, StageWeights};
 
 const C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
 const MW: [f64; 4] = [1.0, 2.0, 2.0, 1.0];
@@ -248,6 +248,45 @@ impl Rk4 {
     ) where
         Sys: HybridSystem<NX, NU>,
     {
+        self.linearize_impl(sys, x, u, dt, data, None);
+    }
+
+    /// [`Self::linearize`] and the Gauss-Newton Hessian of the one-step cost
+    /// over `(x, u, dt)`: the stage points are taken as linear in `(x, u, dt)`
+    /// (their curvature `c_y . y_zz` dropped), `l_zz ~ sum_i rho_i W_i^T
+    /// c_ww,i W_i` plus the exact derivatives of the quadrature weights
+    /// `rho_i(dt)`, with `W_i = d(y_i, u)/d(x, u, dt)` and the stage cost
+    /// Hessian `c_ww` that of the residual form, `2 sum_j r_j,w r_j,w^T`
+    /// ([`HybridSystem::stage_first_order_residuals`]: a few outer products
+    /// per stage, no second derivatives), or, for a system that declares no
+    /// residuals, the exact [`HybridSystem::stage_hessian`] of the cost. What
+    /// a Gauss-Newton DDP uses in place of [`Self::hessian`] with `w_x = 0`.
+    pub fn linearize_gauss_newton<Sys, const NX: usize, const NU: usize>(
+        &self,
+        sys: &Sys,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        dt: f64,
+        data: &mut StepData<NX, NU>,
+        cost_hessian: &mut StepHessian<NX, NU>,
+    ) where
+        Sys: HybridSystem<NX, NU>,
+    {
+        *cost_hessian = StepHessian::default();
+        self.linearize_impl(sys, x, u, dt, data, Some(cost_hessian));
+    }
+
+    fn linearize_impl<Sys, const NX: usize, const NU: usize>(
+        &self,
+        sys: &Sys,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        dt: f64,
+        data: &mut StepData<NX, NU>,
+        mut gauss_newton: Option<&mut StepHessian<NX, NU>>,
+    ) where
+        Sys: HybridSystem<NX, NU>,
+    {
         assert_eq!(data.stages.len(), 4 * self.substeps, "StepData was made for another Rk4");
         let beta = sys.discount_rate();
         let n = self.substeps as f64;
@@ -264,6 +303,7 @@ impl Rk4 {
         let mut lx = SVector::<f64, NX>::zeros();
         let mut lu = SVector::<f64, NU>::zeros();
         let mut ldt = 0.0;
+        let mut rows = CostResidualRows::<NX, NU>::default();
 
         for j in 0..self.substeps {
             for i in 0..4 {
@@ -283,7 +323,12 @@ impl Rk4 {
                     st.yu = xu + p.ku * a;
                     st.ydt = xdt + p.kdt * a + p.d.f * (C[i] * dh);
                 }
-                sys.stage_first_order(&st.y, u, &mut st.d);
+                let residual_form = gauss_newton.is_some() && sys.num_cost_residuals() > 0;
+                if residual_form {
+                    sys.stage_first_order_residuals(&st.y, u, &mut st.d, &mut rows);
+                } else {
+                    sys.stage_first_order(&st.y, u, &mut st.d);
+                }
                 st.kx = st.d.fx * st.yx;
                 st.ku = st.d.fx * st.yu + st.d.fu;
                 st.kdt = st.d.fx * st.ydt;
@@ -299,6 +344,18 @@ impl Rk4 {
                 lx += st.yx.tr_mul(&st.d.cx) * st.rho[0];
                 lu += (st.yu.tr_mul(&st.d.cx) + st.d.cu) * st.rho[0];
                 ldt += st.rho[0] * st.d.cx.dot(&st.ydt) + st.rho[1] * st.d.c;
+                if let Some(out) = gauss_newton.as_deref_mut() {
+                    if residual_form {
+                        add_residual_outer_products(out, st, &rows);
+                    } else {
+                        // no residuals declared: the exact stage cost Hessian
+                        let mut hc = HessianBlocks::<NX, NU>::zeros();
+                        let weights = StageWeights { flow: SVector::zeros(), cost: st.rho[0], path: &[] };
+                        sys.stage_hessian(&st.y, u, &weights, &mut hc);
+                        sandwich(out, st, &hc);
+                    }
+                    cost_weight_dt_terms(out, st, 1.0);
+                }
             }
             let base = 4 * j;
             let s = &data.stages[base..base + 4];
@@ -379,12 +436,7 @@ impl Rk4 {
                 sys.stage_hessian(&st.y, u, &weights, &mut hs);
                 sandwich(out, st, &hs);
                 if w_l != 0.0 {
-                    // cost node rho(dt) c(y, u): (dt, w) and (dt, dt) terms
-                    let gx = st.yx.tr_mul(&st.d.cx);
-                    let gu = st.yu.tr_mul(&st.d.cx) + st.d.cu;
-                    let gd = st.d.cx.dot(&st.ydt);
-                    add_dt_row(out, &(gx * (w_l * st.rho[1])), &(gu * (w_l * st.rho[1])), gd * w_l * st.rho[1]);
-                    out.dtdt += w_l * st.rho[2] * st.d.c;
+                    cost_weight_dt_terms(out, st, w_l);
                 }
                 let ybar = st.d.fx.tr_mul(&kbar) + st.d.cx * wc;
                 ybar_sum += ybar;
@@ -419,6 +471,45 @@ impl Rk4 {
         self.hessian(sys, data, &SVector::zeros(), 1.0, &mut hh);
         StepSecondDerivatives { fxx, fxu, fuu, lxx: hh.blocks.xx, lxu: hh.blocks.xu, luu: hh.blocks.uu }
     }
+}
+
+/// Adds `2 rho_0 sum_i a_i a_i^T` with `a_i = W^T (dr_i/dx, dr_i/du)` over
+/// `(x, u, dt)`, the Gauss-Newton Hessian of a stage's cost node in residual
+/// form (`W = d(y, u)/d(x, u, dt)`).
+fn add_residual_outer_products<const NX: usize, const NU: usize>(
+    out: &mut StepHessian<NX, NU>,
+    st: &Stage<NX, NU>,
+    rows: &CostResidualRows<NX, NU>,
+) {
+    let w = 2.0 * st.rho[0];
+    for i in 0..rows.len {
+        let (rx, ru) = (&rows.rx[i], &rows.ru[i]);
+        if rx.iter().all(|v| *v == 0.0) {
+            // a residual of the control alone (e.g. a torque): only the (u, u) block
+            out.blocks.uu += ru * ru.transpose() * w;
+            continue;
+        }
+        let ax = st.yx.tr_mul(rx);
+        let au = st.yu.tr_mul(rx) + ru;
+        let ad = st.ydt.dot(rx);
+        let wax = ax * w;
+        out.blocks.xx += wax * ax.transpose();
+        out.blocks.xu += wax * au.transpose();
+        out.blocks.uu += au * au.transpose() * w;
+        out.xdt += wax * ad;
+        out.udt += au * (w * ad);
+        out.dtdt += w * ad * ad;
+    }
+}
+
+/// The (dt, w) and (dt, dt) terms of a stage's cost node `rho(dt) c(y, u)`
+/// weighted by `w_l`.
+fn cost_weight_dt_terms<const NX: usize, const NU: usize>(out: &mut StepHessian<NX, NU>, st: &Stage<NX, NU>, w_l: f64) {
+    let gx = st.yx.tr_mul(&st.d.cx);
+    let gu = st.yu.tr_mul(&st.d.cx) + st.d.cu;
+    let gd = st.d.cx.dot(&st.ydt);
+    add_dt_row(out, &(gx * (w_l * st.rho[1])), &(gu * (w_l * st.rho[1])), gd * w_l * st.rho[1]);
+    out.dtdt += w_l * st.rho[2] * st.d.c;
 }
 
 /// Adds `r e_dt^T + e_dt r^T` for a row `r = (rx, ru, rd)` over `(x, u, dt)`.

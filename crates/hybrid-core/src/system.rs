@@ -98,6 +98,53 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
         let _ = (x, out);
     }
 
+    /// Number of residuals when the running cost rate is a sum of squares,
+    /// `c(x, u) = sum_i r_i(x, u)^2` (the residual form of Crocoddyl's cost
+    /// models). Default: 0, not declared.
+    fn num_cost_residuals(&self) -> usize {
+        0
+    }
+
+    /// The residuals `r(x, u)` of a running cost rate `c = |r|^2` (see
+    /// [`Self::num_cost_residuals`]); they must reproduce
+    /// [`Self::running_cost`] ([`crate::numdiff::check_system`] checks it).
+    fn cost_residuals<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>, out: &mut [S]) {
+        let _ = (x, u, out);
+    }
+
+    /// Flow, running cost and first derivatives (as
+    /// [`Self::stage_first_order`]) together with the residuals of a running
+    /// cost in residual form and their Jacobian rows, from which the solvers'
+    /// Gauss-Newton modes build the cost Hessian `2 sum_i r_i,z r_i,z^T`
+    /// (the residuals' own curvature dropped, as in Crocoddyl's residual
+    /// costs). Only called when [`Self::num_cost_residuals`] > 0.
+    ///
+    /// Default: [`Self::stage_first_order`] and a `DualVec` pass over
+    /// [`Self::cost_residuals`]. Override it when the residual Jacobians fall
+    /// out of the first-order work (the biped's do).
+    fn stage_first_order_residuals(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        out: &mut StageFirstOrder<NX, NU>,
+        rows: &mut CostResidualRows<NX, NU>,
+    ) where
+        Self: Sized,
+    {
+        self.stage_first_order(x, u, out);
+        let nr = self.num_cost_residuals();
+        assert!(nr <= MAX_COST_RESIDUALS, "at most {MAX_COST_RESIDUALS} cost residuals");
+        let mut jx = [0.0; MAX_COST_RESIDUALS * 16];
+        let mut ju = [0.0; MAX_COST_RESIDUALS * 16];
+        assert!(NX.max(NU) <= 16, "the default residual hook supports NX, NU <= 16");
+        ad::jacobian(&Residuals { sys: self }, x, u, &mut rows.r[..nr], &mut jx[..nr * NX], &mut ju[..nr * NU]);
+        rows.len = nr;
+        for i in 0..nr {
+            rows.rx[i] = SVector::from_column_slice(&jx[i * NX..(i + 1) * NX]);
+            rows.ru[i] = SVector::from_column_slice(&ju[i * NU..(i + 1) * NU]);
+        }
+    }
+
     /// Flow, running cost and their first derivatives at one point.
     ///
     /// Default: two `DualVec` passes. Override with analytic derivatives for speed.
@@ -157,6 +204,35 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
         Self: Sized,
     {
         ad::jacobian(&PathFn { sys: self }, x, u, b, jx, ju);
+    }
+}
+
+/// Largest number of cost residuals ([`HybridSystem::num_cost_residuals`]).
+pub const MAX_COST_RESIDUALS: usize = 16;
+
+/// The residuals `r_i` of a running cost `c = |r|^2` at one point and their
+/// Jacobian rows `(dr_i/dx, dr_i/du)`, `i < len`
+/// ([`HybridSystem::stage_first_order_residuals`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostResidualRows<const NX: usize, const NU: usize> {
+    /// Number of residuals written.
+    pub len: usize,
+    /// The residuals.
+    pub r: [f64; MAX_COST_RESIDUALS],
+    /// `dr_i/dx`.
+    pub rx: [SVector<f64, NX>; MAX_COST_RESIDUALS],
+    /// `dr_i/du`.
+    pub ru: [SVector<f64, NU>; MAX_COST_RESIDUALS],
+}
+
+impl<const NX: usize, const NU: usize> Default for CostResidualRows<NX, NU> {
+    fn default() -> Self {
+        Self {
+            len: 0,
+            r: [0.0; MAX_COST_RESIDUALS],
+            rx: [SVector::zeros(); MAX_COST_RESIDUALS],
+            ru: [SVector::zeros(); MAX_COST_RESIDUALS],
+        }
     }
 }
 
@@ -254,6 +330,19 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> ScalarFunction
             }
         }
         s
+    }
+}
+
+struct Residuals<'a, Sys> {
+    sys: &'a Sys,
+}
+
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, NU> for Residuals<'_, Sys> {
+    fn len(&self) -> usize {
+        self.sys.num_cost_residuals()
+    }
+    fn eval<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>, out: &mut [S]) {
+        self.sys.cost_residuals(x, u, out);
     }
 }
 

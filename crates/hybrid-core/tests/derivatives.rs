@@ -149,3 +149,144 @@ fn rk4_is_fourth_order_and_cost_is_the_discounted_integral() {
         assert!(w[0].1 / w[1].1 > 12.0, "cost error ratio {:?}", errs);
     }
 }
+
+/// The Gauss-Newton Hessian of the RK4 one-step cost drops only the cost
+/// gradient times the stage points' curvature, `c_y . y_zz`: with a linear
+/// flow the stage points are linear in `(x, u)` and the `(x, u)` blocks equal
+/// the exact ones; with a nonlinear flow `y - x = O(h)`, so the dropped term
+/// is `O(dt^2)` against an `O(dt)` Hessian and halving `dt` divides the
+/// difference by about 4.
+#[test]
+fn the_gauss_newton_step_hessian_drops_only_the_stage_curvature() {
+    let lin = LinearReset::<2, 1> {
+        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
+        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+        reset: SMatrix::<f64, 2, 2>::identity(),
+        guard_normal: vector![1.0, 0.0],
+        guard_offset: 0.0,
+        q: SMatrix::<f64, 2, 2>::new(1.0, 0.3, 0.3, 2.0),
+        r: SMatrix::<f64, 1, 1>::new(0.1),
+        p: SMatrix::<f64, 2, 2>::identity(),
+        discount: 0.5,
+    };
+    let rk4 = Rk4::new(2);
+    let (x, u) = (vector![0.4, -0.3], vector![0.8]);
+    let mut d = rk4.create_data::<2, 1>();
+    let mut gn = hybrid_core::StepHessian::default();
+    rk4.linearize_gauss_newton(&lin, &x, &u, 0.1, &mut d, &mut gn);
+    let mut exact = hybrid_core::StepHessian::default();
+    rk4.hessian(&lin, &d, &SVector::zeros(), 1.0, &mut exact);
+    assert!(exact.blocks.xx.amax() > 0.05);
+    assert!((gn.blocks.xx - exact.blocks.xx).amax() < 1e-14);
+    assert!((gn.blocks.xu - exact.blocks.xu).amax() < 1e-14);
+    assert!((gn.blocks.uu - exact.blocks.uu).amax() < 1e-14);
+
+    let (x, u) = (vector![0.3, -0.2, 0.5], vector![0.1, 0.7]);
+    let diff = |dt: f64| {
+        let mut d = rk4.create_data::<3, 2>();
+        let mut gn = hybrid_core::StepHessian::default();
+        rk4.linearize_gauss_newton(&Twisty, &x, &u, dt, &mut d, &mut gn);
+        let mut exact = hybrid_core::StepHessian::default();
+        rk4.hessian(&Twisty, &d, &SVector::zeros(), 1.0, &mut exact);
+        let e = (gn.blocks.xx - exact.blocks.xx)
+            .amax()
+            .max((gn.blocks.xu - exact.blocks.xu).amax())
+            .max((gn.blocks.uu - exact.blocks.uu).amax());
+        (e, exact.blocks.xx.amax())
+    };
+    let (e1, h1) = diff(0.1);
+    let (e2, _) = diff(0.05);
+    assert!(e1 > 1e-6 * h1, "the nonlinear flow's curvature term is not negligible: {e1:e}");
+    assert!(e1 < 0.2 * h1, "Gauss-Newton far from exact: {e1:e} of {h1:e}");
+    let ratio = e1 / e2;
+    assert!((3.0..5.0).contains(&ratio), "dropped term not O(dt^2): ratio {ratio}");
+}
+
+/// A running cost in residual form with nonlinear residuals, for the default
+/// (num-dual) Gauss-Newton hook.
+struct LeastSquares;
+
+impl HybridSystem<2, 2> for LeastSquares {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 2>) -> SVector<S, 2> {
+        SVector::from([x[1] + u[1] * x[0], -x[0].sin() + u[0]])
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        x[0]
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        SVector::from([x[0], -x[1]])
+    }
+    fn running_cost<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 2>) -> S {
+        let mut r = [S::zero(); 3];
+        self.cost_residuals(x, u, &mut r);
+        r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+    }
+    fn discount_rate(&self) -> f64 {
+        0.4
+    }
+    fn num_cost_residuals(&self) -> usize {
+        3
+    }
+    fn cost_residuals<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 2>, out: &mut [S]) {
+        out[0] = x[0] * u[0] - 0.3;
+        out[1] = x[1].sin() + u[1] * 2.0;
+        out[2] = x[0] * x[1];
+    }
+}
+
+#[test]
+fn residual_costs_pass_the_checker() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let rk4 = Rk4::new(2);
+    for _ in 0..10 {
+        let x = random_vec::<2>(&mut rng, 1.0);
+        let u = random_vec::<2>(&mut rng, 1.0);
+        let w = random_vec::<2>(&mut rng, 1.0);
+        let rep = check_system(&LeastSquares, &rk4, &x, &u, 0.05, &w, 0.8, &[]);
+        assert!(rep.checks.iter().any(|c| c.name == "residual hook: jacobian rows"));
+        rep.assert_ok(1e-6);
+    }
+}
+
+/// The residual-form Gauss-Newton Hessian of one RK4 step against an
+/// independent assembly: the stage points `y_i(x, u)` of one classical RK4
+/// step written out here, the residual Jacobians `R_i = d r(y_i, u)/d(x, u)`
+/// by finite differences, and `sum_i rho_i 2 R_i^T R_i` with the quadrature
+/// weights `rho_i = (m_i dt / 6) exp(-beta c_i dt)`.
+#[test]
+fn the_residual_gauss_newton_step_hessian_matches_an_independent_assembly() {
+    let sys = LeastSquares;
+    let rk4 = Rk4::new(1);
+    let (x, u, dt) = (vector![0.4, -0.7], vector![0.3, 0.9], 0.08);
+    let mut d = rk4.create_data::<2, 2>();
+    let mut gn = hybrid_core::StepHessian::default();
+    rk4.linearize_gauss_newton(&sys, &x, &u, dt, &mut d, &mut gn);
+    let stage_point = |i: usize, x: &SVector<f64, 2>, u: &SVector<f64, 2>| {
+        let k1 = sys.flow(x, u);
+        let k2 = sys.flow(&(x + k1 * (dt / 2.0)), u);
+        let k3 = sys.flow(&(x + k2 * (dt / 2.0)), u);
+        [*x, x + k1 * (dt / 2.0), x + k2 * (dt / 2.0), x + k3 * dt][i]
+    };
+    let (c, m) = ([0.0, 0.5, 0.5, 1.0], [1.0, 2.0, 2.0, 1.0]);
+    let mut reference = nalgebra::DMatrix::<f64>::zeros(4, 4);
+    for i in 0..4 {
+        let r_of = |z: &[f64]| {
+            let (x, u) = (vector![z[0], z[1]], vector![z[2], z[3]]);
+            let mut r = vec![0.0; 3];
+            sys.cost_residuals(&stage_point(i, &x, &u), &u, &mut r);
+            r
+        };
+        let jr = hybrid_core::numdiff::jacobian(r_of, &[x[0], x[1], u[0], u[1]], 1e-6);
+        let rho = m[i] * dt / 6.0 * (-sys.discount_rate() * c[i] * dt).exp();
+        reference += jr.transpose() * &jr * (2.0 * rho);
+    }
+    let exact = nalgebra::DMatrix::from_fn(4, 4, |i, j| match (i < 2, j < 2) {
+        (true, true) => gn.blocks.xx[(i, j)],
+        (true, false) => gn.blocks.xu[(i, j - 2)],
+        (false, true) => gn.blocks.xu[(j, i - 2)],
+        (false, false) => gn.blocks.uu[(i - 2, j - 2)],
+    });
+    assert!(reference.amax() > 0.01);
+    let err = hybrid_core::numdiff::relative_error(&exact, &reference, 1e-8);
+    assert!(err < 1e-7, "Gauss-Newton step Hessian vs independent assembly: {err:e}");
+}
