@@ -412,6 +412,12 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "ddp.solver.wrap_acceleration" => {
             "Jump to the wrap's fixed point for each sweep's gains (false: plain value iteration)."
         }
+        "ddp.solver.sweeps_per_iteration" => {
+            "Backward sweeps per iteration after the first (1: the wrap converges with the trajectory; 0: to its fixed point)."
+        }
+        "ddp.solver.impact_jacobian" => {
+            "Impact Jacobian of the local models: \"saltation\" or \"reset\" (H_x; the iterations always use H_x)."
+        }
         "ddp.solver.initial_state" => "\"fixed\", \"newton\" (eq. 27) or \"close\".",
         "ddp.solver.penalties" => "Weights of the quadratic constraint penalties.",
         "simulation" => "The fixed-step simulator.",

@@ -141,7 +141,7 @@ pub struct DdpSettings {
     /// Iteration cap of the full second-order phase after a converged
     /// Gauss-Newton warm-up; if it does not converge within it, the
     /// Gauss-Newton solution is returned with a [`DdpSolution::phase_note`].
-    /// Default 40.
+    /// Default 60 (at 0.3 m/s the biped's full phase takes 44 iterations with one sweep per iteration).
     pub full_phase_max_iterations: usize,
     /// Penalty weights of the final backward pass that gives the local models
     /// (the feedback law); `None` keeps the solver's. Default: the solver's
@@ -226,7 +226,13 @@ pub struct DdpSettings {
     pub periodicity_tolerance: f64,
     /// Penalty weights.
     pub penalties: Penalties,
-    /// Evaluate the step derivatives in parallel (rayon). Default true.
+    /// Evaluate the step derivatives in parallel (rayon). Default false: on
+    /// the 2-core development machine a 100-step Gauss-Newton derivative
+    /// pass (about 0.55 ms) does not pay for waking the second thread (a
+    /// Gauss-Newton solve took 23.6 ms serial against 28.9 ms in parallel,
+    /// criterion medians of 2026-12-16, BENCHMARKS.md); set it for longer
+    /// grids or more cores. The library build runs its gaits in parallel
+    /// instead.
     pub parallel: bool,
 }
 
@@ -237,7 +243,7 @@ impl Default for DdpSettings {
             tolerance: 1e-9,
             second_order: true,
             gauss_newton_warmup: true,
-            full_phase_max_iterations: 40,
+            full_phase_max_iterations: 60,
             feedback_penalties: Some(Penalties { periodicity: 1e2, guard: 1e2, ..Penalties::default() }),
             impact_second_order: false,
             impact_jacobian: ImpactJacobian::Saltation,
@@ -258,7 +264,7 @@ impl Default for DdpSettings {
             initial_state_threshold: 1e-6,
             periodicity_tolerance: 1e-9,
             penalties: Penalties::default(),
-            parallel: true,
+            parallel: false,
         }
     }
 }

@@ -132,10 +132,12 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
                 None
             };
             if let Some((bx, bu)) = jac.as_mut() {
+                // the values stay those of `path_constraints`, as in the merit
+                let mut bj = [0.0; 64];
                 self.sys.path_jacobian(
                     x,
                     u,
-                    &mut b[..np],
+                    &mut bj[..np],
                     &mut bx.as_flattened_mut()[..np * NX],
                     &mut bu.as_flattened_mut()[..np * NU],
                 );
@@ -172,7 +174,8 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
             self.sys.node_constraints(x, &mut s[..nn]);
             let mut jac = if derivatives && s[..nn].iter().any(|v| *v > 0.0) { Some([[0.0; NX]; 64]) } else { None };
             if let Some(sx) = jac.as_mut() {
-                events::node_constraints_jacobian(self.sys, x, &mut s[..nn], &mut sx.as_flattened_mut()[..nn * NX]);
+                let mut sj = [0.0; 64];
+                events::node_constraints_jacobian(self.sys, x, &mut sj[..nn], &mut sx.as_flattened_mut()[..nn * NX]);
             }
             let mut weights = [0.0; 64];
             let mut any = false;
@@ -311,23 +314,53 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         tail: &Wrap<NX>,
     ) -> (f64, f64, f64, f64) {
         let n = us.len();
+        let penalties = (0..n).map(|k| {
+            let p = self.node_penalty(k, &xs[k], &us[k], false);
+            (costs[k] + p.value, p.violation)
+        });
+        let t_own = self.terminal(&xs[n], &xs[0], &us[n - 1], &us[0], false);
+        self.assemble_merit(penalties, &t_own, &xs[0], x0_ref, tail)
+    }
+
+    /// [`Self::merit`] of the nominal trajectory from what its derivative
+    /// pass computed (the nodes' penalties and the terminal data at `x_bar`).
+    fn nominal_merit(
+        &self,
+        nodes: &[Node<NX, NU>],
+        costs: &[f64],
+        term: &Terminal<NX>,
+        x0: &SVector<f64, NX>,
+        tail: &Wrap<NX>,
+    ) -> (f64, f64, f64, f64) {
+        let penalties = nodes.iter().zip(costs).map(|(nd, c)| (c + nd.pen.value, nd.pen.violation));
+        self.assemble_merit(penalties, term, x0, x0, tail)
+    }
+
+    /// The merit from each node's cost plus penalty and violation, and the
+    /// terminal data `t_own` of the trajectory starting at `x0`.
+    fn assemble_merit(
+        &self,
+        penalties: impl Iterator<Item = (f64, f64)>,
+        t_own: &Terminal<NX>,
+        x0: &SVector<f64, NX>,
+        x0_ref: &SVector<f64, NX>,
+        tail: &Wrap<NX>,
+    ) -> (f64, f64, f64, f64) {
         let mut total = 0.0;
         let mut disc = 1.0;
         let mut viol = 0.0f64;
-        for k in 0..n {
-            let p = self.node_penalty(k, &xs[k], &us[k], false);
-            total += disc * (costs[k] + p.value);
-            viol = viol.max(p.violation);
+        for (value, violation) in penalties {
+            total += disc * value;
+            viol = viol.max(violation);
             disc *= self.lambda;
         }
-        let t_own = self.terminal(&xs[n], &xs[0], &us[n - 1], &us[0], false);
         let dh = t_own.h - x0_ref;
         let tail_value =
             if self.set.periodic_wrap { tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh)) } else { 0.0 };
         let merit = total + disc * (t_own.value + tail_value);
         let periodic =
             if disc < 1.0 { (total + disc * t_own.value) / (1.0 - disc) } else { total + disc * t_own.value };
-        let per = (t_own.h - xs[0]).amax();
+        let per = (t_own.h - x0).amax();
         (merit, periodic, viol.max(t_own.violation), per)
     }
 
@@ -554,7 +587,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
         };
         prof.backward += tb.elapsed().as_secs_f64();
         prof.sweeps += sweeps;
-        let (merit0, periodic, viol, per) = ctx.merit(&xbar, &ubar, &costs, &xbar[0], &wrap);
+        let (merit0, periodic, viol, per) = ctx.nominal_merit(&nodes, &costs, &term, &xbar[0], &wrap);
         let mut rec = DdpIteration {
             iteration: iter,
             cost: periodic,
@@ -723,7 +756,7 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
                     }
                     prof.backward += tb.elapsed().as_secs_f64();
                     prof.sweeps += sw;
-                    let (m2, periodic, viol, per) = ctx.merit(&xbar, &ubar, &costs, &xbar[0], &wrap);
+                    let (m2, periodic, viol, per) = ctx.nominal_merit(&nodes, &costs, &term, &xbar[0], &wrap);
                     let fin = DdpIteration {
                         iteration: iter,
                         cost: periodic,
