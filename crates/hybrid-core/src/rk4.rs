@@ -504,6 +504,7 @@ fn add_residual_outer_products<const NX: usize, const NU: usize>(
 
 /// The (dt, w) and (dt, dt) terms of a stage's cost node `rho(dt) c(y, u)`
 /// weighted by `w_l`.
+#[inline]
 fn cost_weight_dt_terms<const NX: usize, const NU: usize>(out: &mut StepHessian<NX, NU>, st: &Stage<NX, NU>, w_l: f64) {
     let gx = st.yx.tr_mul(&st.d.cx);
     let gu = st.yu.tr_mul(&st.d.cx) + st.d.cu;
