@@ -159,6 +159,14 @@ pub struct LibraryConfig {
     /// Largest change of the gait's mean speed from one step to the next in
     /// the speed-change run [m/s per step]. Default 0.04.
     pub speed_change_rate: f64,
+    /// Hysteresis of the per-step gait choice (`library-step`): keep the
+    /// last step's gait unless another gait's orbit start is nearer by more
+    /// than this factor (1: always the nearest). Default 3: with 1 the
+    /// controller switches speed gaits after pushes and falls where the
+    /// single gait survives (forward push 30.5 against 37.5 N s, basin 98
+    /// against 135 of 170); from 3 on it equals the single gait on pushes
+    /// and walks the steepest slopes (RESULTS.md, "Beyond the paper").
+    pub switch_margin: f64,
     /// How gaits are warm-started: "always" (the default: rings outward from
     /// the desired speed on flat ground, each from its nearest solved
     /// neighbour first) or "fallback" (every point from the default guess,
@@ -174,6 +182,7 @@ impl Default for LibraryConfig {
             slopes: vec![-10.0, 0.0, 10.0, 20.0, 30.0],
             interpolation_step: 0.01,
             speed_change_rate: 0.04,
+            switch_margin: 3.0,
             continuation: "always".into(),
         }
     }
@@ -310,6 +319,7 @@ impl Config {
             )));
         }
         range("library.speed_change_rate", l.speed_change_rate, l.speed_change_rate > 0.0, "> 0 m/s per step")?;
+        range("library.switch_margin", l.switch_margin, l.switch_margin >= 1.0, ">= 1")?;
         range(
             "library.interpolation_step",
             l.interpolation_step,
@@ -458,6 +468,9 @@ fn field_doc(key: &str) -> Option<&'static str> {
             "Warm starts: \"always\" (nearest solved neighbour first) or \"fallback\" (default guess first; faster)."
         }
         "library.speed_change_rate" => "Largest change of the gait's mean speed per step in `evaluate speed` [m/s].",
+        "library.switch_margin" => {
+            "Keep the last step's gait unless another is nearer by more than this factor (>= 1)."
+        }
         "library.interpolation_step" => {
             "Spacing of gaits interpolated between flat library gaits for `evaluate speed` [m/s]; 0: none."
         }

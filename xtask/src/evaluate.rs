@@ -160,7 +160,15 @@ pub fn policy_on(
                 .ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"))?;
             let terrain = matches!(c, Controller::LibraryTerrain | Controller::LibraryStep).then_some(slope_deg);
             let lc = crate::library::controller(lib, cfg, c != Controller::LibraryEuclidean, terrain)?;
-            if c == Controller::LibraryStep { Box::new(lc.per_step()) } else { Box::new(lc) }
+            if c == Controller::LibraryStep {
+                Box::new(
+                    lc.per_step()
+                        .switch_margin(cfg.library.switch_margin)
+                        .map_err(|e| crate::bad_input(e.to_string()))?,
+                )
+            } else {
+                Box::new(lc)
+            }
         }
         Controller::Pd | Controller::PdFf => Box::new(PdServo::<5, 10, 5> {
             dt: g.ddp.dt,

@@ -375,6 +375,7 @@ pub struct LibraryController<const NX: usize, const NU: usize> {
     last_gait: usize,
     per_step: bool,
     step_gait: Option<(usize, usize)>,
+    switch_margin: f64,
 }
 
 impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
@@ -407,7 +408,16 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         }
         gait_start.push(models.len());
         let inner = LocalModelController::with_options(models, metric, selection, saturation)?;
-        Ok(Self { inner, gait_of_model, gait_dt, gait_start, last_gait: 0, per_step: false, step_gait: None })
+        Ok(Self {
+            inner,
+            gait_of_model,
+            gait_dt,
+            gait_start,
+            last_gait: 0,
+            per_step: false,
+            step_gait: None,
+            switch_margin: 1.0,
+        })
     }
 
     /// Per-step gait selection: at the first sample of every step (after each
@@ -418,6 +428,18 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
     pub fn per_step(mut self) -> Self {
         self.per_step = true;
         self
+    }
+
+    /// Per-step mode with hysteresis: at each step keep the previous step's
+    /// gait unless another gait's orbit start is nearer than the previous
+    /// one's by more than the factor `margin` (>= 1) in distance. 1 (the
+    /// default) always takes the nearest.
+    pub fn switch_margin(mut self, margin: f64) -> Result<Self, Error> {
+        if !(margin.is_finite() && margin >= 1.0) {
+            return Err(Error::Invalid(format!("switch margin {margin} must be a number >= 1")));
+        }
+        self.switch_margin = margin;
+        Ok(self)
     }
 
     /// Per-step mode: use `gait` for the step that began with event number
@@ -451,11 +473,14 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
         }
         let gait = match self.step_gait {
             Some((events, g)) if events == ctx.events => g,
-            _ => {
+            previous => {
                 let starts = &self.gait_start[..self.gait_dt.len()];
-                let g = (0..starts.len())
-                    .min_by(|a, b| self.inner.distance2(starts[*a], x).total_cmp(&self.inner.distance2(starts[*b], x)))
-                    .unwrap_or(0);
+                let d2 = |g: usize| self.inner.distance2(starts[g], x);
+                let nearest = (0..starts.len()).min_by(|a, b| d2(*a).total_cmp(&d2(*b))).unwrap_or(0);
+                let g = match previous {
+                    Some((_, prev)) if d2(prev) <= self.switch_margin * self.switch_margin * d2(nearest) => prev,
+                    _ => nearest,
+                };
                 self.step_gait = Some((ctx.events, g));
                 g
             }

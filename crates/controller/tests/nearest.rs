@@ -184,3 +184,35 @@ fn gait_interpolation_ends_at_the_gaits_and_is_affine_between() {
     assert!(controller::interpolate_gait((da, &a), (db, &b), 1.5).is_err());
     assert!(controller::interpolate_gait((da, &a), (db, &b), f64::NAN).is_err());
 }
+
+#[test]
+fn a_switch_margin_keeps_the_last_gait_unless_another_is_nearer_by_the_factor() {
+    use sim::{Policy, PolicyContext};
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let (a, b, lib) = two_gaits(&mut rng);
+    // 0.6 of the way from gait a's orbit start to gait b's: b's is 1.5 times nearer
+    let x = a[0].x + (b[0].x - a[0].x) * 0.6;
+    let step0 = PolicyContext { time_since_event: 0.0, events: 0 };
+    let step1 = PolicyContext { time_since_event: 0.0, events: 1 };
+    let run = |margin: f64| {
+        let mut lib = controller::LibraryController::new(
+            vec![(0.01, a.clone()), (0.007, b.clone())],
+            Metric::Euclidean,
+            Selection::Nearest,
+            None,
+        )
+        .unwrap()
+        .per_step()
+        .switch_margin(margin)
+        .unwrap();
+        let _ = lib.control(0.0, &a[0].x, &step0);
+        assert_eq!(lib.last_gait(), 0);
+        let _ = lib.control(0.3, &x, &step1);
+        lib.last_gait()
+    };
+    assert_eq!(run(1.0), 1, "without a margin the nearest gait is taken");
+    assert_eq!(run(1.4), 1, "b is nearer by more than 1.4");
+    assert_eq!(run(1.6), 0, "b is nearer by less than 1.6: keep a");
+    assert!(lib.per_step().switch_margin(0.5).is_err());
+    assert!(two_gaits(&mut rng).2.switch_margin(f64::NAN).is_err());
+}
