@@ -428,6 +428,9 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "ddp.solver.impact_jacobian" => {
             "Impact Jacobian of the local models: \"saltation\" or \"reset\" (H_x; the iterations always use H_x)."
         }
+        "ddp.solver.parallel" => {
+            "Evaluate the step derivatives in parallel (off: a 100-step pass is too short to pay here)."
+        }
         "ddp.solver.initial_state" => "\"fixed\", \"newton\" (eq. 27) or \"close\".",
         "ddp.solver.penalties" => "Weights of the quadratic constraint penalties.",
         "simulation" => "The fixed-step simulator.",
