@@ -83,6 +83,20 @@ impl Biped {
         ct
     }
 
+    /// The accelerations and the unweighted terms of the running cost
+    /// (SPEC section 6) at one point, for any scalar.
+    fn cost_terms_generic<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> GenericCostTerms<S> {
+        let ch = self.chain();
+        let (th, om) = model::absolute_state(x);
+        let tr = model::Trig::new(&th);
+        let tau = model::torques_to_absolute(u.as_slice());
+        let alpha = ch.accel_trig(&tr, &om, &tau);
+        let speed_error = model::point_velocity(&ch.hip, &tr, &om)[0] - self.cost.desired_speed;
+        let f1h = ch.ground_force_trig(&tr, &om, &alpha)[0];
+        let d = self.swing_height_trig(&tr) - self.cost.clearance_height;
+        GenericCostTerms { alpha, speed_error, f1h, clearance_gap: (d.re() < 0.0).then_some(d), torso_rate: om[2] }
+    }
+
     fn expansion(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>) -> Expansion {
         let (th, om) = model::absolute_state(x);
         let tau = model::torques_to_absolute(u.as_slice());
@@ -139,6 +153,17 @@ impl Biped {
     }
 }
 
+/// [`Biped::cost_terms_generic`]: the absolute accelerations, the hip speed
+/// error, the horizontal ground force, the clearance shortfall (when the
+/// swing foot is below `h_d`) and the torso's angular velocity.
+struct GenericCostTerms<S> {
+    alpha: [S; 5],
+    speed_error: S,
+    f1h: S,
+    clearance_gap: Option<S>,
+    torso_rate: S,
+}
+
 struct CostTerms {
     val: f64,
     grad: [f64; NZ],
@@ -163,26 +188,6 @@ fn add_outer(out: &mut [[f64; NZ]; NZ], w: f64, a: &[f64; NZ]) {
         for j in 0..NZ {
             out[i][j] += wa * a[j];
         }
-    }
-}
-
-/// The Hessian `h` over `z = (theta, omega, tau)` in the joint coordinates
-/// `(q, qdot, u)`, plus the torque term's `2 w_c W_u`.
-fn write_joint_hessian(h: &[[f64; NZ]; NZ], torque: &[f64; 5], wc: f64, out: &mut HessianBlocks<10, 5>) {
-    let hq = to_joint_hessian(h);
-    for i in 0..10 {
-        for j in 0..10 {
-            out.xx[(i, j)] = hq[i][j];
-        }
-        for j in 0..5 {
-            out.xu[(i, j)] = hq[i][10 + j];
-        }
-    }
-    for i in 0..5 {
-        for j in 0..5 {
-            out.uu[(i, j)] = hq[10 + i][10 + j];
-        }
-        out.uu[(i, i)] += 2.0 * wc * torque[i];
     }
 }
 
@@ -219,25 +224,18 @@ impl HybridSystem<10, 5> for Biped {
     /// accelerations for both (the running cost needs the ground force).
     fn flow_and_running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> (SVector<S, 10>, S) {
         let w = &self.cost;
-        let ch = self.chain();
-        let (th, om) = model::absolute_state(x);
-        let tr = model::Trig::new(&th);
-        let tau = model::torques_to_absolute(u.as_slice());
-        let al = ch.accel_trig(&tr, &om, &tau);
+        let t = self.cost_terms_generic(x, u);
         let mut c = S::zero();
         for i in 0..5 {
             c += u[i] * u[i] * w.torque[i];
         }
-        let vh = model::point_velocity(&ch.hip, &tr, &om)[0] - w.desired_speed;
-        c += vh * vh * w.speed;
-        let f1 = ch.ground_force_trig(&tr, &om, &al);
-        c += f1[0] * f1[0] * w.ground_force;
-        let d = self.swing_height_trig(&tr) - w.clearance_height;
-        if d.re() < 0.0 {
+        c += t.speed_error * t.speed_error * w.speed;
+        c += t.f1h * t.f1h * w.ground_force;
+        if let Some(d) = t.clearance_gap {
             c += d * d * w.clearance;
         }
-        c += om[2] * om[2] * w.torso_rate;
-        (state_derivative(x, &al), c)
+        c += t.torso_rate * t.torso_rate * w.torso_rate;
+        (state_derivative(x, &t.alpha), c)
     }
 
     /// `w_I (p2h_dot)^2` at the pre-impact state.
@@ -302,19 +300,14 @@ impl HybridSystem<10, 5> for Biped {
 
     fn cost_residuals<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
         let w = &self.cost;
-        let ch = self.chain();
-        let (th, om) = model::absolute_state(x);
-        let tr = model::Trig::new(&th);
-        let tau = model::torques_to_absolute(u.as_slice());
-        let al = ch.accel_trig(&tr, &om, &tau);
+        let t = self.cost_terms_generic(x, u);
         for i in 0..5 {
             out[i] = u[i] * w.torque[i].sqrt();
         }
-        out[5] = (model::point_velocity(&ch.hip, &tr, &om)[0] - w.desired_speed) * w.speed.sqrt();
-        out[6] = ch.ground_force_trig(&tr, &om, &al)[0] * w.ground_force.sqrt();
-        let d = self.swing_height_trig(&tr) - w.clearance_height;
-        out[7] = if d.re() < 0.0 { d * w.clearance.sqrt() } else { S::zero() };
-        out[8] = om[2] * w.torso_rate.sqrt();
+        out[5] = t.speed_error * w.speed.sqrt();
+        out[6] = t.f1h * w.ground_force.sqrt();
+        out[7] = t.clearance_gap.map_or(S::zero(), |d| d * w.clearance.sqrt());
+        out[8] = t.torso_rate * w.torso_rate.sqrt();
     }
 
     /// The residual rows from the gradients that the first order computes anyway.
@@ -335,23 +328,19 @@ impl HybridSystem<10, 5> for Biped {
             rows.ru[i] = SVector::zeros();
             rows.ru[i][i] = s;
         }
+        let mut set = |k: usize, weight: f64, value: f64, grad: &[f64; NZ]| {
+            let (s, g) = (weight.sqrt(), to_joint_gradient(grad));
+            rows.r[k] = s * value;
+            rows.rx[k] = SVector::from_fn(|j, _| s * g[j]);
+            rows.ru[k] = SVector::from_fn(|j, _| s * g[10 + j]);
+        };
+        set(5, w.speed, ct.ev, &ct.gvh);
+        set(6, w.ground_force, ct.f1h, &ct.gf);
+        // an inactive clearance term has a zero residual and a zero row
+        set(7, w.clearance, ct.dc.min(0.0), if ct.dc < 0.0 { &ct.gh } else { &[0.0; NZ] });
         let mut torso = [0.0; NZ];
         torso[NQ + 2] = 1.0;
-        let dc = ct.dc.min(0.0);
-        let terms = [(w.speed, ct.ev, &ct.gvh), (w.ground_force, ct.f1h, &ct.gf), (w.clearance, dc, &ct.gh)];
-        for (i, (weight, value, grad)) in terms.into_iter().enumerate() {
-            let s = weight.sqrt();
-            // an inactive clearance term has a zero residual and a zero row
-            let g = if i == 2 && ct.dc >= 0.0 { [0.0; NZ] } else { to_joint_gradient(grad) };
-            rows.r[5 + i] = s * value;
-            rows.rx[5 + i] = SVector::from_fn(|j, _| s * g[j]);
-            rows.ru[5 + i] = SVector::from_fn(|j, _| s * g[10 + j]);
-        }
-        let s = w.torso_rate.sqrt();
-        let g = to_joint_gradient(&torso);
-        rows.r[8] = s * ct.om2;
-        rows.rx[8] = SVector::from_fn(|j, _| s * g[j]);
-        rows.ru[8] = SVector::from_fn(|j, _| s * g[10 + j]);
+        set(8, w.torso_rate, ct.om2, &torso);
     }
 
     fn stage_first_order(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, out: &mut StageFirstOrder<10, 5>) {
@@ -416,7 +405,21 @@ impl HybridSystem<10, 5> for Biped {
             }
         }
         e.add_contracted_hessian(ch, &mu, &mut h);
-        write_joint_hessian(&h, &self.cost.torque, wc, out);
+        let hq = to_joint_hessian(&h);
+        for i in 0..10 {
+            for j in 0..10 {
+                out.xx[(i, j)] = hq[i][j];
+            }
+            for j in 0..5 {
+                out.xu[(i, j)] = hq[i][10 + j];
+            }
+        }
+        for i in 0..5 {
+            for j in 0..5 {
+                out.uu[(i, j)] = hq[10 + i][10 + j];
+            }
+            out.uu[(i, i)] += 2.0 * wc * self.cost.torque[i];
+        }
     }
 
     fn path_jacobian(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, b: &mut [f64], jx: &mut [f64], ju: &mut [f64]) {

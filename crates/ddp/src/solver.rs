@@ -413,11 +413,10 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
 ) -> Result<DdpSolution<NX, NU>, Error> {
     settings.validate()?;
     let t0 = Instant::now();
-    let user_settings = settings;
     // the iterations minimise the merit, whose derivative through the impact
     // is H_x; the configured Jacobian is that of the local models (below)
-    let iteration_settings = DdpSettings { impact_jacobian: ImpactJacobian::Reset, ..settings.clone() };
-    let settings = &iteration_settings;
+    let models_jacobian = settings.impact_jacobian;
+    let settings = &DdpSettings { impact_jacobian: ImpactJacobian::Reset, ..settings.clone() };
     let mut sol = if settings.second_order && settings.gauss_newton_warmup {
         let gn_settings = DdpSettings { second_order: false, ..settings.clone() };
         let gn = solve_inner(sys, problem, &gn_settings, observer, 0)?;
@@ -448,7 +447,6 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     } else {
         solve_inner(sys, problem, settings, observer, 0)?
     };
-    let models_jacobian = user_settings.impact_jacobian;
     if settings.feedback_penalties.is_some() || models_jacobian != ImpactJacobian::Reset {
         let fp = settings.feedback_penalties.unwrap_or(settings.penalties);
         let fb = DdpSettings { penalties: fp, max_iterations: 1, impact_jacobian: models_jacobian, ..settings.clone() };

@@ -303,7 +303,9 @@ impl Rk4 {
         let mut lx = SVector::<f64, NX>::zeros();
         let mut lu = SVector::<f64, NU>::zeros();
         let mut ldt = 0.0;
-        let mut rows = CostResidualRows::<NX, NU>::default();
+        // the residual rows only for a Gauss-Newton Hessian in residual form
+        let mut rows =
+            (gauss_newton.is_some() && sys.num_cost_residuals() > 0).then(CostResidualRows::<NX, NU>::default);
 
         for j in 0..self.substeps {
             for i in 0..4 {
@@ -323,11 +325,9 @@ impl Rk4 {
                     st.yu = xu + p.ku * a;
                     st.ydt = xdt + p.kdt * a + p.d.f * (C[i] * dh);
                 }
-                let residual_form = gauss_newton.is_some() && sys.num_cost_residuals() > 0;
-                if residual_form {
-                    sys.stage_first_order_residuals(&st.y, u, &mut st.d, &mut rows);
-                } else {
-                    sys.stage_first_order(&st.y, u, &mut st.d);
+                match rows.as_mut() {
+                    Some(rows) => sys.stage_first_order_residuals(&st.y, u, &mut st.d, rows),
+                    None => sys.stage_first_order(&st.y, u, &mut st.d),
                 }
                 st.kx = st.d.fx * st.yx;
                 st.ku = st.d.fx * st.yu + st.d.fu;
@@ -345,8 +345,8 @@ impl Rk4 {
                 lu += (st.yu.tr_mul(&st.d.cx) + st.d.cu) * st.rho[0];
                 ldt += st.rho[0] * st.d.cx.dot(&st.ydt) + st.rho[1] * st.d.c;
                 if let Some(out) = gauss_newton.as_deref_mut() {
-                    if residual_form {
-                        add_residual_outer_products(out, st, &rows);
+                    if let Some(rows) = rows.as_ref() {
+                        add_residual_outer_products(out, st, rows);
                     } else {
                         // no residuals declared: the exact stage cost Hessian
                         let mut hc = HessianBlocks::<NX, NU>::zeros();
