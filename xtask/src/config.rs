@@ -167,6 +167,25 @@ pub struct LibraryConfig {
     /// against 135 of 170); from 3 on it equals the single gait on pushes
     /// and walks the steepest slopes (RESULTS.md, "Beyond the paper").
     pub switch_margin: f64,
+    /// How `library-step` chooses the gait of each step: "nearest_start"
+    /// (the gait whose orbit start is nearest in the scaled metric),
+    /// "value_metric" (the least `1/2 dx^T V_xx dx` of DDP's value Hessian
+    /// at each orbit start) or "cost_to_go" (the least `V + V_x dx + 1/2 dx^T
+    /// V_xx dx`). Default "nearest_start".
+    pub gait_choice: String,
+    /// Hysteresis of `library-lookahead`: keep the last step's gait unless
+    /// another's predicted score is lower by more than this factor squared.
+    /// Default 1.
+    pub lookahead_margin: f64,
+    /// `library-lookahead` prefers predicted steps whose contact stays
+    /// feasible (`evaluate::contact_failure` with `evaluation.contact_grace`).
+    /// Default true.
+    pub lookahead_contact: bool,
+    /// `library-lookahead` decides again within a step when the state has
+    /// left the chosen gait's prediction by more than this (scaled metric);
+    /// 0: only at impacts. Default 0.1 (neighbouring gaits' orbit starts
+    /// are 0.065 apart; RESULTS.md has the sweep 0.01-0.2).
+    pub lookahead_redecide: f64,
     /// How gaits are warm-started: "always" (the default: rings outward from
     /// the desired speed on flat ground, each from its nearest solved
     /// neighbour first) or "fallback" (every point from the default guess,
@@ -183,6 +202,10 @@ impl Default for LibraryConfig {
             interpolation_step: 0.01,
             speed_change_rate: 0.04,
             switch_margin: 3.0,
+            gait_choice: "nearest_start".into(),
+            lookahead_margin: 1.0,
+            lookahead_contact: true,
+            lookahead_redecide: 0.1,
             continuation: "always".into(),
         }
     }
@@ -318,8 +341,16 @@ impl Config {
                 l.continuation
             )));
         }
+        if !matches!(l.gait_choice.as_str(), "nearest_start" | "value_metric" | "cost_to_go") {
+            return Err(bad_input(format!(
+                "config key `library.gait_choice` = \"{}\" must be \"nearest_start\", \"value_metric\" or \"cost_to_go\"",
+                l.gait_choice
+            )));
+        }
         range("library.speed_change_rate", l.speed_change_rate, l.speed_change_rate > 0.0, "> 0 m/s per step")?;
         range("library.switch_margin", l.switch_margin, l.switch_margin >= 1.0, ">= 1")?;
+        range("library.lookahead_redecide", l.lookahead_redecide, l.lookahead_redecide >= 0.0, ">= 0 (0: off)")?;
+        range("library.lookahead_margin", l.lookahead_margin, l.lookahead_margin >= 1.0, ">= 1")?;
         range(
             "library.interpolation_step",
             l.interpolation_step,
@@ -473,6 +504,16 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "library.speed_change_rate" => "Largest change of the gait's mean speed per step in `evaluate speed` [m/s].",
         "library.switch_margin" => {
             "Keep the last step's gait unless another is nearer by more than this factor (>= 1)."
+        }
+        "library.gait_choice" => {
+            "Per-step gait: \"nearest_start\", \"value_metric\" (1/2 dx'V_xx dx) or \"cost_to_go\" (DDP's value model)."
+        }
+        "library.lookahead_margin" => {
+            "library-lookahead keeps the last gait unless another's predicted score is lower by this factor squared."
+        }
+        "library.lookahead_contact" => "library-lookahead prefers predicted steps with a feasible contact.",
+        "library.lookahead_redecide" => {
+            "library-lookahead decides again mid-step when the state leaves its prediction by this (scaled); 0: off."
         }
         "library.interpolation_step" => {
             "Spacing of gaits interpolated between flat library gaits for `evaluate speed` [m/s]; 0: none."

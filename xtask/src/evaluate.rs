@@ -76,6 +76,10 @@ pub enum Controller {
     /// impact, the gait whose orbit starts nearest), then models within it.
     #[serde(rename = "library-step")]
     LibraryStep,
+    /// The terrain-restricted library choosing each step's gait by one step
+    /// of lookahead on the robot model (`controller::LookaheadLibrary`).
+    #[serde(rename = "library-lookahead")]
+    LibraryLookahead,
 }
 
 static LIBRARY: std::sync::OnceLock<crate::library::LibraryFile> = std::sync::OnceLock::new();
@@ -97,6 +101,7 @@ pub fn controllers() -> Vec<Controller> {
             Controller::LibraryEuclidean,
             Controller::LibraryTerrain,
             Controller::LibraryStep,
+            Controller::LibraryLookahead,
         ]);
     }
     v
@@ -119,6 +124,7 @@ impl Controller {
             Self::LibraryEuclidean => "library-euclidean",
             Self::LibraryTerrain => "library-terrain",
             Self::LibraryStep => "library-step",
+            Self::LibraryLookahead => "library-lookahead",
         }
     }
 }
@@ -154,6 +160,12 @@ pub fn policy_on(
             let c = LocalModelController::with_options(pipeline::controller_models(g), metric, selection, None)?;
             if cfg.evaluation.sample_at_ddp_grid { Box::new(SampleHold::new(c, g.ddp.dt)) } else { Box::new(c) }
         }
+        Controller::LibraryLookahead => {
+            let lib = LIBRARY
+                .get()
+                .ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"))?;
+            Box::new(lookahead_controller(lib, g, cfg, slope_deg)?)
+        }
         Controller::Library | Controller::LibraryEuclidean | Controller::LibraryTerrain | Controller::LibraryStep => {
             let lib = LIBRARY
                 .get()
@@ -178,6 +190,30 @@ pub fn policy_on(
             kd: cfg.evaluation.pd_kd,
             feedforward: c == Controller::PdFf,
         }),
+    })
+}
+
+/// `library-lookahead` on a ground of `slope_deg`: the gaits of the grid
+/// slope nearest to it, each step's gait chosen by one step of lookahead on
+/// the robot model of that ground (`[library] lookahead_*` settings).
+pub fn lookahead_controller(
+    lib: &crate::library::LibraryFile,
+    g: &GaitFile,
+    cfg: &Config,
+    slope_deg: f64,
+) -> anyhow::Result<controller::LookaheadLibrary<Biped, 10, 5>> {
+    let l = &cfg.library;
+    let lc = crate::library::controller(lib, cfg, true, Some(slope_deg))?;
+    let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
+    let la = controller::LookaheadLibrary::new(lc, robot, cfg.simulation)
+        .and_then(|c| c.switch_margin(l.lookahead_margin))
+        .and_then(|c| c.redecide((l.lookahead_redecide > 0.0).then_some(l.lookahead_redecide)))
+        .map_err(|e| crate::bad_input(e.to_string()))?;
+    Ok(if l.lookahead_contact {
+        let (c, grace) = (cfg.clone(), cfg.evaluation.contact_grace);
+        la.step_check(std::sync::Arc::new(move |run| contact_failure(run, &c, grace).is_none()))
+    } else {
+        la
     })
 }
 
@@ -1142,12 +1178,13 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     let at = e.push_at.min(horizon / 2.0);
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
     let slope_horizon = o.horizon.unwrap_or(e.incline_duration);
-    let named: [(&str, Controller); 8] = [
+    let named: [(&str, Controller); 9] = [
         ("single", Controller::ProposedScaled),
-        ("library", Controller::Library),
+        ("library", Controller::LibraryLookahead),
         ("pd", Controller::Pd),
         ("pd+ff", Controller::PdFf),
         ("single-euclidean", Controller::Proposed),
+        ("library-nearest", Controller::Library),
         ("library-euclidean", Controller::LibraryEuclidean),
         ("library-terrain", Controller::LibraryTerrain),
         ("library-step", Controller::LibraryStep),
@@ -1234,7 +1271,11 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     let basin = basin_figure(
         cfg,
         g,
-        &[("single", Controller::ProposedScaled), ("library-step", Controller::LibraryStep)],
+        &[
+            ("single", Controller::ProposedScaled),
+            ("library-step", Controller::LibraryStep),
+            ("library (lookahead)", Controller::LibraryLookahead),
+        ],
         at,
         window,
         &out.join("basin.svg"),

@@ -30,8 +30,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use collocation::transcription::{PeriodicTrajectory, Phase};
-use controller::{LibraryController, Metric, Selection};
-use nalgebra::SVector;
+use controller::{GaitChoice, LibraryController, Metric, Selection, StartValue};
+use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim::{Policy, PolicyContext, SimSettings, Simulator};
@@ -500,14 +500,30 @@ pub fn controller(
             .map(|g| g.slope_degrees)
             .fold(f64::NAN, |best, v| if best.is_nan() || (v - s).abs() < (best - s).abs() { v } else { best })
     });
-    let gaits = lib
-        .gaits
-        .iter()
-        .filter(|g| nearest_slope.is_none_or(|s| g.slope_degrees == s))
-        .map(|g| (g.ddp.dt, pipeline::controller_models(g)))
-        .collect();
+    let chosen: Vec<&GaitFile> =
+        lib.gaits.iter().filter(|g| nearest_slope.is_none_or(|s| g.slope_degrees == s)).collect();
+    let gaits = chosen.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
     let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
-    Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?)
+    let choice = match cfg.library.gait_choice.as_str() {
+        "value_metric" => GaitChoice::ValueMetric,
+        "cost_to_go" => GaitChoice::CostToGo,
+        _ => GaitChoice::NearestStart,
+    };
+    let values = chosen.iter().map(|g| start_value(g)).collect::<anyhow::Result<Vec<_>>>()?;
+    Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?.gait_choice(choice, values)?)
+}
+
+/// DDP's value model at the gait's orbit start (its `ddp.value`, `value_gradients[0]`, `value_hessians[0]`).
+fn start_value(g: &GaitFile) -> anyhow::Result<StartValue<10>> {
+    let (Some(value), Some(gradient), Some(hessian)) =
+        (g.ddp.value, g.ddp.value_gradients.first(), g.ddp.value_hessians.first())
+    else {
+        return Err(bad_input(format!(
+            "the library gait ({} m/s, {} deg) has no DDP value model; rebuild the library",
+            g.speed, g.slope_degrees
+        )));
+    };
+    Ok(StartValue { value, gradient: SVector::from(*gradient), hessian: SMatrix::from_fn(|i, j| hessian[i][j]) })
 }
 
 /// `cargo xtask library`: builds, prints, writes `library.json` and `library.{svg,png}`.

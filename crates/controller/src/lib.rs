@@ -21,7 +21,7 @@ use std::num::NonZero;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
-use sim::{Policy, PolicyContext};
+use sim::{Policy, PolicyContext, SimSettings, Simulator};
 
 /// Errors for misuse.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -124,7 +124,7 @@ pub enum Selection {
 }
 
 /// The local-model controller of eq. (30).
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct LocalModelController<const NX: usize, const NU: usize> {
     models: Vec<LocalModel<NX, NU>>,
     weights: SVector<f64, NX>,
@@ -194,6 +194,11 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
             Some(s) => u.map(|v| v.clamp(-s, s)),
             None => u,
         }
+    }
+
+    /// Squared distance of two states in the controller's metric.
+    pub fn metric_distance2(&self, a: &SVector<f64, NX>, b: &SVector<f64, NX>) -> f64 {
+        (0..NX).map(|j| ((a[j] - b[j]) * self.weights[j]).powi(2)).sum()
     }
 
     /// Squared distance (in the controller's metric) from `x` to model `i`.
@@ -366,7 +371,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize> Policy<NX, NU> for PdSer
 /// so an unscaled Euclidean distance is dominated by velocities; the xtask
 /// library controller uses the scaled metric (each component divided by the
 /// width of its bounds) by default and offers the paper's Euclidean one.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct LibraryController<const NX: usize, const NU: usize> {
     inner: LocalModelController<NX, NU>,
     gait_of_model: Vec<usize>,
@@ -376,6 +381,50 @@ pub struct LibraryController<const NX: usize, const NU: usize> {
     per_step: bool,
     step_gait: Option<(usize, usize)>,
     switch_margin: f64,
+    gait_choice: GaitChoice,
+    start_values: Vec<StartValue<NX>>,
+}
+
+/// How the per-step mode of [`LibraryController`] chooses the gait of a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GaitChoice {
+    /// The gait whose orbit start (post-impact state) is nearest in the
+    /// controller's metric (the default).
+    #[default]
+    NearestStart,
+    /// The gait whose DDP value Hessian at the orbit start rates the state's
+    /// deviation cheapest: `1/2 dx^T V_xx dx` (the excess cost-to-go of the
+    /// quadratic value model, a metric made by the cost itself).
+    ValueMetric,
+    /// The gait with the lowest predicted cost-to-go `V + V_x dx + 1/2 dx^T
+    /// V_xx dx` (DDP's local value model at the orbit start): the library's
+    /// value function as the minimum over its trajectories.
+    CostToGo,
+}
+
+/// DDP's quadratic value model at a gait's orbit start: `V(x_bar + dx) ~ V +
+/// V_x dx + 1/2 dx^T V_xx dx`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartValue<const NX: usize> {
+    /// Value at the orbit start.
+    pub value: f64,
+    /// Its gradient.
+    pub gradient: SVector<f64, NX>,
+    /// Its Hessian.
+    pub hessian: SMatrix<f64, NX, NX>,
+}
+
+impl<const NX: usize> StartValue<NX> {
+    /// `1/2 dx^T V_xx dx`.
+    pub fn excess(&self, dx: &SVector<f64, NX>) -> f64 {
+        0.5 * (self.hessian * dx).dot(dx)
+    }
+
+    /// `V + V_x dx + 1/2 dx^T V_xx dx`.
+    pub fn cost_to_go(&self, dx: &SVector<f64, NX>) -> f64 {
+        self.value + self.gradient.dot(dx) + self.excess(dx)
+    }
 }
 
 impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
@@ -417,6 +466,8 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
             per_step: false,
             step_gait: None,
             switch_margin: 1.0,
+            gait_choice: GaitChoice::NearestStart,
+            start_values: Vec::new(),
         })
     }
 
@@ -442,6 +493,28 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         Ok(self)
     }
 
+    /// Per-step mode: choose each step's gait by `choice` from the value
+    /// models at the gaits' orbit starts (one per gait, in the order of the
+    /// gaits). [`GaitChoice::NearestStart`] needs none.
+    pub fn gait_choice(mut self, choice: GaitChoice, start_values: Vec<StartValue<NX>>) -> Result<Self, Error> {
+        if choice != GaitChoice::NearestStart && start_values.len() != self.gait_dt.len() {
+            return Err(Error::Invalid(format!(
+                "{choice:?} needs one start value per gait: {} for {} gaits",
+                start_values.len(),
+                self.gait_dt.len()
+            )));
+        }
+        if start_values
+            .iter()
+            .any(|v| !(v.value.is_finite() && v.gradient.iter().chain(v.hessian.iter()).all(|e| e.is_finite())))
+        {
+            return Err(Error::Invalid("a start value has a non-finite entry".into()));
+        }
+        self.gait_choice = choice;
+        self.start_values = start_values;
+        Ok(self)
+    }
+
     /// Per-step mode: use `gait` for the step that began with event number
     /// `events` (e.g. the gait of a commanded speed), instead of the nearest.
     pub fn choose_gait(&mut self, gait: usize, events: usize) {
@@ -451,6 +524,28 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
     /// Number of gaits.
     pub fn num_gaits(&self) -> usize {
         self.gait_dt.len()
+    }
+
+    /// Period of gait `g` \[s\] (its grid step times its number of models).
+    pub fn gait_period(&self, g: usize) -> f64 {
+        self.gait_dt[g] * (self.gait_start[g + 1] - self.gait_start[g]) as f64
+    }
+
+    /// How far `x` is from gait `g`'s orbit start in the per-step mode's
+    /// [`GaitChoice`]: the squared distance in the controller's metric, the
+    /// value excess `1/2 dx^T V_xx dx`, or the predicted cost-to-go.
+    pub fn start_score(&self, g: usize, x: &SVector<f64, NX>) -> f64 {
+        let start = self.gait_start[g];
+        match (&self.gait_choice, self.start_values.get(g)) {
+            (GaitChoice::NearestStart, _) | (_, None) => self.inner.distance2(start, x),
+            (GaitChoice::ValueMetric, Some(v)) => v.excess(&(x - self.inner.models[start].x)),
+            (GaitChoice::CostToGo, Some(v)) => v.cost_to_go(&(x - self.inner.models[start].x)),
+        }
+    }
+
+    /// The least [`Self::start_score`] over the gaits.
+    pub fn nearest_start_score(&self, x: &SVector<f64, NX>) -> f64 {
+        (0..self.num_gaits()).map(|g| self.start_score(g, x)).fold(f64::INFINITY, f64::min)
     }
 
     /// The gait of the model applied last.
@@ -474,9 +569,8 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
         let gait = match self.step_gait {
             Some((events, g)) if events == ctx.events => g,
             previous => {
-                let starts = &self.gait_start[..self.gait_dt.len()];
-                let d2 = |g: usize| self.inner.distance2(starts[g], x);
-                let nearest = (0..starts.len()).min_by(|a, b| d2(*a).total_cmp(&d2(*b))).unwrap_or(0);
+                let d2 = |g: usize| self.start_score(g, x);
+                let nearest = (0..self.num_gaits()).min_by(|a, b| d2(*a).total_cmp(&d2(*b))).unwrap_or(0);
                 let g = match previous {
                     Some((_, prev)) if d2(prev) <= self.switch_margin * self.switch_margin * d2(nearest) => prev,
                     _ => nearest,
@@ -497,5 +591,219 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
     fn next_sample(&self, time_since_event: f64) -> Option<f64> {
         let period = self.gait_dt[self.last_gait];
         Some(((time_since_event / period + 1e-9).floor() + 1.0) * period)
+    }
+}
+
+/// A library controller that chooses each step's gait by one step of
+/// lookahead on a model of the plant (not part of the paper).
+///
+/// At the first sample of every step (after each impact, and at the start)
+/// the step is simulated, on `system` without disturbances, once with the
+/// models of every gait of the library (each as [`LibraryController::choose_gait`]
+/// would walk it) up to the next impact; the gait whose predicted next
+/// post-impact state is nearest to the library (the least
+/// [`LibraryController::nearest_start_score`] over all gaits) is walked. A
+/// prediction that falls, or has no impact within
+/// [`LookaheadLibrary::horizon_periods`] periods of its gait, scores
+/// infinity; if every prediction does, the library's own per-step choice is
+/// kept. [`LookaheadLibrary::switch_margin`] keeps the last step's gait
+/// unless another's score is lower by more than the factor squared (the
+/// scores are squared distances).
+///
+/// The nearest-start choice of the per-step [`LibraryController`] looks at
+/// the state only; after a push the state is far from every orbit start
+/// (e.g. a 50 N s push: 0.31 to 0.54 in the scaled metric, against 0.065
+/// between neighbouring gaits' starts) and the nearest start is not the gait
+/// that recovers. The lookahead asks which gait's step brings the walker
+/// back near the library.
+#[derive(Clone)]
+pub struct LookaheadLibrary<Sys, const NX: usize, const NU: usize> {
+    applied: LibraryController<NX, NU>,
+    model: LibraryController<NX, NU>,
+    system: Sys,
+    settings: SimSettings,
+    decided_at: Option<usize>,
+    last_choice: Option<usize>,
+    margin: f64,
+    /// Longest predicted step, in periods of its gait, default 3.
+    pub horizon_periods: f64,
+    /// Every decision, in order.
+    pub decisions: Vec<LookaheadDecision>,
+    step_check: Option<StepCheck<NX, NU>>,
+    redecide_threshold: Option<f64>,
+    plan: Option<(f64, Vec<SVector<f64, NX>>)>,
+}
+
+/// One gait choice of [`LookaheadLibrary`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LookaheadDecision {
+    /// Events before the step.
+    pub events: usize,
+    /// Time since the last event at the decision \[s\] (0: at the impact).
+    pub time_since_event: f64,
+    /// The gait chosen (`None`: every prediction fell; the library's own choice).
+    pub gait: Option<usize>,
+    /// Every gait's score (infinity: the prediction fell or failed the step check).
+    pub scores: Vec<f64>,
+}
+
+/// A test of a predicted step (a recorded [`sim::Run`]): `true` if admissible.
+pub type StepCheck<const NX: usize, const NU: usize> = std::sync::Arc<dyn Fn(&sim::Run<NX, NU>) -> bool + Send + Sync>;
+
+impl<Sys, const NX: usize, const NU: usize> std::fmt::Debug for LookaheadLibrary<Sys, NX, NU> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LookaheadLibrary")
+            .field("gaits", &self.applied.num_gaits())
+            .field("margin", &self.margin)
+            .field("horizon_periods", &self.horizon_periods)
+            .field("step_check", &self.step_check.is_some())
+            .field("decisions", &self.decisions.len())
+            .field("redecide_threshold", &self.redecide_threshold)
+            .finish()
+    }
+}
+
+impl<Sys, const NX: usize, const NU: usize> LookaheadLibrary<Sys, NX, NU>
+where
+    Sys: hybrid_core::SimulationModel<NX, NU>,
+{
+    /// Lookahead over `library` (its per-step mode's gait choice scores the
+    /// predictions), simulating `system` with `settings` (recording is
+    /// switched off).
+    pub fn new(library: LibraryController<NX, NU>, system: Sys, settings: SimSettings) -> Result<Self, Error> {
+        settings.validate().map_err(|e| Error::Invalid(e.to_string()))?;
+        let applied = library.per_step();
+        Ok(Self {
+            model: applied.clone(),
+            applied,
+            system,
+            settings: SimSettings { record: false, ..settings },
+            decided_at: None,
+            last_choice: None,
+            margin: 1.0,
+            horizon_periods: 3.0,
+            decisions: Vec::new(),
+            step_check: None,
+            redecide_threshold: None,
+            plan: None,
+        })
+    }
+
+    /// Prefer predicted steps that pass `check` (run on the recorded
+    /// prediction, e.g. a contact-feasibility test): the gait is chosen among
+    /// those first, and among the steps that do not fall only if none passes.
+    pub fn step_check(mut self, check: StepCheck<NX, NU>) -> Self {
+        self.settings.record = true;
+        self.step_check = Some(check);
+        self
+    }
+
+    /// Decide again within a step when the state has left the chosen gait's
+    /// prediction by more than `threshold` in the controller's metric (a
+    /// disturbance: the prediction knows no pushes); `None` (the default):
+    /// only at the impacts.
+    pub fn redecide(mut self, threshold: Option<f64>) -> Result<Self, Error> {
+        if threshold.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
+            return Err(Error::Invalid(format!("redecision threshold {threshold:?} must be > 0")));
+        }
+        if threshold.is_some() {
+            self.settings.record = true;
+        }
+        self.redecide_threshold = threshold;
+        Ok(self)
+    }
+
+    /// Hysteresis (>= 1; default 1): see the type's docs.
+    pub fn switch_margin(mut self, margin: f64) -> Result<Self, Error> {
+        if !(margin.is_finite() && margin >= 1.0) {
+            return Err(Error::Invalid(format!("switch margin {margin} must be a number >= 1")));
+        }
+        self.margin = margin;
+        Ok(self)
+    }
+
+    /// The library controller that walks the chosen gaits.
+    pub fn library(&self) -> &LibraryController<NX, NU> {
+        &self.applied
+    }
+
+    /// The predicted score of walking the step from `x` with gait `g`
+    /// (infinity if it falls), whether it passes the step check, and the
+    /// predicted states at the simulator's steps (empty unless recording).
+    pub fn predict(&mut self, g: usize, x: &SVector<f64, NX>) -> (f64, bool, Vec<SVector<f64, NX>>) {
+        let Ok(sim) = Simulator::new(&self.system, self.settings) else {
+            return (f64::INFINITY, false, Vec::new());
+        };
+        self.model.choose_gait(g, 0);
+        let horizon = self.horizon_periods * self.model.gait_period(g);
+        let run: sim::Run<NX, NU> = sim.run_until(&mut self.model, x, horizon, &[], 1);
+        if run.outcome.survived() && run.events.len() == 1 {
+            let passes = self.step_check.as_ref().is_none_or(|c| c(&run));
+            (self.applied.nearest_start_score(&run.final_state), passes, run.states)
+        } else {
+            (f64::INFINITY, false, Vec::new())
+        }
+    }
+
+    fn choose(&mut self, x: &SVector<f64, NX>, ctx: &PolicyContext) -> Option<usize> {
+        let mut predicted: Vec<(f64, bool, Vec<SVector<f64, NX>>)> =
+            (0..self.applied.num_gaits()).map(|g| self.predict(g, x)).collect();
+        let any_passes = predicted.iter().any(|p| p.1);
+        // a step that fails the check counts as falling when another passes it
+        let scores: Vec<f64> =
+            predicted.iter().map(|(s, p, _)| if *p || !any_passes { *s } else { f64::INFINITY }).collect();
+        let best =
+            (0..scores.len()).filter(|g| scores[*g].is_finite()).min_by(|a, b| scores[*a].total_cmp(&scores[*b]));
+        let choice = match (best, self.last_choice) {
+            (Some(b), Some(prev)) if scores[prev] <= self.margin * self.margin * scores[b] => Some(prev),
+            (b, _) => b,
+        };
+        self.plan = choice.map(|g| (ctx.time_since_event, std::mem::take(&mut predicted[g].2)));
+        self.decisions.push(LookaheadDecision {
+            events: ctx.events,
+            time_since_event: ctx.time_since_event,
+            gait: choice,
+            scores,
+        });
+        choice
+    }
+
+    /// Scaled distance of `x` from the chosen gait's predicted state at
+    /// `time_since_event` (linear between the simulator's steps); `None`
+    /// without a plan or past its end.
+    fn deviation(&self, x: &SVector<f64, NX>, time_since_event: f64) -> Option<f64> {
+        let (t0, states) = self.plan.as_ref()?;
+        let s = (time_since_event - t0) / self.settings.dt;
+        let k = s.floor();
+        if !(k >= 0.0) || k as usize + 1 >= states.len() {
+            return None;
+        }
+        let (k, a) = (k as usize, s - k);
+        let predicted = states[k] * (1.0 - a) + states[k + 1] * a;
+        Some(self.applied.models().metric_distance2(x, &predicted).sqrt())
+    }
+}
+
+impl<Sys, const NX: usize, const NU: usize> Policy<NX, NU> for LookaheadLibrary<Sys, NX, NU>
+where
+    Sys: hybrid_core::SimulationModel<NX, NU>,
+{
+    fn control(&mut self, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU> {
+        let disturbed = self.redecide_threshold.is_some_and(|d| {
+            self.decided_at == Some(ctx.events) && self.deviation(x, ctx.time_since_event).is_some_and(|e| e > d)
+        });
+        if self.decided_at != Some(ctx.events) || disturbed {
+            self.decided_at = Some(ctx.events);
+            if let Some(g) = self.choose(x, ctx) {
+                self.applied.choose_gait(g, ctx.events);
+            }
+        }
+        let u = self.applied.control(t, x, ctx);
+        self.last_choice = Some(self.applied.last_gait());
+        u
+    }
+
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        self.applied.next_sample(time_since_event)
     }
 }

@@ -216,3 +216,49 @@ fn a_switch_margin_keeps_the_last_gait_unless_another_is_nearer_by_the_factor() 
     assert!(lib.per_step().switch_margin(0.5).is_err());
     assert!(two_gaits(&mut rng).2.switch_margin(f64::NAN).is_err());
 }
+
+#[test]
+fn the_value_choices_rate_the_deviation_by_each_gaits_value_model() {
+    use controller::{GaitChoice, StartValue};
+    use sim::{Policy, PolicyContext};
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (a, b, _) = two_gaits(&mut rng);
+    // 0.4 of the way from a's orbit start to b's: a's start is nearer
+    let x = a[0].x + (b[0].x - a[0].x) * 0.4;
+    let dx_a = x - a[0].x;
+    let dx_b = x - b[0].x;
+    // a's value rises steeply along dx_a, b's gently: the value excess prefers b
+    let steep = StartValue { value: 1.0, gradient: SVector::zeros(), hessian: (dx_a * dx_a.transpose()) * 100.0 };
+    let gentle = StartValue { value: 5.0, gradient: SVector::zeros(), hessian: SMatrix::identity() };
+    assert!((steep.excess(&dx_a) - 50.0 * dx_a.norm_squared().powi(2)).abs() < 1e-9);
+    assert!((gentle.cost_to_go(&dx_b) - (5.0 + 0.5 * dx_b.norm_squared())).abs() < 1e-12);
+    let choose = |choice: GaitChoice, values: Vec<StartValue<10>>| {
+        let mut lib = controller::LibraryController::new(
+            vec![(0.01, a.clone()), (0.007, b.clone())],
+            Metric::Euclidean,
+            Selection::Nearest,
+            None,
+        )
+        .unwrap()
+        .per_step()
+        .gait_choice(choice, values)
+        .unwrap();
+        let _ = lib.control(0.0, &x, &PolicyContext { time_since_event: 0.0, events: 0 });
+        lib.last_gait()
+    };
+    assert_eq!(choose(GaitChoice::NearestStart, vec![]), 0);
+    let excess_a = steep.excess(&dx_a);
+    let excess_b = gentle.excess(&dx_b);
+    assert!(excess_b < excess_a, "{excess_b} < {excess_a}");
+    assert_eq!(choose(GaitChoice::ValueMetric, vec![steep, gentle]), 1);
+    // the cost-to-go adds the values at the starts: 1 + excess_a against 5 + excess_b
+    assert_eq!(choose(GaitChoice::CostToGo, vec![steep, gentle]), usize::from(5.0 + excess_b < 1.0 + excess_a));
+    let cheap_b = StartValue { value: 0.0, ..gentle };
+    assert_eq!(choose(GaitChoice::CostToGo, vec![steep, cheap_b]), 1);
+    // one value model per gait, finite
+    let lib = controller::LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest, None)
+        .unwrap();
+    assert!(lib.clone().gait_choice(GaitChoice::ValueMetric, vec![]).is_err());
+    let nan = StartValue { value: f64::NAN, ..gentle };
+    assert!(lib.gait_choice(GaitChoice::CostToGo, vec![nan]).is_err());
+}

@@ -319,6 +319,24 @@ impl<Sys> Simulator<'_, Sys> {
         Sys: SimulationModel<NX, NU>,
         P: Policy<NX, NU> + ?Sized,
     {
+        self.run_until(policy, x0, duration, pushes, usize::MAX)
+    }
+
+    /// [`Simulator::run`] that also ends, [`Outcome::Completed`], right after
+    /// the `max_events`-th event (its post-event state is the final state and
+    /// the policy is not asked for a control there): one step of a walker.
+    pub fn run_until<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        x0: &SVector<f64, NX>,
+        duration: f64,
+        pushes: &[Push],
+        max_events: usize,
+    ) -> Run<NX, NU>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
+    {
         let dt = self.settings.dt;
         let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
         let names = self.sys.output_names();
@@ -409,6 +427,9 @@ impl<Sys> Simulator<'_, Sys> {
                         });
                         st.x = xp;
                         (g0, failure) = self.sys.guard_and_failure(&st.x);
+                        if st.events >= max_events && failure.is_none() {
+                            return self.finish(run, st, Outcome::Completed);
+                        }
                         let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
                         u = policy.control(st.t, &st.x, &ctx);
                         next_sample = sample_after(policy, st.last_event, st.t);

@@ -1,0 +1,138 @@
+//! The lookahead library controller on a bouncing ball, where every
+//! prediction is known in closed form: a ball dropped from rest at height
+//! `h` under a constant control `u` lands at `-sqrt(2 (g - u) h)` and leaves
+//! the ground at `e` times that speed (RK4 is exact for a constant
+//! acceleration, the impact is located to 1e-10 s).
+
+use controller::{
+    LibraryController, LocalModel, LocalModelController, LookaheadLibrary, Metric, SampleHold, Selection,
+};
+use hybrid_core::systems::BouncingBall;
+use nalgebra::{SMatrix, SVector, vector};
+use sim::{Policy, PolicyContext, SimSettings, Simulator};
+
+const DT: f64 = 0.5;
+
+/// A "gait" of one model: constant control `u`, orbit start `(0, v_start)`.
+fn gait(u: f64, v_start: f64) -> (f64, Vec<LocalModel<2, 1>>) {
+    (DT, vec![LocalModel { x: vector![0.0, v_start], u: vector![u], gain: SMatrix::zeros(), phase: 0.0 }])
+}
+
+fn take_off_speed(ball: &BouncingBall, u: f64, h: f64) -> f64 {
+    ball.restitution * (2.0 * (ball.gravity - u) * h).sqrt()
+}
+
+fn settings() -> SimSettings {
+    SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }
+}
+
+fn library(gaits: Vec<(f64, Vec<LocalModel<2, 1>>)>) -> LibraryController<2, 1> {
+    LibraryController::new(gaits, Metric::Euclidean, Selection::Nearest, None).unwrap()
+}
+
+fn first_control(p: &mut impl Policy<2, 1>, x: &SVector<f64, 2>) -> f64 {
+    p.control(0.0, x, &PolicyContext { time_since_event: 0.0, events: 0 })[0]
+}
+
+#[test]
+fn the_lookahead_walks_the_gait_whose_step_ends_nearest_to_the_library() {
+    let ball = BouncingBall::default();
+    let (h, x0) = (1.0, vector![1.0, 0.0]);
+    let v0 = take_off_speed(&ball, 0.0, h);
+    let v5 = take_off_speed(&ball, 5.0, h);
+    // gait 0 (u = 0) lands on its own orbit start; gait 1 (u = 5) has its
+    // start nearest to x0 but lands far from it; gait 2 (u = 20 > g) never
+    // lands within the prediction horizon
+    let gaits = || vec![gait(0.0, v0), gait(5.0, 1.0), gait(20.0, 8.0)];
+    let mut nearest = library(gaits()).per_step();
+    assert_eq!(first_control(&mut nearest, &x0), 5.0, "the nearest orbit start is gait 1's");
+
+    let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap();
+    assert_eq!(first_control(&mut la, &x0), 0.0, "the lookahead walks gait 0");
+    let d = &la.decisions[0];
+    assert_eq!((d.events, d.time_since_event, d.gait), (0, 0.0, Some(0)));
+    assert!(d.scores[0] < 1e-12, "gait 0 lands on its own start: {}", d.scores[0]);
+    // gait 1 lands at (0, v5): nearest start is gait 0's (0, v0)
+    let expected = (v0 - v5).powi(2).min((1.0 - v5).powi(2)).min((8.0 - v5).powi(2));
+    assert!((d.scores[1] - expected).abs() < 1e-6, "{} vs {expected}", d.scores[1]);
+    assert_eq!(d.scores[2], f64::INFINITY, "no impact within the horizon");
+}
+
+#[test]
+fn every_prediction_failing_leaves_the_librarys_own_choice() {
+    let ball = BouncingBall::default();
+    let x0 = vector![1.0, 0.0];
+    let mut la = LookaheadLibrary::new(library(vec![gait(20.0, 0.1), gait(30.0, 5.0)]), ball, settings()).unwrap();
+    assert_eq!(first_control(&mut la, &x0), 20.0, "the per-step nearest start (gait 0)");
+    assert_eq!(la.decisions[0].gait, None);
+    assert!(la.decisions[0].scores.iter().all(|s| *s == f64::INFINITY));
+}
+
+#[test]
+fn a_one_gait_lookahead_is_the_single_gait_controller() {
+    let ball = BouncingBall::default();
+    let models = || {
+        (0..20)
+            .map(|k| LocalModel {
+                x: vector![0.05 * k as f64, 3.0 - 0.4 * k as f64],
+                u: vector![1.0 + 0.1 * k as f64],
+                gain: SMatrix::from_row_slice(&[2.0, 0.5]),
+                phase: 0.02 * k as f64,
+            })
+            .collect::<Vec<_>>()
+    };
+    let sim = Simulator::new(&ball, settings()).unwrap();
+    let x0 = vector![0.3, 1.0];
+    let mut single = SampleHold::new(
+        LocalModelController::with_options(models(), Metric::Euclidean, Selection::Nearest, None).unwrap(),
+        0.02,
+    );
+    let a = sim.run(&mut single, &x0, 3.0, &[]);
+    let mut la =
+        LookaheadLibrary::new(library(vec![(0.02, models())]), ball, settings()).unwrap().redecide(Some(0.1)).unwrap();
+    let b = sim.run(&mut la, &x0, 3.0, &[]);
+    assert!(a.events.len() >= 3, "the test bounces: {}", a.events.len());
+    assert_eq!(a.states, b.states);
+    assert_eq!(a.controls, b.controls);
+    assert!(la.decisions.len() > a.events.len(), "a decision at the start and at every event");
+    assert!(la.decisions.iter().all(|d| d.gait.is_none_or(|g| g == 0)));
+}
+
+#[test]
+fn it_decides_again_within_a_step_only_when_the_state_leaves_the_prediction() {
+    let ball = BouncingBall::default();
+    let x0 = vector![1.0, 0.0];
+    let gaits = || vec![gait(0.0, take_off_speed(&ball, 0.0, 1.0)), gait(2.0, 2.0)];
+    for (plant_gravity, mid_step) in [(ball.gravity, false), (ball.gravity + 1.0, true)] {
+        let plant = BouncingBall { gravity: plant_gravity, ..ball };
+        let sim = Simulator::new(&plant, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() })
+            .unwrap();
+        let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().redecide(Some(0.05)).unwrap();
+        let run = sim.run(&mut la, &x0, 2.0, &[]);
+        assert!(run.events.len() >= 2);
+        let within = la.decisions.iter().filter(|d| d.time_since_event > 0.0).count();
+        assert_eq!(within > 0, mid_step, "gravity {plant_gravity}: {:?}", la.decisions);
+        // one decision at the start and at every event, plus the mid-step ones
+        assert_eq!(la.decisions.len(), run.events.len() + 1 + within);
+    }
+    assert!(LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().redecide(Some(0.0)).is_err());
+    assert!(LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().switch_margin(0.5).is_err());
+}
+
+#[test]
+fn a_step_check_rules_out_predictions_while_another_passes() {
+    let ball = BouncingBall::default();
+    let x0 = vector![1.0, 0.0];
+    let v0 = take_off_speed(&ball, 0.0, 1.0);
+    let gaits = || vec![gait(0.0, v0), gait(5.0, 1.0)];
+    // gait 0 takes off at v0 = 3.54 m/s: the check admits slower take-offs only
+    let slow: controller::StepCheck<2, 1> = std::sync::Arc::new(|run| run.final_state[1] < 3.0);
+    let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().step_check(slow);
+    assert_eq!(first_control(&mut la, &x0), 5.0);
+    assert_eq!(la.decisions[0].gait, Some(1));
+    assert_eq!(la.decisions[0].scores[0], f64::INFINITY);
+    // a check nothing passes is ignored
+    let none: controller::StepCheck<2, 1> = std::sync::Arc::new(|_| false);
+    let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().step_check(none);
+    assert_eq!(first_control(&mut la, &x0), 0.0);
+}
