@@ -1,7 +1,8 @@
 //! The biped's pipeline, stage by stage (the speed targets of issues 3-5):
 //! the N = 20 gait solve, one DDP iteration (Gauss-Newton and full second
 //! order) and the whole refinement at N = 100, a 10 s closed-loop simulation
-//! with the local-model controller, and one nearest-model query. Run:
+//! with the local-model controller, one decision of the lookahead library
+//! controller and a 10 s run with it. Run:
 //! `cargo bench -p xtask --bench pipeline`.
 
 use std::hint::black_box;
@@ -9,9 +10,10 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use ddp::DdpSettings;
 use nalgebra::SVector;
-use sim::{SimSettings, Simulator};
+use sim::{Policy, PolicyContext, SimSettings, Simulator};
 use xtask::config::Config;
-use xtask::evaluate::{Controller, policy};
+use xtask::evaluate::{Controller, lookahead_controller, policy};
+use xtask::library::LibraryFile;
 use xtask::pipeline;
 
 fn bench(c: &mut Criterion) {
@@ -76,6 +78,33 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // the lookahead library controller over 7 gaits (copies of this gait: a
+    // decision costs one predicted step per gait whatever the gaits are)
+    let lib = LibraryFile {
+        schema: "library/1".into(),
+        robot: file.robot.clone(),
+        speeds: vec![cfg.cost.desired_speed],
+        slopes: vec![0.0],
+        gaits: vec![file.clone(); 7],
+        failures: Vec::new(),
+        seconds: 0.0,
+        config: String::new(),
+        created_unix: 0,
+    };
+    let mut la = lookahead_controller(&lib, &file, &cfg, 0.0).expect("valid library");
+    let mut events = 0;
+    g.bench_function("one lookahead decision over 7 gaits (7 predicted steps, contact check)", |b| {
+        b.iter(|| {
+            events += 1;
+            black_box(la.control(0.0, &x0, &PolicyContext { time_since_event: 0.0, events }))
+        })
+    });
+    g.bench_function("10 s at 1 ms, lookahead library controller over 7 gaits, no recording", |b| {
+        b.iter(|| {
+            let mut p = lookahead_controller(&lib, &file, &cfg, 0.0).expect("valid library");
+            black_box(sim.run(&mut p, &x0, 10.0, &[]).torque_cost)
+        })
+    });
     g.finish();
 }
 

@@ -183,8 +183,9 @@ pub struct LibraryConfig {
     pub lookahead_contact: bool,
     /// `library-lookahead` decides again within a step when the state has
     /// left the chosen gait's prediction by more than this (scaled metric);
-    /// 0: only at impacts. Default 0.1 (neighbouring gaits' orbit starts
-    /// are 0.065 apart; RESULTS.md has the sweep 0.01-0.2).
+    /// 0: only at impacts. Default 0.05, below the 0.065 between
+    /// neighbouring flat gaits' orbit starts (RESULTS.md has the sweep 0 to
+    /// 0.2).
     pub lookahead_redecide: f64,
     /// How gaits are warm-started: "always" (the default: rings outward from
     /// the desired speed on flat ground, each from its nearest solved
@@ -205,7 +206,7 @@ impl Default for LibraryConfig {
             gait_choice: "nearest_start".into(),
             lookahead_margin: 1.0,
             lookahead_contact: true,
-            lookahead_redecide: 0.1,
+            lookahead_redecide: 0.05,
             continuation: "always".into(),
         }
     }

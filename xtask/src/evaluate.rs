@@ -1045,7 +1045,61 @@ struct CompareArtifact {
     rows: Vec<CompareRow>,
     extra_rows: Vec<CompareRow>,
     selection: Vec<SelectionReport>,
+    lookahead: Vec<LookaheadReport>,
     basin: Vec<(String, usize, usize)>,
+}
+
+/// The gaits the lookahead library controller (the "library" row) walked
+/// in one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct LookaheadReport {
+    /// What was run, e.g. "push +40 N s".
+    pub case: String,
+    /// Whether it survived (SPEC criterion).
+    pub survived: bool,
+    /// Why it fell.
+    pub fell: Option<String>,
+    /// Every decision that changed the gait: time \[s\], the gait's speed
+    /// [m/s] and slope \[degrees\], and whether it was taken within a step
+    /// (the state had left the prediction) rather than at an impact.
+    pub switches: Vec<(f64, f64, f64, bool)>,
+    /// Decisions in all (one per step, plus those within steps).
+    pub decisions: usize,
+}
+
+/// Runs the lookahead library controller for `duration` on `slope_deg` with
+/// `pushes` and reports the gaits it walked.
+pub fn lookahead_report(
+    cfg: &Config,
+    g: &GaitFile,
+    lib: &crate::library::LibraryFile,
+    case: String,
+    slope_deg: f64,
+    pushes: &[Push],
+    duration: f64,
+) -> anyhow::Result<LookaheadReport> {
+    let gaits = crate::library::gaits_on(lib, Some(slope_deg));
+    let mut c = lookahead_controller(lib, g, cfg, slope_deg)?;
+    let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
+    let sim = Simulator::new(&robot, SimSettings { record: false, ..cfg.simulation })?;
+    let run = sim.run(&mut c, &SVector::from(g.ddp.states[0]), duration, pushes);
+    let mut switches = Vec::new();
+    let mut last = None;
+    for d in &c.decisions {
+        let Some(k) = d.gait else { continue };
+        if last != Some(k) {
+            let t0 = if d.events == 0 { 0.0 } else { run.events[d.events - 1].time };
+            switches.push((t0 + d.time_since_event, gaits[k].speed, gaits[k].slope_degrees, d.time_since_event > 0.0));
+            last = Some(k);
+        }
+    }
+    Ok(LookaheadReport {
+        case,
+        survived: run.outcome.survived(),
+        fell: run.outcome.reason().map(str::to_string),
+        switches,
+        decisions: c.decisions.len(),
+    })
 }
 
 /// Which gaits the library controller uses along one run.
@@ -1305,6 +1359,39 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             );
         }
     }
+    let beyond = |limit: f64| limit + 2.0 * e.sweep_push_resolution;
+    let cases = [
+        (format!("push {:+.1} N s", beyond(pl[0].1)), 0.0, beyond(pl[0].1)),
+        (format!("push {:+.1} N s", -beyond(pl[0].2)), 0.0, -beyond(pl[0].2)),
+        (format!("{} deg incline", e.incline_degrees), e.incline_degrees, 0.0),
+    ];
+    let lookahead: Vec<LookaheadReport> = cases
+        .par_iter()
+        .map(|(case, slope, j)| {
+            let pushes: Vec<Push> = if *j == 0.0 { vec![] } else { vec![Push::horizontal(at, e.push_duration, *j)] };
+            let duration = if *j == 0.0 { slope_horizon } else { at + window };
+            lookahead_report(cfg, g, lib, case.clone(), *slope, &pushes, duration)
+        })
+        .collect::<anyhow::Result<_>>()?;
+    if o.output.verbose() {
+        println!(
+            "gaits the library controller (lookahead) walked, (speed m/s, slope deg) from time s, * = decided within a step:"
+        );
+        for r in &lookahead {
+            let path: Vec<String> = r
+                .switches
+                .iter()
+                .map(|(t, v, s, mid)| format!("{t:.2}{} ({v:.1}, {s:.0})", if *mid { "*" } else { "" }))
+                .collect();
+            println!(
+                "  {}: {} ({} decisions): {}",
+                r.case,
+                r.fell.as_deref().map_or("survived".to_string(), |f| format!("fell: {f}")),
+                r.decisions,
+                path.join(" -> ")
+            );
+        }
+    }
     let (rows, extra_rows) = {
         let mut rows = rows;
         let extra = rows.split_off(4);
@@ -1317,6 +1404,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         rows,
         extra_rows,
         selection,
+        lookahead,
         basin,
     };
     artifact::write_json(&out.join("evaluate-compare.json"), &art)?;

@@ -494,14 +494,7 @@ pub fn controller(
     scaled: bool,
     terrain: Option<f64>,
 ) -> anyhow::Result<LibraryController<10, 5>> {
-    let nearest_slope = terrain.map(|s| {
-        lib.gaits
-            .iter()
-            .map(|g| g.slope_degrees)
-            .fold(f64::NAN, |best, v| if best.is_nan() || (v - s).abs() < (best - s).abs() { v } else { best })
-    });
-    let chosen: Vec<&GaitFile> =
-        lib.gaits.iter().filter(|g| nearest_slope.is_none_or(|s| g.slope_degrees == s)).collect();
+    let chosen = gaits_on(lib, terrain);
     let gaits = chosen.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
     let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
     let choice = match cfg.library.gait_choice.as_str() {
@@ -511,6 +504,18 @@ pub fn controller(
     };
     let values = chosen.iter().map(|g| start_value(g)).collect::<anyhow::Result<Vec<_>>>()?;
     Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?.gait_choice(choice, values)?)
+}
+
+/// The gaits of the grid slope nearest to `terrain` (all gaits for `None`),
+/// in the library's order: the gaits of [`controller`].
+pub fn gaits_on(lib: &LibraryFile, terrain: Option<f64>) -> Vec<&GaitFile> {
+    let nearest_slope = terrain.map(|s| {
+        lib.gaits
+            .iter()
+            .map(|g| g.slope_degrees)
+            .fold(f64::NAN, |best, v| if best.is_nan() || (v - s).abs() < (best - s).abs() { v } else { best })
+    });
+    lib.gaits.iter().filter(|g| nearest_slope.is_none_or(|s| g.slope_degrees == s)).collect()
 }
 
 /// DDP's value model at the gait's orbit start (its `ddp.value`, `value_gradients[0]`, `value_hessians[0]`).

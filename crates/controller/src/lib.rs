@@ -727,16 +727,22 @@ where
         &self.applied
     }
 
-    /// The predicted score of walking the step from `x` with gait `g`
-    /// (infinity if it falls), whether it passes the step check, and the
-    /// predicted states at the simulator's steps (empty unless recording).
-    pub fn predict(&mut self, g: usize, x: &SVector<f64, NX>) -> (f64, bool, Vec<SVector<f64, NX>>) {
+    /// The predicted score of walking the rest of the step from `x`, reached
+    /// `time_since_event` after the impact, with gait `g` (infinity if it
+    /// falls), whether it passes the step check, and the predicted states at
+    /// the simulator's steps (empty unless recording).
+    pub fn predict(
+        &mut self,
+        g: usize,
+        x: &SVector<f64, NX>,
+        time_since_event: f64,
+    ) -> (f64, bool, Vec<SVector<f64, NX>>) {
         let Ok(sim) = Simulator::new(&self.system, self.settings) else {
             return (f64::INFINITY, false, Vec::new());
         };
         self.model.choose_gait(g, 0);
         let horizon = self.horizon_periods * self.model.gait_period(g);
-        let run: sim::Run<NX, NU> = sim.run_until(&mut self.model, x, horizon, &[], 1);
+        let run: sim::Run<NX, NU> = sim.run_from(&mut self.model, x, time_since_event, horizon, &[], 1);
         if run.outcome.survived() && run.events.len() == 1 {
             let passes = self.step_check.as_ref().is_none_or(|c| c(&run));
             (self.applied.nearest_start_score(&run.final_state), passes, run.states)
@@ -747,7 +753,7 @@ where
 
     fn choose(&mut self, x: &SVector<f64, NX>, ctx: &PolicyContext) -> Option<usize> {
         let mut predicted: Vec<(f64, bool, Vec<SVector<f64, NX>>)> =
-            (0..self.applied.num_gaits()).map(|g| self.predict(g, x)).collect();
+            (0..self.applied.num_gaits()).map(|g| self.predict(g, x, ctx.time_since_event)).collect();
         let any_passes = predicted.iter().any(|p| p.1);
         // a step that fails the check counts as falling when another passes it
         let scores: Vec<f64> =

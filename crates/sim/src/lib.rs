@@ -337,6 +337,25 @@ impl<Sys> Simulator<'_, Sys> {
         Sys: SimulationModel<NX, NU>,
         P: Policy<NX, NU> + ?Sized,
     {
+        self.run_from(policy, x0, 0.0, duration, pushes, max_events)
+    }
+
+    /// [`Simulator::run_until`] from a state reached `time_since_event`
+    /// seconds after the last event (the policy's context and a sampled
+    /// policy's sample times count from that event): the rest of a step.
+    pub fn run_from<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        x0: &SVector<f64, NX>,
+        time_since_event: f64,
+        duration: f64,
+        pushes: &[Push],
+        max_events: usize,
+    ) -> Run<NX, NU>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
+    {
         let dt = self.settings.dt;
         let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
         let names = self.sys.output_names();
@@ -356,7 +375,7 @@ impl<Sys> Simulator<'_, Sys> {
             torque_cost: 0.0,
             peak_control: 0.0,
         };
-        let mut st = State { x: *x0, t: 0.0, last_event: 0.0, events: 0, stance: [0.0, 0.0] };
+        let mut st = State { x: *x0, t: 0.0, last_event: -time_since_event, events: 0, stance: [0.0, 0.0] };
         let mut outbuf = vec![0.0; nout];
         if let Some(reason) = self.sys.failure(&st.x) {
             run.outcome = Outcome::Failed { time: 0.0, reason: reason.to_string() };

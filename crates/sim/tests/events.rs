@@ -57,6 +57,37 @@ fn run_until_ends_right_after_the_requested_event() {
     assert!(short.events.is_empty() && (short.final_time - 0.3).abs() < 1e-12);
 }
 
+/// Logs the time since the event at every sample, sampled every 0.25 s.
+struct SampleLog(Vec<f64>);
+
+impl sim::Policy<2, 1> for SampleLog {
+    fn control(&mut self, _t: f64, _x: &SVector<f64, 2>, ctx: &sim::PolicyContext) -> SVector<f64, 1> {
+        self.0.push(ctx.time_since_event);
+        SVector::zeros()
+    }
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        Some(((time_since_event / 0.25 + 1e-9).floor() + 1.0) * 0.25)
+    }
+}
+
+#[test]
+fn run_from_counts_time_and_samples_from_the_earlier_event() {
+    let ball = BouncingBall::default();
+    let sim = Simulator::new(&ball, SimSettings { max_time_without_event: 2.0, ..Default::default() }).unwrap();
+    let mut log = SampleLog(Vec::new());
+    // from 5 m the first bounce is 1.01 s away
+    let run = sim.run_from(&mut log, &vector![5.0, 0.0], 0.3, 0.9, &[], 1);
+    assert!(run.events.is_empty());
+    for (got, want) in log.0.iter().zip([0.3, 0.5, 0.75, 1.0]) {
+        assert!((got - want).abs() < 1e-12, "{:?}", log.0);
+    }
+    assert_eq!(log.0.len(), 4, "{:?}", log.0);
+    // the time without an event counts from the earlier event too
+    let run = sim.run_from(&mut SampleLog(Vec::new()), &vector![50.0, 0.0], 1.5, 1.0, &[], 1);
+    assert!(!run.outcome.survived());
+    assert!((run.final_time - 0.5).abs() < 1e-3 + 1e-9, "{:?}", run.outcome);
+}
+
 #[test]
 fn events_next_to_a_step_boundary_are_taken_exactly_once() {
     let ball = BouncingBall::default();
