@@ -1,0 +1,100 @@
+//! Which gait of the library would have recovered from a push: the walker
+//! is pushed at `evaluation.push_at` on flat ground under the single-gait
+//! controller's models, and from the first impact after the push every
+//! step is walked with one fixed flat gait of the library (the per-step
+//! library controller with `choose_gait`), once per gait. Prints, per gait,
+//! whether the run survives, and which gait the nearest-orbit-start choice
+//! and the lookahead choose at that impact; then the lookahead library
+//! controller's own run (the evidence behind it, RESULTS.md).
+//!
+//! `cargo run --release -p xtask --example forced_gait -- IMPULSE [results/library.json] [results/gait.json]`
+
+use std::path::Path;
+
+use anyhow::Context;
+use nalgebra::SVector;
+use sim::{Policy, PolicyContext, Push, SimSettings, Simulator};
+
+/// The single gait's models until the first impact after the push, then one gait.
+struct Forced {
+    library: controller::LibraryController<10, 5>,
+    single: usize,
+    gait: usize,
+    switch_at_event: usize,
+}
+
+impl Policy<10, 5> for Forced {
+    fn control(&mut self, t: f64, x: &SVector<f64, 10>, ctx: &PolicyContext) -> SVector<f64, 5> {
+        let g = if ctx.events >= self.switch_at_event { self.gait } else { self.single };
+        self.library.choose_gait(g, ctx.events);
+        self.library.control(t, x, ctx)
+    }
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        self.library.next_sample(time_since_event)
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let impulse: f64 = args.get(1).context("usage: forced_gait IMPULSE [library.json] [gait.json]")?.parse()?;
+    let lib = xtask::library::read_library(Path::new(args.get(2).map_or("results/library.json", String::as_str)))?;
+    let g = xtask::artifact::read_gait(Path::new(args.get(3).map_or("results/gait.json", String::as_str)))?;
+    let cfg = xtask::load_config(None)?;
+    let e = &cfg.evaluation;
+    let flat = xtask::library::gaits_on(&lib, Some(0.0));
+    let single = flat
+        .iter()
+        .position(|f| (f.speed - g.speed).abs() < 1e-9)
+        .context("the library has no flat gait at the single gait's speed")?;
+    let robot = xtask::pipeline::robot(&cfg, g.speed, 0.0)?;
+    let sim = Simulator::new(&robot, SimSettings { record: false, ..cfg.simulation })?;
+    let x0 = SVector::from(g.ddp.states[0]);
+    let push = [Push::horizontal(e.push_at, e.push_duration, impulse)];
+    let window = e.push_at + e.survival_window;
+    // the impact after the push, under the single gait
+    let reference =
+        sim.run(&mut xtask::library::controller(&lib, &cfg, true, Some(0.0))?.per_step(), &x0, window, &push);
+    let after = reference.events.iter().position(|ev| ev.time > e.push_at).context("no impact after the push")?;
+    let x_impact = SVector::from(reference.events[after].x_plus);
+    let nearest = {
+        let c = xtask::library::controller(&lib, &cfg, true, Some(0.0))?;
+        (0..c.num_gaits()).min_by(|a, b| c.start_score(*a, &x_impact).total_cmp(&c.start_score(*b, &x_impact)))
+    };
+    let mut la = xtask::evaluate::lookahead_controller(&lib, &g, &cfg, 0.0)?;
+    let _ = la.control(0.0, &x_impact, &PolicyContext { time_since_event: 0.0, events: 0 });
+    let lookahead = la.decisions[0].gait;
+    println!(
+        "{impulse} N s at {} s; first impact after it at {:.3} s; each flat gait walked from there:",
+        e.push_at, reference.events[after].time
+    );
+    for (k, f) in flat.iter().enumerate() {
+        let mut p = Forced {
+            library: xtask::library::controller(&lib, &cfg, true, Some(0.0))?.per_step(),
+            single,
+            gait: k,
+            switch_at_event: after + 1,
+        };
+        let run = sim.run(&mut p, &x0, window, &push);
+        let marks = [
+            (Some(k) == nearest, "nearest orbit start"),
+            (Some(k) == lookahead, "lookahead"),
+            (k == single, "single gait"),
+        ];
+        let marks: Vec<&str> = marks.iter().filter(|(m, _)| *m).map(|(_, s)| *s).collect();
+        println!(
+            "  {:.1} m/s: {:<60} {}",
+            f.speed,
+            run.outcome.reason().map_or("survived".to_string(), |r| format!("fell at {:.2} s: {r}", run.final_time)),
+            marks.join(", ")
+        );
+    }
+    let r = xtask::evaluate::lookahead_report(&cfg, &g, &lib, String::new(), 0.0, &push, window)?;
+    let path: Vec<String> =
+        r.switches.iter().map(|(t, v, _, mid)| format!("{t:.2}{} {v:.1}", if *mid { "*" } else { "" })).collect();
+    println!(
+        "the lookahead library controller (a new choice at every impact and mid-step, * ): {}; gaits (from s, m/s): {}",
+        r.fell.map_or("survived".to_string(), |f| format!("fell: {f}")),
+        path.join(" -> ")
+    );
+    Ok(())
+}
