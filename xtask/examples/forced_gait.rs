@@ -3,6 +3,7 @@
 //! controller's models, and from the first impact after the push every
 //! step is walked with one fixed flat gait of the library (the per-step
 //! library controller with `choose_gait`), once per gait. Prints, per gait,
+//! its orbit start's distance (scaled metric) from the post-impact state,
 //! whether the run survives, and which gait the nearest-orbit-start choice
 //! and the lookahead choose at that impact; then the lookahead library
 //! controller's own run (the evidence behind it, RESULTS.md).
@@ -54,39 +55,13 @@ fn main() -> anyhow::Result<()> {
     // the impact after the push, under the single gait
     let reference =
         sim.run(&mut xtask::library::controller(&lib, &cfg, true, Some(0.0))?.per_step(), &x0, window, &push);
-    let after = reference.events.iter().position(|ev| ev.time > e.push_at).context("no impact after the push")?;
-    let x_impact = SVector::from(reference.events[after].x_plus);
-    let nearest = {
-        let c = xtask::library::controller(&lib, &cfg, true, Some(0.0))?;
-        (0..c.num_gaits()).min_by(|a, b| c.start_score(*a, &x_impact).total_cmp(&c.start_score(*b, &x_impact)))
-    };
-    let mut la = xtask::evaluate::lookahead_controller(&lib, &g, &cfg, 0.0)?;
-    let _ = la.control(0.0, &x_impact, &PolicyContext { time_since_event: 0.0, events: 0 });
-    let lookahead = la.decisions[0].gait;
-    println!(
-        "{impulse} N s at {} s; first impact after it at {:.3} s; each flat gait walked from there:",
-        e.push_at, reference.events[after].time
-    );
-    for (k, f) in flat.iter().enumerate() {
-        let mut p = Forced {
-            library: xtask::library::controller(&lib, &cfg, true, Some(0.0))?.per_step(),
-            single,
-            gait: k,
-            switch_at_event: after + 1,
-        };
-        let run = sim.run(&mut p, &x0, window, &push);
-        let marks = [
-            (Some(k) == nearest, "nearest orbit start"),
-            (Some(k) == lookahead, "lookahead"),
-            (k == single, "single gait"),
-        ];
-        let marks: Vec<&str> = marks.iter().filter(|(m, _)| *m).map(|(_, s)| *s).collect();
-        println!(
-            "  {:.1} m/s: {:<60} {}",
-            f.speed,
-            run.outcome.reason().map_or("survived".to_string(), |r| format!("fell at {:.2} s: {r}", run.final_time)),
-            marks.join(", ")
-        );
+    match reference.events.iter().position(|ev| ev.time > e.push_at) {
+        Some(after) => forced_runs(&cfg, &lib, &g, &sim, &push, window, after, single, &reference)?,
+        None => println!(
+            "{impulse} N s at {} s: under the single gait there is no impact after the push ({}), so no choice made at an impact can help",
+            e.push_at,
+            reference.outcome.reason().unwrap_or("it ends before one")
+        ),
     }
     let r = xtask::evaluate::lookahead_report(&cfg, &g, &lib, String::new(), 0.0, &push, window)?;
     let path: Vec<String> =
@@ -96,5 +71,57 @@ fn main() -> anyhow::Result<()> {
         r.fell.map_or("survived".to_string(), |f| format!("fell: {f}")),
         path.join(" -> ")
     );
+    Ok(())
+}
+
+/// Walks each flat gait for good from the impact number `after` (0-based) after the push.
+#[allow(clippy::too_many_arguments)]
+fn forced_runs(
+    cfg: &xtask::config::Config,
+    lib: &xtask::library::LibraryFile,
+    g: &xtask::artifact::GaitFile,
+    sim: &Simulator<'_, biped5::Biped>,
+    push: &[Push],
+    window: f64,
+    after: usize,
+    single: usize,
+    reference: &sim::Run<10, 5>,
+) -> anyhow::Result<()> {
+    let (e, impulse, flat) =
+        (&cfg.evaluation, push[0].force[0] * push[0].duration, xtask::library::gaits_on(lib, Some(0.0)));
+    let x0 = SVector::from(g.ddp.states[0]);
+    let x_impact = SVector::from(reference.events[after].x_plus);
+    let scoring = xtask::library::controller(lib, cfg, true, Some(0.0))?;
+    let nearest = (0..scoring.num_gaits())
+        .min_by(|a, b| scoring.start_score(*a, &x_impact).total_cmp(&scoring.start_score(*b, &x_impact)));
+    let mut la = xtask::evaluate::lookahead_controller(lib, g, cfg, 0.0)?;
+    let _ = la.control(0.0, &x_impact, &PolicyContext { time_since_event: 0.0, events: 0 });
+    let lookahead = la.decisions[0].gait;
+    println!(
+        "{impulse} N s at {} s; first impact after it at {:.3} s; each flat gait walked from there:",
+        e.push_at, reference.events[after].time
+    );
+    for (k, f) in flat.iter().enumerate() {
+        let mut p = Forced {
+            library: xtask::library::controller(lib, cfg, true, Some(0.0))?.per_step(),
+            single,
+            gait: k,
+            switch_at_event: after + 1,
+        };
+        let run = sim.run(&mut p, &x0, window, push);
+        let marks = [
+            (Some(k) == nearest, "nearest orbit start"),
+            (Some(k) == lookahead, "lookahead"),
+            (k == single, "single gait"),
+        ];
+        let marks: Vec<&str> = marks.iter().filter(|(m, _)| *m).map(|(_, s)| *s).collect();
+        println!(
+            "  {:.1} m/s (orbit start {:.3} away): {:<60} {}",
+            f.speed,
+            scoring.start_score(k, &x_impact).sqrt(),
+            run.outcome.reason().map_or("survived".to_string(), |r| format!("fell at {:.2} s: {r}", run.final_time)),
+            marks.join(", ")
+        );
+    }
     Ok(())
 }

@@ -612,9 +612,10 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
 ///
 /// The nearest-start choice of the per-step [`LibraryController`] looks at
 /// the state only; after a push the state is far from every orbit start
-/// (e.g. a 50 N s push: 0.31 to 0.54 in the scaled metric, against 0.065
-/// between neighbouring gaits' starts) and the nearest start is not the gait
-/// that recovers. The lookahead asks which gait's step brings the walker
+/// (for the biped after a 50 N s push: 0.335 to 0.461 in the scaled
+/// metric, against 0.065 between neighbouring gaits' starts) and the nearest
+/// start is not the gait that recovers (0.5 m/s, 0.335 away, falls; 0.6 m/s,
+/// 0.339 away, recovers). The lookahead asks which gait's step brings the walker
 /// back near the library.
 #[derive(Clone)]
 pub struct LookaheadLibrary<Sys, const NX: usize, const NU: usize> {
