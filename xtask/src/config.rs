@@ -159,6 +159,13 @@ pub struct LibraryConfig {
     /// Largest change of the gait's mean speed from one step to the next in
     /// the speed-change run [m/s per step]. Default 0.04.
     pub speed_change_rate: f64,
+    /// The speed-change run tries the gaits in order of speed (within the
+    /// rate) and walks the first whose step, predicted on the model, keeps
+    /// a feasible contact and ends within this distance (scaled metric) of
+    /// a gait's orbit start; 0: no prediction, the nearest speed. Default
+    /// 0.1: on the default library the run then completes (it falls without,
+    /// RESULTS.md); on one gait family nothing is vetoed.
+    pub speed_veto: f64,
     /// Hysteresis of the per-step gait choice (`library-step`): keep the
     /// last step's gait unless another gait's orbit start is nearer by more
     /// than this factor (1: always the nearest). Default 3: with 1 the
@@ -202,6 +209,7 @@ impl Default for LibraryConfig {
             slopes: vec![-10.0, 0.0, 10.0, 20.0, 30.0],
             interpolation_step: 0.01,
             speed_change_rate: 0.04,
+            speed_veto: 0.1,
             switch_margin: 3.0,
             gait_choice: "nearest_start".into(),
             lookahead_margin: 1.0,
@@ -348,6 +356,7 @@ impl Config {
                 l.gait_choice
             )));
         }
+        range("library.speed_veto", l.speed_veto, l.speed_veto >= 0.0, ">= 0 (0: off)")?;
         range("library.speed_change_rate", l.speed_change_rate, l.speed_change_rate > 0.0, "> 0 m/s per step")?;
         range("library.switch_margin", l.switch_margin, l.switch_margin >= 1.0, ">= 1")?;
         range("library.lookahead_redecide", l.lookahead_redecide, l.lookahead_redecide >= 0.0, ">= 0 (0: off)")?;
@@ -501,6 +510,9 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "library.slopes" => "Ground slopes [degrees].",
         "library.continuation" => {
             "Warm starts: \"always\" (nearest solved neighbour first) or \"fallback\" (default guess first; faster)."
+        }
+        "library.speed_veto" => {
+            "evaluate speed: walk the nearest-speed gait whose predicted step ends this near the library; 0: off."
         }
         "library.speed_change_rate" => "Largest change of the gait's mean speed per step in `evaluate speed` [m/s].",
         "library.switch_margin" => {

@@ -1222,8 +1222,15 @@ fn basin_figure(
 
 /// `evaluate compare`: the single-gait controller, the library controller and
 /// both PD variants side by side (issue 7). "single" is the single-gait
-/// controller with the same scaled metric as "library"; the paper's Euclidean
-/// variants of both are in `extra_rows`.
+/// controller with the scaled metric; "library" is the lookahead library
+/// controller (`library-lookahead`: eq. 30 within the gait that one step of
+/// lookahead chooses, over the gaits of the ground's grid slope, the same
+/// scaled metric); `extra_rows` hold the paper's Euclidean single gait, eq.
+/// (30) over all gaits (`library-nearest`) and its Euclidean, terrain and
+/// per-step variants. Also: the basin figure (single, `library-step`,
+/// lookahead), the literal library's gait selection on three slopes, and
+/// the gaits the lookahead walks after pushes just beyond the single
+/// gait's limits and on the incline.
 pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
     let lib =
         LIBRARY.get().ok_or_else(|| crate::bad_input("`evaluate compare` needs `--library results/library.json`"))?;

@@ -507,7 +507,7 @@ pub fn controller(
 }
 
 /// The gaits of the grid slope nearest to `terrain` (all gaits for `None`),
-/// in the library's order: the gaits of [`controller`].
+/// in the library's order: the gaits of [`controller()`].
 pub fn gaits_on(lib: &LibraryFile, terrain: Option<f64>) -> Vec<&GaitFile> {
     let nearest_slope = terrain.map(|s| {
         lib.gaits
@@ -547,7 +547,8 @@ pub fn run(cfg: &Config, out: &Path, output: Output) -> anyhow::Result<LibraryFi
 /// impact the gait whose mean speed (step length / period) is nearest to the
 /// commanded speed, but within `rate` of the last step's gait, is chosen for
 /// the step (among the flat gaits and those interpolated between them), and
-/// its models are used within the step.
+/// its models are used within the step; with `library.speed_veto` only a
+/// gait whose step, predicted on the model, is walkable (see `veto`).
 struct SpeedCommand {
     inner: LibraryController<10, 5>,
     speeds: Vec<f64>,
@@ -557,6 +558,14 @@ struct SpeedCommand {
     chosen: Vec<(f64, f64)>,
     /// Largest change of the chosen gait's speed from one step to the next [m/s].
     rate: f64,
+    /// `library.speed_veto`: the lookahead over the same gaits and the
+    /// squared distance limit. A gait whose predicted step falls, fails the
+    /// contact check or ends farther than the limit from the gaits' orbit
+    /// starts is passed over for the next nearest in speed within the rate;
+    /// if all are, the nearest in speed is walked.
+    veto: Option<(controller::LookaheadLibrary<biped5::Biped, 10, 5>, f64)>,
+    /// Steps whose nearest-speed gait the veto passed over.
+    vetoed: usize,
 }
 
 /// The flat gaits sorted by mean speed, with gaits interpolated every
@@ -596,9 +605,20 @@ impl Policy<10, 5> for SpeedCommand {
             if let Some(&(_, last)) = self.chosen.last() {
                 v = v.clamp(last - self.rate - 1e-9, last + self.rate + 1e-9);
             }
-            let g = (0..self.speeds.len())
-                .min_by(|a, b| (self.speeds[*a] - v).abs().total_cmp(&(self.speeds[*b] - v).abs()))
-                .unwrap_or(0);
+            let mut order: Vec<usize> = (0..self.speeds.len()).collect();
+            order.sort_by(|a, b| (self.speeds[*a] - v).abs().total_cmp(&(self.speeds[*b] - v).abs()));
+            let mut g = order[0];
+            if let Some((la, limit)) = &mut self.veto {
+                let last = self.chosen.last().map(|c| c.1);
+                let within = |k: &usize| last.is_none_or(|l| (self.speeds[*k] - l).abs() <= self.rate + 1e-9);
+                if let Some(k) = order.iter().copied().filter(within).find(|k| {
+                    let (score, passes, _) = la.predict(*k, x, ctx.time_since_event);
+                    passes && score <= *limit
+                }) {
+                    self.vetoed += usize::from(k != g);
+                    g = k;
+                }
+            }
             self.inner.choose_gait(g, ctx.events);
             self.step = Some(ctx.events);
             self.chosen.push((t, self.speeds[g]));
@@ -620,7 +640,7 @@ pub fn speed_profile(t: f64) -> f64 {
 /// Result of the speed-change run.
 #[derive(Debug, Clone, Serialize)]
 pub struct SpeedRun {
-    /// `"evaluate-speed/2"`.
+    /// `"evaluate-speed/3"` (3: `vetoed_steps`).
     pub schema: &'static str,
     /// Simulated time \[s\].
     pub duration: f64,
@@ -638,6 +658,8 @@ pub struct SpeedRun {
     pub mean_abs_error: f64,
     /// Torque cost of the run.
     pub torque_cost: f64,
+    /// Steps on which the predicted-step veto passed over the nearest-speed gait.
+    pub vetoed_steps: usize,
 }
 
 /// `cargo xtask evaluate speed --library`: the speed-change run and its figure.
@@ -650,6 +672,15 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
     let (speeds, gaits) = speed_family(&flat, cfg.library.interpolation_step)?;
     let metric = Metric::Weighted(crate::evaluate::scaled_weights(cfg));
     let inner = LibraryController::new(gaits, metric, Selection::Nearest, None)?.per_step();
+    let robot = pipeline::robot(cfg, start.speed, 0.0)?;
+    let veto = if cfg.library.speed_veto > 0.0 {
+        let (c, grace) = (cfg.clone(), cfg.evaluation.contact_grace);
+        let la = controller::LookaheadLibrary::new(inner.clone(), robot.clone(), cfg.simulation)?
+            .step_check(std::sync::Arc::new(move |run| crate::evaluate::contact_failure(run, &c, grace).is_none()));
+        Some((la, cfg.library.speed_veto * cfg.library.speed_veto))
+    } else {
+        None
+    };
     let mut policy = SpeedCommand {
         inner,
         speeds: speeds.clone(),
@@ -657,8 +688,9 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
         step: None,
         chosen: Vec::new(),
         rate: cfg.library.speed_change_rate,
+        veto,
+        vetoed: 0,
     };
-    let robot = pipeline::robot(cfg, start.speed, 0.0)?;
     let sim = Simulator::new(&robot, SimSettings { record: true, ..cfg.simulation })?;
     let duration = 20.0;
     let run = sim.run(&mut policy, &SVector::from(start.ddp.states[0]), duration, &[]);
@@ -679,7 +711,7 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
         .collect();
     let mean_abs_error = steps.iter().map(|s| (s[1] - s[2]).abs()).sum::<f64>() / steps.len().max(1) as f64;
     let res = SpeedRun {
-        schema: "evaluate-speed/2",
+        schema: "evaluate-speed/3",
         duration,
         survived: run.outcome.survived(),
         fall_reason: run.outcome.reason().map(str::to_string),
@@ -688,6 +720,7 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
         gaits: speeds.len(),
         mean_abs_error,
         torque_cost: run.torque_cost,
+        vetoed_steps: policy.vetoed,
     };
     let command: Vec<(f64, f64)> = (0..=200).map(|k| (k as f64 * 0.1, speed_profile(k as f64 * 0.1))).collect();
     let actual: Vec<(f64, f64)> = run.times.iter().zip(&hip_v).step_by(5).map(|(t, v)| (*t, *v)).collect();
@@ -726,7 +759,7 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
     artifact::write_json(&out.join("evaluate-speed.json"), &res)?;
     if output.verbose() {
         println!(
-            "speed change 0.4 -> 0.8 -> 0.4 m/s over {duration} s ({} gaits, {:.3} m/s apart at most): {}, {} steps, mean |commanded - actual| per step {:.3} m/s, torque cost {:.0}",
+            "speed change 0.4 -> 0.8 -> 0.4 m/s over {duration} s ({} gaits, {:.3} m/s apart at most): {}, {} steps, mean |commanded - actual| per step {:.3} m/s, torque cost {:.0}; the predicted-step veto passed over the nearest-speed gait on {} steps",
             res.gaits,
             speeds.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max),
             if res.survived {
@@ -736,7 +769,8 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
             },
             res.steps.len(),
             res.mean_abs_error,
-            res.torque_cost
+            res.torque_cost,
+            res.vetoed_steps
         );
         println!("wrote {}/evaluate-speed.json, speed-change.svg, speed-change.png", out.display());
     }

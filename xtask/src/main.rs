@@ -224,9 +224,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     Ok(())
                 } else {
                     Err(xtask::goal_failed(
-                        "the speed-change run fell; on the default library that is expected: its flat gaits have two \
-                     swing patterns that do not blend, and one family (`cargo xtask library --config \
-                     configs/speed-family.toml`) walks it (RESULTS.md)",
+                        "the speed-change run fell; without the predicted-step veto (`library.speed_veto = 0`) \
+                     that is expected on the default library: its flat gaits have two swing patterns that do \
+                     not blend, and one family (`cargo xtask library --config configs/speed-family.toml`) \
+                     walks it (RESULTS.md)",
                     ))
                 };
             }

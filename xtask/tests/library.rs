@@ -112,7 +112,8 @@ fn a_one_gait_library_controller_is_the_single_gait_controller() {
     let o = xtask(&["evaluate", "speed", "--quiet", "--library", s(&lib), "--out", s(out)]);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
     let sp = json(&out.join("evaluate-speed.json"));
-    assert_eq!(sp["schema"], "evaluate-speed/2");
+    assert_eq!(sp["schema"], "evaluate-speed/3");
+    assert_eq!(sp["vetoed_steps"], 0, "one gait: nothing to pass over");
     assert_eq!(sp["survived"].as_bool(), Some(o.status.success()));
     assert_eq!(sp["gaits"], 1, "nothing to interpolate between with one flat gait");
     let mean_speed = &json(&lib)["gaits"][0]["mean_speed"];
