@@ -669,8 +669,11 @@ where
     Sys: hybrid_core::SimulationModel<NX, NU>,
 {
     /// Lookahead over `library` (its per-step mode's gait choice scores the
-    /// predictions), simulating `system` with `settings` (recording is
-    /// switched off).
+    /// predictions), simulating `system` with `settings` (without recording,
+    /// unless [`Self::step_check`] or [`Self::redecide`] need the predicted
+    /// states). Each decision allocates its predictions' records; the
+    /// decisions are kept in [`Self::decisions`] (one per step and per
+    /// mid-step decision, for the experiments' reports).
     pub fn new(library: LibraryController<NX, NU>, system: Sys, settings: SimSettings) -> Result<Self, Error> {
         settings.validate().map_err(|e| Error::Invalid(e.to_string()))?;
         let applied = library.per_step();
