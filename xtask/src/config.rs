@@ -194,6 +194,11 @@ pub struct LibraryConfig {
     /// neighbouring flat gaits' orbit starts (RESULTS.md has the sweep 0 to
     /// 0.2).
     pub lookahead_redecide: f64,
+    /// `library-lookahead` walks the gait nearest to the single gait's speed
+    /// whose predicted step ends within this distance (scaled) of an orbit
+    /// start, so that it returns to the nominal speed after a push; 0: the
+    /// best-scored gait always. Default 0.
+    pub lookahead_home: f64,
     /// How gaits are warm-started: "always" (the default: rings outward from
     /// the desired speed on flat ground, each from its nearest solved
     /// neighbour first) or "fallback" (every point from the default guess,
@@ -215,6 +220,7 @@ impl Default for LibraryConfig {
             lookahead_margin: 1.0,
             lookahead_contact: true,
             lookahead_redecide: 0.05,
+            lookahead_home: 0.0,
             continuation: "always".into(),
         }
     }
@@ -359,6 +365,7 @@ impl Config {
         range("library.speed_veto", l.speed_veto, l.speed_veto >= 0.0, ">= 0 (0: off)")?;
         range("library.speed_change_rate", l.speed_change_rate, l.speed_change_rate > 0.0, "> 0 m/s per step")?;
         range("library.switch_margin", l.switch_margin, l.switch_margin >= 1.0, ">= 1")?;
+        range("library.lookahead_home", l.lookahead_home, l.lookahead_home >= 0.0, ">= 0 (0: off)")?;
         range("library.lookahead_redecide", l.lookahead_redecide, l.lookahead_redecide >= 0.0, ">= 0 (0: off)")?;
         range("library.lookahead_margin", l.lookahead_margin, l.lookahead_margin >= 1.0, ">= 1")?;
         range(
@@ -525,6 +532,9 @@ fn field_doc(key: &str) -> Option<&'static str> {
             "library-lookahead keeps the last gait unless another's predicted score is lower by this factor squared."
         }
         "library.lookahead_contact" => "library-lookahead prefers predicted steps with a feasible contact.",
+        "library.lookahead_home" => {
+            "library-lookahead returns to the nominal speed's gait when its predicted step ends this near the library; 0: off."
+        }
         "library.lookahead_redecide" => {
             "library-lookahead decides again mid-step when the state leaves its prediction by this (scaled); 0: off."
         }

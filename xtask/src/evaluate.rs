@@ -208,6 +208,16 @@ pub fn lookahead_controller(
     let la = controller::LookaheadLibrary::new(lc, robot, cfg.simulation)
         .and_then(|c| c.switch_margin(l.lookahead_margin))
         .and_then(|c| c.redecide((l.lookahead_redecide > 0.0).then_some(l.lookahead_redecide)))
+        .and_then(|c| {
+            if l.lookahead_home > 0.0 {
+                let gaits = crate::library::gaits_on(lib, Some(slope_deg));
+                let mut order: Vec<usize> = (0..gaits.len()).collect();
+                order.sort_by(|a, b| (gaits[*a].speed - g.speed).abs().total_cmp(&(gaits[*b].speed - g.speed).abs()));
+                c.prefer(order, l.lookahead_home * l.lookahead_home)
+            } else {
+                Ok(c)
+            }
+        })
         .map_err(|e| crate::bad_input(e.to_string()))?;
     Ok(if l.lookahead_contact {
         let (c, grace) = (cfg.clone(), cfg.evaluation.contact_grace);

@@ -633,6 +633,7 @@ pub struct LookaheadLibrary<Sys, const NX: usize, const NU: usize> {
     step_check: Option<StepCheck<NX, NU>>,
     redecide_threshold: Option<f64>,
     plan: Option<(f64, Vec<SVector<f64, NX>>)>,
+    preference: Option<(Vec<usize>, f64)>,
 }
 
 /// One gait choice of [`LookaheadLibrary`].
@@ -660,6 +661,7 @@ impl<Sys, const NX: usize, const NU: usize> std::fmt::Debug for LookaheadLibrary
             .field("step_check", &self.step_check.is_some())
             .field("decisions", &self.decisions.len())
             .field("redecide_threshold", &self.redecide_threshold)
+            .field("preference", &self.preference)
             .finish()
     }
 }
@@ -690,6 +692,7 @@ where
             step_check: None,
             redecide_threshold: None,
             plan: None,
+            preference: None,
         })
     }
 
@@ -714,6 +717,23 @@ where
             self.settings.record = true;
         }
         self.redecide_threshold = threshold;
+        Ok(self)
+    }
+
+    /// Walk the first gait of `order` (most preferred first, e.g. by the
+    /// distance of its speed from the nominal one) whose predicted step
+    /// passes the step check and scores at most `limit` (a squared distance,
+    /// like the scores): when the walker is back near the library it returns
+    /// to the preferred gaits; otherwise (after a push) the best-scored gait
+    /// as without a preference.
+    pub fn prefer(mut self, order: Vec<usize>, limit: f64) -> Result<Self, Error> {
+        if order.iter().any(|g| *g >= self.applied.num_gaits()) || !(limit.is_finite() && limit >= 0.0) {
+            return Err(Error::Invalid(format!(
+                "a preference needs gait indices below {} and a limit >= 0, got {order:?} and {limit}",
+                self.applied.num_gaits()
+            )));
+        }
+        self.preference = Some((order, limit));
         Ok(self)
     }
 
@@ -764,9 +784,14 @@ where
             predicted.iter().map(|(s, p, _)| if *p || !any_passes { *s } else { f64::INFINITY }).collect();
         let best =
             (0..scores.len()).filter(|g| scores[*g].is_finite()).min_by(|a, b| scores[*a].total_cmp(&scores[*b]));
-        let choice = match (best, self.last_choice) {
-            (Some(b), Some(prev)) if scores[prev] <= self.margin * self.margin * scores[b] => Some(prev),
-            (b, _) => b,
+        let preferred = self
+            .preference
+            .as_ref()
+            .and_then(|(order, limit)| order.iter().copied().find(|g| predicted[*g].1 && scores[*g] <= *limit));
+        let choice = match (preferred, best, self.last_choice) {
+            (Some(p), _, _) => Some(p),
+            (None, Some(b), Some(prev)) if scores[prev] <= self.margin * self.margin * scores[b] => Some(prev),
+            (None, b, _) => b,
         };
         self.plan = choice.map(|g| (ctx.time_since_event, std::mem::take(&mut predicted[g].2)));
         self.decisions.push(LookaheadDecision {

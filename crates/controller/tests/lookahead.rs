@@ -136,3 +136,21 @@ fn a_step_check_rules_out_predictions_while_another_passes() {
     let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().step_check(none);
     assert_eq!(first_control(&mut la, &x0), 0.0);
 }
+
+#[test]
+fn a_preferred_gait_is_walked_when_its_step_ends_near_enough_to_the_library() {
+    let ball = BouncingBall::default();
+    let x0 = vector![1.0, 0.0];
+    let v0 = take_off_speed(&ball, 0.0, 1.0);
+    let v5 = take_off_speed(&ball, 5.0, 1.0);
+    let gaits = || vec![gait(0.0, v0), gait(5.0, 1.0)];
+    // gait 1's step ends (v0 - v5)^2 = 1.13 (squared) from the library
+    let score1 = (v0 - v5).powi(2);
+    for (limit, walked) in [(0.5 * score1, 0.0), (2.0 * score1, 5.0)] {
+        let mut la =
+            LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().prefer(vec![1, 0], limit).unwrap();
+        assert_eq!(first_control(&mut la, &x0), walked, "limit {limit}");
+    }
+    assert!(LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().prefer(vec![2], 1.0).is_err());
+    assert!(LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().prefer(vec![0], -1.0).is_err());
+}
