@@ -610,7 +610,9 @@ impl Policy<10, 5> for SpeedCommand {
             let mut g = order[0];
             if let Some((la, limit)) = &mut self.veto {
                 let last = self.chosen.last().map(|c| c.1);
-                let within = |k: &usize| last.is_none_or(|l| (self.speeds[*k] - l).abs() <= self.rate + 1e-9);
+                // the plain rule's gait first, then the others within the rate
+                let within =
+                    |k: &usize| *k == g || last.is_none_or(|l| (self.speeds[*k] - l).abs() <= self.rate + 1e-9);
                 if let Some(k) = order.iter().copied().filter(within).find(|k| {
                     let (score, passes, _) = la.predict(*k, x, ctx.time_since_event);
                     passes && score <= *limit
