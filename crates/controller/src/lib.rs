@@ -203,8 +203,7 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
 
     /// Squared distance (in the controller's metric) from `x` to model `i`.
     pub fn distance2(&self, i: usize, x: &SVector<f64, NX>) -> f64 {
-        let m = &self.models[i];
-        (0..NX).map(|j| ((m.x[j] - x[j]) * self.weights[j]).powi(2)).sum()
+        self.metric_distance2(&self.models[i].x, x)
     }
 
     /// Index and squared distance of the nearest model by brute force (the reference).

@@ -195,16 +195,7 @@ fn a_switch_margin_keeps_the_last_gait_unless_another_is_nearer_by_the_factor() 
     let step0 = PolicyContext { time_since_event: 0.0, events: 0 };
     let step1 = PolicyContext { time_since_event: 0.0, events: 1 };
     let run = |margin: f64| {
-        let mut lib = controller::LibraryController::new(
-            vec![(0.01, a.clone()), (0.007, b.clone())],
-            Metric::Euclidean,
-            Selection::Nearest,
-            None,
-        )
-        .unwrap()
-        .per_step()
-        .switch_margin(margin)
-        .unwrap();
+        let mut lib = lib.clone().per_step().switch_margin(margin).unwrap();
         let _ = lib.control(0.0, &a[0].x, &step0);
         assert_eq!(lib.last_gait(), 0);
         let _ = lib.control(0.3, &x, &step1);
@@ -222,7 +213,7 @@ fn the_value_choices_rate_the_deviation_by_each_gaits_value_model() {
     use controller::{GaitChoice, StartValue};
     use sim::{Policy, PolicyContext};
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let (a, b, _) = two_gaits(&mut rng);
+    let (a, b, two) = two_gaits(&mut rng);
     // 0.4 of the way from a's orbit start to b's: a's start is nearer
     let x = a[0].x + (b[0].x - a[0].x) * 0.4;
     let dx_a = x - a[0].x;
@@ -233,16 +224,7 @@ fn the_value_choices_rate_the_deviation_by_each_gaits_value_model() {
     assert!((steep.excess(&dx_a) - 50.0 * dx_a.norm_squared().powi(2)).abs() < 1e-9);
     assert!((gentle.cost_to_go(&dx_b) - (5.0 + 0.5 * dx_b.norm_squared())).abs() < 1e-12);
     let choose = |choice: GaitChoice, values: Vec<StartValue<10>>| {
-        let mut lib = controller::LibraryController::new(
-            vec![(0.01, a.clone()), (0.007, b.clone())],
-            Metric::Euclidean,
-            Selection::Nearest,
-            None,
-        )
-        .unwrap()
-        .per_step()
-        .gait_choice(choice, values)
-        .unwrap();
+        let mut lib = two.clone().per_step().gait_choice(choice, values).unwrap();
         let _ = lib.control(0.0, &x, &PolicyContext { time_since_event: 0.0, events: 0 });
         lib.last_gait()
     };

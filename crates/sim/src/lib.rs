@@ -319,30 +319,16 @@ impl<Sys> Simulator<'_, Sys> {
         Sys: SimulationModel<NX, NU>,
         P: Policy<NX, NU> + ?Sized,
     {
-        self.run_until(policy, x0, duration, pushes, usize::MAX)
+        self.run_from(policy, x0, 0.0, duration, pushes, usize::MAX)
     }
 
-    /// [`Simulator::run`] that also ends, [`Outcome::Completed`], right after
-    /// the `max_events`-th event (its post-event state is the final state and
-    /// the policy is not asked for a control there): one step of a walker.
-    pub fn run_until<P, const NX: usize, const NU: usize>(
-        &self,
-        policy: &mut P,
-        x0: &SVector<f64, NX>,
-        duration: f64,
-        pushes: &[Push],
-        max_events: usize,
-    ) -> Run<NX, NU>
-    where
-        Sys: SimulationModel<NX, NU>,
-        P: Policy<NX, NU> + ?Sized,
-    {
-        self.run_from(policy, x0, 0.0, duration, pushes, max_events)
-    }
-
-    /// [`Simulator::run_until`] from a state reached `time_since_event`
-    /// seconds after the last event (the policy's context and a sampled
-    /// policy's sample times count from that event): the rest of a step.
+    /// [`Simulator::run`] from a state reached `time_since_event` seconds
+    /// after the last event (the policy's context and a sampled policy's
+    /// sample times count from that event), that also ends,
+    /// [`Outcome::Completed`], right after the `max_events`-th event (its
+    /// post-event state is the final state and the policy is not asked for a
+    /// control there): `(0, usize::MAX)` is [`Simulator::run`], `(0, 1)` one
+    /// step of a walker, `(tau, 1)` the rest of a step.
     pub fn run_from<P, const NX: usize, const NU: usize>(
         &self,
         policy: &mut P,

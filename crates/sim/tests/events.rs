@@ -34,14 +34,14 @@ fn bouncing_ball_impact_times_match_the_analytic_ones() {
 }
 
 #[test]
-fn run_until_ends_right_after_the_requested_event() {
+fn run_from_ends_right_after_the_requested_event() {
     let ball = BouncingBall::default();
     let sim =
         Simulator::new(&ball, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
     let full = sim.run(&mut ZeroControl, &vector![1.0, 0.0], 2.5, &[]);
     let expected = bounce_times(1.0, &ball, 3);
     for n in 1..=3 {
-        let run = sim.run_until(&mut ZeroControl, &vector![1.0, 0.0], 2.5, &[], n);
+        let run = sim.run_from(&mut ZeroControl, &vector![1.0, 0.0], 0.0, 2.5, &[], n);
         assert!(run.outcome.survived());
         assert_eq!(run.events.len(), n);
         assert!(
@@ -53,7 +53,7 @@ fn run_until_ends_right_after_the_requested_event() {
         assert_eq!(run.final_state, SVector::from(full.events[n - 1].x_plus));
     }
     // with fewer events than asked for it is the plain run
-    let short = sim.run_until(&mut ZeroControl, &vector![1.0, 0.0], 0.3, &[], 1);
+    let short = sim.run_from(&mut ZeroControl, &vector![1.0, 0.0], 0.0, 0.3, &[], 1);
     assert!(short.events.is_empty() && (short.final_time - 0.3).abs() < 1e-12);
 }
 
