@@ -67,6 +67,12 @@ pub struct CollocationPart {
     pub history: Vec<collocation::IterationRecord>,
     /// Where the time went.
     pub profile: collocation::sqp::Profile,
+    /// The start the kept solution came from ("given guess" for a single start).
+    #[serde(default)]
+    pub start: String,
+    /// Every distinct local optimum of the multi-start, best first.
+    #[serde(default)]
+    pub local_optima: Vec<crate::pipeline::LocalOptimum>,
 }
 
 /// The DDP part of the gait file (SPEC section 12).

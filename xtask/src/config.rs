@@ -26,6 +26,16 @@ pub struct CollocationConfig {
     pub torque_scale: f64,
     /// Evaluate the intervals in parallel, default false (the problem is small).
     pub parallel: bool,
+    /// Solve from several structured starts in parallel and keep the best
+    /// converged optimum (`cargo xtask optimize` and the library's starts
+    /// from the default guess), default true; false: the inverse-dynamics
+    /// guess alone.
+    pub multi_start: bool,
+    /// Speed offsets [m/s] of the continuation starts of the multi-start:
+    /// the gait at `v + dv` from its default guess, then at `v` from that.
+    /// Default empty: at 0.5 m/s the continuation from 0.6 m/s reaches the
+    /// same optimum as the raised-swing-foot start in twice the time.
+    pub continuation_starts: Vec<f64>,
     /// The SQP solver.
     pub solver: SqpSettings,
 }
@@ -39,6 +49,8 @@ impl Default for CollocationConfig {
             velocity_scale: 2.0,
             torque_scale: 30.0,
             parallel: false,
+            multi_start: true,
+            continuation_starts: Vec::new(),
             solver: SqpSettings::default(),
         }
     }
@@ -287,6 +299,9 @@ impl Config {
         range("collocation.velocity_scale", c.velocity_scale, c.velocity_scale > 0.0, "> 0")?;
         range("collocation.torque_scale", c.torque_scale, c.torque_scale > 0.0, "> 0")?;
         c.solver.validate().map_err(|e| pre("collocation.solver", &e))?;
+        for dv in &c.continuation_starts {
+            range("collocation.continuation_starts", *dv, dv.abs() > 0.0 && dv.abs() < 1.0, "each in (-1, 1) m/s, not 0")?;
+        }
         if self.ddp.grid < c.intervals || !self.ddp.grid.is_multiple_of(c.intervals) {
             return Err(bad_input(format!(
                 "config key `ddp.grid` = {} must be a multiple of `collocation.intervals` = {}",
@@ -452,6 +467,8 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "collocation.velocity_scale" => "Typical joint velocity [rad/s], for variable scaling.",
         "collocation.torque_scale" => "Typical torque [N m], for variable scaling.",
         "collocation.parallel" => "Evaluate the intervals in parallel.",
+        "collocation.continuation_starts" => "Speed offsets [m/s] of the multi-start's continuation starts (empty: none).",
+        "collocation.multi_start" => "Solve from several structured starts in parallel and keep the best optimum.",
         "collocation.solver" => "SQP solver settings (see the collocation crate's SqpSettings docs).",
         "collocation.solver.max_iterations" => "Maximum SQP iterations.",
         "collocation.solver.tol_primal" => "Constraint violation tolerance (scaled rows).",

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use biped5::Biped;
-use controller::{LocalModelController, Metric, PdServo, SampleHold, Selection};
+use controller::{LocalModelController, Metric, PdServo, ReferenceTiming, SampleHold, Selection};
 use nalgebra::SVector;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -43,9 +43,16 @@ pub struct Options {
 /// The controllers compared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Controller {
-    /// The local-model controller of eq. (30) (selection per the config,
-    /// default the paper's nearest model by Euclidean distance).
-    #[serde(rename = "proposed")]
+    /// The default: eq. (30) as a function of the state alone, the local
+    /// models interpolated along the orbit at the state's phase (the hip's
+    /// horizontal position ahead of the stance ankle), evaluated at every
+    /// simulator step (`controller::PhaseInterpolated`).
+    #[serde(rename = "phase-interpolated")]
+    PhaseInterpolated,
+    /// The paper's literal rule: eq. (30) with the nearest local model by
+    /// Euclidean distance in x (selection per `evaluation.selection`,
+    /// default the nearest model), sampled on the DDP grid from each impact.
+    #[serde(rename = "paper-euclidean")]
     Proposed,
     /// The local-model controller with the scaled metric: each state
     /// component divided by the width of its bounds (SPEC section 7), so
@@ -53,15 +60,22 @@ pub enum Controller {
     #[serde(rename = "proposed-scaled")]
     ProposedScaled,
     /// The local-model controller choosing among the models within a window
-    /// of the phase of the step (an option of the controller crate).
+    /// of the time since the impact (not a function of the state alone).
     #[serde(rename = "proposed-phase")]
     ProposedPhase,
-    /// PD servo, no feedforward.
+    /// PD servo on the optimal trajectory timed by the clock (`t mod T`), no feedforward.
     #[serde(rename = "pd")]
     Pd,
-    /// PD servo plus the optimal torque.
+    /// The clock-timed PD servo plus the optimal torque: the paper's PD
+    /// column (it falls beyond a few N s and degrees, as the paper's).
     #[serde(rename = "pd+ff")]
     PdFf,
+    /// PD servo whose reference restarts at each impact, no feedforward.
+    #[serde(rename = "pd-reset")]
+    PdReset,
+    /// The impact-reset PD servo plus the optimal torque.
+    #[serde(rename = "pd-reset+ff")]
+    PdResetFf,
     /// The library controller over every gait of `--library` (scaled metric).
     #[serde(rename = "library")]
     Library,
@@ -108,18 +122,35 @@ pub fn controllers() -> Vec<Controller> {
 }
 
 impl Controller {
-    /// All of them.
-    pub const ALL: [Controller; 5] =
-        [Controller::Proposed, Controller::ProposedScaled, Controller::ProposedPhase, Controller::Pd, Controller::PdFf];
+    /// All of them, the default first.
+    pub const ALL: [Controller; 8] = [
+        Controller::PhaseInterpolated,
+        Controller::Proposed,
+        Controller::ProposedScaled,
+        Controller::ProposedPhase,
+        Controller::Pd,
+        Controller::PdFf,
+        Controller::PdReset,
+        Controller::PdResetFf,
+    ];
+
+    /// The default controller of every experiment.
+    pub const DEFAULT: Controller = Controller::PhaseInterpolated;
+
+    /// The PD variant of the paper's table's PD column.
+    pub const PAPER_PD: Controller = Controller::PdFf;
 
     /// The name used in artifacts.
     pub fn name(&self) -> &'static str {
         match self {
-            Self::Proposed => "proposed",
+            Self::PhaseInterpolated => "phase-interpolated",
+            Self::Proposed => "paper-euclidean",
             Self::ProposedScaled => "proposed-scaled",
             Self::ProposedPhase => "proposed-phase",
             Self::Pd => "pd",
             Self::PdFf => "pd+ff",
+            Self::PdReset => "pd-reset",
+            Self::PdResetFf => "pd-reset+ff",
             Self::Library => "library",
             Self::LibraryEuclidean => "library-euclidean",
             Self::LibraryTerrain => "library-terrain",
@@ -143,6 +174,11 @@ pub fn policy_on(
     slope_deg: f64,
 ) -> anyhow::Result<Box<dyn Policy<10, 5> + Send>> {
     Ok(match c {
+        Controller::PhaseInterpolated => {
+            let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
+            let phase: controller::PhaseCoordinate<10> = std::sync::Arc::new(move |x| robot.kinematics(x).hip.pos[0]);
+            Box::new(controller::PhaseInterpolated::new(pipeline::controller_models(g), phase)?)
+        }
         Controller::Proposed | Controller::ProposedScaled | Controller::ProposedPhase => {
             let name = if c == Controller::ProposedPhase { "phase_window" } else { cfg.evaluation.selection.as_str() };
             let selection = match name {
@@ -182,14 +218,21 @@ pub fn policy_on(
                 Box::new(lc)
             }
         }
-        Controller::Pd | Controller::PdFf => Box::new(PdServo::<5, 10, 5> {
-            dt: g.ddp.dt,
-            states: g.ddp.states.iter().map(|x| SVector::from(*x)).collect(),
-            controls: g.ddp.controls.iter().map(|u| SVector::from(*u)).collect(),
-            kp: cfg.evaluation.pd_kp,
-            kd: cfg.evaluation.pd_kd,
-            feedforward: c == Controller::PdFf,
-        }),
+        Controller::Pd | Controller::PdFf | Controller::PdReset | Controller::PdResetFf => {
+            Box::new(PdServo::<5, 10, 5> {
+                dt: g.ddp.dt,
+                states: g.ddp.states.iter().map(|x| SVector::from(*x)).collect(),
+                controls: g.ddp.controls.iter().map(|u| SVector::from(*u)).collect(),
+                kp: cfg.evaluation.pd_kp,
+                kd: cfg.evaluation.pd_kd,
+                feedforward: matches!(c, Controller::PdFf | Controller::PdResetFf),
+                timing: if matches!(c, Controller::Pd | Controller::PdFf) {
+                    ReferenceTiming::Clock { period: g.ddp.dt * g.ddp.controls.len() as f64 }
+                } else {
+                    ReferenceTiming::SinceImpact
+                },
+            })
+        }
     })
 }
 
@@ -314,6 +357,12 @@ pub struct CaseResult {
     pub survived_contact: bool,
     /// When the contact became persistently infeasible \[s\].
     pub contact_failure_time: Option<f64>,
+    /// Largest `|u_i|` the controller commanded [N m].
+    pub peak_commanded_torque: f64,
+    /// Largest `|u_i|` that reached the robot, after its actuator limit [N m].
+    pub peak_applied_torque: f64,
+    /// Fraction of the run with some joint torque saturated.
+    pub saturation_fraction: f64,
 }
 
 /// Simulates `c` from the gait's start for `duration` on `slope_deg` with `pushes`.
@@ -348,6 +397,9 @@ fn case_result(case: &str, c: Controller, run: &Run<10, 5>, cfg: &Config) -> Cas
         distance: run.events.last().map_or(0.0, |e| e.stance_position[0]),
         survived_contact: run.outcome.survived() && contact_failure(run, cfg, cfg.evaluation.contact_grace).is_none(),
         contact_failure_time: contact_failure(run, cfg, cfg.evaluation.contact_grace),
+        peak_commanded_torque: run.peak_commanded_control,
+        peak_applied_torque: run.peak_control,
+        saturation_fraction: if run.final_time > 0.0 { run.saturated_time / run.final_time } else { 0.0 },
     }
 }
 
@@ -506,7 +558,7 @@ fn time_series_csv(run: &Run<10, 5>, path: &Path) -> anyhow::Result<()> {
 
 fn print_case(r: &CaseResult) {
     println!(
-        "  {:<8} {:<9} survived {:<5} {:>10.0} N^2 m^2 s  impacts {:>3}  f_n<=0 {:>5.1}%  slip {:>5.1}%  CoP out {:>5.1}%  peak |u| {:>6.1} N m{}",
+        "  {:<9} {:<18} survived {:<5} {:>10.0} N^2 m^2 s  impacts {:>3}  f_n<=0 {:>5.1}%  slip {:>5.1}%  CoP out {:>5.1}%  peak |u| commanded {:>7.1}, applied {:>5.1} N m ({:>4.1}% saturated){}",
         r.case,
         r.controller,
         r.survived,
@@ -515,7 +567,9 @@ fn print_case(r: &CaseResult) {
         100.0 * r.feasibility.pulling,
         100.0 * r.feasibility.slipping,
         100.0 * r.feasibility.cop_outside,
-        r.feasibility.peak_torque,
+        r.peak_commanded_torque,
+        r.peak_applied_torque,
+        100.0 * r.saturation_fraction,
         r.fall_reason.as_ref().map_or(String::new(), |f| format!("  fell at {:.2} s: {f}", r.fall_time.unwrap_or(0.0)))
     );
 }
@@ -531,6 +585,8 @@ fn variants_note(cases: &[CaseResult]) -> String {
 #[derive(Serialize)]
 struct PushArtifact {
     schema: &'static str,
+    default_controller: &'static str,
+    paper_pd_controller: &'static str,
     gait: String,
     impulse: f64,
     at: f64,
@@ -716,7 +772,9 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
         (None, None)
     };
     let art = PushArtifact {
-        schema: "evaluate-push/1",
+        schema: "evaluate-push/2",
+        default_controller: Controller::DEFAULT.name(),
+        paper_pd_controller: Controller::PAPER_PD.name(),
         gait: format!("speed {} m/s, period {:.4} s", g.speed, g.period),
         impulse,
         at,
@@ -738,7 +796,8 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
     }
     if !art.cases[0].survived {
         return Err(crate::goal_failed(format!(
-            "the proposed controller (eq. 30 as configured) fell after the {impulse} N s push: {}; {}",
+            "the default controller ({}) fell after the {impulse} N s push: {}; {}",
+            art.default_controller,
             art.cases[0].fall_reason.clone().unwrap_or_default(),
             variants_note(&art.cases)
         )));
@@ -749,6 +808,8 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
 #[derive(Serialize)]
 struct InclineArtifact {
     schema: &'static str,
+    default_controller: &'static str,
+    paper_pd_controller: &'static str,
     degrees: f64,
     duration: f64,
     cases: Vec<CaseResult>,
@@ -849,7 +910,9 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         (None, None)
     };
     let art = InclineArtifact {
-        schema: "evaluate-incline/1",
+        schema: "evaluate-incline/2",
+        default_controller: Controller::DEFAULT.name(),
+        paper_pd_controller: Controller::PAPER_PD.name(),
         degrees: deg,
         duration,
         cases,
@@ -869,7 +932,8 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     }
     if !art.cases[0].survived {
         return Err(crate::goal_failed(format!(
-            "the proposed controller (eq. 30 as configured) fell on the {deg} degree incline: {}; {}",
+            "the default controller ({}) fell on the {deg} degree incline: {}; {}",
+            art.default_controller,
             art.cases[0].fall_reason.clone().unwrap_or_default(),
             variants_note(&art.cases)
         )));
@@ -880,6 +944,8 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
 #[derive(Serialize)]
 struct PdArtifact {
     schema: &'static str,
+    default_controller: &'static str,
+    paper_pd_controller: &'static str,
     horizon: f64,
     cases: Vec<CaseResult>,
     max_push: serde_json::Value,
@@ -934,45 +1000,33 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
     });
     if v {
         println!("integral of u^T u dt over {horizon} s from the gait's start (paper's numbers beside ours):");
-        println!(
-            "  {:<10} {:>14} {:>15} {:>14} {:>14} {:>14} | {:>8} {:>8} | {:>7} {:>7} {:>7}",
-            "case",
-            "proposed",
-            "proposed-scaled",
-            "proposed-phase",
-            "pd",
-            "pd+ff",
-            "paper PD",
-            "paper",
-            "pd/sc",
-            "pd/ph",
-            "paper"
-        );
+        let list = controllers();
+        let (dflt, ppd) = (Controller::DEFAULT.name(), Controller::PAPER_PD.name());
+        let mut head = format!("  {:<10}", "case");
+        for c in &list {
+            head.push_str(&format!(" {:>19}", c.name()));
+        }
+        head.push_str(&format!(" | {:>8} {:>8} | {:>8} {:>7}", "paper PD", "paper", "ours PD/", "paper"));
+        println!("{head}");
         for case in ["normal", "push-5", "incline-3"] {
-            let get =
-                |c: &str| results.iter().find(|r| r.case == case && r.controller == c).expect("every case was run");
-            let (p, sc, ph, d, f) =
-                (get("proposed"), get("proposed-scaled"), get("proposed-phase"), get("pd"), get("pd+ff"));
-            let fmt = |r: &CaseResult| {
-                if r.survived { format!("{:.0}", r.torque_cost) } else { format!("{:.0} (fell)", r.torque_cost) }
-            };
+            let get = |c: &str| results.iter().find(|r| r.case == case && r.controller == c);
+            let mut line = format!("  {case:<10}");
+            for c in &list {
+                let cell = get(c.name()).map_or("-".to_string(), |r| {
+                    if r.survived { format!("{:.0}", r.torque_cost) } else { format!("{:.0} (fell)", r.torque_cost) }
+                });
+                line.push_str(&format!(" {cell:>19}"));
+            }
             let pp = paper[case]["proposed"].as_f64().unwrap_or(f64::NAN);
             let pdp = paper[case]["pd"].as_f64().unwrap_or(f64::NAN);
-            println!(
-                "  {:<10} {:>14} {:>15} {:>14} {:>14} {:>14} | {:>8.0} {:>8.0} | {:>7.2} {:>7.2} {:>7.2}",
-                case,
-                fmt(p),
-                fmt(sc),
-                fmt(ph),
-                fmt(d),
-                fmt(f),
-                pdp,
-                pp,
-                d.torque_cost / sc.torque_cost,
-                d.torque_cost / ph.torque_cost,
-                pdp / pp
-            );
+            let ratio = match (get(ppd), get(dflt)) {
+                (Some(p), Some(d)) => p.torque_cost / d.torque_cost,
+                _ => f64::NAN,
+            };
+            line.push_str(&format!(" | {pdp:>8.0} {pp:>8.0} | {ratio:>8.2} {:>7.2}", pdp / pp));
+            println!("{line}");
         }
+        println!("  (the paper's PD column is {ppd}; the proposed column is the default, {dflt})");
         println!("  limits, SPEC survival (paper: PD 5 N s and 3 deg; proposed 36 N s and 30 deg):");
         for ((c, f, b), (_, up, down)) in pl.iter().zip(&sl) {
             println!(
@@ -1004,7 +1058,9 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
         }
     }
     let art = PdArtifact {
-        schema: "evaluate-pd/1",
+        schema: "evaluate-pd/2",
+        default_controller: Controller::DEFAULT.name(),
+        paper_pd_controller: Controller::PAPER_PD.name(),
         horizon,
         cases: results,
         max_push: limits_json(&pl, "forward", "backward"),

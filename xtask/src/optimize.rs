@@ -28,44 +28,49 @@ pub fn optimize_gait_from(
 ) -> anyhow::Result<GaitFile> {
     let v = output.verbose();
     let robot = pipeline::robot(cfg, speed, slope_deg)?;
-    let guess = guess.unwrap_or_else(|| pipeline::initial_guess(&robot, cfg));
-    if v {
-        println!(
-            "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg); guess T = {:.3} s",
-            cfg.collocation.intervals,
-            cfg.collocation.substeps,
-            guess.period()
-        );
-        println!(
-            "{:>4} {:>13} {:>10} {:>10} {:>10} {:>9} {:>7} {:>4} {:>8}",
-            "iter", "cost J", "violation", "stationar.", "step", "alpha", "QP its", "mode", "time [s]"
-        );
-    }
-    let mut obs = |r: &collocation::IterationRecord| {
-        if v {
-            let mode = if r.elastic {
-                "E"
-            } else if r.augmentation >= 0.0 && r.iteration > 0 {
-                "X"
-            } else {
-                "M"
-            };
-            println!(
-                "{:>4} {:>13.6e} {:>10.2e} {:>10.2e} {:>10.2e} {:>9.2e} {:>7} {:>4} {:>8.3}",
-                r.iteration,
-                r.objective,
-                r.violation,
-                r.stationarity,
-                r.step,
-                r.alpha,
-                r.qp_iterations,
-                format!("{mode}{}", if r.second_order_correction { "s" } else { "" }),
-                r.seconds
-            );
+    let (traj, sqp, fine_cost, stage_one) = match guess {
+        Some(guess) => {
+            let (t, s, f) = single_start(&robot, cfg, &guess, v)?;
+            (t, s, f, None)
         }
-        true
+        None => {
+            if v {
+                println!(
+                    "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg), {}",
+                    cfg.collocation.intervals,
+                    cfg.collocation.substeps,
+                    if cfg.collocation.multi_start {
+                        "multi-start from structured guesses in parallel"
+                    } else {
+                        "from the inverse-dynamics guess"
+                    }
+                );
+            }
+            let one = pipeline::multi_start_collocation(&robot, cfg)?;
+            if v {
+                println!(
+                    "  {:>12} {:>9} {:>9} {:>5} {:>9} {:<26} {:<16} starts",
+                    "J", "T [s]", "step [m]", "its", "violation", "swing pattern", "status"
+                );
+                for o in &one.optima {
+                    println!(
+                        "  {:>12.6} {:>9.5} {:>9.4} {:>5} {:>9.1e} {:<26} {:<16} {}",
+                        o.cost,
+                        o.period,
+                        o.step_length,
+                        o.iterations,
+                        o.max_violation,
+                        o.swing_pattern,
+                        o.status,
+                        o.starts.join("; ")
+                    );
+                }
+                println!("  kept the best, from the start \"{}\" ({:.3} s wall for every start)", one.start, one.seconds);
+            }
+            let (t, s, f) = (one.traj.clone(), one.sqp.clone(), one.fine_cost);
+            (t, s, f, Some(one))
+        }
     };
-    let (traj, sqp, fine_cost) = pipeline::run_collocation(&robot, cfg, &guess, &mut obs)?;
     let (mean_speed, step_length) = pipeline::gait_measures(&robot, &traj);
     let max_u = traj.phases[0].controls.iter().fold(0.0f64, |m, u| m.max(u.amax()));
     let active = pipeline::active_constraints(&robot, cfg, &traj);
@@ -103,6 +108,7 @@ pub fn optimize_gait_from(
             );
         }
         let mut g = pipeline::gait_file_without_ddp(&robot, cfg, &traj, &sqp);
+        record_stage_one(&mut g, stage_one.as_ref());
         g.ddp.status = "skipped: collocation infeasible".into();
         return Ok(g);
     }
@@ -141,7 +147,8 @@ pub fn optimize_gait_from(
     };
     let d = pipeline::run_ddp(&robot, cfg, &problem, &mut dobs)?;
     let floquet = ddp::floquet_multipliers(&robot, &d.models, &d.states[d.states.len() - 1], dt);
-    let g = pipeline::gait_file(&robot, cfg, &traj, &sqp, &d, dt, &floquet);
+    let mut g = pipeline::gait_file(&robot, cfg, &traj, &sqp, &d, dt, &floquet);
+    record_stage_one(&mut g, stage_one.as_ref());
     if v {
         let its = d.iterations.max(1) as f64;
         let p = &d.profile;
@@ -184,6 +191,64 @@ pub fn optimize_gait_from(
         );
     }
     Ok(g)
+}
+
+/// The multi-start's record in the gait file: the starts, every local
+/// optimum, and the wall time of the whole stage as `collocation.seconds`.
+fn record_stage_one(g: &mut GaitFile, one: Option<&pipeline::StageOne>) {
+    if let Some(one) = one {
+        g.collocation.seconds = one.seconds;
+        g.collocation.start = one.start.clone();
+        g.collocation.local_optima = one.optima.clone();
+    }
+}
+
+/// Stage one from one given guess, printing the iteration table when `v`.
+fn single_start(
+    robot: &biped5::Biped,
+    cfg: &Config,
+    guess: &PeriodicTrajectory<10, 5>,
+    v: bool,
+) -> anyhow::Result<(PeriodicTrajectory<10, 5>, collocation::SqpSolution, f64)> {
+    let speed = robot.cost.desired_speed;
+    let slope_deg = robot.slope().to_degrees();
+    if v {
+        println!(
+            "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg); guess T = {:.3} s",
+            cfg.collocation.intervals,
+            cfg.collocation.substeps,
+            guess.period()
+        );
+        println!(
+            "{:>4} {:>13} {:>10} {:>10} {:>10} {:>9} {:>7} {:>4} {:>8}",
+            "iter", "cost J", "violation", "stationar.", "step", "alpha", "QP its", "mode", "time [s]"
+        );
+    }
+    let mut obs = |r: &collocation::IterationRecord| {
+        if v {
+            let mode = if r.elastic {
+                "E"
+            } else if r.augmentation >= 0.0 && r.iteration > 0 {
+                "X"
+            } else {
+                "M"
+            };
+            println!(
+                "{:>4} {:>13.6e} {:>10.2e} {:>10.2e} {:>10.2e} {:>9.2e} {:>7} {:>4} {:>8.3}",
+                r.iteration,
+                r.objective,
+                r.violation,
+                r.stationarity,
+                r.step,
+                r.alpha,
+                r.qp_iterations,
+                format!("{mode}{}", if r.second_order_correction { "s" } else { "" }),
+                r.seconds
+            );
+        }
+        true
+    };
+    pipeline::run_collocation(robot, cfg, guess, &mut obs)
 }
 
 /// Writes the gait file, its CSV and Fig. 2 into `out`; the error for exit 1

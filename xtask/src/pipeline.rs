@@ -22,7 +22,9 @@ pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> anyhow::Result<Biped> 
     let mut cost = cfg.cost;
     cost.desired_speed = speed;
     let contact = ContactParams { friction: cfg.bounds.friction, cop_limit: cfg.bounds.cop_limit };
-    Biped::new(cfg.robot, cost, contact, slope_deg.to_radians()).map_err(|e| bad_input(e.to_string()))
+    Biped::new(cfg.robot, cost, contact, slope_deg.to_radians())
+        .and_then(|b| b.with_torque_limit(cfg.bounds.torque_limit))
+        .map_err(|e| bad_input(e.to_string()))
 }
 
 /// The transcription settings of SPEC section 7 from the configuration.
@@ -209,6 +211,8 @@ pub fn gait_file(
             stationarity: sqp.stationarity,
             history: sqp.history.clone(),
             profile: sqp.profile,
+            start: "given guess".into(),
+            local_optima: Vec::new(),
         },
         ddp: DdpPart {
             dt,
@@ -281,4 +285,174 @@ pub fn controller_models(g: &GaitFile) -> Vec<controller::LocalModel<10, 5>> {
 /// Whether a collocation status counts as success.
 pub fn collocation_ok(s: SqpStatus) -> bool {
     s == SqpStatus::Converged
+}
+
+/// One local optimum found by the stage-1 multi-start.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LocalOptimum {
+    /// The starts that reached it.
+    pub starts: Vec<String>,
+    /// Solver status.
+    pub status: String,
+    /// The cost J (eqs. 8-9).
+    pub cost: f64,
+    /// Period T \[s\].
+    pub period: f64,
+    /// Step length \[m\].
+    pub step_length: f64,
+    /// Largest constraint violation.
+    pub max_violation: f64,
+    /// SQP iterations.
+    pub iterations: usize,
+    /// The swing pattern, e.g. "swing knee flexes once".
+    pub swing_pattern: String,
+}
+
+/// How often the swing knee flexes over a step: the local minima of `q5`
+/// (flexion is negative) deeper than 0.05 rad below the maxima on both sides.
+pub fn swing_flexions(states: &[X]) -> usize {
+    const H: f64 = 0.05;
+    let mut count = 0;
+    let mut descending = false;
+    let mut extreme = states.first().map_or(0.0, |x| x[4]);
+    for x in states {
+        let v = x[4];
+        if descending {
+            if v < extreme {
+                extreme = v;
+            } else if v > extreme + H {
+                count += 1;
+                descending = false;
+                extreme = v;
+            }
+        } else if v > extreme {
+            extreme = v;
+        } else if v < extreme - H {
+            descending = true;
+            extreme = v;
+        }
+    }
+    count + usize::from(descending)
+}
+
+/// A short label of the swing pattern of a gait's states.
+pub fn swing_pattern(states: &[X]) -> String {
+    match swing_flexions(states) {
+        0 => "swing knee does not flex".into(),
+        1 => "swing knee flexes once".into(),
+        2 => "swing knee flexes twice".into(),
+        n => format!("swing knee flexes {n} times"),
+    }
+}
+
+/// Stage one's result: the best solution over every start.
+pub struct StageOne {
+    /// The chosen trajectory.
+    pub traj: PeriodicTrajectory<10, 5>,
+    /// Its solver result.
+    pub sqp: SqpSolution,
+    /// Its cost with 4x finer quadrature.
+    pub fine_cost: f64,
+    /// The start that reached it.
+    pub start: String,
+    /// Every distinct local optimum found, best first.
+    pub optima: Vec<LocalOptimum>,
+    /// Wall time of the whole stage, every start included \[s\].
+    pub seconds: f64,
+}
+
+/// The structured starts of the multi-start at `speed`: `(label, guess,
+/// continuation speed)`; a start with a continuation speed is first solved
+/// at that speed from its guess, and its solution is the guess at `speed`.
+fn starts(robot: &Biped, cfg: &Config, speed: f64) -> Vec<(String, PeriodicTrajectory<10, 5>, Option<f64>)> {
+    let n = cfg.collocation.intervals;
+    let l = biped5::gait::guess_step_length(speed);
+    let traj = |g: biped5::GaitGuess| PeriodicTrajectory {
+        phases: vec![Phase { states: g.states, controls: g.controls, duration: g.period }],
+    };
+    let mut v = vec![("inverse-dynamics guess".to_string(), initial_guess(robot, cfg), None)];
+    for (label, scale, clearance) in
+        [("steps 15% longer", 1.15, 0.08), ("steps 15% shorter", 0.85, 0.08), ("swing foot raised 0.30 m", 1.0, 0.3)]
+    {
+        v.push((label.to_string(), traj(robot.gait_guess_shaped(speed, n, l * scale, clearance)), None));
+    }
+    for dv in cfg.collocation.continuation_starts.iter().copied() {
+        let s = speed + dv;
+        if s > 0.05 {
+            let r = robot.with_speed(s).unwrap_or_else(|_| robot.clone());
+            v.push((format!("continued from {s:.2} m/s"), initial_guess(&r, cfg), Some(s)));
+        }
+    }
+    v
+}
+
+fn rank(s: &SqpSolution) -> (u8, f64) {
+    if s.status == SqpStatus::Converged {
+        (0, s.objective)
+    } else if s.max_violation <= 1e-8 && s.objective.is_finite() {
+        (1, s.objective)
+    } else {
+        (2, if s.max_violation.is_finite() { s.max_violation } else { f64::INFINITY })
+    }
+}
+
+/// Stage one by multi-start: the SQP from every structured start of
+/// [`starts`] in parallel (rayon), the best kept: converged before merely
+/// feasible, then the lowest J. With `collocation.multi_start = false`,
+/// the inverse-dynamics guess alone.
+pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> anyhow::Result<StageOne> {
+    use rayon::prelude::*;
+    let t0 = std::time::Instant::now();
+    let speed = robot.cost.desired_speed;
+    let mut list = starts(robot, cfg, speed);
+    if !cfg.collocation.multi_start {
+        list.truncate(1);
+    }
+    let results: Vec<(String, PeriodicTrajectory<10, 5>, SqpSolution, f64)> = list
+        .into_par_iter()
+        .map(|(label, guess, via)| {
+            let guess = match via {
+                Some(s) => {
+                    let r = robot.with_speed(s).map_err(|e| bad_input(e.to_string()))?;
+                    run_collocation(&r, cfg, &guess, &mut |_| true)?.0
+                }
+                None => guess,
+            };
+            let (t, sol, fine) = run_collocation(robot, cfg, &guess, &mut |_| true)?;
+            Ok((label, t, sol, fine))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let mut optima: Vec<LocalOptimum> = Vec::new();
+    let mut order: Vec<usize> = (0..results.len()).collect();
+    order.sort_by(|a, b| {
+        let (ra, rb) = (rank(&results[*a].2), rank(&results[*b].2));
+        ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
+    });
+    for &i in &order {
+        let (label, t, sol, _) = &results[i];
+        let (_, step_length) = gait_measures(robot, t);
+        let status = format!("{:?}", sol.status).to_lowercase();
+        let same = optima.iter_mut().find(|o| {
+            o.status == status
+                && (o.cost - sol.objective).abs() <= 1e-6 * sol.objective.abs().max(1.0)
+                && (o.period - t.period()).abs() <= 1e-4
+        });
+        match same {
+            Some(o) => o.starts.push(label.clone()),
+            None => optima.push(LocalOptimum {
+                starts: vec![label.clone()],
+                status,
+                cost: sol.objective,
+                period: t.period(),
+                step_length,
+                max_violation: sol.max_violation,
+                iterations: sol.iterations,
+                swing_pattern: swing_pattern(&t.phases[0].states),
+            }),
+        }
+    }
+    let best = order[0];
+    let mut results = results;
+    let (start, traj, sqp, fine_cost) = results.swap_remove(best);
+    Ok(StageOne { traj, sqp, fine_cost, start, optima, seconds: t0.elapsed().as_secs_f64() })
 }

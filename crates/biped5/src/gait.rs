@@ -144,13 +144,20 @@ impl Biped {
     /// kinematics with the knees ahead, so the first and last postures are
     /// mirror images (the relabelling maps one onto the other).
     pub fn guess_posture(&self, l: f64, s: f64) -> [f64; 5] {
+        self.guess_posture_shaped(l, 0.08, s)
+    }
+
+    /// [`Biped::guess_posture`] with a swing-foot clearance bump of
+    /// `clearance` \[m\] (0.08 there): a higher bump flexes the swing knee
+    /// more, which starts the optimiser in another swing pattern.
+    pub fn guess_posture_shaped(&self, l: f64, clearance: f64, s: f64) -> [f64; 5] {
         let lc = self.params.calf.length;
         let lt = self.params.thigh.length;
         let leg = lc + lt;
         let h = 0.96 * (leg * leg - 0.25 * l * l).max(0.01).sqrt();
         let hip = [-0.5 * l + l * s, h];
         let ease = 0.5 * (1.0 - (std::f64::consts::PI * s).cos());
-        let foot = [-l + 2.0 * l * ease, 0.08 * (std::f64::consts::PI * s).sin()];
+        let foot = [-l + 2.0 * l * ease, clearance * (std::f64::consts::PI * s).sin()];
         let (th1, th2) = leg_ik_stance(lc, lt, hip);
         let (th4, th5) = leg_ik_swing(lt, lc, hip, foot);
         model::to_relative(&[th1, th2, 0.0, th4, th5])
@@ -161,9 +168,15 @@ impl Biped {
     /// velocities by central differences of them in time, and controls by
     /// inverse dynamics `u = M qddot + h` at each interval's midpoint.
     pub fn gait_guess(&self, speed: f64, n: usize) -> GaitGuess {
-        let l = guess_step_length(speed);
+        self.gait_guess_shaped(speed, n, guess_step_length(speed), 0.08)
+    }
+
+    /// [`Biped::gait_guess`] with a given step length `l` \[m\] (the period
+    /// is `l / speed`) and swing-foot clearance \[m\]: the structured starts
+    /// of a multi-start.
+    pub fn gait_guess_shaped(&self, speed: f64, n: usize, l: f64, clearance: f64) -> GaitGuess {
         let period = (l / speed.abs().max(0.05)).clamp(0.25, 1.4);
-        let q = |t: f64| self.guess_posture(l, t / period);
+        let q = |t: f64| self.guess_posture_shaped(l, clearance, t / period);
         let eps = 1e-5 * period;
         let qd = |t: f64| {
             let (a, b) = (q(t + eps), q(t - eps));

@@ -85,6 +85,10 @@ pub struct Biped {
     pub cost: CostWeights,
     /// Contact limits (friction, CoP).
     pub contact: ContactParams,
+    /// Every joint torque saturates at `|u_i| <=` this \[N m\] before it
+    /// reaches the plant in a simulation (SPEC section 10; default the
+    /// gait bound of section 7, 300 N m). See [`Biped::with_torque_limit`].
+    torque_limit: f64,
     slope: f64,
     tan_slope: f64,
     chain: Chain,
@@ -150,24 +154,43 @@ impl Biped {
                 reason: "must be an angle in (-1.2, 1.2) rad",
             });
         }
-        Ok(Self { chain: Chain::new(&params), params, cost, contact, slope, tan_slope: slope.tan() })
+        let torque_limit = GaitBounds::default().torque_limit;
+        Ok(Self { chain: Chain::new(&params), params, cost, contact, torque_limit, slope, tan_slope: slope.tan() })
+    }
+
+    /// The same robot whose actuators saturate at `|u_i| <= limit` \[N m\].
+    pub fn with_torque_limit(mut self, limit: f64) -> Result<Self, Error> {
+        if !(limit.is_finite() && limit > 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "torque_limit",
+                value: limit,
+                reason: "must be a positive number of N m",
+            });
+        }
+        self.torque_limit = limit;
+        Ok(self)
+    }
+
+    /// The actuators' torque limit \[N m\].
+    pub fn torque_limit(&self) -> f64 {
+        self.torque_limit
     }
 
     /// The same robot on another slope \[rad\].
     pub fn with_slope(&self, slope: f64) -> Result<Self, Error> {
-        Self::new(self.params, self.cost, self.contact, slope)
+        Self::new(self.params, self.cost, self.contact, slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
     }
 
     /// The same robot with other contact limits.
     pub fn with_contact(&self, contact: ContactParams) -> Result<Self, Error> {
-        Self::new(self.params, self.cost, contact, self.slope)
+        Self::new(self.params, self.cost, contact, self.slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
     }
 
     /// The same robot with another desired speed [m/s].
     pub fn with_speed(&self, speed: f64) -> Result<Self, Error> {
         let mut cost = self.cost;
         cost.desired_speed = speed;
-        Self::new(self.params, cost, self.contact, self.slope)
+        Self::new(self.params, cost, self.contact, self.slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
     }
 
     /// Ground slope \[rad\], uphill positive.

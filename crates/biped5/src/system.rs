@@ -445,6 +445,12 @@ impl SimulationModel<10, 5> for Biped {
         self.flow(x, &(u + self.hip_force_to_joints(&q, force)))
     }
 
+    /// SPEC section 10: every joint torque clamped to `+-torque_limit`.
+    fn saturate(&self, u: &SVector<f64, 5>) -> SVector<f64, 5> {
+        let l = self.torque_limit();
+        u.map(|v| v.clamp(-l, l))
+    }
+
     /// SPEC section 10: hip below 0.5 m, torso |phi3| > 1.2 rad, a knee on
     /// the ground, or a non-finite state.
     fn failure(&self, x: &SVector<f64, 10>) -> Option<&'static str> {

@@ -273,6 +273,178 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LocalModelController<N
     }
 }
 
+/// A phase coordinate: a scalar function of the state alone that increases
+/// monotonically along one step of the orbit (for a walker, the hip's
+/// horizontal position ahead of the stance ankle).
+pub type PhaseCoordinate<const NX: usize> = std::sync::Arc<dyn Fn(&SVector<f64, NX>) -> f64 + Send + Sync>;
+
+/// Eq. (30) with the models chosen by the phase of the state: a
+/// time-invariant controller, `u = u_bar(s) - K(s) (x - x_bar(s))` with
+/// `s = phase(x)` and the local models of eq. (29) linearly interpolated
+/// between the two neighbours along the orbit whose phase coordinates
+/// bracket `s` (held at the first or the last model outside their range).
+///
+/// It knows no time, no clock and no time since the impact: the same state
+/// always gets the same torque, so it is evaluated at every simulator step.
+/// The interpolation moves `x_bar` along the orbit with the state, so the
+/// feedback acts on the deviation from the orbit, not on the motion along
+/// it (the paper's nearest-model rule applied at every step jumps from
+/// model to model, and `K (x - x_bar_k)` then "corrects" the motion along
+/// the orbit; see the crate README).
+#[derive(Clone)]
+pub struct PhaseInterpolated<const NX: usize, const NU: usize> {
+    models: Vec<LocalModel<NX, NU>>,
+    coordinates: Vec<f64>,
+    phase: PhaseCoordinate<NX>,
+    /// Index of the lower bracketing model at the last call.
+    pub last_model: usize,
+}
+
+impl<const NX: usize, const NU: usize> std::fmt::Debug for PhaseInterpolated<NX, NU> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PhaseInterpolated")
+            .field("models", &self.models.len())
+            .field("coordinates", &self.coordinates)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
+    /// The controller of `models`, in order along the orbit, whose phase
+    /// coordinates `phase(x_bar_k)` must increase strictly (`Err` naming the
+    /// first pair that does not, or a non-finite coordinate).
+    pub fn new(models: Vec<LocalModel<NX, NU>>, phase: PhaseCoordinate<NX>) -> Result<Self, Error> {
+        if models.is_empty() {
+            return Err(Error::NoModels);
+        }
+        if models.iter().any(|m| !(m.x.iter().chain(m.u.iter()).chain(m.gain.iter()).all(|v| v.is_finite()))) {
+            return Err(Error::Invalid("a local model has a non-finite entry".into()));
+        }
+        let coordinates: Vec<f64> = models.iter().map(|m| phase(&m.x)).collect();
+        if let Some(k) = coordinates.iter().position(|c| !c.is_finite()) {
+            return Err(Error::Invalid(format!("the phase coordinate of model {k} is not finite")));
+        }
+        if let Some(k) = coordinates.windows(2).position(|w| !(w[1] > w[0])) {
+            return Err(Error::Invalid(format!(
+                "the phase coordinate must increase along the models: model {} has {} after {}",
+                k + 1,
+                coordinates[k + 1],
+                coordinates[k]
+            )));
+        }
+        Ok(Self { models, coordinates, phase, last_model: 0 })
+    }
+
+    /// The models.
+    pub fn models(&self) -> &[LocalModel<NX, NU>] {
+        &self.models
+    }
+
+    /// The phase coordinates of the models' states.
+    pub fn coordinates(&self) -> &[f64] {
+        &self.coordinates
+    }
+
+    /// The lower bracketing model `k` and the weight `w` in `[0, 1)` of
+    /// model `k + 1` at the phase coordinate `s`.
+    pub fn bracket(&self, s: f64) -> (usize, f64) {
+        let c = &self.coordinates;
+        let n = c.len();
+        if n == 1 || !(s > c[0]) {
+            return (0, 0.0);
+        }
+        if s >= c[n - 1] {
+            return (n - 1, 0.0);
+        }
+        let k = c.partition_point(|v| *v <= s) - 1;
+        (k, (s - c[k]) / (c[k + 1] - c[k]))
+    }
+
+    /// The interpolated local model at the phase of `x`.
+    pub fn model_at(&self, x: &SVector<f64, NX>) -> LocalModel<NX, NU> {
+        let (k, w) = self.bracket((self.phase)(x));
+        let a = &self.models[k];
+        if w == 0.0 {
+            return *a;
+        }
+        let b = &self.models[k + 1];
+        LocalModel {
+            x: a.x.lerp(&b.x, w),
+            u: a.u.lerp(&b.u, w),
+            gain: a.gain * (1.0 - w) + b.gain * w,
+            phase: a.phase * (1.0 - w) + b.phase * w,
+        }
+    }
+
+    /// The control at `x`: a function of `x` alone.
+    pub fn control_at(&mut self, x: &SVector<f64, NX>) -> SVector<f64, NU> {
+        let (k, _) = self.bracket((self.phase)(x));
+        self.last_model = k;
+        self.model_at(x).control(x)
+    }
+}
+
+impl<const NX: usize, const NU: usize> Policy<NX, NU> for PhaseInterpolated<NX, NU> {
+    fn control(&mut self, _t: f64, x: &SVector<f64, NX>, _ctx: &PolicyContext) -> SVector<f64, NU> {
+        self.control_at(x)
+    }
+}
+
+/// Why the nearest-model rule of eq. (30) can pick a model of the wrong
+/// phase: the spacing of consecutive models along the orbit against the
+/// distance between models far apart along it, in one metric.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SelectionDiagnosis {
+    /// Median distance between consecutive models `k`, `k + 1`.
+    pub median_consecutive: f64,
+    /// Smallest distance between two models more than `separation` grid steps apart.
+    pub closest_far: f64,
+    /// The pair of models at `closest_far`.
+    pub closest_far_pair: (usize, usize),
+    /// The separation in grid steps.
+    pub separation: usize,
+}
+
+/// The [`SelectionDiagnosis`] of `models` (in order along the orbit) in the
+/// metric with per-component `weights` (all ones: Euclidean). When
+/// `closest_far < median_consecutive / 2`, a state half a grid step off the
+/// orbit can be nearer to a model of another phase than to its own
+/// neighbours. `Err` with fewer than `separation + 2` models or weights that
+/// are not positive.
+pub fn selection_diagnosis<const NX: usize, const NU: usize>(
+    models: &[LocalModel<NX, NU>],
+    weights: &SVector<f64, NX>,
+    separation: usize,
+) -> Result<SelectionDiagnosis, Error> {
+    if models.len() < separation + 2 {
+        return Err(Error::Invalid(format!(
+            "the diagnosis needs more than {} models, got {}",
+            separation + 1,
+            models.len()
+        )));
+    }
+    if weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
+        return Err(Error::Invalid("the metric's weights must be positive".into()));
+    }
+    let d = |a: &LocalModel<NX, NU>, b: &LocalModel<NX, NU>| (a.x - b.x).component_mul(weights).norm();
+    let mut steps: Vec<f64> = models.windows(2).map(|w| d(&w[0], &w[1])).collect();
+    steps.sort_by(f64::total_cmp);
+    let n = steps.len();
+    let median_consecutive = if n % 2 == 1 { steps[n / 2] } else { 0.5 * (steps[n / 2 - 1] + steps[n / 2]) };
+    let mut closest_far = f64::INFINITY;
+    let mut closest_far_pair = (0, 0);
+    for i in 0..models.len() {
+        for j in i + separation + 1..models.len() {
+            let dij = d(&models[i], &models[j]);
+            if dij < closest_far {
+                closest_far = dij;
+                closest_far_pair = (i, j);
+            }
+        }
+    }
+    Ok(SelectionDiagnosis { median_consecutive, closest_far, closest_far_pair, separation })
+}
+
 /// Samples an inner policy every `period` seconds, counted from the last
 /// event (impact), with the control held in between (the simulator splits
 /// its steps at the sample times, see [`sim::Policy::next_sample`]).
@@ -309,9 +481,26 @@ impl<P: Policy<NX, NU>, const NX: usize, const NU: usize> Policy<NX, NU> for Sam
     }
 }
 
+/// How the PD servo's reference is timed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferenceTiming {
+    /// `tau = t mod period`: the optimal trajectory as a function of the
+    /// clock, started on the orbit at `t = 0` (the plain reading of "a stiff
+    /// PD controller to track the optimal trajectory"). A disturbance that
+    /// delays or advances the step is not forgiven.
+    Clock {
+        /// The period of the reference \[s\].
+        period: f64,
+    },
+    /// `tau` = the time since the last impact: the reference restarts at
+    /// each impact, so the servo re-synchronises with the robot every step.
+    SinceImpact,
+}
+
 /// The PD servo baseline: `u = [u_ref(tau)] + Kp (q_ref(tau) - q) + Kd (qdot_ref(tau) - qdot)`
-/// on every joint, `tau` the time since the last impact, the reference
-/// linearly interpolated on its grid and held at its end.
+/// on every joint, `tau` per [`ReferenceTiming`], the reference linearly
+/// interpolated on its grid and held at its end.
 #[derive(Debug, Clone)]
 pub struct PdServo<const NQ: usize, const NX: usize, const NU: usize> {
     /// Grid step of the reference \[s\].
@@ -326,6 +515,8 @@ pub struct PdServo<const NQ: usize, const NX: usize, const NU: usize> {
     pub kd: f64,
     /// Add the reference torque (`pd+ff`).
     pub feedforward: bool,
+    /// How `tau` is timed.
+    pub timing: ReferenceTiming,
 }
 
 impl<const NQ: usize, const NX: usize, const NU: usize> PdServo<NQ, NX, NU> {
@@ -345,8 +536,12 @@ impl<const NQ: usize, const NX: usize, const NU: usize> PdServo<NQ, NX, NU> {
 }
 
 impl<const NQ: usize, const NX: usize, const NU: usize> Policy<NX, NU> for PdServo<NQ, NX, NU> {
-    fn control(&mut self, _t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU> {
-        let (xr, ur) = self.reference(ctx.time_since_event);
+    fn control(&mut self, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU> {
+        let tau = match self.timing {
+            ReferenceTiming::Clock { period } => t.rem_euclid(period),
+            ReferenceTiming::SinceImpact => ctx.time_since_event,
+        };
+        let (xr, ur) = self.reference(tau);
         let mut u = if self.feedforward { ur } else { SVector::zeros() };
         for i in 0..NU.min(NQ) {
             u[i] += self.kp * (xr[i] - x[i]) + self.kd * (xr[NQ + i] - x[NQ + i]);

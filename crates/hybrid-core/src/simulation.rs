@@ -28,6 +28,14 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
         self.flow(x, u)
     }
 
+    /// The control that reaches the plant when `u` is commanded: the
+    /// actuators' limits (saturation). A simulator applies it to whatever a
+    /// policy commands, so the limits belong to the model, not to a
+    /// controller. Default: no limits, `u` itself.
+    fn saturate(&self, u: &SVector<f64, NU>) -> SVector<f64, NU> {
+        *u
+    }
+
     /// The reason the state is a failure (a fall), if it is one. Default: none.
     fn failure(&self, x: &SVector<f64, NX>) -> Option<&'static str> {
         let _ = x;

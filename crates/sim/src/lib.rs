@@ -14,6 +14,10 @@
 //!   is in the old coordinates), and the rest of the step is integrated. An
 //!   event exactly at a step boundary is taken once: a crossing needs a
 //!   strictly positive guard at the start of a (sub)step.
+//! * Actuator limits belong to the model: every control a policy commands
+//!   passes through [`SimulationModel::saturate`] before it reaches the
+//!   plant; a run reports the commanded and the applied peaks and the time
+//!   spent in saturation.
 //! * External pushes ([`Push`]) act through the model's `forced_flow`; a
 //!   step is split at the start and end of every push, so the applied
 //!   impulse is exact up to the integration error.
@@ -258,8 +262,13 @@ pub struct Run<const NX: usize, const NU: usize> {
     pub final_state: SVector<f64, NX>,
     /// Integral of `u^T u dt` over the run (exact for the held controls).
     pub torque_cost: f64,
-    /// Largest `|u_i|` applied.
+    /// Largest `|u_i|` applied (after the model's saturation).
     pub peak_control: f64,
+    /// Largest `|u_i|` the policy commanded (before the saturation).
+    pub peak_commanded_control: f64,
+    /// Time during which some control was saturated \[s\] (the applied
+    /// control differed from the commanded one).
+    pub saturated_time: f64,
 }
 
 impl<const NX: usize, const NU: usize> Run<NX, NU> {
@@ -360,6 +369,8 @@ impl<Sys> Simulator<'_, Sys> {
             final_state: *x0,
             torque_cost: 0.0,
             peak_control: 0.0,
+            peak_commanded_control: 0.0,
+            saturated_time: 0.0,
         };
         let mut st = State { x: *x0, t: 0.0, last_event: -time_since_event, events: 0, stance: [0.0, 0.0] };
         let mut outbuf = vec![0.0; nout];
@@ -372,6 +383,14 @@ impl<Sys> Simulator<'_, Sys> {
             |policy: &P, last_event: f64, t: f64| policy.next_sample(t - last_event).map(|s| last_event + s);
         let mut next_sample: Option<f64> = None;
         let mut u = SVector::<f64, NU>::zeros();
+        let mut saturated = false;
+        // the policy's command, through the model's actuator limits
+        let command = |policy: &mut P, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext, run: &mut Run<NX, NU>| {
+            let uc = policy.control(t, x, ctx);
+            let ua = self.sys.saturate(&uc);
+            run.peak_commanded_control = run.peak_commanded_control.max(uc.amax());
+            (ua, ua != uc)
+        };
         // the guard at the current state, carried from step to step
         let mut g0 = self.sys.guard(&st.x);
         for k in 0..steps {
@@ -380,7 +399,7 @@ impl<Sys> Simulator<'_, Sys> {
             st.t = t0;
             if next_sample.is_none_or(|ts| ts <= t0 + 1e-12) {
                 let ctx = PolicyContext { time_since_event: t0 - st.last_event, events: st.events };
-                u = policy.control(t0, &st.x, &ctx);
+                (u, saturated) = command(policy, t0, &st.x, &ctx, &mut run);
                 next_sample = sample_after(policy, st.last_event, t0);
             }
             if self.settings.record {
@@ -400,7 +419,7 @@ impl<Sys> Simulator<'_, Sys> {
                         tb = ts;
                     } else if ts <= st.t + 1e-12 {
                         let ctx = PolicyContext { time_since_event: st.t - st.last_event, events: st.events };
-                        u = policy.control(st.t, &st.x, &ctx);
+                        (u, saturated) = command(policy, st.t, &st.x, &ctx, &mut run);
                         next_sample = sample_after(policy, st.last_event, st.t);
                         continue;
                     }
@@ -416,6 +435,9 @@ impl<Sys> Simulator<'_, Sys> {
                     if self.sys.guard_enabled(&xm) {
                         run.torque_cost += u.norm_squared() * s;
                         run.peak_control = run.peak_control.max(u.amax());
+                        if saturated {
+                            run.saturated_time += s;
+                        }
                         let report = self.sys.event_report(&xm);
                         let xp = self.sys.reset(&xm);
                         st.stance = [st.stance[0] + report.frame_shift[0], st.stance[1] + report.frame_shift[1]];
@@ -436,7 +458,7 @@ impl<Sys> Simulator<'_, Sys> {
                             return self.finish(run, st, Outcome::Completed);
                         }
                         let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
-                        u = policy.control(st.t, &st.x, &ctx);
+                        (u, saturated) = command(policy, st.t, &st.x, &ctx, &mut run);
                         next_sample = sample_after(policy, st.last_event, st.t);
                         advanced = true;
                     }
@@ -444,6 +466,9 @@ impl<Sys> Simulator<'_, Sys> {
                 if !advanced {
                     run.torque_cost += u.norm_squared() * h;
                     run.peak_control = run.peak_control.max(u.amax());
+                    if saturated {
+                        run.saturated_time += h;
+                    }
                     st.x = x_end;
                     st.t = tb;
                     g0 = g1;
