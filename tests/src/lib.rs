@@ -29,13 +29,12 @@ pub fn collocation_gait(speed: f64) -> Gait {
     collocation_gait_with(Config::default(), speed)
 }
 
-/// Runs stage one (collocation) with the configuration `cfg` at `speed`.
+/// Runs stage one (collocation, the multi-start of `cargo xtask optimize`)
+/// with the configuration `cfg` at `speed`.
 pub fn collocation_gait_with(cfg: Config, speed: f64) -> Gait {
     let robot = pipeline::robot(&cfg, speed, 0.0).expect("default config is valid");
-    let guess = pipeline::initial_guess(&robot, &cfg);
-    let (trajectory, sqp, fine_cost) =
-        pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid problem");
-    Gait { cfg, robot, trajectory, sqp, fine_cost }
+    let one = pipeline::multi_start_collocation(&robot, &cfg).expect("valid problem");
+    Gait { cfg, robot, trajectory: one.traj, sqp: one.sqp, fine_cost: one.fine_cost }
 }
 
 /// Both stages.

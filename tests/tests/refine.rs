@@ -55,16 +55,24 @@ fn closed_loop_floquet_multipliers_are_inside_the_unit_circle() {
 
 #[test]
 fn local_models_reproduce_the_nominal_trajectory_in_the_simulator() {
+    // the paper's rule sampled on the DDP grid, and the default state-only
+    // controller evaluated at every 1 ms step
+    for c in [Controller::Proposed, Controller::PhaseInterpolated] {
+        reproduces_the_nominal_trajectory(c);
+    }
+}
+
+fn reproduces_the_nominal_trajectory(c: Controller) {
     let r = nominal();
     let g = &r.file;
     let cfg = &r.gait.cfg;
-    let mut pol = policy(g, cfg, Controller::Proposed).expect("valid models");
+    let mut pol = policy(g, cfg, c).expect("valid models");
     let sim = Simulator::new(&r.gait.robot, SimSettings::default()).expect("valid settings");
     let n = g.ddp.controls.len();
     let period = n as f64 * g.ddp.dt;
     let x0 = SVector::from(g.ddp.states[0]);
     let run = sim.run(&mut *pol, &x0, 1.5 * period, &[]);
-    assert!(run.outcome.survived(), "{:?}", run.outcome);
+    assert!(run.outcome.survived(), "{c:?}: {:?}", run.outcome);
     let first = run.events.first().expect("one step ends in an impact");
     let dt_rel = (first.time - period).abs() / period;
     assert!(dt_rel < 0.02, "impact at {} s, nominal period {period} s", first.time);
@@ -81,8 +89,8 @@ fn local_models_reproduce_the_nominal_trajectory_in_the_simulator() {
     }
     // the DDP trajectory is the RK4 discretisation at its grid step, the
     // simulator integrates at 1 ms: they agree to that discretisation error
-    assert!(worst_q < 0.01, "largest angle deviation from the optimal trajectory {worst_q} rad");
-    assert!(worst_v < 0.15, "largest velocity deviation from the optimal trajectory {worst_v} rad/s");
+    assert!(worst_q < 0.01, "{c:?}: largest angle deviation from the optimal trajectory {worst_q} rad");
+    assert!(worst_v < 0.15, "{c:?}: largest velocity deviation from the optimal trajectory {worst_v} rad/s");
     // the nominal torques are what the controller applies at the start
     assert!((run.controls[0] - SVector::from(g.ddp.controls[0])).amax() < 1e-9);
     // and the impact returns close to x_0
@@ -126,7 +134,7 @@ fn from_a_perturbed_start_the_closed_loop_returns_to_the_orbit() {
     returns_to_the_orbit(Controller::Proposed, &[(9, 0.3)]);
     // the scaled-metric and phase-window variants also from joint-angle errors, where
     // the Euclidean nearest model falls (RESULTS.md: it matches models of the wrong phase)
-    for c in [Controller::ProposedScaled, Controller::ProposedPhase] {
+    for c in [Controller::PhaseInterpolated, Controller::ProposedScaled, Controller::ProposedPhase] {
         returns_to_the_orbit(c, &[(0, 0.03)]);
         returns_to_the_orbit(c, &[(5, 0.1)]);
         returns_to_the_orbit(c, &[(2, 0.03), (9, 0.3)]);

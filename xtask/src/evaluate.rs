@@ -816,6 +816,7 @@ struct InclineArtifact {
     max_incline: Option<serde_json::Value>,
     max_incline_contact: Option<serde_json::Value>,
     new_cycle_step_period: Option<f64>,
+    new_cycle_speed: Option<f64>,
     paper: serde_json::Value,
 }
 
@@ -892,6 +893,11 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join("fig4b.svg"))?;
     let ev = &runs[0].1.events;
     let period = (ev.len() >= 3).then(|| (ev[ev.len() - 1].time - ev[ev.len() - 3].time) / 2.0);
+    // mean horizontal speed over the last two steps of the default controller's run
+    let cycle_speed = (ev.len() >= 3).then(|| {
+        let (a, b) = (&ev[ev.len() - 3], &ev[ev.len() - 1]);
+        (b.stance_position[0] - a.stance_position[0]) / (b.time - a.time)
+    });
     let (max_incline, max_incline_contact) = if o.sweep {
         let lim = slope_limits(cfg, g, &controllers(), duration, false);
         let limc = slope_limits(cfg, g, &controllers(), duration, true);
@@ -919,6 +925,7 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         max_incline,
         max_incline_contact,
         new_cycle_step_period: period,
+        new_cycle_speed: cycle_speed,
         paper: serde_json::json!({"walks": 10.0, "max_incline": {"proposed": 30.0, "pd": 3.0}}),
     };
     artifact::write_json(&out.join("evaluate-incline.json"), &art)?;
@@ -952,7 +959,19 @@ struct PdArtifact {
     max_incline: serde_json::Value,
     max_push_contact: serde_json::Value,
     max_incline_contact: serde_json::Value,
+    selection_diagnosis: serde_json::Value,
     paper: serde_json::Value,
+}
+
+/// The diagnosis of the nearest-model rule on the gait's models
+/// (`controller::selection_diagnosis`, models more than 3 grid steps apart)
+/// in the paper's Euclidean metric and in the scaled one.
+pub fn diagnosis(g: &GaitFile, cfg: &Config) -> anyhow::Result<serde_json::Value> {
+    let models = pipeline::controller_models(g);
+    let euclid = controller::selection_diagnosis(&models, &SVector::repeat(1.0), 3)?;
+    let w = scaled_weights(cfg);
+    let scaled = controller::selection_diagnosis(&models, &SVector::from_fn(|i, _| w[i]), 3)?;
+    Ok(serde_json::json!({"euclidean": euclid, "scaled": scaled}))
 }
 
 /// The paper's three cases (normal walking, a 5 N s push at `at`, a 3 degree
@@ -986,6 +1005,7 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
     let at = e.push_at.min(horizon / 2.0);
     let v = o.output.verbose();
     let results = paper_cases(cfg, g, &controllers(), horizon, at)?;
+    let diag = diagnosis(g, cfg)?;
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
     let pl = push_limits(cfg, g, &controllers(), at, window, false);
     let sl = slope_limits(cfg, g, &controllers(), o.horizon.unwrap_or(e.incline_duration), false);
@@ -1027,6 +1047,14 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
             println!("{line}");
         }
         println!("  (the paper's PD column is {ppd}; the proposed column is the default, {dflt})");
+        for (name, d) in [("Euclidean", &diag["euclidean"]), ("scaled", &diag["scaled"])] {
+            println!(
+                "  nearest-model diagnosis, {name} metric: consecutive models {:.3} apart (median), models more than 3 grid steps apart as close as {:.3} ({})",
+                d["median_consecutive"].as_f64().unwrap_or(f64::NAN),
+                d["closest_far"].as_f64().unwrap_or(f64::NAN),
+                d["closest_far_pair"]
+            );
+        }
         println!("  limits, SPEC survival (paper: PD 5 N s and 3 deg; proposed 36 N s and 30 deg):");
         for ((c, f, b), (_, up, down)) in pl.iter().zip(&sl) {
             println!(
@@ -1067,6 +1095,7 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
         max_incline: limits_json(&sl, "uphill", "downhill"),
         max_push_contact: limits_json(&plc, "forward", "backward"),
         max_incline_contact: limits_json(&slc, "uphill", "downhill"),
+        selection_diagnosis: diag,
         paper,
     };
     artifact::write_json(&out.join("evaluate-pd.json"), &art)?;
@@ -1074,6 +1103,19 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
         println!("{}", serde_json::to_string(&art)?);
     } else if v {
         println!("wrote {}/evaluate-pd.json", out.display());
+    }
+    let fell: Vec<String> = art
+        .cases
+        .iter()
+        .filter(|c| c.controller == art.default_controller && !c.survived)
+        .map(|c| format!("{}: {}", c.case, c.fall_reason.clone().unwrap_or_default()))
+        .collect();
+    if !fell.is_empty() {
+        return Err(crate::goal_failed(format!(
+            "the default controller ({}) fell in the table's cases: {}",
+            art.default_controller,
+            fell.join("; ")
+        )));
     }
     Ok(())
 }

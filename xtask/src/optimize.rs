@@ -285,8 +285,8 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, output: Output) -> any
     )?;
     let robot = crate::pipeline::robot(cfg, g.speed, g.slope_degrees)?;
     crate::figures::fig2(&robot, g, out)?;
-    // the closed loop of the paper's controller, and of the scaled-metric variant, for 4 s
-    let runs: Vec<(Controller, sim::Run<10, 5>)> = [Controller::Proposed, Controller::ProposedScaled]
+    // the closed loop of the default controller, and of the paper's Euclidean rule, for 4 s
+    let runs: Vec<(Controller, sim::Run<10, 5>)> = [Controller::PhaseInterpolated, Controller::Proposed]
         .into_iter()
         .map(|c| evaluate::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
         .collect::<anyhow::Result<_>>()?;

@@ -456,3 +456,27 @@ pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> anyhow::Result<St
     let (start, traj, sqp, fine_cost) = results.swap_remove(best);
     Ok(StageOne { traj, sqp, fine_cost, start, optima, seconds: t0.elapsed().as_secs_f64() })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn knee(q5: &[f64]) -> Vec<X> {
+        q5.iter().map(|v| X::from_fn(|i, _| if i == 4 { *v } else { 0.0 })).collect()
+    }
+
+    #[test]
+    fn swing_flexions_count_the_deep_minima_of_the_swing_knee() {
+        // the two optima at 0.5 m/s, q5 every tenth DDP grid point (RESULTS.md)
+        let twice = knee(&[-0.10, -0.69, -0.96, -0.98, -0.86, -0.73, -0.75, -0.88, -0.97, -0.82, -0.1]);
+        let once = knee(&[-0.08, -0.63, -1.03, -1.28, -1.43, -1.50, -1.50, -1.41, -1.20, -0.81, -0.1]);
+        assert_eq!(swing_flexions(&twice), 2);
+        assert_eq!(swing_flexions(&once), 1);
+        assert_eq!(swing_pattern(&once), "swing knee flexes once");
+        // a wiggle shallower than 0.05 rad is no flexion
+        assert_eq!(swing_flexions(&knee(&[-0.1, -0.8, -0.78, -0.8, -0.1])), 1);
+        // a flexion still under way at the end of the step counts
+        assert_eq!(swing_flexions(&knee(&[-0.1, -0.5, -0.9])), 1);
+        assert_eq!(swing_flexions(&knee(&[-0.1, -0.1])), 0);
+    }
+}

@@ -47,6 +47,16 @@ fn optimize_writes_the_gait_file_with_its_schema_and_figures() {
     assert_eq!(g["ddp"]["states"].as_array().expect("states").len(), n + 1);
     assert_eq!(g["ddp"]["gains"].as_array().expect("gains").len(), n);
     assert!(g["period"].as_f64().expect("period") > 0.3);
+    // the multi-start finds the better of the two known optima at 0.5 m/s
+    // (J = 7.178630, one swing-knee flexion; the inverse-dynamics guess
+    // alone stops at J = 7.196186, two flexions)
+    let j = g["collocation"]["cost"].as_f64().expect("cost");
+    assert!(j <= 7.178630 * (1.0 + 1e-6), "stage 1 stopped at J = {j}");
+    let optima = g["collocation"]["local_optima"].as_array().expect("local optima");
+    assert!(optima.len() >= 2, "both known optima are listed: {optima:?}");
+    assert_eq!(optima[0]["cost"].as_f64(), Some(j), "the best optimum is the one kept");
+    assert_eq!(optima[0]["swing_pattern"], "swing knee flexes once");
+    assert!(optima.iter().any(|o| o["swing_pattern"] == "swing knee flexes twice"), "{optima:?}");
     for f in ["fig2a", "fig2b", "fig2c", "fig2d"] {
         for ext in ["svg", "png"] {
             let p = dir.join(format!("{f}.{ext}"));
@@ -80,17 +90,22 @@ fn evaluate_push_writes_its_artifact() {
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
     let out = dir.path();
     let a = json(&out.join("evaluate-push.json"));
-    assert_eq!(a["schema"], "evaluate-push/1");
+    assert_eq!(a["schema"], "evaluate-push/2");
+    assert_eq!(a["default_controller"], "phase-interpolated");
+    assert_eq!(a["paper_pd_controller"], "pd+ff");
     assert_eq!(a["impulse"], 30.0);
     let cases = a["cases"].as_array().expect("cases");
-    assert_eq!(cases.len(), 5, "every controller");
+    assert_eq!(cases.len(), 8, "every controller");
     for c in cases {
         assert!(c["torque_cost"].as_f64().expect("torque cost") > 0.0);
         assert!(c["survived"].is_boolean());
+        // the robot's actuators saturate at 300 N m whatever is commanded
+        let applied = c["peak_applied_torque"].as_f64().expect("applied peak");
+        assert!(applied <= 300.0 + 1e-9 && applied <= c["peak_commanded_torque"].as_f64().expect("commanded"));
     }
-    let fell = cases.iter().any(|c| c["controller"] == "proposed" && c["survived"] == false);
-    assert_eq!(o.status.code() == Some(1), fell, "exit 1 exactly when the configured controller fell");
-    for f in ["fig3a.svg", "fig3a.png", "fig3b.svg", "fig3b.png", "evaluate-push-proposed.csv"] {
+    let fell = cases.iter().any(|c| c["controller"] == a["default_controller"] && c["survived"] == false);
+    assert_eq!(o.status.code() == Some(1), fell, "exit 1 exactly when the default controller fell");
+    for f in ["fig3a.svg", "fig3a.png", "fig3b.svg", "fig3b.png", "evaluate-push-phase-interpolated.csv"] {
         assert!(out.join(f).exists(), "{f} missing");
     }
 }
@@ -101,9 +116,9 @@ fn evaluate_incline_writes_its_artifact() {
     assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
     let out = dir.path();
     let a = json(&out.join("evaluate-incline.json"));
-    assert_eq!(a["schema"], "evaluate-incline/1");
+    assert_eq!(a["schema"], "evaluate-incline/2");
     assert_eq!(a["degrees"], 2.0);
-    assert_eq!(a["cases"].as_array().expect("cases").len(), 5);
+    assert_eq!(a["cases"].as_array().expect("cases").len(), 8);
     for f in ["fig4a.svg", "fig4a.png", "fig4b.svg", "fig4b.png", "evaluate-incline-pd.csv"] {
         assert!(out.join(f).exists(), "{f} missing");
     }
@@ -114,10 +129,12 @@ fn evaluate_pd_writes_the_table_and_the_limits() {
     let (o, dir) = evaluate("pd", &["--horizon", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let a = json(&dir.path().join("evaluate-pd.json"));
-    assert_eq!(a["schema"], "evaluate-pd/1");
+    assert_eq!(a["schema"], "evaluate-pd/2");
+    assert_eq!(a["default_controller"], "phase-interpolated");
+    assert_eq!(a["paper_pd_controller"], "pd+ff");
     assert_eq!(a["horizon"], 2.0);
     let cases = a["cases"].as_array().expect("cases");
-    assert_eq!(cases.len(), 15, "three cases for five controllers");
+    assert_eq!(cases.len(), 24, "three cases for eight controllers");
     for key in ["max_push", "max_incline", "max_push_contact", "max_incline_contact"] {
         assert!(a[key]["pd"].is_object(), "{key}");
     }

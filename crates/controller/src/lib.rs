@@ -296,6 +296,7 @@ pub struct PhaseInterpolated<const NX: usize, const NU: usize> {
     models: Vec<LocalModel<NX, NU>>,
     coordinates: Vec<f64>,
     phase: PhaseCoordinate<NX>,
+    held_feedforward: bool,
     /// Index of the lower bracketing model at the last call.
     pub last_model: usize,
 }
@@ -332,7 +333,16 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
                 coordinates[k]
             )));
         }
-        Ok(Self { models, coordinates, phase, last_model: 0 })
+        Ok(Self { models, coordinates, phase, held_feedforward: true, last_model: 0 })
+    }
+
+    /// Whether the feedforward `u_bar` is held at the lower bracketing
+    /// model's (the default, true: the zero-order hold of DDP's discrete
+    /// model, so that on the orbit the optimal controls are applied
+    /// unchanged) or interpolated like `x_bar` and `K` (false).
+    pub fn held_feedforward(mut self, held: bool) -> Self {
+        self.held_feedforward = held;
+        self
     }
 
     /// The models.
@@ -370,7 +380,7 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
         let b = &self.models[k + 1];
         LocalModel {
             x: a.x.lerp(&b.x, w),
-            u: a.u.lerp(&b.u, w),
+            u: if self.held_feedforward { a.u } else { a.u.lerp(&b.u, w) },
             gain: a.gain * (1.0 - w) + b.gain * w,
             phase: a.phase * (1.0 - w) + b.phase * w,
         }
