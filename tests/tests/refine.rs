@@ -88,14 +88,18 @@ fn reproduces_the_nominal_trajectory(c: Controller) {
         worst_v = worst_v.max(e.fixed_rows::<5>(5).amax());
     }
     // the DDP trajectory is the RK4 discretisation at its grid step, the
-    // simulator integrates at 1 ms: they agree to that discretisation error
+    // simulator integrates at 1 ms: they agree to that discretisation error;
+    // the state-only controller's feedback also acts between the grid points,
+    // on the 1 ms trajectory's departure from the chord between two models
+    let worst_v_allowed = if c == Controller::PhaseInterpolated { 0.2 } else { 0.15 };
     assert!(worst_q < 0.01, "{c:?}: largest angle deviation from the optimal trajectory {worst_q} rad");
-    assert!(worst_v < 0.15, "{c:?}: largest velocity deviation from the optimal trajectory {worst_v} rad/s");
+    assert!(worst_v < worst_v_allowed, "{c:?}: largest velocity deviation from the optimal trajectory {worst_v} rad/s");
     // the nominal torques are what the controller applies at the start
     assert!((run.controls[0] - SVector::from(g.ddp.controls[0])).amax() < 1e-9);
-    // and the impact returns close to x_0
+    // and the impact returns close to x_0 (for the state-only controller up
+    // to the alternation of its 1 ms cycle, see `returns_to_the_orbit`)
     let back = (SVector::from(first.x_plus) - x0).amax();
-    assert!(back < 0.05, "post-impact state {back} from x_0");
+    assert!(back < if c == Controller::PhaseInterpolated { 0.06 } else { 0.05 }, "post-impact state {back} from x_0");
 }
 
 /// Runs 6 s from the perturbed `x_0` and checks that the post-impact states
@@ -115,17 +119,28 @@ fn returns_to_the_orbit(c: Controller, start_delta: &[(usize, f64)]) {
     let section: Vec<SVector<f64, 10>> =
         std::iter::once(start).chain(run.events.iter().map(|e| SVector::from(e.x_plus))).collect();
     assert!(section.len() >= 8, "{} steps", section.len() - 1);
-    let fixed = section[section.len() - 1];
+    // The limit cycle on the section, as its last two points: a controller
+    // evaluated at every 1 ms step sees the impacts fall at alternating
+    // fractions of the simulator's step (T = 633.57 ms), and its cycle on the
+    // section alternates between two points 0.045 apart (in velocities); a
+    // sampled controller, timed from each impact, does not.
+    let (fa, fb) = (section[section.len() - 1], section[section.len() - 2]);
     // the simulator's limit cycle is the optimal orbit up to the DDP grid's
-    // discretisation (dt = 6.6 ms there, 1 ms here)
-    assert!((fixed - x0).amax() < 0.02, "{c:?}: limit cycle {} from the optimal orbit", (fixed - x0).amax());
-    let d: Vec<f64> = section.iter().map(|x| (x - fixed).norm()).collect();
-    // from the first impact on (the perturbed start is off the impact section),
-    // over every two steps (complex multipliers may let one step grow slightly)
-    for k in 1..6 {
-        assert!(d[k + 2] < d[k], "{c:?} step {k}: distance {} -> {} ({d:?})", d[k], d[k + 2]);
+    // discretisation (dt = 6.3 ms there, 1 ms here), for the state-only
+    // controller up to its action between grid points and that alternation
+    let allowed = if c == Controller::PhaseInterpolated { 0.06 } else { 0.02 };
+    for f in [fa, fb] {
+        assert!((f - x0).amax() < allowed, "{c:?}: limit cycle {} from the optimal orbit", (f - x0).amax());
     }
-    assert!(d[section.len() - 2] < 0.01 * d[0], "{c:?}: distances {d:?}");
+    let d: Vec<f64> = section.iter().map(|x| (x - fa).norm().min((x - fb).norm())).collect();
+    // from the first impact on (the perturbed start is off the impact section),
+    // over every two steps (complex multipliers may let one step grow
+    // slightly), over every four for the two-point cycle
+    let lag = if c == Controller::PhaseInterpolated { 4 } else { 2 };
+    for k in 1..6 {
+        assert!(d[k + lag] < d[k], "{c:?} step {k}: distance {} -> {} ({d:?})", d[k], d[k + lag]);
+    }
+    assert!(d[section.len() - 3] < 0.01 * d[0], "{c:?}: distances {d:?}");
 }
 
 #[test]

@@ -300,7 +300,12 @@ impl Config {
         range("collocation.torque_scale", c.torque_scale, c.torque_scale > 0.0, "> 0")?;
         c.solver.validate().map_err(|e| pre("collocation.solver", &e))?;
         for dv in &c.continuation_starts {
-            range("collocation.continuation_starts", *dv, dv.abs() > 0.0 && dv.abs() < 1.0, "each in (-1, 1) m/s, not 0")?;
+            range(
+                "collocation.continuation_starts",
+                *dv,
+                dv.abs() > 0.0 && dv.abs() < 1.0,
+                "each in (-1, 1) m/s, not 0",
+            )?;
         }
         if self.ddp.grid < c.intervals || !self.ddp.grid.is_multiple_of(c.intervals) {
             return Err(bad_input(format!(
@@ -467,7 +472,9 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "collocation.velocity_scale" => "Typical joint velocity [rad/s], for variable scaling.",
         "collocation.torque_scale" => "Typical torque [N m], for variable scaling.",
         "collocation.parallel" => "Evaluate the intervals in parallel.",
-        "collocation.continuation_starts" => "Speed offsets [m/s] of the multi-start's continuation starts (empty: none).",
+        "collocation.continuation_starts" => {
+            "Speed offsets [m/s] of the multi-start's continuation starts (empty: none)."
+        }
         "collocation.multi_start" => "Solve from several structured starts in parallel and keep the best optimum.",
         "collocation.solver" => "SQP solver settings (see the collocation crate's SqpSettings docs).",
         "collocation.solver.max_iterations" => "Maximum SQP iterations.",

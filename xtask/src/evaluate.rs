@@ -177,7 +177,9 @@ pub fn policy_on(
         Controller::PhaseInterpolated => {
             let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
             let phase: controller::PhaseCoordinate<10> = std::sync::Arc::new(move |x| robot.kinematics(x).hip.pos[0]);
-            Box::new(controller::PhaseInterpolated::new(pipeline::controller_models(g), phase)?)
+            let end =
+                SVector::from(*g.ddp.states.last().ok_or_else(|| crate::bad_input("the gait has no DDP states"))?);
+            Box::new(controller::PhaseInterpolated::new(pipeline::controller_models(g), phase)?.ending_at(end)?)
         }
         Controller::Proposed | Controller::ProposedScaled | Controller::ProposedPhase => {
             let name = if c == Controller::ProposedPhase { "phase_window" } else { cfg.evaluation.selection.as_str() };

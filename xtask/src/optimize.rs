@@ -65,7 +65,10 @@ pub fn optimize_gait_from(
                         o.starts.join("; ")
                     );
                 }
-                println!("  kept the best, from the start \"{}\" ({:.3} s wall for every start)", one.start, one.seconds);
+                println!(
+                    "  kept the best, from the start \"{}\" ({:.3} s wall for every start)",
+                    one.start, one.seconds
+                );
             }
             let (t, s, f) = (one.traj.clone(), one.sqp.clone(), one.fine_cost);
             (t, s, f, Some(one))

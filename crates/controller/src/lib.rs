@@ -283,6 +283,8 @@ pub type PhaseCoordinate<const NX: usize> = std::sync::Arc<dyn Fn(&SVector<f64, 
 /// `s = phase(x)` and the local models of eq. (29) linearly interpolated
 /// between the two neighbours along the orbit whose phase coordinates
 /// bracket `s` (held at the first or the last model outside their range).
+/// With [`PhaseInterpolated::ending_at`], the last model's `x_bar` moves on
+/// to the orbit's end state (the pre-impact state `x_N`) over its interval.
 ///
 /// It knows no time, no clock and no time since the impact: the same state
 /// always gets the same torque, so it is evaluated at every simulator step.
@@ -297,6 +299,7 @@ pub struct PhaseInterpolated<const NX: usize, const NU: usize> {
     coordinates: Vec<f64>,
     phase: PhaseCoordinate<NX>,
     held_feedforward: bool,
+    end: Option<(SVector<f64, NX>, f64)>,
     /// Index of the lower bracketing model at the last call.
     pub last_model: usize,
 }
@@ -333,7 +336,25 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
                 coordinates[k]
             )));
         }
-        Ok(Self { models, coordinates, phase, held_feedforward: true, last_model: 0 })
+        Ok(Self { models, coordinates, phase, held_feedforward: true, end: None, last_model: 0 })
+    }
+
+    /// The orbit ends at `x_end` (the state after the last model's
+    /// interval, `x_N` before the impact): between the last model's phase
+    /// and `phase(x_end)`, `x_bar` is interpolated towards `x_end` with the
+    /// last model's `u_bar` and `K`, instead of being held at the last model
+    /// while the state moves on. `Err` if `phase(x_end)` does not lie beyond
+    /// the last model's.
+    pub fn ending_at(mut self, x_end: SVector<f64, NX>) -> Result<Self, Error> {
+        let s = (self.phase)(&x_end);
+        let last = *self.coordinates.last().expect("at least one model");
+        if !(s.is_finite() && s > last) {
+            return Err(Error::Invalid(format!(
+                "the end state's phase coordinate {s} must lie beyond the last model's {last}"
+            )));
+        }
+        self.end = Some((x_end, s));
+        Ok(self)
     }
 
     /// Whether the feedforward `u_bar` is held at the lower bracketing
@@ -372,8 +393,19 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
 
     /// The interpolated local model at the phase of `x`.
     pub fn model_at(&self, x: &SVector<f64, NX>) -> LocalModel<NX, NU> {
-        let (k, w) = self.bracket((self.phase)(x));
+        let s = (self.phase)(x);
+        let (k, w) = self.bracket(s);
         let a = &self.models[k];
+        if k + 1 == self.models.len() {
+            return match self.end {
+                Some((x_end, s_end)) => {
+                    let last = self.coordinates[k];
+                    let w = ((s - last) / (s_end - last)).clamp(0.0, 1.0);
+                    LocalModel { x: a.x.lerp(&x_end, w), ..*a }
+                }
+                None => *a,
+            };
+        }
         if w == 0.0 {
             return *a;
         }

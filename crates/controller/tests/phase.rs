@@ -35,6 +35,14 @@ fn the_control_is_the_models_interpolated_at_the_states_phase() {
     assert_eq!(c.last_model, 1);
     // and s = -1 model 0 (u = 1 - 2 * 0.5)
     assert!((c.control_at(&vector![-1.0, 0.5])[0] - 0.0).abs() < 1e-12);
+    // with the orbit's end state (2, 1) x_bar moves on from model 1 towards it:
+    // s = 1.5 is half way, x_bar = (1.5, 0.5), so u = 3 - 4 * (0.9 - 0.5)
+    let mut e = PhaseInterpolated::new(two_models(), first_component()).unwrap().ending_at(vector![2.0, 1.0]).unwrap();
+    assert!((e.control_at(&vector![1.5, 0.9])[0] - 1.4).abs() < 1e-12);
+    // beyond the end state it holds there: x_bar = (2, 1), u = 3 - 4 * (0.5 - 1)
+    assert!((e.control_at(&vector![3.0, 0.5])[0] - 5.0).abs() < 1e-12);
+    let early_end = PhaseInterpolated::new(two_models(), first_component()).unwrap().ending_at(vector![0.5, 0.0]);
+    assert!(early_end.is_err());
 }
 
 #[test]
@@ -124,8 +132,8 @@ fn the_clock_timed_pd_tracks_its_reference_exactly_when_started_on_it() {
     // impact located a rounding error before P would meet the pre-impact one
     pd.kd = 0.0;
     let start = vector![0.0, v0];
-    let sim = Simulator::new(&ball, SimSettings { max_time_without_event: f64::INFINITY, ..SimSettings::default() })
-        .unwrap();
+    let sim =
+        Simulator::new(&ball, SimSettings { max_time_without_event: f64::INFINITY, ..SimSettings::default() }).unwrap();
     let run = sim.run(&mut pd, &start, 3.0 * period, &[]);
     assert!(run.outcome.survived());
     assert!(run.events.len() >= 2, "{} bounces in three periods", run.events.len());
