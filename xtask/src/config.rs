@@ -155,7 +155,7 @@ impl Default for EvaluationConfig {
     }
 }
 
-/// Settings of the trajectory library (issue 7).
+/// Settings of the trajectory library.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LibraryConfig {

@@ -1277,7 +1277,7 @@ pub fn library_selection(
 
 /// Survival over a grid of (push impulse, push start within one period after
 /// `at`) for each controller of `list`: one panel per controller, survived
-/// in green, fell in red (the basin figure of issue 7).
+/// in green, fell in red (the basin figure).
 fn basin_figure(
     cfg: &Config,
     g: &GaitFile,
@@ -1331,11 +1331,12 @@ fn basin_figure(
 }
 
 /// `evaluate compare`: the single-gait controller, the library controller and
-/// both PD variants side by side (issue 7). "single" is the single-gait
-/// controller with the scaled metric; "library" is the lookahead library
+/// the clock-timed PD variants side by side. "single" is the default
+/// single-gait controller (`phase-interpolated`); "library" is the lookahead library
 /// controller (`library-lookahead`: eq. 30 within the gait that one step of
 /// lookahead chooses, over the gaits of the ground's grid slope, the same
-/// scaled metric); `extra_rows` hold the paper's Euclidean single gait, eq.
+/// scaled metric); `extra_rows` hold the paper's Euclidean single gait, the
+/// scaled-metric single gait, eq.
 /// (30) over all gaits (`library-nearest`) and its Euclidean, terrain and
 /// per-step variants. Also: the basin figure (single, `library-step`,
 /// lookahead), the literal library's gait selection on three slopes, and
@@ -1349,12 +1350,13 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
     let at = e.push_at.min(horizon / 2.0);
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
     let slope_horizon = o.horizon.unwrap_or(e.incline_duration);
-    let named: [(&str, Controller); 9] = [
-        ("single", Controller::ProposedScaled),
+    let named: [(&str, Controller); 10] = [
+        ("single", Controller::DEFAULT),
         ("library", Controller::LibraryLookahead),
         ("pd", Controller::Pd),
         ("pd+ff", Controller::PdFf),
         ("single-euclidean", Controller::Proposed),
+        ("single-scaled", Controller::ProposedScaled),
         ("library-nearest", Controller::Library),
         ("library-euclidean", Controller::LibraryEuclidean),
         ("library-terrain", Controller::LibraryTerrain),
@@ -1443,7 +1445,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         cfg,
         g,
         &[
-            ("single", Controller::ProposedScaled),
+            ("single", Controller::DEFAULT),
             ("library-step", Controller::LibraryStep),
             ("library (lookahead)", Controller::LibraryLookahead),
         ],

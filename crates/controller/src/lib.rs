@@ -2,7 +2,12 @@
 //!
 //! Feedback laws for periodic tasks, as [`sim::Policy`]s:
 //!
-//! * [`LocalModelController`]: the paper's controller, eq. (30): the local
+//! * [`PhaseInterpolated`]: eq. (30) as a function of the state alone: the
+//!   local models of eq. (29) interpolated along the orbit at the phase of
+//!   the state (a [`PhaseCoordinate`]), evaluated at every simulator step;
+//!   [`selection_diagnosis`] measures why the nearest-model rule below can
+//!   pick models of the wrong phase.
+//! * [`LocalModelController`]: the paper's literal controller, eq. (30): the local
 //!   linear models `u = u_bar - K (x - x_bar)` of DDP (eq. 29), of which the
 //!   one nearest to the current state (Euclidean distance in `x`, the paper's
 //!   choice, by default) is applied. The nearest neighbour is found exactly by
@@ -12,9 +17,9 @@
 //!   near the expected phase of the step ([`Selection::PhaseWindow`]), and an
 //!   inverse-distance blend of the `k` nearest models ([`Selection::Blend`]).
 //! * [`PdServo`]: the baseline of the paper's comparison, a stiff PD on every
-//!   joint tracking the optimal trajectory indexed by the time since the last
-//!   impact, with or without the optimal torque as feedforward (the paper does
-//!   not say; `pd` and `pd+ff`).
+//!   joint tracking the optimal trajectory timed by the clock or by the time
+//!   since the last impact ([`ReferenceTiming`]), with or without the optimal
+//!   torque as feedforward (the paper says neither).
 
 use std::num::NonZero;
 
