@@ -106,11 +106,14 @@ pub struct EvaluationConfig {
     pub sweep_push_resolution: f64,
     /// Resolution of the slope bisection \[degrees\], default 0.5.
     pub sweep_slope_resolution: f64,
-    /// Sample the proposed controller at the DDP grid step from each impact
-    /// (held in between), the rate its local models were computed for; false
-    /// evaluates it at every simulator step. Default true.
+    /// Sample the `paper-euclidean` controller (the nearest-model rule of
+    /// eq. 30) at the DDP grid step from each impact (held in between), the
+    /// rate its local models were computed for; false evaluates it at every
+    /// simulator step. Default true. The default controller,
+    /// `phase-interpolated`, is a function of the state alone and always
+    /// runs at every simulator step.
     pub sample_at_ddp_grid: bool,
-    /// Model selection of the proposed controller: "nearest" (eq. 30, the
+    /// Model selection of the `paper-euclidean` controller: "nearest" (eq. 30, the
     /// paper's; the default), "phase_window" (nearest among the models within
     /// `phase_window_steps` grid steps of the time since the impact) or
     /// "blend" (inverse-distance blend of the `blend_k` nearest).
@@ -526,15 +529,17 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "evaluation.sweep_slope_max" => "Steepest slope a sweep tries [degrees].",
         "evaluation.sweep_push_resolution" => "Bisection resolution of the push sweep [N s].",
         "evaluation.sweep_slope_resolution" => "Bisection resolution of the slope sweep [degrees].",
-        "evaluation.selection" => "Model selection: \"nearest\" (eq. 30), \"phase_window\" or \"blend\".",
+        "evaluation.selection" => {
+            "Model selection of the paper-euclidean row: \"nearest\" (eq. 30), \"phase_window\" or \"blend\"."
+        }
         "evaluation.phase_window_steps" => "Half width of the phase window [DDP grid steps].",
         "evaluation.blend_k" => "Models blended by \"blend\".",
         "evaluation.contact_grace" => "Foot-aware criterion: longest infeasible-contact stretch tolerated [s].",
         "evaluation.metric_weights" => {
-            "Weights of q1..q5, qdot1..qdot5 in the selection distance; empty: Euclidean (the paper's)."
+            "Weights of q1..q5, qdot1..qdot5 in the paper-euclidean row's distance; empty: Euclidean (the paper's)."
         }
         "evaluation.sample_at_ddp_grid" => {
-            "Sample the proposed controller at the DDP grid step from each impact (false: every simulator step)."
+            "Sample the paper-euclidean row at the DDP grid step from each impact (false: every simulator step)."
         }
         "library" => "The trajectory library (cargo xtask library).",
         "library.speeds" => "Walking speeds [m/s].",

@@ -1150,6 +1150,8 @@ pub struct CompareRow {
 #[derive(Serialize)]
 struct CompareArtifact {
     schema: &'static str,
+    default_controller: &'static str,
+    paper_pd_controller: &'static str,
     horizon: f64,
     gaits_in_library: usize,
     rows: Vec<CompareRow>,
@@ -1334,8 +1336,8 @@ fn basin_figure(
 /// the clock-timed PD variants side by side. "single" is the default
 /// single-gait controller (`phase-interpolated`); "library" is the lookahead library
 /// controller (`library-lookahead`: eq. 30 within the gait that one step of
-/// lookahead chooses, over the gaits of the ground's grid slope, the same
-/// scaled metric); `extra_rows` hold the paper's Euclidean single gait, the
+/// lookahead chooses, over the gaits of the ground's grid slope, with the
+/// scaled metric of `single-scaled`); `extra_rows` hold the paper's Euclidean single gait, the
 /// scaled-metric single gait, eq.
 /// (30) over all gaits (`library-nearest`) and its Euclidean, terrain and
 /// per-step variants. Also: the basin figure (single, `library-step`,
@@ -1448,6 +1450,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             ("single", Controller::DEFAULT),
             ("library-step", Controller::LibraryStep),
             ("library (lookahead)", Controller::LibraryLookahead),
+            ("single, scaled metric", Controller::ProposedScaled),
         ],
         at,
         window,
@@ -1517,7 +1520,9 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         (rows, extra)
     };
     let art = CompareArtifact {
-        schema: "evaluate-compare/1",
+        schema: "evaluate-compare/2",
+        default_controller: Controller::DEFAULT.name(),
+        paper_pd_controller: Controller::PAPER_PD.name(),
         horizon,
         gaits_in_library: lib.gaits.len(),
         rows,

@@ -82,31 +82,43 @@ fn a_one_gait_library_controller_is_the_single_gait_controller() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let a = json(&out.join("evaluate-compare.json"));
-    assert_eq!(a["schema"], "evaluate-compare/1");
+    assert_eq!(a["schema"], "evaluate-compare/2");
+    assert_eq!(a["default_controller"], "phase-interpolated");
     let rows = a["rows"].as_array().expect("rows");
     let names: Vec<&str> = rows.iter().map(|r| r["controller"].as_str().expect("name")).collect();
     assert_eq!(names, ["single", "library", "pd", "pd+ff"]);
-    for key in ["max_push_forward", "max_push_backward", "max_uphill", "max_downhill", "torque_cost", "survived"] {
-        assert_eq!(rows[0][key], rows[1][key], "{key}: single {} vs library {}", rows[0][key], rows[1][key]);
-        assert!(!rows[2][key].is_null(), "pd has {key}");
-    }
+    assert_eq!(rows[0]["implementation"], "phase-interpolated", "single is the default controller");
     assert_eq!(rows[1]["implementation"], "library-lookahead");
     let extra = a["extra_rows"].as_array().expect("extra rows");
     let extra_names: Vec<&str> = extra.iter().map(|r| r["controller"].as_str().expect("name")).collect();
     assert_eq!(
         extra_names,
-        ["single-euclidean", "library-nearest", "library-euclidean", "library-terrain", "library-step"]
+        [
+            "single-euclidean",
+            "single-scaled",
+            "library-nearest",
+            "library-euclidean",
+            "library-terrain",
+            "library-step"
+        ]
     );
-    assert_eq!(extra[0]["torque_cost"], extra[2]["torque_cost"], "the Euclidean variants agree too");
-    for r in &extra[1..] {
+    // the library controllers are built on the nearest-model rule with the
+    // scaled metric: over one gait they are the single gait under that rule
+    let scaled = &extra[1];
+    for key in ["max_push_forward", "max_push_backward", "max_uphill", "max_downhill", "torque_cost", "survived"] {
+        assert_eq!(scaled[key], rows[1][key], "{key}: single-scaled {} vs library {}", scaled[key], rows[1][key]);
+        assert!(!rows[2][key].is_null(), "pd has {key}");
+    }
+    assert_eq!(extra[0]["torque_cost"], extra[3]["torque_cost"], "the Euclidean variants agree too");
+    for r in &extra[2..] {
         if r["controller"] != "library-euclidean" {
-            assert_eq!(r["max_push_forward"], rows[0]["max_push_forward"], "{}", r["controller"]);
+            assert_eq!(r["max_push_forward"], scaled["max_push_forward"], "{}", r["controller"]);
         }
     }
     let basin = a["basin"].as_array().expect("basin");
-    assert_eq!(basin.len(), 3);
-    assert_eq!(basin[0][1], basin[1][1], "one gait: the per-step library survives the same pushes");
-    assert_eq!(basin[0][1], basin[2][1], "and so does the lookahead");
+    assert_eq!(basin.len(), 4);
+    assert_eq!(basin[3][1], basin[1][1], "one gait: the per-step library survives the pushes of its single gait");
+    assert_eq!(basin[3][1], basin[2][1], "and so does the lookahead");
     assert!(out.join("basin.png").exists());
     // the speed-change run needs flat gaits of several speeds; with one it holds 0.5 m/s
     let o = xtask(&["evaluate", "speed", "--quiet", "--library", s(&lib), "--out", s(out)]);
