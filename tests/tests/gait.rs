@@ -1,5 +1,5 @@
-//! Stage one on the biped (issue 3): the periodic gait converges from the
-//! default guess at every speed of SPEC, satisfies its constraints, its
+//! Stage one on the biped: the periodic gait of the multi-start converges
+//! at 0.3 to 0.9 m/s, satisfies its constraints, its
 //! intervals agree with a fine integration, the impact closes the cycle,
 //! its cost is the integrated cost of SPEC section 6, and an infeasible bound
 //! set is reported as infeasible.
@@ -80,7 +80,7 @@ fn an_infeasible_torque_limit_is_reported_as_infeasible() {
     assert!(sol.status.describe().contains("infeasib"), "{}", sol.status.describe());
 }
 
-/// The active-set shortcut of the QP subproblems (issue 3's speed) changes
+/// The active-set shortcut of the QP subproblems changes
 /// what the gait costs to compute, not the gait: the same SQP iterations, the
 /// same J and the same trajectory as with clarabel solving every QP.
 #[test]

@@ -1,13 +1,14 @@
-//! Stage two and the closed loop on the biped (issues 4 and 5): the DDP
+//! Stage two and the closed loop on the biped: the DDP
 //! refinement's accepted steps decrease its merit and it converges; its local
 //! models, run by the simulator from x_0, reproduce the optimal trajectory;
+//! the default controller is a function of the state alone;
 //! the closed-loop Floquet multipliers are inside the unit circle; and from a
 //! perturbed start the walker returns to the orbit step by step.
 
 use ddp::DdpStatus;
 use e2e_tests::{Refined, refined_gait};
 use nalgebra::SVector;
-use sim::{SimSettings, Simulator};
+use sim::{Policy, PolicyContext, SimSettings, Simulator};
 use std::sync::OnceLock;
 use xtask::evaluate::{Controller, policy};
 
@@ -153,5 +154,24 @@ fn from_a_perturbed_start_the_closed_loop_returns_to_the_orbit() {
         returns_to_the_orbit(c, &[(0, 0.03)]);
         returns_to_the_orbit(c, &[(5, 0.1)]);
         returns_to_the_orbit(c, &[(2, 0.03), (9, 0.3)]);
+    }
+}
+
+#[test]
+fn the_default_controller_is_a_function_of_the_state_alone() {
+    let r = nominal();
+    let g = &r.file;
+    assert_eq!(Controller::DEFAULT, Controller::PhaseInterpolated);
+    let mut pol = policy(g, &r.gait.cfg, Controller::DEFAULT).expect("valid models");
+    // evaluated at every simulator step, never sampled on a clock
+    assert_eq!(pol.next_sample(0.0), None);
+    assert_eq!(pol.next_sample(0.3), None);
+    for k in [0, 37, 99] {
+        let x = SVector::from(g.ddp.states[k]);
+        let a = pol.control(0.0, &x, &PolicyContext { time_since_event: 0.0, events: 0 });
+        let b = pol.control(7.7, &x, &PolicyContext { time_since_event: 0.41, events: 12 });
+        assert_eq!(a, b, "grid point {k}");
+        // on the orbit's grid states it applies the optimal control
+        assert!((a - SVector::from(g.ddp.controls[k])).amax() < 1e-9, "grid point {k}: {a} against the optimal");
     }
 }

@@ -1,4 +1,4 @@
-//! The biped's pipeline, stage by stage (the speed targets of issues 3-5):
+//! The biped's pipeline, stage by stage, the speed targets of BENCHMARKS.md:
 //! the N = 20 gait solve, one DDP iteration (Gauss-Newton and full second
 //! order) and the whole refinement at N = 100, a 10 s closed-loop simulation
 //! with the local-model controller, one decision of the lookahead library

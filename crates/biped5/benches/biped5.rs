@@ -1,4 +1,4 @@
-//! Speed of the biped model and of its exact RK4 derivatives (issue 2).
+//! Speed of the biped model and of its exact RK4 derivatives.
 //! Run: `cargo bench -p biped5`. Fixtures are seeded.
 
 use std::hint::black_box;

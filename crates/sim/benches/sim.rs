@@ -1,4 +1,4 @@
-//! Speed of closed-loop simulation (issue 2: a 6 s run at dt = 1 ms with a
+//! Speed of closed-loop simulation (a 6 s run at dt = 1 ms with a
 //! linear feedback policy). Run: `cargo bench -p sim --bench sim`.
 
 use std::hint::black_box;
