@@ -8,7 +8,7 @@
 use ddp::DdpStatus;
 use e2e_tests::{Refined, refined_gait};
 use nalgebra::SVector;
-use sim::{Policy, PolicyContext, SimSettings, Simulator};
+use sim::{PolicyContext, SimSettings, Simulator};
 use std::sync::OnceLock;
 use xtask::evaluate::{Controller, policy};
 
