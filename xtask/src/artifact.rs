@@ -145,16 +145,75 @@ pub struct GaitFile {
 /// with a message saying what to do.
 pub fn read_gait(path: &Path) -> anyhow::Result<GaitFile> {
     let g: GaitFile = read_artifact(path, GAIT_SCHEMA, "gait", "cargo xtask optimize")?;
-    if g.ddp.states.len() != g.ddp.controls.len() + 1
-        || g.ddp.gains.len() != g.ddp.controls.len()
-        || g.ddp.controls.is_empty()
-    {
-        return Err(bad_input(format!(
-            "{}: inconsistent DDP arrays; run `cargo xtask optimize` to write a new one",
-            path.display()
-        )));
-    }
+    g.validate().map_err(|why| {
+        bad_input(format!("{}: {why}; run `cargo xtask optimize` to write a new one", path.display()))
+    })?;
     Ok(g)
+}
+
+fn finite_rows<const N: usize>(name: &str, rows: &[[f64; N]]) -> Result<(), String> {
+    match rows.iter().enumerate().find_map(|(k, r)| r.iter().position(|v| !v.is_finite()).map(|i| (k, i))) {
+        Some((k, i)) => Err(format!("`{name}[{k}][{i}]` is not a finite number")),
+        None => Ok(()),
+    }
+}
+
+impl GaitFile {
+    /// Checks what the experiments use of a gait: consistent array lengths,
+    /// finite numbers, and a period, grid step, speed and slope in range.
+    /// `Err` names the first field that is not.
+    pub fn validate(&self) -> Result<(), String> {
+        let in_range = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v > lo && v < hi {
+                Ok(())
+            } else {
+                Err(format!("`{name}` = {v} is outside ({lo}, {hi})"))
+            }
+        };
+        in_range("period", self.period, 0.0, 10.0)?;
+        in_range("speed", self.speed, 0.0, 10.0)?;
+        in_range("slope_degrees", self.slope_degrees, -60.0, 60.0)?;
+        in_range("ddp.dt", self.ddp.dt, 0.0, 1.0)?;
+        let d = &self.ddp;
+        if d.controls.is_empty() || d.states.len() != d.controls.len() + 1 || d.gains.len() != d.controls.len() {
+            return Err(format!(
+                "inconsistent DDP arrays: {} states, {} controls, {} gains (need N + 1, N >= 1, N)",
+                d.states.len(),
+                d.controls.len(),
+                d.gains.len()
+            ));
+        }
+        if !d.value_gradients.is_empty() && d.value_gradients.len() != d.controls.len() {
+            return Err(format!(
+                "`ddp.value_gradients` has {} rows, need {}",
+                d.value_gradients.len(),
+                d.controls.len()
+            ));
+        }
+        if !d.value_hessians.is_empty() && d.value_hessians.len() != d.controls.len() {
+            return Err(format!("`ddp.value_hessians` has {} rows, need {}", d.value_hessians.len(), d.controls.len()));
+        }
+        finite_rows("ddp.states", &d.states)?;
+        finite_rows("ddp.controls", &d.controls)?;
+        for (k, g) in d.gains.iter().enumerate() {
+            finite_rows(&format!("ddp.gains[{k}]"), g)?;
+        }
+        finite_rows("ddp.value_gradients", &d.value_gradients)?;
+        for (k, h) in d.value_hessians.iter().enumerate() {
+            finite_rows(&format!("ddp.value_hessians[{k}]"), h)?;
+        }
+        let c = &self.collocation;
+        if !c.states.is_empty() && c.states.len() != c.controls.len() + 1 {
+            return Err(format!(
+                "inconsistent collocation arrays: {} states, {} controls",
+                c.states.len(),
+                c.controls.len()
+            ));
+        }
+        finite_rows("collocation.states", &c.states)?;
+        finite_rows("collocation.controls", &c.controls)?;
+        Ok(())
+    }
 }
 
 /// Reads a JSON artifact of `schema` for this robot, refusing a missing or

@@ -40,6 +40,24 @@ pub struct Options {
     pub output: Output,
 }
 
+impl Options {
+    /// Refuses non-finite and out-of-range values, naming the flag.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let check = |flag: &str, v: Option<f64>, ok: &dyn Fn(f64) -> bool, allowed: &str| match v {
+            Some(v) if !(v.is_finite() && ok(v)) => {
+                Err(crate::bad_input(format!("--{flag} must be {allowed}, got {v}")))
+            }
+            _ => Ok(()),
+        };
+        check("impulse", self.impulse, &|v| v.abs() < 1e4, "a number of N s with |impulse| < 1e4")?;
+        check("at", self.at, &|v| (0.0..1e4).contains(&v), "a time in [0, 1e4) s")?;
+        check("duration", self.duration, &|v| v > 0.0 && v <= 10.0, "a duration in (0, 10] s")?;
+        check("degrees", self.degrees, &|v| v.abs() < 60.0, "a slope in (-60, 60) degrees")?;
+        check("horizon", self.horizon, &|v| v > 0.0 && v <= 1e4, "a time in (0, 1e4] s")?;
+        Ok(())
+    }
+}
+
 /// The controllers compared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Controller {

@@ -466,14 +466,18 @@ pub fn read_library(path: &Path) -> anyhow::Result<LibraryFile> {
         return Err(bad_input(format!("{} holds no gait; run `cargo xtask library`", path.display())));
     }
     for (i, g) in lib.gaits.iter().enumerate() {
-        if g.schema != GAIT_SCHEMA
-            || g.ddp.controls.is_empty()
-            || g.ddp.states.len() != g.ddp.controls.len() + 1
-            || g.ddp.gains.len() != g.ddp.controls.len()
-            || !(g.ddp.dt > 0.0)
-        {
+        let why = if g.schema != GAIT_SCHEMA { Err(format!("schema `{}`", g.schema)) } else { g.validate() };
+        if let Err(why) = why {
             return Err(bad_input(format!(
-                "{}: gait {i} is inconsistent; run `cargo xtask library` to write a new one",
+                "{}: `gaits[{i}]`: {why}; run `cargo xtask library` to write a new one",
+                path.display()
+            )));
+        }
+    }
+    for (name, grid, lo, hi) in [("speeds", &lib.speeds, 0.0, 10.0), ("slopes", &lib.slopes, -60.0, 60.0)] {
+        if let Some(v) = grid.iter().find(|v| !(v.is_finite() && **v > lo && **v < hi)) {
+            return Err(bad_input(format!(
+                "{}: `{name}` holds {v}, outside ({lo}, {hi}); run `cargo xtask library` to write a new one",
                 path.display()
             )));
         }

@@ -2,7 +2,8 @@
 //!
 //! Exit codes: 0 success; 1 a run that completed but failed its goal (the
 //! partial artifact is still written); 2 bad input (bad flag, malformed or
-//! unknown config key, missing gait file).
+//! unknown config key, missing gait file); 3 an internal error (a panic: one
+//! line on the terminal, the backtrace in a file).
 
 // clap shows these doc comments as help text, where units are written `[s]`
 #![allow(rustdoc::broken_intra_doc_links)]
@@ -209,6 +210,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 horizon,
                 output: common.output(),
             };
+            opts.validate()?;
             if matches!(which, Experiment::Compare | Experiment::Speed) && library.is_none() {
                 return Err(bad_input(
                     "`evaluate compare` and `evaluate speed` need `--library results/library.json` (run `cargo xtask library`)",
@@ -258,11 +260,35 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// Turns any panic into one line on the terminal and its backtrace into a
+/// file (`xtask-panic-<pid>.txt` in the system's temporary directory); the
+/// process then exits 3.
+fn install_panic_hook() {
+    std::panic::set_hook(Box::new(|info| {
+        let path = std::env::temp_dir().join(format!("xtask-panic-{}.txt", std::process::id()));
+        let backtrace = std::backtrace::Backtrace::force_capture();
+        let written = std::fs::write(&path, format!("{info}\n\n{backtrace}\n")).is_ok();
+        let message = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".into());
+        let place = info.location().map_or(String::new(), |l| format!(" at {}:{}", l.file(), l.line()));
+        if written {
+            eprintln!("internal error: {message}{place} (backtrace in {}); please report it", path.display());
+        } else {
+            eprintln!("internal error: {message}{place}; please report it");
+        }
+    }));
+}
+
 fn main() -> ExitCode {
+    install_panic_hook();
     let cli = Cli::parse();
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+    match std::panic::catch_unwind(|| run(cli)) {
+        Ok(Ok(())) => ExitCode::SUCCESS,
+        Ok(Err(e)) => {
             let code = match e.downcast_ref::<CliError>() {
                 Some(CliError::BadInput(_)) => 2,
                 Some(CliError::GoalFailed(_)) | None => 1,
@@ -270,5 +296,6 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(code)
         }
+        Err(_) => ExitCode::from(3),
     }
 }

@@ -218,3 +218,29 @@ fn bad_configurations_are_refused_naming_the_key() {
         }
     }
 }
+
+#[test]
+fn non_finite_and_out_of_range_flags_exit_2_naming_the_flag() {
+    let gait = optimized().join("gait.json");
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let out = dir.path().to_str().expect("utf-8");
+    for (which, flag, value) in [
+        ("push", "--impulse", "NaN"),
+        ("push", "--impulse", "-inf"),
+        ("push", "--impulse", "1e9"),
+        ("push", "--at", "inf"),
+        ("push", "--at", "-1"),
+        ("push", "--duration", "0"),
+        ("push", "--horizon", "nan"),
+        ("incline", "--degrees", "NaN"),
+        ("incline", "--degrees", "90"),
+        ("pd", "--horizon", "-3"),
+    ] {
+        let arg = format!("{flag}={value}");
+        let o = xtask(&["evaluate", which, "--gait", gait.to_str().expect("utf-8"), "--out", out, &arg]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{which} {flag} {value}: {err}");
+        assert!(err.contains(flag), "{which} {flag} {value}: {err}");
+        assert!(!err.contains("panicked") && !err.contains("backtrace"), "{err}");
+    }
+}
