@@ -265,3 +265,67 @@ pub fn write_csv(path: &Path, header: &[&str], rows: &[Vec<f64>]) -> anyhow::Res
 pub fn now_unix() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())
 }
+
+/// One writer per output directory: an advisory lock file
+/// `<dir>/.xtask.lock` holding the writer's process id, created atomically
+/// and removed when the lock is dropped. A lock whose process no longer
+/// exists (checked in `/proc`) is stale and taken over.
+#[derive(Debug)]
+pub struct OutputLock {
+    path: PathBuf,
+}
+
+impl OutputLock {
+    /// Takes the lock of `dir` (created if absent), or refuses (exit 2)
+    /// naming the process that holds it.
+    pub fn acquire(dir: &Path) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join(".xtask.lock");
+        for _ in 0..3 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    write!(f, "{}", std::process::id()).with_context(|| format!("writing {}", path.display()))?;
+                    return Ok(Self { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let holder = std::fs::read_to_string(&path).ok().and_then(|t| t.trim().parse::<u32>().ok());
+                    match holder {
+                        Some(pid) if process_alive(pid) => {
+                            return Err(bad_input(format!(
+                                "{} is in use by another run (process {pid}, lock file {}); wait for it to finish or choose another --out",
+                                dir.display(),
+                                path.display()
+                            )));
+                        }
+                        // stale (its process is gone) or unreadable: take it over
+                        _ => {
+                            let _ = std::fs::remove_file(&path);
+                        }
+                    }
+                }
+                Err(e) => return Err(e).with_context(|| format!("creating the lock file {}", path.display())),
+            }
+        }
+        Err(bad_input(format!(
+            "could not take the lock file {}; remove it if no run uses {}",
+            path.display(),
+            dir.display()
+        )))
+    }
+}
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Whether process `pid` exists (Linux `/proc`; elsewhere every holder is
+/// taken to be alive, and a stale lock file must be removed by hand).
+fn process_alive(pid: u32) -> bool {
+    let proc_dir = Path::new("/proc");
+    if !proc_dir.is_dir() {
+        return true;
+    }
+    proc_dir.join(pid.to_string()).exists()
+}

@@ -145,6 +145,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Model(a) => model_cmd::run(&a),
         Command::Optimize { speed, slope, common } => {
             let cfg = xtask::load_config(common.config.as_deref())?;
+            let _lock = xtask::artifact::OutputLock::acquire(&common.out)?;
             let speed = speed.unwrap_or(cfg.cost.desired_speed);
             if !(speed.is_finite() && speed > 0.05 && speed < 3.0) {
                 return Err(bad_input(format!("--speed must be in (0.05, 3) m/s, got {speed}")));
@@ -169,6 +170,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Library { common } => {
             let cfg = xtask::load_config(common.config.as_deref())?;
+            let _lock = xtask::artifact::OutputLock::acquire(&common.out)?;
             let lib = xtask::library::run(&cfg, &common.out, common.output())?;
             if common.json {
                 let rows: Vec<serde_json::Value> = lib
@@ -211,6 +213,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 output: common.output(),
             };
             opts.validate()?;
+            let _lock = xtask::artifact::OutputLock::acquire(&common.out)?;
             if matches!(which, Experiment::Compare | Experiment::Speed) && library.is_none() {
                 return Err(bad_input(
                     "`evaluate compare` and `evaluate speed` need `--library results/library.json` (run `cargo xtask library`)",

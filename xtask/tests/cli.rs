@@ -244,3 +244,36 @@ fn non_finite_and_out_of_range_flags_exit_2_naming_the_flag() {
         assert!(!err.contains("panicked") && !err.contains("backtrace"), "{err}");
     }
 }
+
+#[test]
+fn a_second_run_into_a_directory_in_use_exits_2_naming_the_holder() {
+    let gait = optimized().join("gait.json");
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let lock = dir.path().join(".xtask.lock");
+    let run = || {
+        xtask(&[
+            "evaluate",
+            "push",
+            "--quiet",
+            "--horizon",
+            "0.5",
+            "--gait",
+            gait.to_str().expect("utf-8"),
+            "--out",
+            dir.path().to_str().expect("utf-8"),
+        ])
+    };
+    // held by a live process (this test)
+    let me = std::process::id();
+    std::fs::write(&lock, me.to_string()).expect("write");
+    let o = run();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&format!("process {me}")), "{}", stderr(&o));
+    assert!(!dir.path().join("evaluate-push.json").exists(), "nothing written into a directory in use");
+    // a stale lock (no such process) is taken over, and released at the end
+    std::fs::write(&lock, "4000000000").expect("write");
+    let o = run();
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    assert!(dir.path().join("evaluate-push.json").exists());
+    assert!(!lock.exists(), "the lock is released");
+}

@@ -445,6 +445,12 @@ impl SimulationModel<10, 5> for Biped {
         self.flow(x, &(u + self.hip_force_to_joints(&q, force)))
     }
 
+    /// The swing foot passing under the ground line ahead of the stance foot
+    /// (below it when it came ahead) ends the run: a trip.
+    fn penetration_reason(&self) -> &'static str {
+        "the swing foot passed under the ground (below it as it came ahead of the stance foot)"
+    }
+
     /// SPEC section 10: every joint torque clamped to `+-torque_limit`.
     fn saturate(&self, u: &SVector<f64, 5>) -> SVector<f64, 5> {
         let l = self.torque_limit();

@@ -49,7 +49,7 @@ pub mod systems;
 pub use ad::HessianBlocks;
 pub use rk4::{Rk4, StepData, StepHessian, StepSecondDerivatives};
 pub use scalar::{NotPositiveDefinite, Scalar, ldl_factor, ldl_solve, spd_solve};
-pub use simulation::{EventReport, SimulationModel};
+pub use simulation::{EventReport, Penetration, SimulationModel};
 pub use system::{CostResidualRows, HybridSystem, MAX_COST_RESIDUALS, StageFirstOrder, StageWeights};
 
 /// Re-exported so that downstream crates name the same versions.

@@ -18,6 +18,23 @@ pub struct EventReport {
     pub frame_shift: [f64; 2],
 }
 
+/// What a simulator does when it finds the state past the guard surface
+/// (`g(x) < 0` with [`HybridSystem::guard_enabled`] true) without having
+/// located a downward crossing: the guard was disabled while it crossed
+/// (e.g. a walker's swing foot passing under the ground while behind the
+/// stance foot, then moving ahead), the state started below the surface, or
+/// it sank into it right after an event. An event is never lost silently:
+/// the run either ends or takes the event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Penetration {
+    /// End the run with `sim::Outcome::Penetration` (the default).
+    #[default]
+    Fail,
+    /// Take the event at the moment the guard became enabled (or at once,
+    /// if it already was): the reset is applied to the state there.
+    Event,
+}
+
 /// A [`HybridSystem`] that a simulator can drive with disturbances, stop when
 /// it fails, and record outputs of.
 pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU> {
@@ -34,6 +51,17 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
     /// controller. Default: no limits, `u` itself.
     fn saturate(&self, u: &SVector<f64, NU>) -> SVector<f64, NU> {
         *u
+    }
+
+    /// What to do when the state is found past the guard surface without a
+    /// located crossing ([`Penetration`]). Default: [`Penetration::Fail`].
+    fn penetration(&self) -> Penetration {
+        Penetration::Fail
+    }
+
+    /// The named reason of a penetration that ends a run. Default: generic.
+    fn penetration_reason(&self) -> &'static str {
+        "the state penetrated the guard surface with the guard enabled and no located crossing"
     }
 
     /// The reason the state is a failure (a fall), if it is one. Default: none.

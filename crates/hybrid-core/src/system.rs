@@ -61,6 +61,12 @@ pub trait HybridSystem<const NX: usize, const NU: usize>: Sync {
 
     /// Whether a downward zero crossing of the guard at `x` is an event
     /// (for a walker: the swing foot is ahead of the stance foot). Default: always.
+    ///
+    /// A crossing at a disabled guard is not an event; if the state is then
+    /// still past the surface (`g < 0`) when the guard becomes enabled, the
+    /// `sim` simulator does not lose it silently: it ends the run with
+    /// `Outcome::Penetration` or takes the event at the moment of enabling,
+    /// as `SimulationModel::penetration` says (default: end the run).
     fn guard_enabled(&self, x: &SVector<f64, NX>) -> bool {
         let _ = x;
         true

@@ -21,6 +21,13 @@
 //! * External pushes ([`Push`]) act through the model's `forced_flow`; a
 //!   step is split at the start and end of every push, so the applied
 //!   impulse is exact up to the integration error.
+//! * Events are never lost silently: when the state is found past the
+//!   surface (`g < 0`) at an enabled guard without a located crossing (the
+//!   guard was disabled while it crossed, or the run started below the
+//!   surface), the model's [`hybrid_core::Penetration`] decides: end the run
+//!   with [`Outcome::Penetration`] (the default) or take the event at the
+//!   moment the guard became enabled. A state just reset onto the surface
+//!   is not a penetration while it does not sink further.
 //! * The run stops early with a named reason when the model reports a
 //!   failure (a fall), or when no event happened for
 //!   [`SimSettings::max_time_without_event`].
@@ -42,7 +49,7 @@
 use nalgebra::SVector;
 use serde::Serialize;
 
-use hybrid_core::{Rk4, SimulationModel};
+use hybrid_core::{Penetration, Rk4, SimulationModel};
 
 /// Errors of this crate (misuse only: a fall is an [`Outcome`], not an error).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -221,6 +228,15 @@ pub enum Outcome {
         /// The named reason.
         reason: String,
     },
+    /// The state was found past the guard surface at an enabled guard
+    /// without a located crossing, at the end of the step at `time`, and the
+    /// model asks for [`hybrid_core::Penetration::Fail`].
+    Penetration {
+        /// End of the step where it was found \[s\].
+        time: f64,
+        /// The model's name for it (`SimulationModel::penetration_reason`).
+        reason: String,
+    },
 }
 
 impl Outcome {
@@ -232,7 +248,7 @@ impl Outcome {
     pub fn reason(&self) -> Option<&str> {
         match self {
             Outcome::Completed => None,
-            Outcome::Failed { reason, .. } => Some(reason),
+            Outcome::Failed { reason, .. } | Outcome::Penetration { reason, .. } => Some(reason),
         }
     }
 }
@@ -393,6 +409,9 @@ impl<Sys> Simulator<'_, Sys> {
         };
         // the guard at the current state, carried from step to step
         let mut g0 = self.sys.guard(&st.x);
+        // the state is on the surface as an event left it (or as the run
+        // starts): not a penetration while it does not sink further
+        let mut fresh = true;
         for k in 0..steps {
             let t0 = k as f64 * dt;
             let t1 = ((k + 1) as f64 * dt).min(duration);
@@ -429,39 +448,68 @@ impl<Sys> Simulator<'_, Sys> {
                 let x_end = self.step(&st.x, &u, &force, h);
                 let (g1, mut failure) = self.sys.guard_and_failure(&x_end);
                 let mut advanced = false;
+                // the event of this substep: a located downward crossing at an
+                // enabled guard, or a penetration taken as the event
+                let mut event: Option<(f64, SVector<f64, NX>)> = None;
                 if g0 > 0.0 && g1 <= 0.0 {
                     let s = self.locate(&st.x, &u, &force, h, (g0, g1));
                     let xm = self.step(&st.x, &u, &force, s);
                     if self.sys.guard_enabled(&xm) {
-                        run.torque_cost += u.norm_squared() * s;
-                        run.peak_control = run.peak_control.max(u.amax());
-                        if saturated {
-                            run.saturated_time += s;
-                        }
-                        let report = self.sys.event_report(&xm);
-                        let xp = self.sys.reset(&xm);
-                        st.stance = [st.stance[0] + report.frame_shift[0], st.stance[1] + report.frame_shift[1]];
-                        st.t += s;
-                        st.last_event = st.t;
-                        st.events += 1;
-                        run.events.push(EventRecord {
-                            time: st.t,
-                            x_minus: std::array::from_fn(|i| xm[i]),
-                            x_plus: std::array::from_fn(|i| xp[i]),
-                            impulse: report.impulse,
-                            violations: report.violations,
-                            stance_position: st.stance,
-                        });
-                        st.x = xp;
-                        (g0, failure) = self.sys.guard_and_failure(&st.x);
-                        if st.events >= max_events && failure.is_none() {
-                            return self.finish(run, st, Outcome::Completed);
-                        }
-                        let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
-                        (u, saturated) = command(policy, st.t, &st.x, &ctx, &mut run);
-                        next_sample = sample_after(policy, st.last_event, st.t);
-                        advanced = true;
+                        event = Some((s, xm));
                     }
+                }
+                // past the surface at an enabled guard without a crossing: the
+                // state just reset onto the surface may stay there while it
+                // does not sink further (`fresh`)
+                if event.is_none() && g1 < 0.0 && !(fresh && g1 >= g0) && self.sys.guard_enabled(&x_end) {
+                    match self.sys.penetration() {
+                        Penetration::Fail => {
+                            run.torque_cost += u.norm_squared() * h;
+                            run.peak_control = run.peak_control.max(u.amax());
+                            if saturated {
+                                run.saturated_time += h;
+                            }
+                            st.x = x_end;
+                            st.t = tb;
+                            let (time, reason) = (st.t, self.sys.penetration_reason().to_string());
+                            return self.finish(run, st, Outcome::Penetration { time, reason });
+                        }
+                        Penetration::Event => {
+                            let s = self.locate_enabling(&st.x, &u, &force, h);
+                            event = Some((s, self.step(&st.x, &u, &force, s)));
+                        }
+                    }
+                }
+                if let Some((s, xm)) = event {
+                    run.torque_cost += u.norm_squared() * s;
+                    run.peak_control = run.peak_control.max(u.amax());
+                    if saturated {
+                        run.saturated_time += s;
+                    }
+                    let report = self.sys.event_report(&xm);
+                    let xp = self.sys.reset(&xm);
+                    st.stance = [st.stance[0] + report.frame_shift[0], st.stance[1] + report.frame_shift[1]];
+                    st.t += s;
+                    st.last_event = st.t;
+                    st.events += 1;
+                    run.events.push(EventRecord {
+                        time: st.t,
+                        x_minus: std::array::from_fn(|i| xm[i]),
+                        x_plus: std::array::from_fn(|i| xp[i]),
+                        impulse: report.impulse,
+                        violations: report.violations,
+                        stance_position: st.stance,
+                    });
+                    st.x = xp;
+                    (g0, failure) = self.sys.guard_and_failure(&st.x);
+                    fresh = true;
+                    if st.events >= max_events && failure.is_none() {
+                        return self.finish(run, st, Outcome::Completed);
+                    }
+                    let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
+                    (u, saturated) = command(policy, st.t, &st.x, &ctx, &mut run);
+                    next_sample = sample_after(policy, st.last_event, st.t);
+                    advanced = true;
                 }
                 if !advanced {
                     run.torque_cost += u.norm_squared() * h;
@@ -471,6 +519,9 @@ impl<Sys> Simulator<'_, Sys> {
                     }
                     st.x = x_end;
                     st.t = tb;
+                    if g1 > 0.0 || (fresh && g1 <= 0.0 && !self.sys.guard_enabled(&st.x)) {
+                        fresh = false;
+                    }
                     g0 = g1;
                 }
                 if let Some(reason) = failure {
@@ -565,6 +616,41 @@ impl<Sys> Simulator<'_, Sys> {
                     ga *= 0.5;
                 }
                 last_side = -1;
+            }
+        }
+        b
+    }
+}
+
+impl<Sys> Simulator<'_, Sys> {
+    /// The first `s` in `[0, h]` at which the state `RK4(x, u, s)` is past
+    /// the surface with its guard enabled (bisection to the event
+    /// tolerance; 0 if it already is at `s = 0`), for a penetration taken
+    /// as the event.
+    fn locate_enabling<const NX: usize, const NU: usize>(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &[f64; 2],
+        h: f64,
+    ) -> f64
+    where
+        Sys: SimulationModel<NX, NU>,
+    {
+        let past = |s: f64| {
+            let y = self.step(x, u, force, s);
+            self.sys.guard(&y) <= 0.0 && self.sys.guard_enabled(&y)
+        };
+        if past(0.0) {
+            return 0.0;
+        }
+        let (mut a, mut b) = (0.0, h);
+        while b - a > self.settings.event_tolerance {
+            let m = 0.5 * (a + b);
+            if past(m) {
+                b = m;
+            } else {
+                a = m;
             }
         }
         b

@@ -197,7 +197,15 @@ fn an_unactuated_biped_falls_and_says_why() {
     assert!(!run.outcome.survived());
     let reason = run.outcome.reason().unwrap();
     eprintln!("fell: {reason} at {:?}", run.final_time);
-    assert!(reason.contains("knee") || reason.contains("hip") || reason.contains("torso"), "{reason}");
+    // it collapses with the swing foot passing under the ground behind the
+    // stance foot, then ahead of it: a penetration, or a named fall before
+    assert!(
+        reason.contains("knee")
+            || reason.contains("hip")
+            || reason.contains("torso")
+            || reason.contains("under the ground"),
+        "{reason}"
+    );
     assert!(run.final_time < 2.0);
 }
 
@@ -283,4 +291,93 @@ fn event_location_closes_its_bracket_in_a_few_guard_evaluations() {
     let steps = 2500;
     let locate = counting.guards.load(std::sync::atomic::Ordering::Relaxed) - steps;
     assert!(locate <= 8 * run.events.len(), "{locate} guard evaluations for {} events", run.events.len());
+}
+
+/// A toy walker whose "foot" height `y` falls at 1 m/s while its guard is
+/// disabled until the phase `z` (rising at 1 /s) becomes positive: started
+/// at `(0.2, -0.5)`, the foot crosses the ground at t = 0.2 s unseen, and at
+/// t = 0.5 s, when the guard becomes enabled, it is 0.3 m below the ground.
+#[derive(Clone, Copy)]
+struct LateGuard {
+    penetration: hybrid_core::Penetration,
+}
+
+impl HybridSystem<2, 1> for LateGuard {
+    fn flow<S: Scalar>(&self, _x: &SVector<S, 2>, _u: &SVector<S, 1>) -> SVector<S, 2> {
+        SVector::from([S::from(-1.0), S::one()])
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        x[0]
+    }
+    /// The foot is put back 0.1 m above the ground and the phase restarts.
+    fn reset<S: Scalar>(&self, _x: &SVector<S, 2>) -> SVector<S, 2> {
+        SVector::from([S::from(0.1), S::from(-0.05)])
+    }
+    fn guard_enabled(&self, x: &SVector<f64, 2>) -> bool {
+        x[1] > 0.0
+    }
+}
+
+impl SimulationModel<2, 1> for LateGuard {
+    fn penetration(&self) -> hybrid_core::Penetration {
+        self.penetration
+    }
+}
+
+fn late_guard_run(penetration: hybrid_core::Penetration) -> sim::Run<2, 1> {
+    let sys = LateGuard { penetration };
+    let sim =
+        Simulator::new(&sys, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
+    sim.run(&mut ZeroControl, &vector![0.2, -0.5], 0.7, &[])
+}
+
+#[test]
+fn a_crossing_while_the_guard_is_disabled_ends_the_run_as_a_penetration() {
+    let run = late_guard_run(hybrid_core::Penetration::Fail);
+    assert!(run.events.is_empty());
+    match run.outcome {
+        sim::Outcome::Penetration { time, .. } => assert!((0.5..=0.501 + 1e-12).contains(&time), "found at {time} s"),
+        ref o => panic!("expected a penetration, got {o:?}"),
+    }
+    assert!(!run.outcome.survived());
+    assert!(run.outcome.reason().is_some_and(|r| r.contains("penetrated")));
+}
+
+#[test]
+fn a_penetration_taken_as_the_event_is_located_where_the_guard_becomes_enabled() {
+    let run = late_guard_run(hybrid_core::Penetration::Event);
+    assert!(run.outcome.survived(), "{:?}", run.outcome);
+    let e = run.events.first().expect("the penetration is an event");
+    // the guard becomes enabled at z = 0, t = 0.5 s, with the foot at -0.3 m
+    assert!((e.time - 0.5).abs() < 1e-9, "event at {} s", e.time);
+    assert!((e.x_minus[0] + 0.3).abs() < 1e-9 && e.x_minus[1].abs() < 1e-9, "{:?}", e.x_minus);
+    assert_eq!(e.x_plus, [0.1, -0.05]);
+    // after the reset the guard is enabled at 0.55 s with the foot still
+    // 0.05 m up, so the next crossing, at 0.6 s, is an ordinary event
+    assert_eq!(run.events.len(), 2, "{:?}", run.events.iter().map(|e| e.time).collect::<Vec<_>>());
+    assert!((run.events[1].time - 0.6).abs() < 1e-9, "second event at {} s", run.events[1].time);
+    assert!(run.events[1].x_minus[0].abs() < 1e-9);
+}
+
+#[test]
+fn a_ball_started_below_the_ground_is_a_penetration_and_one_bouncing_on_it_is_not() {
+    let ball = BouncingBall::default();
+    let sim =
+        Simulator::new(&ball, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
+    let run = sim.run(&mut ZeroControl, &vector![-0.1, 0.0], 1.0, &[]);
+    assert!(
+        matches!(run.outcome, sim::Outcome::Penetration { time, .. } if (time - 1e-3).abs() < 1e-12),
+        "{:?}",
+        run.outcome
+    );
+    // thrown up from the ground itself: the start on the surface is not a penetration
+    let run = sim.run(&mut ZeroControl, &vector![0.0, 2.0], 1.0, &[]);
+    assert!(run.outcome.survived(), "{:?}", run.outcome);
+    // flights of 2 v / g = 0.408 s shrinking by e = 0.8: bounces at 0.408, 0.734, 0.995 s
+    let flight = 2.0 * 2.0 / ball.gravity;
+    let expected = [flight, flight * 1.8, flight * (1.8 + 0.64)];
+    assert_eq!(run.events.len(), 3, "bounces at {:?}", run.events.iter().map(|e| e.time).collect::<Vec<_>>());
+    for (e, t) in run.events.iter().zip(expected) {
+        assert!((e.time - t).abs() < 1e-9, "bounce at {} s, expected {t} s", e.time);
+    }
 }
