@@ -122,6 +122,102 @@ fn solve_point(cfg: &Config, speed: f64, slope: f64, starts: &[Option<&GaitFile>
     (None, why)
 }
 
+/// The checkpoints of a library build: every solve of a grid point from
+/// its starts, written atomically to `<out>/library-checkpoints/` as it
+/// finishes, so that a build that is killed resumes where it stopped. The
+/// directory holds the configuration it was made with; a build with another
+/// configuration refuses to resume from it. It is removed once
+/// `library.json` is written.
+pub struct Checkpoints {
+    dir: std::path::PathBuf,
+}
+
+/// Schema of one checkpoint.
+pub const CHECKPOINT_SCHEMA: &str = "library-checkpoint/1";
+
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    schema: String,
+    key: String,
+    gait: Option<GaitFile>,
+    why: Vec<String>,
+}
+
+impl Checkpoints {
+    /// The checkpoints of a build of `cfg` into `out`: resumed when the
+    /// directory exists with the same configuration, `Err` (exit 2) when it
+    /// holds another one.
+    pub fn open(out: &Path, cfg: &Config) -> anyhow::Result<Self> {
+        let dir = out.join("library-checkpoints");
+        let config = cfg.to_toml();
+        let stored = dir.join("config.toml");
+        match std::fs::read_to_string(&stored) {
+            Ok(text) if text == config => {}
+            Ok(_) => {
+                return Err(bad_input(format!(
+                    "{} holds the checkpoints of a library build with another configuration;                      rerun with that configuration to resume it, or remove the directory to start afresh",
+                    dir.display()
+                )));
+            }
+            Err(_) => artifact::write_atomic(&stored, config.as_bytes())?,
+        }
+        Ok(Self { dir })
+    }
+
+    fn path(&self, key: &str) -> std::path::PathBuf {
+        let name: String =
+            key.chars().map(|c| if c.is_ascii_alphanumeric() || c == '.' || c == '-' { c } else { '_' }).collect();
+        self.dir.join(format!("{name}.json"))
+    }
+
+    /// The stored solve of `key`, if a readable one of this key exists.
+    fn load(&self, key: &str) -> Option<(Option<GaitFile>, Vec<String>)> {
+        let text = std::fs::read_to_string(self.path(key)).ok()?;
+        let c: Checkpoint = serde_json::from_str(&text).ok()?;
+        (c.schema == CHECKPOINT_SCHEMA && c.key == key && c.gait.as_ref().is_none_or(|g| g.validate().is_ok()))
+            .then_some((c.gait, c.why))
+    }
+
+    fn store(&self, key: &str, res: &(Option<GaitFile>, Vec<String>)) -> anyhow::Result<()> {
+        let c =
+            Checkpoint { schema: CHECKPOINT_SCHEMA.into(), key: key.into(), gait: res.0.clone(), why: res.1.clone() };
+        artifact::write_json(&self.path(key), &c)
+    }
+
+    /// Removes the checkpoints (the library is written).
+    pub fn remove(self) -> anyhow::Result<()> {
+        std::fs::remove_dir_all(&self.dir).map_err(|e| anyhow::anyhow!("removing {}: {e}", self.dir.display()))
+    }
+}
+
+/// [`solve_point`] through the checkpoints: a solve already stored for the
+/// same point and starts is read back instead of being run again.
+fn solve_point_checkpointed(
+    cfg: &Config,
+    speed: f64,
+    slope: f64,
+    starts: &[Option<&GaitFile>],
+    checkpoints: Option<&Checkpoints>,
+) -> (Option<GaitFile>, Vec<String>) {
+    let Some(cp) = checkpoints else { return solve_point(cfg, speed, slope, starts) };
+    let from: Vec<String> = starts
+        .iter()
+        .map(|s| s.map_or("default".to_string(), |g| format!("{:.6}_{:.6}", g.speed, g.slope_degrees)))
+        .collect();
+    let key = format!("{speed:.6}_{slope:.6}-from-{}", from.join("+"));
+    if let Some(res) = cp.load(&key) {
+        return res;
+    }
+    let res = solve_point(cfg, speed, slope, starts);
+    if let Err(e) = cp.store(&key, &res) {
+        // a checkpoint that cannot be written only costs the resume
+        let mut res = res;
+        res.1.push(format!("checkpoint not written: {e:#}"));
+        return res;
+    }
+    res
+}
+
 /// One grid point's slot in [`continuation_outward`].
 enum Slot<G> {
     Waiting,
@@ -260,7 +356,7 @@ fn continuation_outward<G: Clone + Send + Sync>(
 }
 
 /// Builds the library over `cfg.library.speeds` x `cfg.library.slopes`.
-pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
+pub fn build(cfg: &Config, output: Output, checkpoints: Option<&Checkpoints>) -> anyhow::Result<LibraryFile> {
     let t0 = Instant::now();
     let (speeds, slopes) = (&cfg.library.speeds, &cfg.library.slopes);
     if speeds.is_empty() || slopes.is_empty() {
@@ -313,7 +409,7 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
     let mut failures = Vec::new();
     if cfg.library.continuation == "always" {
         for (p, res) in continuation_outward(&points, &ring, &|a, b| d2(at(a), at(b)), &|p, starts| {
-            let res = solve_point(cfg, at(p).0, at(p).1, starts);
+            let res = solve_point_checkpointed(cfg, at(p).0, at(p).1, starts, checkpoints);
             tick(p);
             res
         }) {
@@ -327,7 +423,7 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
         let results: Vec<Attempt> = points
             .par_iter()
             .map(|p| {
-                let res = solve_point(cfg, at(*p).0, at(*p).1, &[None]);
+                let res = solve_point_checkpointed(cfg, at(*p).0, at(*p).1, &[None], checkpoints);
                 tick(*p);
                 (*p, res)
             })
@@ -362,7 +458,7 @@ pub fn build(cfg: &Config, output: Output) -> anyhow::Result<LibraryFile> {
                     let p = pending[*k].0;
                     // the wave holds only points with a solved neighbour
                     let i = nearest(&solved, p).expect("a solved neighbour");
-                    let res = solve_point(cfg, at(p).0, at(p).1, &[Some(&solved[i].1)]);
+                    let res = solve_point_checkpointed(cfg, at(p).0, at(p).1, &[Some(&solved[i].1)], checkpoints);
                     tick(p);
                     (*k, solved[i].0, res)
                 })
@@ -535,10 +631,14 @@ fn start_value(g: &GaitFile) -> anyhow::Result<StartValue<10>> {
     Ok(StartValue { value, gradient: SVector::from(*gradient), hessian: SMatrix::from_fn(|i, j| hessian[i][j]) })
 }
 
-/// `cargo xtask library`: builds, prints, writes `library.json` and `library.{svg,png}`.
+/// `cargo xtask library`: builds (resuming from the checkpoints of a build
+/// of the same configuration into `out` that was killed), prints, writes
+/// `library.json` and `library.{svg,png}`.
 pub fn run(cfg: &Config, out: &Path, output: Output) -> anyhow::Result<LibraryFile> {
-    let lib = build(cfg, output)?;
+    let checkpoints = Checkpoints::open(out, cfg)?;
+    let lib = build(cfg, output, Some(&checkpoints))?;
     artifact::write_json(&out.join("library.json"), &lib)?;
+    checkpoints.remove()?;
     figure(&lib, out)?;
     if output.verbose() {
         print_summary(&lib);

@@ -162,3 +162,83 @@ fn corrupted_or_mismatched_libraries_exit_2() {
     let o = xtask(&["evaluate", "compare", "--gait", s(&gait), "--out", s(d.path())]);
     assert_eq!(o.status.code(), Some(2), "compare without a library is bad input");
 }
+
+/// The library without what differs from run to run: timings and dates.
+fn without_timings(v: &serde_json::Value) -> serde_json::Value {
+    match v {
+        serde_json::Value::Object(m) => serde_json::Value::Object(
+            m.iter()
+                .filter(|(k, _)| !matches!(k.as_str(), "seconds" | "created_unix" | "profile"))
+                .map(|(k, x)| (k.clone(), without_timings(x)))
+                .collect(),
+        ),
+        serde_json::Value::Array(a) => serde_json::Value::Array(a.iter().map(without_timings).collect()),
+        x => x.clone(),
+    }
+}
+
+#[test]
+fn a_killed_library_build_resumes_and_keeps_the_previous_library() {
+    let d = tempfile::tempdir().expect("temporary directory");
+    let cfg = d.path().join("lib.toml");
+    std::fs::write(&cfg, "[library]\nspeeds = [0.4, 0.5, 0.6]\nslopes = [0.0]\n").expect("write");
+    let reference = d.path().join("reference");
+    let started = std::time::Instant::now();
+    let o = xtask(&["library", "--quiet", "--config", s(&cfg), "--out", s(&reference)]);
+    let build_time = started.elapsed().as_secs_f64();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let expected = without_timings(&json(&reference.join("library.json")));
+    assert_eq!(expected["gaits"].as_array().map(Vec::len), Some(3), "the small grid builds");
+    assert!(!reference.join("library-checkpoints").exists(), "checkpoints removed after the library is written");
+
+    // a previous library in the directory of the builds that get killed
+    let out = d.path().join("killed");
+    std::fs::create_dir_all(&out).expect("mkdir");
+    std::fs::copy(reference.join("library.json"), out.join("library.json")).expect("copy");
+    // kill moments spread over the build's length, from a fixed seed
+    let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut checkpoints_seen = 0;
+    for i in 0..20 {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let fraction = (state >> 11) as f64 / (1u64 << 53) as f64;
+        let delay = std::time::Duration::from_secs_f64(0.05 + fraction * build_time);
+        let mut child = Command::new(env!("CARGO_BIN_EXE_xtask"))
+            .args(["library", "--quiet", "--config", s(&cfg), "--out", s(&out)])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn");
+        std::thread::sleep(delay);
+        let _ = child.kill(); // SIGKILL; the build may have finished already
+        let _ = child.wait();
+        let now = without_timings(&json(&out.join("library.json")));
+        assert_eq!(
+            now, expected,
+            "kill {i} after {delay:?}: library.json is not the previous (or an equal new) library"
+        );
+        if out.join("library-checkpoints").exists() {
+            checkpoints_seen += 1;
+        }
+    }
+    assert!(checkpoints_seen > 0, "no kill interrupted a build");
+    // the resumed build gives the library of the uninterrupted one
+    let o = xtask(&["library", "--quiet", "--config", s(&cfg), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(without_timings(&json(&out.join("library.json"))), expected);
+    assert!(!out.join("library-checkpoints").exists());
+}
+
+#[test]
+fn checkpoints_of_another_configuration_are_refused() {
+    let d = tempfile::tempdir().expect("temporary directory");
+    let cp = d.path().join("library-checkpoints");
+    std::fs::create_dir_all(&cp).expect("mkdir");
+    std::fs::write(cp.join("config.toml"), "[library]\nspeeds = [0.9]\n").expect("write");
+    let o = xtask(&["library", "--quiet", "--out", s(d.path())]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("another configuration") && stderr(&o).contains("library-checkpoints"),
+        "{}",
+        stderr(&o)
+    );
+}
