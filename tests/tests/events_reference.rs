@@ -6,8 +6,8 @@
 //! step. Every impact of the reference is found, in the same order, at the
 //! same time to 1e-7 s (measured: at most 1.3e-9 s over these 40 runs and
 //! 1.5e-8 s over the 1,000 of the long mode, the difference of the two
-//! integrations, not of the location, whose tolerance is 1e-10 s), and each
-//! is located on the guard surface.
+//! integrations, not of the location), and each is located to 1e-9 s of
+//! its own crossing (guard over guard rate at the located state).
 
 use std::sync::OnceLock;
 
@@ -53,10 +53,14 @@ fn check(cases: u32) {
             for (k, (e, f)) in run.events.iter().zip(&reference.events).enumerate() {
                 prop_assert!((e.time - f.time).abs() < 1e-7, "impact {k} at {} s, reference {} s", e.time, f.time);
                 worst.set(worst.get().max((e.time - f.time).abs()));
-                // located on the surface: the foot moves at about 1 m/s, so
-                // 1e-9 s of timing is 1e-9 m of height
-                let g = robot.guard(&SVector::from(e.x_minus));
-                prop_assert!(g <= 0.0 && g > -1e-8, "impact {k}: guard {g} at the located state");
+                // located on the surface to 1e-9 s: the guard's value over its
+                // rate at the located state is the time to the crossing
+                let xm = SVector::from(e.x_minus);
+                let g = robot.guard(&xm);
+                let v = robot.kinematics(&xm).swing_foot.vel;
+                let rate = v[1] - robot.slope().tan() * v[0];
+                prop_assert!(g <= 0.0 && rate < 0.0, "impact {k}: guard {g}, rate {rate}");
+                prop_assert!(-g / -rate < 1e-9, "impact {k} located {} s past the crossing", g / rate);
             }
             events_checked.set(events_checked.get() + run.events.len());
             Ok(())

@@ -1,7 +1,7 @@
 //! Generated bad input: random mutations of a valid configuration, gait file
 //! and library file never panic. Each is accepted (and then runs without a
 //! panic and without a silent NaN) or refused with a message that names the
-//! field and the command that writes a new file.
+//! field and the command that writes a new file, as a bad-input error (exit 2).
 //!
 //! A fixed seed each; 500 cases per file kind here, 10,000 with
 //! `cargo test -p xtask --test generated_inputs -- --ignored`.
@@ -167,7 +167,8 @@ fn check_gait_mutations(cases: u32) {
                 Ok(g) => sound(&g).and_then(|()| use_gait(&cfg, &g)).map(|()| true),
                 Err(e) => {
                     let msg = format!("{e:#}");
-                    let named = msg.contains("gait.json") && msg.contains("cargo xtask optimize");
+                    let exit_2 = matches!(e.downcast_ref::<xtask::CliError>(), Some(xtask::CliError::BadInput(_)));
+                    let named = exit_2 && msg.contains("gait.json") && msg.contains("cargo xtask optimize");
                     if named { Ok(false) } else { Err(format!("an error without the file or the remedy: {msg}")) }
                 }
             }));
@@ -228,7 +229,8 @@ fn check_library_mutations(cases: u32) {
                 Err(e) => {
                     refused.set(refused.get() + 1);
                     let msg = format!("{e:#}");
-                    if msg.contains("library.json") && msg.contains("cargo xtask library") {
+                    let exit_2 = matches!(e.downcast_ref::<xtask::CliError>(), Some(xtask::CliError::BadInput(_)));
+                    if exit_2 && msg.contains("library.json") && msg.contains("cargo xtask library") {
                         Ok(())
                     } else {
                         Err(format!("an error without the file or the remedy: {msg}"))
@@ -319,7 +321,8 @@ fn check_config_mutations(cases: u32) {
                 Err(e) => {
                     refused.set(refused.get() + 1);
                     let msg = format!("{e:#}");
-                    let named = parts.iter().any(|p| msg.contains(p)) || msg.contains("_typo");
+                    let exit_2 = matches!(e.downcast_ref::<xtask::CliError>(), Some(xtask::CliError::BadInput(_)));
+                    let named = exit_2 && (parts.iter().any(|p| msg.contains(p)) || msg.contains("_typo"));
                     if named { Ok(()) } else { Err(format!("the error does not name `{key}`: {msg}")) }
                 }
             }));
