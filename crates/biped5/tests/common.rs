@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use biped5::Biped;
-use hybrid_core::{HybridSystem, Scalar};
+use hybrid_core::{HybridSystem, Rk4, Scalar};
 use nalgebra::SVector;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -59,4 +59,24 @@ impl HybridSystem<10, 5> for AdBiped {
     fn path_constraints<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
         self.0.path_constraints(x, u, out)
     }
+}
+
+/// The largest deviation of the energy from its start along the unactuated
+/// flow from `x0` by RK4 steps of `dt` over `duration`, and that energy.
+pub fn energy_drift(robot: &Biped, x0: &SVector<f64, 10>, dt: f64, duration: f64) -> (f64, f64) {
+    let rk4 = Rk4::new(1);
+    let u = SVector::<f64, 5>::zeros();
+    let e = |x: &SVector<f64, 10>| {
+        let (k, p) = robot.energy(x);
+        k + p
+    };
+    let e0 = e(x0);
+    let mut x = *x0;
+    let mut drift: f64 = 0.0;
+    let steps = (duration / dt).round() as usize;
+    for _ in 0..steps {
+        x = rk4.step_f64(robot, &x, &u, dt).0;
+        drift = drift.max((e(&x) - e0).abs());
+    }
+    (drift, e0)
 }

@@ -5,8 +5,11 @@
 //! admissibility report agrees with an independent check from the momentum
 //! balance. 200 cases each here, 5,000 with `--ignored`.
 
+mod common;
+
 use biped5::{Biped, ContactViolation};
-use hybrid_core::{HybridSystem, Rk4};
+use common::energy_drift;
+use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
@@ -22,31 +25,14 @@ fn state() -> impl Strategy<Value = SVector<f64, 10>> {
         .prop_map(|((a, b, c, d, e), v)| SVector::from([a, b, c, d, e, v[0], v[1], v[2], v[3], v[4]]))
 }
 
-fn energy_drift(robot: &Biped, x0: &SVector<f64, 10>, dt: f64, duration: f64) -> f64 {
-    let rk4 = Rk4::new(1);
-    let u = SVector::<f64, 5>::zeros();
-    let e = |x: &SVector<f64, 10>| {
-        let (k, p) = robot.energy(x);
-        k + p
-    };
-    let e0 = e(x0);
-    let mut x = *x0;
-    let mut drift: f64 = 0.0;
-    for _ in 0..(duration / dt).round() as usize {
-        x = rk4.step_f64(robot, &x, &u, dt).0;
-        drift = drift.max((e(&x) - e0).abs());
-    }
-    drift
-}
-
 fn check_energy(cases: u32) {
     let robot = Biped::default();
     let scale = robot.params.total_mass() * robot.params.gravity;
     runner(cases, 3)
         .run(&state(), |x0| {
             // 0.1 s of the unactuated fall from the state
-            let d1 = energy_drift(&robot, &x0, 1e-3, 0.1);
-            let d2 = energy_drift(&robot, &x0, 5e-4, 0.1);
+            let (d1, _) = energy_drift(&robot, &x0, 1e-3, 0.1);
+            let (d2, _) = energy_drift(&robot, &x0, 5e-4, 0.1);
             prop_assert!(d1 / scale < 1e-5, "drift {d1} J from {x0:?}");
             // fourth order: halving dt divides the drift by 16 in the limit
             // (above the round-off level, where the ratio means nothing)

@@ -4,9 +4,9 @@
 mod common;
 
 use biped5::{Biped, BipedParams, ContactViolation};
-use common::random_state;
+use common::{energy_drift, random_state};
+use hybrid_core::HybridSystem;
 use hybrid_core::num_dual::{Dual2Vec, DualNum};
-use hybrid_core::{HybridSystem, Rk4};
 use nalgebra::{SMatrix, SVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -82,24 +82,6 @@ fn mass_matrix_and_bias_match_an_independent_lagrangian() {
         let eig = m.symmetric_eigenvalues();
         assert!(eig.min() > 0.0, "M not positive definite: {eig}");
     }
-}
-
-fn energy_drift(robot: &Biped, x0: &SVector<f64, 10>, dt: f64, duration: f64) -> (f64, f64) {
-    let rk4 = Rk4::new(1);
-    let u = SVector::<f64, 5>::zeros();
-    let e = |x: &SVector<f64, 10>| {
-        let (k, p) = robot.energy(x);
-        k + p
-    };
-    let e0 = e(x0);
-    let mut x = *x0;
-    let mut drift: f64 = 0.0;
-    let steps = (duration / dt).round() as usize;
-    for _ in 0..steps {
-        x = rk4.step_f64(robot, &x, &u, dt).0;
-        drift = drift.max((e(&x) - e0).abs());
-    }
-    (drift, e0)
 }
 
 /// With `u = 0` and no impact the flow is conservative. RK4's global error

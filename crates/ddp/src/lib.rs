@@ -122,6 +122,24 @@ impl Default for Penalties {
     }
 }
 
+impl Penalties {
+    /// No penalty at all: the unconstrained problem of eqs. (13)-(28) alone
+    /// (for problems whose answer is known without constraints).
+    pub fn none() -> Self {
+        Self {
+            path: 0.0,
+            state_bounds: 0.0,
+            control_bounds: 0.0,
+            node: 0.0,
+            guard: 0.0,
+            impact: 0.0,
+            periodicity: 0.0,
+            deviation_state: 0.0,
+            deviation_control: 0.0,
+        }
+    }
+}
+
 /// Settings of the DDP solver.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

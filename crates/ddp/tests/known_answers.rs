@@ -8,20 +8,6 @@ use hybrid_core::systems::LinearReset;
 use hybrid_core::{HybridSystem, Rk4, Scalar, StepHessian};
 use nalgebra::{DMatrix, SMatrix, SVector, vector};
 
-fn no_penalties() -> Penalties {
-    Penalties {
-        path: 0.0,
-        state_bounds: 0.0,
-        control_bounds: 0.0,
-        node: 0.0,
-        guard: 0.0,
-        impact: 0.0,
-        periodicity: 0.0,
-        deviation_state: 0.0,
-        deviation_control: 0.0,
-    }
-}
-
 fn lti(reset: SMatrix<f64, 2, 2>, p: SMatrix<f64, 2, 2>) -> LinearReset<2, 1> {
     LinearReset {
         a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3), // unstable open loop
@@ -50,7 +36,7 @@ fn problem(n: usize, dt: f64) -> PeriodicProblem<2, 1> {
 
 fn exact_settings() -> DdpSettings {
     DdpSettings {
-        penalties: no_penalties(),
+        penalties: Penalties::none(),
         max_sweeps: 20000,
         sweep_tolerance: 1e-15,
         reuse_hessian_below: 0.0,

@@ -31,19 +31,8 @@ fn system() -> LinearReset<2, 1> {
 }
 
 fn settings() -> DdpSettings {
-    let none = Penalties {
-        path: 0.0,
-        state_bounds: 0.0,
-        control_bounds: 0.0,
-        node: 0.0,
-        guard: 0.0,
-        impact: 0.0,
-        periodicity: 0.0,
-        deviation_state: 0.0,
-        deviation_control: 0.0,
-    };
     DdpSettings {
-        penalties: none,
+        penalties: Penalties::none(),
         initial_state: InitialState::Fixed,
         feedback_penalties: None,
         sweep_tolerance: 1e-12,

@@ -295,6 +295,15 @@ impl<const NX: usize, const NU: usize> Run<NX, NU> {
         Some((0..self.times.len()).map(|k| self.outputs[k * n + i]).collect())
     }
 
+    /// Accounts for the control `u` applied for `h` seconds (saturated or not).
+    fn charge(&mut self, u: &SVector<f64, NU>, saturated: bool, h: f64) {
+        self.torque_cost += u.norm_squared() * h;
+        self.peak_control = self.peak_control.max(u.amax());
+        if saturated {
+            self.saturated_time += h;
+        }
+    }
+
     /// Every named violation of every event, with its time.
     pub fn contact_violations(&self) -> Vec<(f64, &'static str)> {
         self.events.iter().flat_map(|e| e.violations.iter().map(move |v| (e.time, *v))).collect()
@@ -464,11 +473,7 @@ impl<Sys> Simulator<'_, Sys> {
                 if event.is_none() && g1 < 0.0 && !(fresh && g1 >= g0) && self.sys.guard_enabled(&x_end) {
                     match self.sys.penetration() {
                         Penetration::Fail => {
-                            run.torque_cost += u.norm_squared() * h;
-                            run.peak_control = run.peak_control.max(u.amax());
-                            if saturated {
-                                run.saturated_time += h;
-                            }
+                            run.charge(&u, saturated, h);
                             st.x = x_end;
                             st.t = tb;
                             let (time, reason) = (st.t, self.sys.penetration_reason().to_string());
@@ -481,11 +486,7 @@ impl<Sys> Simulator<'_, Sys> {
                     }
                 }
                 if let Some((s, xm)) = event {
-                    run.torque_cost += u.norm_squared() * s;
-                    run.peak_control = run.peak_control.max(u.amax());
-                    if saturated {
-                        run.saturated_time += s;
-                    }
+                    run.charge(&u, saturated, s);
                     let report = self.sys.event_report(&xm);
                     let xp = self.sys.reset(&xm);
                     st.stance = [st.stance[0] + report.frame_shift[0], st.stance[1] + report.frame_shift[1]];
@@ -512,11 +513,7 @@ impl<Sys> Simulator<'_, Sys> {
                     advanced = true;
                 }
                 if !advanced {
-                    run.torque_cost += u.norm_squared() * h;
-                    run.peak_control = run.peak_control.max(u.amax());
-                    if saturated {
-                        run.saturated_time += h;
-                    }
+                    run.charge(&u, saturated, h);
                     st.x = x_end;
                     st.t = tb;
                     if g1 > 0.0 || (fresh && g1 <= 0.0 && !self.sys.guard_enabled(&st.x)) {
