@@ -3,8 +3,8 @@
 //! with `--ignored`): the biped walks under a controller sampled on the DDP
 //! grid from each impact (`proposed-phase`), so the control is the same
 //! function of time in both runs and they differ only by the integration
-//! step. Every impact of the reference is found, in the same order, at the
-//! same time to 1e-7 s (measured: at most 1.3e-9 s over these 40 runs and
+//! step. Every impact of the reference is found, in the same order, in the
+//! same simulator step, at the same time to 1e-7 s (measured: at most 1.3e-9 s over these 40 runs and
 //! 1.5e-8 s over the 1,000 of the long mode, the difference of the two
 //! integrations, not of the location), and each is located to 1e-9 s of
 //! its own crossing (guard over guard rate at the located state).
@@ -53,6 +53,16 @@ fn check(cases: u32) {
             for (k, (e, f)) in run.events.iter().zip(&reference.events).enumerate() {
                 prop_assert!((e.time - f.time).abs() < 1e-7, "impact {k} at {} s, reference {} s", e.time, f.time);
                 worst.set(worst.get().max((e.time - f.time).abs()));
+                // in the same 1 ms step of the simulator (unless the reference's
+                // time lies within the comparison tolerance of a step boundary)
+                let dt = cfg.simulation.dt;
+                let near_boundary = ((f.time / dt).round() * dt - f.time).abs() < 1e-7;
+                prop_assert!(
+                    near_boundary || (e.time / dt).floor() == (f.time / dt).floor(),
+                    "impact {k} in step {} against the reference's {}",
+                    (e.time / dt).floor(),
+                    (f.time / dt).floor()
+                );
                 // located on the surface to 1e-9 s: the guard's value over its
                 // rate at the located state is the time to the crossing
                 let xm = SVector::from(e.x_minus);
