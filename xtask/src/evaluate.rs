@@ -194,7 +194,7 @@ pub fn policy_on(
     Ok(match c {
         Controller::PhaseInterpolated => {
             let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
-            let phase: controller::PhaseCoordinate<10> = std::sync::Arc::new(move |x| robot.kinematics(x).hip.pos[0]);
+            let phase: controller::PhaseCoordinate<10> = std::sync::Arc::new(move |x| robot.hip_position(x)[0]);
             let end =
                 SVector::from(*g.ddp.states.last().ok_or_else(|| crate::bad_input("the gait has no DDP states"))?);
             Box::new(controller::PhaseInterpolated::new(pipeline::controller_models(g), phase)?.ending_at(end)?)

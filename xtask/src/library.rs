@@ -130,6 +130,8 @@ fn solve_point(cfg: &Config, speed: f64, slope: f64, starts: &[Option<&GaitFile>
 /// `library.json` is written.
 pub struct Checkpoints {
     dir: std::path::PathBuf,
+    /// Checkpoints that could not be written (the build goes on without them).
+    unwritten: std::sync::Mutex<Vec<String>>,
 }
 
 /// Schema of one checkpoint.
@@ -161,7 +163,7 @@ impl Checkpoints {
             }
             Err(_) => artifact::write_atomic(&stored, config.as_bytes())?,
         }
-        Ok(Self { dir })
+        Ok(Self { dir, unwritten: std::sync::Mutex::new(Vec::new()) })
     }
 
     fn path(&self, key: &str) -> std::path::PathBuf {
@@ -178,10 +180,19 @@ impl Checkpoints {
             .then_some((c.gait, c.why))
     }
 
-    fn store(&self, key: &str, res: &(Option<GaitFile>, Vec<String>)) -> anyhow::Result<()> {
+    /// Stores the solve of `key`; a checkpoint that cannot be written only
+    /// costs the resume, and is reported by [`Checkpoints::unwritten`].
+    fn store(&self, key: &str, res: &(Option<GaitFile>, Vec<String>)) {
         let c =
             Checkpoint { schema: CHECKPOINT_SCHEMA.into(), key: key.into(), gait: res.0.clone(), why: res.1.clone() };
-        artifact::write_json(&self.path(key), &c)
+        if let Err(e) = artifact::write_json(&self.path(key), &c) {
+            self.unwritten.lock().unwrap_or_else(|p| p.into_inner()).push(format!("{key}: {e:#}"));
+        }
+    }
+
+    /// The checkpoints that could not be written, with the reason.
+    pub fn unwritten(&self) -> Vec<String> {
+        self.unwritten.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     /// Removes the checkpoints (the library is written).
@@ -209,12 +220,7 @@ fn solve_point_checkpointed(
         return res;
     }
     let res = solve_point(cfg, speed, slope, starts);
-    if let Err(e) = cp.store(&key, &res) {
-        // a checkpoint that cannot be written only costs the resume
-        let mut res = res;
-        res.1.push(format!("checkpoint not written: {e:#}"));
-        return res;
-    }
+    cp.store(&key, &res);
     res
 }
 
@@ -638,6 +644,14 @@ pub fn run(cfg: &Config, out: &Path, output: Output) -> anyhow::Result<LibraryFi
     let checkpoints = Checkpoints::open(out, cfg)?;
     let lib = build(cfg, output, Some(&checkpoints))?;
     artifact::write_json(&out.join("library.json"), &lib)?;
+    let unwritten = checkpoints.unwritten();
+    if !unwritten.is_empty() {
+        eprintln!(
+            "warning: {} checkpoints could not be written (a killed build would have solved those points again); first: {}",
+            unwritten.len(),
+            unwritten[0]
+        );
+    }
     checkpoints.remove()?;
     figure(&lib, out)?;
     if output.verbose() {

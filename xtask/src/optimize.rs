@@ -52,7 +52,7 @@ pub fn optimize_gait_from(
                     "  {:>12} {:>9} {:>9} {:>5} {:>9} {:<26} {:<16} starts",
                     "J", "T [s]", "step [m]", "its", "violation", "swing pattern", "status"
                 );
-                for o in &one.optima {
+                for o in &one.record.optima {
                     println!(
                         "  {:>12.6} {:>9.5} {:>9.4} {:>5} {:>9.1e} {:<26} {:<16} {}",
                         o.cost,
@@ -67,11 +67,10 @@ pub fn optimize_gait_from(
                 }
                 println!(
                     "  kept the best, from the start \"{}\" ({:.3} s wall for every start)",
-                    one.start, one.seconds
+                    one.record.start, one.record.seconds
                 );
             }
-            let (t, s, f) = (one.traj.clone(), one.sqp.clone(), one.fine_cost);
-            (t, s, f, Some(one))
+            (one.traj, one.sqp, one.fine_cost, Some(one.record))
         }
     };
     let (mean_speed, step_length) = pipeline::gait_measures(&robot, &traj);
@@ -198,7 +197,7 @@ pub fn optimize_gait_from(
 
 /// The multi-start's record in the gait file: the starts, every local
 /// optimum, and the wall time of the whole stage as `collocation.seconds`.
-fn record_stage_one(g: &mut GaitFile, one: Option<&pipeline::StageOne>) {
+fn record_stage_one(g: &mut GaitFile, one: Option<&pipeline::MultiStartRecord>) {
     if let Some(one) = one {
         g.collocation.seconds = one.seconds;
         g.collocation.start = one.start.clone();

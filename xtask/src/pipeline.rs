@@ -353,7 +353,14 @@ pub struct StageOne {
     pub sqp: SqpSolution,
     /// Its cost with 4x finer quadrature.
     pub fine_cost: f64,
-    /// The start that reached it.
+    /// What the gait file records of the multi-start.
+    pub record: MultiStartRecord,
+}
+
+/// The multi-start as the gait file records it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MultiStartRecord {
+    /// The start that reached the kept solution.
     pub start: String,
     /// Every distinct local optimum found, best first.
     pub optima: Vec<LocalOptimum>,
@@ -364,7 +371,11 @@ pub struct StageOne {
 /// The structured starts of the multi-start at `speed`: `(label, guess,
 /// continuation speed)`; a start with a continuation speed is first solved
 /// at that speed from its guess, and its solution is the guess at `speed`.
-fn starts(robot: &Biped, cfg: &Config, speed: f64) -> Vec<(String, PeriodicTrajectory<10, 5>, Option<f64>)> {
+fn starts(
+    robot: &Biped,
+    cfg: &Config,
+    speed: f64,
+) -> anyhow::Result<Vec<(String, PeriodicTrajectory<10, 5>, Option<f64>)>> {
     let n = cfg.collocation.intervals;
     let l = biped5::gait::guess_step_length(speed);
     let traj = |g: biped5::GaitGuess| PeriodicTrajectory {
@@ -379,11 +390,13 @@ fn starts(robot: &Biped, cfg: &Config, speed: f64) -> Vec<(String, PeriodicTraje
     for dv in cfg.collocation.continuation_starts.iter().copied() {
         let s = speed + dv;
         if s > 0.05 {
-            let r = robot.with_speed(s).unwrap_or_else(|_| robot.clone());
+            let r = robot.with_speed(s).map_err(|e| {
+                bad_input(format!("config key `collocation.continuation_starts`: {dv} gives {s} m/s: {e}"))
+            })?;
             v.push((format!("continued from {s:.2} m/s"), initial_guess(&r, cfg), Some(s)));
         }
     }
-    v
+    Ok(v)
 }
 
 fn rank(s: &SqpSolution) -> (u8, f64) {
@@ -404,7 +417,7 @@ pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> anyhow::Result<St
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let speed = robot.cost.desired_speed;
-    let mut list = starts(robot, cfg, speed);
+    let mut list = starts(robot, cfg, speed)?;
     if !cfg.collocation.multi_start {
         list.truncate(1);
     }
@@ -454,7 +467,8 @@ pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> anyhow::Result<St
     let best = order[0];
     let mut results = results;
     let (start, traj, sqp, fine_cost) = results.swap_remove(best);
-    Ok(StageOne { traj, sqp, fine_cost, start, optima, seconds: t0.elapsed().as_secs_f64() })
+    let record = MultiStartRecord { start, optima, seconds: t0.elapsed().as_secs_f64() };
+    Ok(StageOne { traj, sqp, fine_cost, record })
 }
 
 #[cfg(test)]

@@ -149,26 +149,36 @@ fn use_gait(cfg: &Config, g: &GaitFile) -> Result<(), String> {
     Ok(())
 }
 
-fn check_gait_mutations(cases: u32) {
-    let base = gait_json();
+/// Mutates one field of `base` per case, writes it as `file` and hands its
+/// path to `read_and_use`: `Err` is a refusal, which must be a bad-input
+/// error (exit 2) naming the file and the command `remedy`; `Ok(Err(why))`
+/// an accepted file whose use went wrong. Returns how many were accepted
+/// and refused.
+fn check_mutations(
+    base: &Value,
+    file: &str,
+    remedy: &str,
+    seed: u8,
+    cases: u32,
+    read_and_use: &dyn Fn(&std::path::Path) -> anyhow::Result<Result<(), String>>,
+) -> (u32, u32) {
     let fields = leaves_by_field(base);
     let dir = tempfile::tempdir().expect("temporary directory");
-    let path = dir.path().join("gait.json");
-    let cfg = Config::default();
+    let path = dir.path().join(file);
     let (accepted, refused) = (Cell::new(0), Cell::new(0));
-    runner(cases, 17)
+    runner(cases, seed)
         .run(&mutation(), |(f, l, kind, x)| {
             let (_, ptrs) = &fields[f % fields.len()];
             let ptr = &ptrs[l % ptrs.len()];
             let mut doc = base.clone();
             mutate(&mut doc, ptr, kind, x);
             std::fs::write(&path, serde_json::to_string(&doc).expect("JSON")).expect("write");
-            let outcome = catch_unwind(AssertUnwindSafe(|| match xtask::artifact::read_gait(&path) {
-                Ok(g) => sound(&g).and_then(|()| use_gait(&cfg, &g)).map(|()| true),
+            let outcome = catch_unwind(AssertUnwindSafe(|| match read_and_use(&path) {
+                Ok(used) => used.map(|()| true),
                 Err(e) => {
                     let msg = format!("{e:#}");
                     let exit_2 = matches!(e.downcast_ref::<xtask::CliError>(), Some(xtask::CliError::BadInput(_)));
-                    let named = exit_2 && msg.contains("gait.json") && msg.contains("cargo xtask optimize");
+                    let named = exit_2 && msg.contains(file) && msg.contains(remedy);
                     if named { Ok(false) } else { Err(format!("an error without the file or the remedy: {msg}")) }
                 }
             }));
@@ -183,8 +193,16 @@ fn check_gait_mutations(cases: u32) {
             }
         })
         .unwrap_or_else(|e| panic!("{e}"));
+    (accepted.get(), refused.get())
+}
+
+fn check_gait_mutations(cases: u32) {
+    let cfg = Config::default();
+    let (accepted, refused) = check_mutations(gait_json(), "gait.json", "cargo xtask optimize", 17, cases, &|path| {
+        let g = xtask::artifact::read_gait(path)?;
+        Ok(sound(&g).and_then(|()| use_gait(&cfg, &g)))
+    });
     // both answers occur: the mutations reach fields that are checked and fields that are not
-    let (accepted, refused) = (accepted.get(), refused.get());
     assert!(accepted > 0 && refused > 0, "accepted {accepted}, refused {refused}");
 }
 
@@ -212,40 +230,16 @@ fn check_library_mutations(cases: u32) {
         "config": Config::default().to_toml(),
         "created_unix": 0,
     });
-    let fields = leaves_by_field(&lib);
-    let dir = tempfile::tempdir().expect("temporary directory");
-    let path = dir.path().join("library.json");
     let cfg = Config::default();
-    let refused = Cell::new(0);
-    runner(cases, 29)
-        .run(&mutation(), |(f, l, kind, x)| {
-            let (_, ptrs) = &fields[f % fields.len()];
-            let ptr = &ptrs[l % ptrs.len()];
-            let mut doc = lib.clone();
-            mutate(&mut doc, ptr, kind, x);
-            std::fs::write(&path, serde_json::to_string(&doc).expect("JSON")).expect("write");
-            let outcome = catch_unwind(AssertUnwindSafe(|| match xtask::library::read_library(&path) {
-                Ok(l) => xtask::library::controller(&l, &cfg, true, None).map(|_| ()).map_err(|e| format!("{e:#}")),
-                Err(e) => {
-                    refused.set(refused.get() + 1);
-                    let msg = format!("{e:#}");
-                    let exit_2 = matches!(e.downcast_ref::<xtask::CliError>(), Some(xtask::CliError::BadInput(_)));
-                    if exit_2 && msg.contains("library.json") && msg.contains("cargo xtask library") {
-                        Ok(())
-                    } else {
-                        Err(format!("an error without the file or the remedy: {msg}"))
-                    }
-                }
-            }));
-            match outcome {
-                Err(_) => Err(TestCaseError::fail(format!("panicked on {ptr} <- mutation {kind} ({x})"))),
-                // a library the reader accepts but the controller refuses must say why
-                Ok(Err(why)) if why.is_empty() => Err(TestCaseError::fail(format!("{ptr}: an empty error"))),
-                Ok(_) => Ok(()),
-            }
+    let (_, refused) = check_mutations(&lib, "library.json", "cargo xtask library", 29, cases, &|path| {
+        let l = xtask::library::read_library(path)?;
+        // a library the reader accepts but the controller refuses must say why
+        Ok(match xtask::library::controller(&l, &cfg, true, None) {
+            Err(e) if format!("{e:#}").is_empty() => Err("an empty error".to_string()),
+            _ => Ok(()),
         })
-        .unwrap_or_else(|e| panic!("{e}"));
-    assert!(refused.get() > 0);
+    });
+    assert!(refused > 0);
 }
 
 #[test]

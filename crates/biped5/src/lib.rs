@@ -243,6 +243,14 @@ impl Biped {
         SVector::from_fn(|i, _| f[5 + i])
     }
 
+    /// The hip's position `p3` in the step frame (the stance ankle at the
+    /// origin), the same as `kinematics(x).hip.pos` without the other points
+    /// and the velocities: the phase coordinate of the state-only controller.
+    pub fn hip_position(&self, x: &SVector<f64, 10>) -> [f64; 2] {
+        let th = model::to_absolute(&x.as_slice()[..5]);
+        self.chain.point(&self.chain.hip, &th)
+    }
+
     /// Positions and velocities of the named points.
     pub fn kinematics(&self, x: &SVector<f64, 10>) -> Kinematics {
         let (th, om) = model::absolute_state(x);

@@ -80,3 +80,14 @@ pub fn energy_drift(robot: &Biped, x0: &SVector<f64, 10>, dt: f64, duration: f64
     }
     (drift, e0)
 }
+
+/// The kinematics right after the impact at `x`: the joint velocities
+/// `qdot_plus` before relabelling, in the old step frame. World velocities
+/// add the old stance foot's velocity `imp.old_stance_foot_vel`.
+pub fn after_impact(robot: &Biped, x: &SVector<f64, 10>, imp: &biped5::Impact) -> biped5::Kinematics {
+    let mut xe = *x;
+    for i in 0..5 {
+        xe[5 + i] = imp.qdot_plus[i];
+    }
+    robot.kinematics(&xe)
+}

@@ -8,7 +8,7 @@
 mod common;
 
 use biped5::{Biped, ContactViolation};
-use common::energy_drift;
+use common::{after_impact, energy_drift};
 use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use proptest::prelude::*;
@@ -84,11 +84,7 @@ fn check_impacts(cases: u32) {
             admissible.set(admissible.get() + u32::from(imp.violations.is_empty()));
             let q: [f64; 5] = std::array::from_fn(|i| x[i]);
             let qd_minus: [f64; 5] = std::array::from_fn(|i| x[5 + i]);
-            let mut xe = x;
-            for i in 0..5 {
-                xe[5 + i] = imp.qdot_plus[i];
-            }
-            let k = robot.kinematics(&xe);
+            let k = after_impact(&robot, &x, &imp);
             let base = imp.old_stance_foot_vel;
             // the foot that lands stops
             let v = [k.swing_foot.vel[0] + base[0], k.swing_foot.vel[1] + base[1]];

@@ -4,7 +4,7 @@
 mod common;
 
 use biped5::{Biped, BipedParams, ContactViolation};
-use common::{energy_drift, random_state};
+use common::{after_impact, energy_drift, random_state};
 use hybrid_core::HybridSystem;
 use hybrid_core::num_dual::{Dual2Vec, DualNum};
 use nalgebra::{SMatrix, SVector};
@@ -133,11 +133,7 @@ fn impact_stops_the_foot_and_conserves_angular_momentum() {
     let q: [f64; 5] = std::array::from_fn(|i| x[i]);
     let qd_minus: [f64; 5] = std::array::from_fn(|i| x[5 + i]);
     // J qdot_e+ = 0: the swing foot's velocity after impact, including the base motion
-    let mut xe = x;
-    for i in 0..5 {
-        xe[5 + i] = imp.qdot_plus[i];
-    }
-    let k = robot.kinematics(&xe);
+    let k = after_impact(&robot, &x, &imp);
     let v = [k.swing_foot.vel[0] + imp.old_stance_foot_vel[0], k.swing_foot.vel[1] + imp.old_stance_foot_vel[1]];
     assert!(v[0].abs() < 1e-12 && v[1].abs() < 1e-12, "foot velocity after impact {v:?}");
     // angular momentum about the impact point
@@ -244,4 +240,14 @@ fn a_static_forward_lean_puts_the_cop_ahead_of_the_ankle() {
     assert!(xcom > 0.0);
     assert!((c.force[1] - robot.params.total_mass() * 9.81).abs() < 1e-9);
     assert!((c.cop - xcom).abs() < 1e-9, "cop {} com {}", c.cop, xcom);
+}
+
+#[test]
+fn the_hip_position_alone_is_the_kinematics_hip() {
+    let robot = Biped::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..200 {
+        let x = random_state(&mut rng);
+        assert_eq!(robot.hip_position(&x), robot.kinematics(&x).hip.pos);
+    }
 }

@@ -398,11 +398,16 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
 
     /// The interpolated local model at the phase of `x`.
     pub fn model_at(&self, x: &SVector<f64, NX>) -> LocalModel<NX, NU> {
-        let s = (self.phase)(x);
+        self.model_at_phase((self.phase)(x)).1
+    }
+
+    /// The lower bracketing model and the interpolated local model at the
+    /// phase coordinate `s`.
+    fn model_at_phase(&self, s: f64) -> (usize, LocalModel<NX, NU>) {
         let (k, w) = self.bracket(s);
         let a = &self.models[k];
         if k + 1 == self.models.len() {
-            return match self.end {
+            let m = match self.end {
                 Some((x_end, s_end)) => {
                     let last = self.coordinates[k];
                     let w = ((s - last) / (s_end - last)).clamp(0.0, 1.0);
@@ -410,24 +415,26 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
                 }
                 None => *a,
             };
+            return (k, m);
         }
         if w == 0.0 {
-            return *a;
+            return (k, *a);
         }
         let b = &self.models[k + 1];
-        LocalModel {
+        let m = LocalModel {
             x: a.x.lerp(&b.x, w),
             u: if self.held_feedforward { a.u } else { a.u.lerp(&b.u, w) },
             gain: a.gain * (1.0 - w) + b.gain * w,
             phase: a.phase * (1.0 - w) + b.phase * w,
-        }
+        };
+        (k, m)
     }
 
     /// The control at `x`: a function of `x` alone.
     pub fn control_at(&mut self, x: &SVector<f64, NX>) -> SVector<f64, NU> {
-        let (k, _) = self.bracket((self.phase)(x));
+        let (k, model) = self.model_at_phase((self.phase)(x));
         self.last_model = k;
-        self.model_at(x).control(x)
+        model.control(x)
     }
 }
 
