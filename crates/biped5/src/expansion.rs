@@ -234,7 +234,7 @@ impl Expansion {
     }
 }
 
-/// A linear functional of the ground reaction force `gamma . f1` (SPEC
+/// A linear functional of the ground reaction force `gamma . f1` (docs/model.md
 /// section 4): `F = sum_k b_k (P_k omega_k^2 - Q_k alpha_k) + gamma_v m g`
 /// with `P = gamma_h sin - gamma_v cos`, `Q = gamma_h cos + gamma_v sin` of `theta_k`.
 #[derive(Debug, Clone, Copy)]

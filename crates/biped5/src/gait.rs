@@ -1,4 +1,4 @@
-//! The walking problem's bounds (SPEC section 7) and a documented initial
+//! The walking problem's bounds (docs/model.md section 7) and a documented initial
 //! guess for periodic walking.
 
 use nalgebra::SVector;
@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Biped, Error, model};
 
-/// Every bound of the gait optimisation (SPEC section 7), defaults as there.
+/// Every bound of the gait optimisation (docs/model.md section 7), defaults as there.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GaitBounds {

@@ -23,7 +23,7 @@ pub(crate) struct ImpactMap<S> {
     pub qdot_plus: [S; 5],
 }
 
-/// A named violation of the impact's admissibility (SPEC section 5).
+/// A named violation of the impact's admissibility (docs/model.md section 5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum ContactViolation {
     /// The impulse pulls the foot toward the ground (`F . n <= 0`).

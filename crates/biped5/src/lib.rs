@@ -5,19 +5,19 @@
 //! swing-foot guard on a sloped ground line, the 7-DoF impact map of
 //! Appendix A with its impulse and the relabelling `E` (eqs. 33-39), the
 //! ground reaction force and centre of pressure, the cost of section 3.3
-//! (Table 2) and the contact constraints of SPEC section 7.
+//! (Table 2) and the contact constraints of docs/model.md section 7.
 //!
-//! Coordinates (SPEC section 3): `x = (q, qdot)`, `q = (q1..q5)` relative
+//! Coordinates (docs/model.md section 3): `x = (q, qdot)`, `q = (q1..q5)` relative
 //! joint angles (stance ankle, stance knee, stance hip, swing hip, swing
 //! knee); absolute segment angles `theta = T q` with `T` lower-triangular
 //! ones; torques `u` act on their own relative coordinates (`B = I`).
 //! The step frame has its origin at the stance ankle, x forward, y up.
 //!
-//! Choices where SPEC is silent (documented here, as SPEC asks):
+//! Choices where the paper is silent (the contract is docs/model.md):
 //! * the swing-foot clearance term of the cost uses the same height as the
 //!   guard (vertical offset above the ground line), which is `p2v` on flat
 //!   ground; the hip speed and the `w_r f1h^2` term use world-horizontal
-//!   components, literally as SPEC section 6 writes them;
+//!   components, literally as docs/model.md section 6 writes them;
 //! * path constraints are written `b(x, u) <= 0` in this order:
 //!   `-f_n`, `f_t - mu f_n`, `-f_t - mu f_n`, `u1 - d f_n`, `-u1 - d f_n`
 //!   (`d` = [`ContactParams::cop_limit`]);
@@ -86,7 +86,7 @@ pub struct Biped {
     /// Contact limits (friction, CoP).
     pub contact: ContactParams,
     /// Every joint torque saturates at `|u_i| <=` this \[N m\] before it
-    /// reaches the plant in a simulation (SPEC section 10; default the
+    /// reaches the plant in a simulation (docs/model.md section 10; default the
     /// gait bound of section 7, 300 N m). See [`Biped::with_torque_limit`].
     torque_limit: f64,
     slope: f64,
@@ -111,7 +111,7 @@ pub struct PointState {
     pub vel: [f64; 2],
 }
 
-/// Named points of the robot at one state (SPEC section 3).
+/// Named points of the robot at one state (docs/model.md section 3).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Kinematics {
     /// Hip, p3.
@@ -128,7 +128,7 @@ pub struct Kinematics {
     pub com: PointState,
 }
 
-/// Stance-foot contact quantities at one state and control (SPEC section 4).
+/// Stance-foot contact quantities at one state and control (docs/model.md section 4).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Contact {
     /// f1 in the world frame \[N\].
@@ -203,7 +203,7 @@ impl Biped {
         &self.chain
     }
 
-    /// Ground normal `n` and tangent `t` (SPEC section 4).
+    /// Ground normal `n` and tangent `t` (docs/model.md section 4).
     pub fn ground_frame(&self) -> ([f64; 2], [f64; 2]) {
         let (s, c) = self.slope.sin_cos();
         ([-s, c], [c, s])
@@ -316,7 +316,7 @@ impl Biped {
         (kin, pot)
     }
 
-    /// Generalised force `J_hip^T F` of a force `F` on the hip (SPEC section 10).
+    /// Generalised force `J_hip^T F` of a force `F` on the hip (docs/model.md section 10).
     pub fn hip_force_to_joints(&self, q: &[f64; 5], force: &[f64; 2]) -> SVector<f64, 5> {
         let th = model::to_absolute(q);
         let l = &self.chain.hip;
@@ -324,7 +324,7 @@ impl Biped {
         SVector::from(model::transpose_to_relative(&g))
     }
 
-    /// The relabelling `E` of SPEC section 5: `(q1+..+q5, -q5, -q4, -q3, -q2)`.
+    /// The relabelling `E` of docs/model.md section 5: `(q1+..+q5, -q5, -q4, -q3, -q2)`.
     pub fn relabel<S: hybrid_core::Scalar>(q: &[S]) -> [S; 5] {
         [q[0] + q[1] + q[2] + q[3] + q[4], -q[4], -q[3], -q[2], -q[1]]
     }

@@ -1,9 +1,9 @@
 //! The five-link biped: coordinates, kinematics and single-support dynamics
-//! (SPEC sections 1-4, paper eqs. 31-32), generic over the scalar.
+//! (docs/model.md sections 1-4, paper eqs. 31-32), generic over the scalar.
 //!
 //! ## Formulation
 //! With the absolute segment angles `theta = T q` (`T` lower-triangular ones,
-//! SPEC section 3), every point of the robot is `p = sum_k L_k d(theta_k)`
+//! docs/model.md section 3), every point of the robot is `p = sum_k L_k d(theta_k)`
 //! with `d(theta) = (-sin theta, cos theta)` and constant signed lengths
 //! `L_k` (negative for the downward-pointing swing leg). The kinetic energy is
 //! then `1/2 omega^T (A o C(theta)) omega` with `A = L^T diag(m) L + diag(I)`
@@ -16,7 +16,7 @@
 //! ```
 //!
 //! `b_k = sum_i m_i L_ik`, and the joint torques enter as `tau = T^{-T} u`.
-//! In the relative coordinates of SPEC section 3 this is eq. (31) with
+//! In the relative coordinates of docs/model.md section 3 this is eq. (31) with
 //! `M(q) = T^T M_theta T`, `h = T^T h_theta` and `B = I`. The two hip joints
 //! share one point, so the tree (stance leg, torso, swing leg) is a chain in
 //! this formulation. The tests check `M` and `h` against an independent

@@ -16,7 +16,7 @@ pub struct Link {
     /// Length \[m\].
     pub length: f64,
     /// Distance of the centre of mass from the proximal joint \[m\] (the knee
-    /// for a calf, the hip for a thigh and for the torso; SPEC section 2).
+    /// for a calf, the hip for a thigh and for the torso; docs/model.md section 2).
     pub com: f64,
 }
 
@@ -120,7 +120,7 @@ impl BipedParams {
     }
 }
 
-/// Weights of the running and impact costs (Table 2, SPEC section 6).
+/// Weights of the running and impact costs (Table 2, docs/model.md section 6).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CostWeights {
@@ -183,7 +183,7 @@ impl CostWeights {
     }
 }
 
-/// Contact limits of the stance foot (SPEC section 7).
+/// Contact limits of the stance foot (docs/model.md section 7).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ContactParams {

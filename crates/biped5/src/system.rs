@@ -10,7 +10,7 @@ use crate::Biped;
 use crate::expansion::{Expansion, ForceFunctional, NZ, to_joint_gradient, to_joint_hessian};
 use crate::model::{self, NQ};
 
-/// Number of path constraints (SPEC section 7, see the crate docs for the order).
+/// Number of path constraints (docs/model.md section 7, see the crate docs for the order).
 pub const NUM_PATH: usize = 5;
 
 /// Number of running-cost residuals ([`HybridSystem::cost_residuals`]).
@@ -84,7 +84,7 @@ impl Biped {
     }
 
     /// The accelerations and the unweighted terms of the running cost
-    /// (SPEC section 6) at one point, for any scalar.
+    /// (docs/model.md section 6) at one point, for any scalar.
     fn cost_terms_generic<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> GenericCostTerms<S> {
         let ch = self.chain();
         let (th, om) = model::absolute_state(x);
@@ -214,7 +214,7 @@ impl HybridSystem<10, 5> for Biped {
         self.impact_map(x).x_plus
     }
 
-    /// SPEC section 6: `u^T W_u u + w_v (p3h_dot - v_d)^2 + w_r f1h^2 +
+    /// docs/model.md section 6: `u^T W_u u + w_v (p3h_dot - v_d)^2 + w_r f1h^2 +
     /// w_c min(0, height - h_d)^2 + w_t (qdot1 + qdot2 + qdot3)^2`.
     fn running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
         self.flow_and_running_cost(x, u).1
@@ -293,7 +293,7 @@ impl HybridSystem<10, 5> for Biped {
 
     /// Nine residuals, `c = |r|^2`: `sqrt(W_u) u` (5), `sqrt(w_v) (p3h_dot -
     /// v_d)`, `sqrt(w_r) f1h`, `sqrt(w_c) min(0, p2v - h_d)`, `sqrt(w_t)
-    /// (qdot1 + qdot2 + qdot3)` (SPEC section 6).
+    /// (qdot1 + qdot2 + qdot3)` (docs/model.md section 6).
     fn num_cost_residuals(&self) -> usize {
         NUM_RESIDUALS
     }
@@ -451,13 +451,13 @@ impl SimulationModel<10, 5> for Biped {
         "the swing foot passed under the ground (below it as it came ahead of the stance foot)"
     }
 
-    /// SPEC section 10: every joint torque clamped to `+-torque_limit`.
+    /// docs/model.md section 10: every joint torque clamped to `+-torque_limit`.
     fn saturate(&self, u: &SVector<f64, 5>) -> SVector<f64, 5> {
         let l = self.torque_limit();
         u.map(|v| v.clamp(-l, l))
     }
 
-    /// SPEC section 10: hip below 0.5 m, torso |phi3| > 1.2 rad, a knee on
+    /// docs/model.md section 10: hip below 0.5 m, torso |phi3| > 1.2 rad, a knee on
     /// the ground, or a non-finite state.
     fn failure(&self, x: &SVector<f64, 10>) -> Option<&'static str> {
         self.guard_and_failure(x).1

@@ -1,5 +1,5 @@
 //! The model checked by physics: an independent Lagrangian, energy
-//! conservation, and momentum through the impact (SPEC section 5).
+//! conservation, and momentum through the impact (docs/model.md section 5).
 
 mod common;
 
@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 
 type D = Dual2Vec<f64, nalgebra::Const<10>>;
 
-/// The Lagrangian `T - V` written directly from SPEC sections 2-3, link by
+/// The Lagrangian `T - V` written directly from docs/model.md sections 2-3, link by
 /// link, independently of the library's chain formulation.
 fn lagrangian(p: &BipedParams, z: &[D; 10]) -> D {
     let (lc, lt, lto) = (p.calf.length, p.thigh.length, p.torso.length);

@@ -13,7 +13,7 @@
 //! * Path inequalities `b(x_{p,k}, u_{p,k}) <= 0` on every interval, node
 //!   inequalities `s(x_{p,k}) <= 0` on the interior nodes `k = 1..N_p-1`,
 //!   bounds on every node's state, every control and every duration.
-//! * Cost (eqs. 8-9, SPEC section 6): with `T = sum_p T_p`,
+//! * Cost (eqs. 8-9, docs/model.md section 6): with `T = sum_p T_p`,
 //!   `J = 1/(1 - exp(-beta T)) [ sum_{p,k} exp(-beta t_{p,k}) l(x_{p,k}, u_{p,k}, dt_p)
 //!   + sum_p exp(-beta tau_p) phi(x_{p,N_p}) ]`, where `l` is the discounted
 //!   running cost integrated over the interval by the RK4 stages, `t_{p,k}`
@@ -350,7 +350,7 @@ impl<'a, Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Transcript
     }
 
     /// The cost `J` of a trajectory evaluated with `refine` times as many
-    /// RK4 substeps (the quadrature error check of SPEC section 6).
+    /// RK4 substeps (the quadrature error check of docs/model.md section 6).
     pub fn cost_with_substeps(&self, t: &PeriodicTrajectory<NX, NU>, substeps: usize) -> Result<f64, Error> {
         let w = self.pack(t)?;
         let rk4 = Rk4::new(substeps);

@@ -82,7 +82,7 @@ pub enum Error {
     Problem(String),
 }
 
-/// Weights of the quadratic penalties (SPEC section 8).
+/// Weights of the quadratic penalties (docs/model.md section 8).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Penalties {

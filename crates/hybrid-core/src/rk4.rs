@@ -7,7 +7,7 @@
 //! `zdot = exp(-beta s) c(x, u)`, `z(0) = 0`, `s` measured from the start of
 //! the interval, so the one-step cost is
 //! `l(x, u, dt) = z(dt) ~ integral_0^dt exp(-beta s) c(x(s), u) ds`
-//! (SPEC section 6; `L` of eq. 13 in DDP).
+//! (docs/model.md section 6; `L` of eq. 13 in DDP).
 //!
 //! Derivatives are taken with respect to `z = (x, u, dt)`:
 //! * first order by a forward (tangent) sweep through the stages, from the

@@ -1,7 +1,7 @@
 //! # sim
 //!
 //! A fixed-step RK4 simulator for any [`hybrid_core::SimulationModel`]
-//! (SPEC section 10).
+//! (docs/model.md section 10).
 //!
 //! * Steps of `dt` (default 1 ms); the policy is evaluated at the start of
 //!   each step and its torque held (zero-order hold).
