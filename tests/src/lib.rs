@@ -6,9 +6,9 @@ use biped5::Biped;
 use collocation::SqpSolution;
 use collocation::transcription::PeriodicTrajectory;
 use ddp::DdpSolution;
-use xtask::artifact::GaitFile;
-use xtask::config::Config;
-use xtask::pipeline;
+use experiments::artifact::GaitFile;
+use experiments::config::Config;
+use experiments::pipeline;
 
 /// Stage one's result at one speed.
 pub struct Gait {

@@ -12,12 +12,12 @@
 use std::sync::OnceLock;
 
 use e2e_tests::{Refined, refined_gait};
+use experiments::evaluate::{Controller, simulate};
 use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use proptest::prelude::*;
 use proptest::test_runner::{Config as RunnerConfig, RngAlgorithm, TestRng, TestRunner};
 use sim::Push;
-use xtask::evaluate::{Controller, simulate};
 
 fn nominal() -> &'static Refined {
     static G: OnceLock<Refined> = OnceLock::new();
@@ -49,7 +49,7 @@ fn check(cases: u32) {
                 reference.outcome
             );
             prop_assert_eq!(run.events.len(), reference.events.len(), "impacts found against the reference's");
-            let robot = xtask::pipeline::robot(&cfg, r.file.speed, slope).expect("robot");
+            let robot = experiments::pipeline::robot(&cfg, r.file.speed, slope).expect("robot");
             for (k, (e, f)) in run.events.iter().zip(&reference.events).enumerate() {
                 prop_assert!((e.time - f.time).abs() < 1e-7, "impact {k} at {} s, reference {} s", e.time, f.time);
                 worst.set(worst.get().max((e.time - f.time).abs()));

@@ -1,15 +1,15 @@
 //! Stage one on the biped: the periodic gait of the multi-start converges
 //! at 0.3 to 0.9 m/s, satisfies its constraints, its
 //! intervals agree with a fine integration, the impact closes the cycle,
-//! its cost is the integrated cost of SPEC section 6, and an infeasible bound
+//! its cost is the integrated cost of docs/model.md section 6, and an infeasible bound
 //! set is reported as infeasible.
 
 use collocation::transcription::Transcription;
 use collocation::{Evaluation, NlpProblem, SqpStatus};
 use e2e_tests::{Gait, collocation_gait, collocation_gait_with};
+use experiments::pipeline;
 use hybrid_core::{HybridSystem, Rk4};
 use rayon::prelude::*;
-use xtask::pipeline;
 
 /// Largest violation of every constraint of the NLP (equalities, inequalities
 /// and variable bounds), evaluated independently of the solver's report.
@@ -58,7 +58,7 @@ fn gait_converges_at_every_speed_and_satisfies_its_constraints() {
         let rel = (g.fine_cost - g.sqp.objective).abs() / g.sqp.objective;
         assert!(rel < 1e-3, "v_d = {v}: J = {} vs finer {} ({rel:e})", g.sqp.objective, g.fine_cost);
 
-        // it walks at about the desired speed (SPEC's cost tracks v_d softly)
+        // it walks at about the desired speed (the cost tracks v_d softly)
         let (mean_speed, _) = pipeline::gait_measures(&g.robot, &g.trajectory);
         assert!((mean_speed - v).abs() < 0.15 * v, "v_d = {v}: mean speed {mean_speed}");
     }
@@ -70,7 +70,7 @@ fn gait_converges_at_every_speed_and_satisfies_its_constraints() {
 
 #[test]
 fn an_infeasible_torque_limit_is_reported_as_infeasible() {
-    let mut cfg = xtask::config::Config::default();
+    let mut cfg = experiments::config::Config::default();
     cfg.bounds.torque_limit = 1.0;
     let robot = pipeline::robot(&cfg, 0.5, 0.0).expect("valid config");
     let guess = pipeline::initial_guess(&robot, &cfg);
@@ -86,7 +86,7 @@ fn an_infeasible_torque_limit_is_reported_as_infeasible() {
 #[test]
 fn the_active_set_shortcut_leaves_the_gait_unchanged() {
     let with = collocation_gait(0.5);
-    let mut cfg = xtask::config::Config::default();
+    let mut cfg = experiments::config::Config::default();
     cfg.collocation.solver.active_set_shortcut = false;
     let Gait { trajectory: traj, sqp, .. } = collocation_gait_with(cfg, 0.5);
     assert_eq!(sqp.status, SqpStatus::Converged);

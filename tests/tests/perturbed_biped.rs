@@ -11,12 +11,12 @@ use collocation::SqpStatus;
 use collocation::transcription::PeriodicTrajectory;
 use ddp::DdpStatus;
 use e2e_tests::collocation_gait;
+use experiments::config::Config as XtaskConfig;
+use experiments::pipeline;
 use hybrid_core::{HybridSystem, Rk4};
 use nalgebra::SVector;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
-use xtask::config::Config as XtaskConfig;
-use xtask::pipeline;
 
 fn runner(cases: u32, seed: u8) -> TestRunner {
     let config = Config { cases, failure_persistence: None, ..Config::default() };

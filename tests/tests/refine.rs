@@ -7,10 +7,10 @@
 
 use ddp::DdpStatus;
 use e2e_tests::{Refined, refined_gait};
+use experiments::evaluate::{Controller, policy};
 use nalgebra::SVector;
 use sim::{PolicyContext, SimSettings, Simulator};
 use std::sync::OnceLock;
-use xtask::evaluate::{Controller, policy};
 
 fn nominal() -> &'static Refined {
     static G: OnceLock<Refined> = OnceLock::new();

@@ -1,4 +1,6 @@
-//! `cargo xtask`: the command line of the workspace (SPEC section 12).
+//! `cargo xtask`: the command line of the workspace, a thin layer over the
+//! `experiments` crate: it parses, loads the configuration, calls the
+//! experiment and reports (docs/model.md, "The command line").
 //!
 //! Exit codes: 0 success; 1 a run that completed but failed its goal (the
 //! partial artifact is still written); 2 bad input (bad flag, malformed or
@@ -9,12 +11,14 @@
 #![allow(rustdoc::broken_intra_doc_links)]
 
 mod model_cmd;
+mod reporters;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use xtask::{CliError, Output, bad_input};
+use experiments::{Error, evaluate::Setup};
+use reporters::Output;
 
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "Optimal periodic walking of a five-link biped (Liu and Atkeson)", version)]
@@ -140,12 +144,17 @@ enum Direction {
     Backward,
 }
 
+/// A bad-input error (exit 2).
+pub(crate) fn bad_input(msg: impl Into<String>) -> anyhow::Error {
+    experiments::bad_input(msg).into()
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Model(a) => model_cmd::run(&a),
         Command::Optimize { speed, slope, common } => {
-            let cfg = xtask::load_config(common.config.as_deref())?;
-            let _lock = xtask::artifact::OutputLock::acquire(&common.out)?;
+            let cfg = experiments::load_config(common.config.as_deref())?;
+            let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
             let speed = speed.unwrap_or(cfg.cost.desired_speed);
             if !(speed.is_finite() && speed > 0.05 && speed < 3.0) {
                 return Err(bad_input(format!("--speed must be in (0.05, 3) m/s, got {speed}")));
@@ -153,8 +162,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if !(slope.is_finite() && slope.abs() < 45.0) {
                 return Err(bad_input(format!("--slope must be in (-45, 45) degrees, got {slope}")));
             }
-            let g = xtask::optimize::optimize_gait(&cfg, speed, slope, common.output())?;
-            let res = xtask::optimize::write_gait(&g, &cfg, &common.out, common.output());
+            let rep = common.output().reporter();
+            let g = experiments::optimize::optimize_gait(&cfg, speed, slope, rep.as_ref())?;
+            let res = experiments::optimize::write_gait(&g, &cfg, &common.out, rep.as_ref());
             if common.json {
                 println!(
                     "{}",
@@ -166,12 +176,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     })
                 );
             }
-            res
+            Ok(res?)
         }
         Command::Library { common } => {
-            let cfg = xtask::load_config(common.config.as_deref())?;
-            let _lock = xtask::artifact::OutputLock::acquire(&common.out)?;
-            let lib = xtask::library::run(&cfg, &common.out, common.output())?;
+            let cfg = experiments::load_config(common.config.as_deref())?;
+            let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
+            let rep = common.output().reporter();
+            let lib = experiments::library::run(&cfg, &common.out, rep.as_ref())?;
             if common.json {
                 let rows: Vec<serde_json::Value> = lib
                     .gaits
@@ -184,7 +195,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
             }
             if lib.gaits.is_empty() {
-                return Err(xtask::goal_failed("no gait of the grid converged; see the failures above"));
+                return Err(experiments::goal_failed("no gait of the grid converged; see the failures above").into());
             }
             Ok(())
         }
@@ -201,8 +212,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             library,
             common,
         } => {
-            let cfg = xtask::load_config(common.config.as_deref())?;
-            let opts = xtask::evaluate::Options {
+            let cfg = experiments::load_config(common.config.as_deref())?;
+            let opts = experiments::evaluate::Options {
                 impulse,
                 at,
                 duration,
@@ -210,52 +221,54 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 degrees,
                 sweep,
                 horizon,
-                output: common.output(),
             };
+            let rep = common.output().reporter();
             opts.validate()?;
-            let _lock = xtask::artifact::OutputLock::acquire(&common.out)?;
+            let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
             if matches!(which, Experiment::Compare | Experiment::Speed) && library.is_none() {
                 return Err(bad_input(
                     "`evaluate compare` and `evaluate speed` need `--library results/library.json` (run `cargo xtask library`)",
                 ));
             }
             if which == Experiment::Speed {
-                let lib = xtask::library::read_library(library.as_deref().expect("checked above"))?;
-                let r = xtask::library::speed_change(&cfg, &lib, &common.out, common.output())?;
-                if common.json {
-                    println!("{}", serde_json::to_string(&r)?);
-                }
+                let lib = experiments::library::read_library(library.as_deref().expect("checked above"))?;
+                let r = experiments::library::speed_change(&cfg, &lib, &common.out, rep.as_ref())?;
+                rep.summary(&serde_json::to_value(&r)?);
                 return if r.survived {
                     Ok(())
                 } else {
-                    Err(xtask::goal_failed(
+                    Err(experiments::goal_failed(
                         "the speed-change run fell; without the predicted-step veto (`library.speed_veto = 0`) \
                      that is expected on the default library: its flat gaits have two swing patterns that do \
                      not blend, and one family (`cargo xtask library --config configs/speed-family.toml`) \
                      walks it (RESULTS.md)",
-                    ))
+                    )
+                    .into())
                 };
             }
-            let g = xtask::artifact::read_gait(&gait)?;
-            if let Some(p) = &library {
-                xtask::evaluate::set_library(xtask::library::read_library(p)?)?;
-            }
-            match which {
-                Experiment::Compare => xtask::evaluate::compare(&cfg, &g, &opts, &common.out),
-                Experiment::Push => xtask::evaluate::push(&cfg, &g, &opts, &common.out),
-                Experiment::Incline => xtask::evaluate::incline(&cfg, &g, &opts, &common.out),
-                Experiment::Pd => xtask::evaluate::pd_table(&cfg, &g, &opts, &common.out),
+            let g = experiments::artifact::read_gait(&gait)?;
+            let lib = library.as_deref().map(experiments::library::read_library).transpose()?;
+            let setup = match &lib {
+                Some(l) => Setup::new(&cfg, &g).with_library(l),
+                None => Setup::new(&cfg, &g),
+            };
+            let (out, rep) = (&common.out, rep.as_ref());
+            Ok(match which {
+                Experiment::Compare => experiments::evaluate::compare(&setup, &opts, out, rep),
+                Experiment::Push => experiments::evaluate::push(&setup, &opts, out, rep),
+                Experiment::Incline => experiments::evaluate::incline(&setup, &opts, out, rep),
+                Experiment::Pd => experiments::evaluate::pd_table(&setup, &opts, out, rep),
                 Experiment::Speed => unreachable!("handled above"),
-            }
+            }?)
         }
         Command::Config { print_default, check } => {
             if let Some(p) = check {
-                let cfg = xtask::load_config(Some(&p))?;
+                let cfg = experiments::load_config(Some(&p))?;
                 print!("{}", cfg.to_toml());
                 return Ok(());
             }
             if print_default {
-                print!("{}", xtask::config::Config::default_commented());
+                print!("{}", experiments::config::Config::default_commented());
                 return Ok(());
             }
             Err(bad_input("`cargo xtask config` needs --print-default or --check FILE"))
@@ -292,9 +305,9 @@ fn main() -> ExitCode {
     match std::panic::catch_unwind(|| run(cli)) {
         Ok(Ok(())) => ExitCode::SUCCESS,
         Ok(Err(e)) => {
-            let code = match e.downcast_ref::<CliError>() {
-                Some(CliError::BadInput(_)) => 2,
-                Some(CliError::GoalFailed(_)) | None => 1,
+            let code = match e.downcast_ref::<Error>() {
+                Some(Error::BadInput(_)) => 2,
+                _ => 1,
             };
             eprintln!("error: {e:#}");
             ExitCode::from(code)

@@ -7,7 +7,7 @@ use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use serde_json::json;
 
-use xtask::bad_input;
+use crate::bad_input;
 
 /// Arguments of `cargo xtask model`.
 #[derive(Args, Debug)]

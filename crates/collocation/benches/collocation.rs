@@ -1,5 +1,5 @@
 //! SQP and transcription speed on the toy systems (the biped's gait solve is
-//! benchmarked in `xtask/benches/pipeline.rs`). Run:
+//! benchmarked in `crates/experiments/benches/pipeline.rs`). Run:
 //! `cargo bench -p collocation --bench collocation`.
 
 use std::hint::black_box;

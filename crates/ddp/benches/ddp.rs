@@ -1,5 +1,5 @@
 //! DDP speed on a linear system with a linear reset (the biped's DDP is
-//! benchmarked in `xtask/benches/pipeline.rs`). Run:
+//! benchmarked in `crates/experiments/benches/pipeline.rs`). Run:
 //! `cargo bench -p ddp --bench ddp`.
 
 use std::hint::black_box;

@@ -1,5 +1,5 @@
-//! The single configuration file of every experiment (TOML), with the SPEC
-//! defaults for everything absent. Unknown keys, wrong types and
+//! The single configuration file of every experiment (TOML), with the
+//! defaults of docs/model.md for everything absent. Unknown keys, wrong types and
 //! out-of-range values are refused with a message naming the key.
 
 use biped5::{BipedParams, CostWeights, GaitBounds};
@@ -10,7 +10,7 @@ use sim::SimSettings;
 
 use crate::bad_input;
 
-/// Settings of the periodic trajectory optimisation (SPEC section 7).
+/// Settings of the periodic trajectory optimisation (docs/model.md section 7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollocationConfig {
@@ -56,7 +56,7 @@ impl Default for CollocationConfig {
     }
 }
 
-/// Settings of the DDP refinement (SPEC section 8).
+/// Settings of the DDP refinement (docs/model.md section 8).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DdpConfig {
@@ -72,7 +72,7 @@ impl Default for DdpConfig {
     }
 }
 
-/// Settings of the experiments (SPEC section 11).
+/// Settings of the experiments (docs/model.md section 11).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvaluationConfig {
@@ -249,7 +249,7 @@ pub struct Config {
     pub robot: BipedParams,
     /// The cost weights, discount and desired speed (Table 2).
     pub cost: CostWeights,
-    /// Joint, velocity, torque, period and contact bounds (SPEC section 7).
+    /// Joint, velocity, torque, period and contact bounds (docs/model.md section 7).
     pub bounds: GaitBounds,
     /// The periodic trajectory optimisation.
     pub collocation: CollocationConfig,
@@ -263,7 +263,7 @@ pub struct Config {
     pub library: LibraryConfig,
 }
 
-fn range(key: &str, v: f64, ok: bool, allowed: &str) -> anyhow::Result<()> {
+fn range(key: &str, v: f64, ok: bool, allowed: &str) -> crate::Result<()> {
     if v.is_finite() && ok {
         Ok(())
     } else {
@@ -273,7 +273,7 @@ fn range(key: &str, v: f64, ok: bool, allowed: &str) -> anyhow::Result<()> {
 
 impl Config {
     /// Parses a TOML text, naming any unknown key or wrong type.
-    pub fn from_toml(text: &str) -> anyhow::Result<Self> {
+    pub fn from_toml(text: &str) -> crate::Result<Self> {
         let cfg: Config = toml::from_str(text).map_err(|e| bad_input(format!("bad configuration: {e}")))?;
         cfg.validate()?;
         Ok(cfg)
@@ -286,7 +286,7 @@ impl Config {
     }
 
     /// Checks every range, naming the key.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> crate::Result<()> {
         let pre = |sec: &str, e: &dyn std::fmt::Display| bad_input(format!("config section `{sec}`: {e}"));
         self.robot.validate().map_err(|e| pre("robot", &e))?;
         self.cost.validate().map_err(|e| pre("cost", &e))?;
@@ -405,7 +405,7 @@ impl Config {
     pub fn default_commented() -> String {
         let text = Config::default().to_toml();
         let mut out = String::from(
-            "# Configuration of every experiment (SPEC defaults). Pass with --config FILE.\n\
+            "# Configuration of every experiment (defaults of docs/model.md). Pass with --config FILE.\n\
              # Every key is optional; absent keys take the value shown here.\n\n",
         );
         let mut section = String::new();
@@ -449,7 +449,7 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "robot.calf.com" | "robot.thigh.com" | "robot.torso.com" => {
             "COM distance from the knee (calf) or the hip (thigh, torso) [m], in [0, length]."
         }
-        "cost" => "Cost weights, Table 2, the discount and the desired speed (SPEC section 6).",
+        "cost" => "Cost weights, Table 2, the discount and the desired speed (docs/model.md section 6).",
         "cost.torque" => "Diagonal of W_u (u^T W_u u).",
         "cost.speed" => "w_v: weight of (hip speed - v_d)^2.",
         "cost.ground_force" => "w_r: weight of f1h^2.",
@@ -459,7 +459,7 @@ fn field_doc(key: &str) -> Option<&'static str> {
         "cost.impact" => "w_I: weight of the swing foot's horizontal velocity squared at impact.",
         "cost.discount" => "beta [1/s], the discount rate (> 0).",
         "cost.desired_speed" => "v_d [m/s], the walking speed (cargo xtask optimize --speed overrides it).",
-        "bounds" => "Hard constraints of the trajectory optimisation (SPEC section 7).",
+        "bounds" => "Hard constraints of the trajectory optimisation (docs/model.md section 7).",
         "bounds.joint_lower" => "Lower joint limits q1..q5 [rad].",
         "bounds.joint_upper" => "Upper joint limits q1..q5 [rad].",
         "bounds.velocity_limit" => "|qdot_i| <= this [rad/s].",

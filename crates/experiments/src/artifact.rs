@@ -5,7 +5,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use crate::IoContext;
 use serde::{Deserialize, Serialize};
 
 use crate::bad_input;
@@ -17,16 +17,17 @@ pub const ROBOT_ID: &str = "biped5/liu-atkeson-table1";
 
 /// Writes `bytes` to `path` atomically: a reader sees the old file or the
 /// new one, never a part (an interrupted write leaves the old file intact).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let name = path.file_name().with_context(|| format!("{} has no file name", path.display()))?.to_string_lossy();
+    std::fs::create_dir_all(dir).io_context(|| format!("creating {}", dir.display()))?;
+    let name =
+        path.file_name().ok_or_else(|| bad_input(format!("{} has no file name", path.display())))?.to_string_lossy();
     let tmp: PathBuf = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let written = (|| {
-        let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
-        f.sync_all().with_context(|| format!("syncing {}", tmp.display()))?;
-        std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+        let mut f = std::fs::File::create(&tmp).io_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes).io_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all().io_context(|| format!("syncing {}", tmp.display()))?;
+        std::fs::rename(&tmp, path).io_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
     })();
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -39,12 +40,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 }
 
 /// Serialises `value` as pretty JSON and writes it atomically.
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
-    let text = serde_json::to_string_pretty(value).context("serialising JSON")?;
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> crate::Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
     write_atomic(path, text.as_bytes())
 }
 
-/// The collocation part of the gait file (SPEC section 12).
+/// The collocation part of the gait file (docs/model.md section 12).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CollocationPart {
     /// Nodes x_0..x_N (N+1 x 10).
@@ -75,7 +76,7 @@ pub struct CollocationPart {
     pub local_optima: Vec<crate::pipeline::LocalOptimum>,
 }
 
-/// The DDP part of the gait file (SPEC section 12).
+/// The DDP part of the gait file (docs/model.md section 12).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DdpPart {
     /// Grid step \[s\].
@@ -143,7 +144,7 @@ pub struct GaitFile {
 
 /// Reads a gait file, refusing a missing file, another schema or another robot
 /// with a message saying what to do.
-pub fn read_gait(path: &Path) -> anyhow::Result<GaitFile> {
+pub fn read_gait(path: &Path) -> crate::Result<GaitFile> {
     let g: GaitFile = read_artifact(path, GAIT_SCHEMA, "gait", "cargo xtask optimize")?;
     g.validate().map_err(|why| {
         bad_input(format!("{}: {why}; run `cargo xtask optimize` to write a new one", path.display()))
@@ -224,7 +225,7 @@ pub fn read_artifact<T: serde::de::DeserializeOwned>(
     schema: &str,
     what: &str,
     remedy: &str,
-) -> anyhow::Result<T> {
+) -> crate::Result<T> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| bad_input(format!("cannot read the {what} file {}: {e}; run `{remedy}` first", path.display())))?;
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
@@ -250,7 +251,7 @@ pub fn read_artifact<T: serde::de::DeserializeOwned>(
 }
 
 /// Writes a CSV (header + rows) atomically.
-pub fn write_csv(path: &Path, header: &[&str], rows: &[Vec<f64>]) -> anyhow::Result<()> {
+pub fn write_csv(path: &Path, header: &[&str], rows: &[Vec<f64>]) -> crate::Result<()> {
     let mut s = header.join(",");
     s.push('\n');
     for r in rows {
@@ -278,13 +279,13 @@ pub struct OutputLock {
 impl OutputLock {
     /// Takes the lock of `dir` (created if absent), or refuses (exit 2)
     /// naming the process that holds it.
-    pub fn acquire(dir: &Path) -> anyhow::Result<Self> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    pub fn acquire(dir: &Path) -> crate::Result<Self> {
+        std::fs::create_dir_all(dir).io_context(|| format!("creating {}", dir.display()))?;
         let path = dir.join(".xtask.lock");
         for _ in 0..3 {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {
-                    write!(f, "{}", std::process::id()).with_context(|| format!("writing {}", path.display()))?;
+                    write!(f, "{}", std::process::id()).io_context(|| format!("writing {}", path.display()))?;
                     return Ok(Self { path });
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
@@ -303,7 +304,7 @@ impl OutputLock {
                         }
                     }
                 }
-                Err(e) => return Err(e).with_context(|| format!("creating the lock file {}", path.display())),
+                Err(e) => return Err::<Self, _>(e).io_context(|| format!("creating the lock file {}", path.display())),
             }
         }
         Err(bad_input(format!(

@@ -54,7 +54,7 @@ fn pose(lane: &Lane<'_>, t: f64) -> Option<Pose> {
 
 /// A filmstrip of the same runs as a static figure (SVG and PNG next to
 /// `svg_path`): one panel per lane, the robot every `every` seconds.
-pub fn write_filmstrip(svg_path: &Path, title: &str, lanes: &[Lane<'_>], every: f64) -> anyhow::Result<()> {
+pub fn write_filmstrip(svg_path: &Path, title: &str, lanes: &[Lane<'_>], every: f64) -> crate::Result<()> {
     use crate::plots::{Figure, PALETTE, Panel, Series, Style, save};
     let mut panels = Vec::new();
     for lane in lanes {
@@ -113,7 +113,7 @@ fn fmt_points(pts: &[(f64, f64)]) -> String {
 }
 
 /// Writes the animation to `path` (atomically).
-pub fn write_svg(path: &Path, title: &str, lanes: &[Lane<'_>], push: Option<PushMark>) -> anyhow::Result<()> {
+pub fn write_svg(path: &Path, title: &str, lanes: &[Lane<'_>], push: Option<PushMark>) -> crate::Result<()> {
     let t_end = lanes.iter().filter_map(|l| l.times.last().copied()).fold(0.0, f64::max).max(1.0 / FPS);
     let frames = (t_end * FPS).ceil() as usize + 1;
     // extent of the world over all lanes

@@ -2,7 +2,7 @@
 //! write leaves the old content and no temporary file, and the debris of an
 //! interrupted writer does not disturb the target.
 
-use xtask::artifact::write_atomic;
+use experiments::artifact::write_atomic;
 
 fn entries(dir: &std::path::Path) -> Vec<String> {
     let mut v: Vec<String> =

@@ -17,7 +17,8 @@ use crate::config::Config;
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
 
 const BLACKISH: plotters::style::RGBColor = plotters::style::RGBColor(40, 40, 40);
-use crate::{Output, pipeline};
+use crate::library::LibraryFile;
+use crate::{Reporter, pipeline};
 
 /// Options of an evaluation from the command line.
 #[derive(Debug, Clone, Default)]
@@ -36,13 +37,11 @@ pub struct Options {
     pub sweep: bool,
     /// Shorter simulated horizon \[s\] (tests).
     pub horizon: Option<f64>,
-    /// Printing.
-    pub output: Output,
 }
 
 impl Options {
     /// Refuses non-finite and out-of-range values, naming the flag.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> crate::Result<()> {
         let check = |flag: &str, v: Option<f64>, ok: &dyn Fn(f64) -> bool, allowed: &str| match v {
             Some(v) if !(v.is_finite() && ok(v)) => {
                 Err(crate::bad_input(format!("--{flag} must be {allowed}, got {v}")))
@@ -73,7 +72,7 @@ pub enum Controller {
     #[serde(rename = "paper-euclidean")]
     Proposed,
     /// The local-model controller with the scaled metric: each state
-    /// component divided by the width of its bounds (SPEC section 7), so
+    /// component divided by the width of its bounds (docs/model.md section 7), so
     /// angles and angular velocities weigh alike.
     #[serde(rename = "proposed-scaled")]
     ProposedScaled,
@@ -114,29 +113,69 @@ pub enum Controller {
     LibraryLookahead,
 }
 
-static LIBRARY: std::sync::OnceLock<crate::library::LibraryFile> = std::sync::OnceLock::new();
-
-/// Makes the library of `--library` available to the evaluations: the
-/// library controllers then join every comparison. Set once per process
-/// (the command line does it before evaluating); `Err` if already set.
-pub fn set_library(lib: crate::library::LibraryFile) -> anyhow::Result<()> {
-    LIBRARY.set(lib).map_err(|_| anyhow::anyhow!("the library is already set"))
+/// What every run of an evaluation shares: the configuration, the gait
+/// whose controllers are compared and, when given, a gait library (its
+/// controllers then join every comparison).
+#[derive(Debug, Clone, Copy)]
+pub struct Setup<'a> {
+    /// The configuration (robot bounds, cost, simulation, evaluation).
+    pub cfg: &'a Config,
+    /// The gait of the single-gait controllers and of the PD reference.
+    pub gait: &'a GaitFile,
+    /// The library of the library controllers.
+    pub library: Option<&'a LibraryFile>,
 }
 
-/// The controllers compared: [`Controller::ALL`], plus the library
-/// controllers when a library was given.
-pub fn controllers() -> Vec<Controller> {
-    let mut v = Controller::ALL.to_vec();
-    if LIBRARY.get().is_some() {
-        v.extend([
-            Controller::Library,
-            Controller::LibraryEuclidean,
-            Controller::LibraryTerrain,
-            Controller::LibraryStep,
-            Controller::LibraryLookahead,
-        ]);
+impl<'a> Setup<'a> {
+    /// A setup without a library.
+    pub fn new(cfg: &'a Config, gait: &'a GaitFile) -> Self {
+        Self { cfg, gait, library: None }
     }
-    v
+
+    /// The same setup with the library controllers of `library`.
+    pub fn with_library(self, library: &'a LibraryFile) -> Self {
+        Self { library: Some(library), ..self }
+    }
+
+    /// The controllers compared: [`Controller::ALL`], plus the library
+    /// controllers when a library was given.
+    pub fn controllers(&self) -> Vec<Controller> {
+        let mut v = Controller::ALL.to_vec();
+        if self.library.is_some() {
+            v.extend([
+                Controller::Library,
+                Controller::LibraryEuclidean,
+                Controller::LibraryTerrain,
+                Controller::LibraryStep,
+                Controller::LibraryLookahead,
+            ]);
+        }
+        v
+    }
+
+    /// The policy of controller `c` for a run on a ground of `slope_deg`
+    /// (only the terrain-aware library controllers use the slope).
+    pub fn policy(&self, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<10, 5> + Send>> {
+        policy_of(self, c, slope_deg)
+    }
+
+    /// Simulates `c` from the gait's start for `duration` on `slope_deg` with
+    /// `pushes`; `record` keeps the time series.
+    pub fn simulate(
+        &self,
+        c: Controller,
+        slope_deg: f64,
+        pushes: &[Push],
+        duration: f64,
+        record: bool,
+    ) -> crate::Result<Run<10, 5>> {
+        let robot = pipeline::robot(self.cfg, self.gait.speed, slope_deg)?;
+        let settings = SimSettings { record, ..self.cfg.simulation };
+        let sim = Simulator::new(&robot, settings)?;
+        let mut p = self.policy(c, slope_deg)?;
+        let x0 = SVector::from(self.gait.ddp.states[0]);
+        Ok(sim.run(p.as_mut(), &x0, duration, pushes))
+    }
 }
 
 impl Controller {
@@ -178,19 +217,15 @@ impl Controller {
     }
 }
 
-/// A policy of a gait file.
-pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> anyhow::Result<Box<dyn Policy<10, 5> + Send>> {
-    policy_on(g, cfg, c, 0.0)
+/// A policy of a gait file on flat ground (no library).
+pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> crate::Result<Box<dyn Policy<10, 5> + Send>> {
+    Setup::new(cfg, g).policy(c, 0.0)
 }
 
-/// [`policy`] for a run on a ground of `slope_deg` (only the terrain-aware
-/// library controller uses it).
-pub fn policy_on(
-    g: &GaitFile,
-    cfg: &Config,
-    c: Controller,
-    slope_deg: f64,
-) -> anyhow::Result<Box<dyn Policy<10, 5> + Send>> {
+fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<10, 5> + Send>> {
+    let (g, cfg) = (s.gait, s.cfg);
+    let library =
+        || s.library.ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"));
     Ok(match c {
         Controller::PhaseInterpolated => {
             let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
@@ -217,15 +252,11 @@ pub fn policy_on(
             if cfg.evaluation.sample_at_ddp_grid { Box::new(SampleHold::new(c, g.ddp.dt)) } else { Box::new(c) }
         }
         Controller::LibraryLookahead => {
-            let lib = LIBRARY
-                .get()
-                .ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"))?;
+            let lib = library()?;
             Box::new(lookahead_controller(lib, g, cfg, slope_deg)?)
         }
         Controller::Library | Controller::LibraryEuclidean | Controller::LibraryTerrain | Controller::LibraryStep => {
-            let lib = LIBRARY
-                .get()
-                .ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"))?;
+            let lib = library()?;
             let terrain = matches!(c, Controller::LibraryTerrain | Controller::LibraryStep).then_some(slope_deg);
             let lc = crate::library::controller(lib, cfg, c != Controller::LibraryEuclidean, terrain)?;
             if c == Controller::LibraryStep {
@@ -264,7 +295,7 @@ pub fn lookahead_controller(
     g: &GaitFile,
     cfg: &Config,
     slope_deg: f64,
-) -> anyhow::Result<controller::LookaheadLibrary<Biped, 10, 5>> {
+) -> crate::Result<controller::LookaheadLibrary<Biped, 10, 5>> {
     let l = &cfg.library;
     let lc = crate::library::controller(lib, cfg, true, Some(slope_deg))?;
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
@@ -385,7 +416,7 @@ pub struct CaseResult {
     pub saturation_fraction: f64,
 }
 
-/// Simulates `c` from the gait's start for `duration` on `slope_deg` with `pushes`.
+/// [`Setup::simulate`] without a library.
 pub fn simulate(
     cfg: &Config,
     g: &GaitFile,
@@ -394,13 +425,8 @@ pub fn simulate(
     pushes: &[Push],
     duration: f64,
     record: bool,
-) -> anyhow::Result<Run<10, 5>> {
-    let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
-    let settings = SimSettings { record, ..cfg.simulation };
-    let sim = Simulator::new(&robot, settings)?;
-    let mut p = policy_on(g, cfg, c, slope_deg)?;
-    let x0 = SVector::from(g.ddp.states[0]);
-    Ok(sim.run(p.as_mut(), &x0, duration, pushes))
+) -> crate::Result<Run<10, 5>> {
+    Setup::new(cfg, g).simulate(c, slope_deg, pushes, duration, record)
 }
 
 fn case_result(case: &str, c: Controller, run: &Run<10, 5>, cfg: &Config) -> CaseResult {
@@ -429,14 +455,14 @@ fn survived(r: &Run<10, 5>, cfg: &Config, contact: bool) -> bool {
 
 /// Whether `c` survives a horizontal push of `impulse` (sign: direction);
 /// with `contact` also the foot-aware criterion.
-fn survives_push(cfg: &Config, g: &GaitFile, c: Controller, impulse: f64, at: f64, window: f64, contact: bool) -> bool {
-    let push = Push::horizontal(at, cfg.evaluation.push_duration, impulse);
-    simulate(cfg, g, c, 0.0, &[push], at + window, contact).is_ok_and(|r| survived(&r, cfg, contact))
+fn survives_push(s: &Setup<'_>, c: Controller, impulse: f64, at: f64, window: f64, contact: bool) -> bool {
+    let push = Push::horizontal(at, s.cfg.evaluation.push_duration, impulse);
+    s.simulate(c, 0.0, &[push], at + window, contact).is_ok_and(|r| survived(&r, s.cfg, contact))
 }
 
 /// Whether `c` walks a slope of `deg` for `duration`.
-fn survives_slope(cfg: &Config, g: &GaitFile, c: Controller, deg: f64, duration: f64, contact: bool) -> bool {
-    simulate(cfg, g, c, deg, &[], duration, contact).is_ok_and(|r| survived(&r, cfg, contact))
+fn survives_slope(s: &Setup<'_>, c: Controller, deg: f64, duration: f64, contact: bool) -> bool {
+    s.simulate(c, deg, &[], duration, contact).is_ok_and(|r| survived(&r, s.cfg, contact))
 }
 
 /// The largest value in [0, max] up to which `ok` holds, by bisection to
@@ -480,42 +506,25 @@ pub struct Limits {
     pub downhill: f64,
 }
 
-fn push_limits(
-    cfg: &Config,
-    g: &GaitFile,
-    list: &[Controller],
-    at: f64,
-    window: f64,
-    contact: bool,
-) -> Vec<(Controller, f64, f64)> {
-    let e = &cfg.evaluation;
+fn push_limits(s: &Setup<'_>, list: &[Controller], at: f64, window: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+    let e = &s.cfg.evaluation;
     let jobs: Vec<(Controller, f64)> = list.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
     let res: Vec<f64> = jobs
         .par_iter()
         .map(|(c, sign)| {
-            bisect(e.sweep_push_max, e.sweep_push_resolution, |j| {
-                survives_push(cfg, g, *c, sign * j, at, window, contact)
-            })
+            bisect(e.sweep_push_max, e.sweep_push_resolution, |j| survives_push(s, *c, sign * j, at, window, contact))
         })
         .collect();
     list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
 }
 
-fn slope_limits(
-    cfg: &Config,
-    g: &GaitFile,
-    list: &[Controller],
-    duration: f64,
-    contact: bool,
-) -> Vec<(Controller, f64, f64)> {
-    let e = &cfg.evaluation;
+fn slope_limits(s: &Setup<'_>, list: &[Controller], duration: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+    let e = &s.cfg.evaluation;
     let jobs: Vec<(Controller, f64)> = list.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
     let res: Vec<f64> = jobs
         .par_iter()
         .map(|(c, sign)| {
-            bisect(e.sweep_slope_max, e.sweep_slope_resolution, |d| {
-                survives_slope(cfg, g, *c, sign * d, duration, contact)
-            })
+            bisect(e.sweep_slope_max, e.sweep_slope_resolution, |d| survives_slope(s, *c, sign * d, duration, contact))
         })
         .collect();
     list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
@@ -544,7 +553,7 @@ fn com_series(run: &Run<10, 5>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, 
 }
 
 /// The nominal limit cycle in the COM phase plane (x, xdot relative to the ankle).
-fn nominal_cycle(cfg: &Config, g: &GaitFile, slope: f64) -> anyhow::Result<Vec<(f64, f64)>> {
+fn nominal_cycle(cfg: &Config, g: &GaitFile, slope: f64) -> crate::Result<Vec<(f64, f64)>> {
     let robot: Biped = pipeline::robot(cfg, g.speed, slope)?;
     Ok(g.ddp
         .states
@@ -556,7 +565,7 @@ fn nominal_cycle(cfg: &Config, g: &GaitFile, slope: f64) -> anyhow::Result<Vec<(
         .collect())
 }
 
-fn time_series_csv(run: &Run<10, 5>, path: &Path) -> anyhow::Result<()> {
+fn time_series_csv(run: &Run<10, 5>, path: &Path) -> crate::Result<()> {
     let mut header = vec![
         "t", "q1", "q2", "q3", "q4", "q5", "qd1", "qd2", "qd3", "qd4", "qd5", "u1", "u2", "u3", "u4", "u5", "stance_x",
         "stance_y",
@@ -576,8 +585,8 @@ fn time_series_csv(run: &Run<10, 5>, path: &Path) -> anyhow::Result<()> {
     artifact::write_csv(path, &header, &rows)
 }
 
-fn print_case(r: &CaseResult) {
-    println!(
+fn print_case(r: &CaseResult, rep: &dyn Reporter) {
+    rep.line(&format!(
         "  {:<9} {:<18} survived {:<5} {:>10.0} N^2 m^2 s  impacts {:>3}  f_n<=0 {:>5.1}%  slip {:>5.1}%  CoP out {:>5.1}%  peak |u| commanded {:>7.1}, applied {:>5.1} N m ({:>4.1}% saturated){}",
         r.case,
         r.controller,
@@ -591,7 +600,7 @@ fn print_case(r: &CaseResult) {
         r.peak_applied_torque,
         100.0 * r.saturation_fraction,
         r.fall_reason.as_ref().map_or(String::new(), |f| format!("  fell at {:.2} s: {f}", r.fall_time.unwrap_or(0.0)))
-    );
+    ));
 }
 
 fn variants_note(cases: &[CaseResult]) -> String {
@@ -640,24 +649,24 @@ struct LimitsReport<'a> {
 }
 
 impl LimitsReport<'_> {
-    /// Prints (when `verbose`) the limits under SPEC's criterion beside those
+    /// Reports the limits under the fall criterion beside those
     /// keeping the contact feasible, and returns both as JSON.
     fn emit(
         &self,
         lim: &[(Controller, f64, f64)],
         limc: &[(Controller, f64, f64)],
-        verbose: bool,
+        rep: &dyn Reporter,
     ) -> (Option<serde_json::Value>, Option<serde_json::Value>) {
         let (a, b, u, w) = (self.directions.0, self.directions.1, self.unit, self.width);
-        if verbose {
-            println!("{}", self.heading);
+        if rep.wants_lines() {
+            rep.line(&self.heading);
             for ((c, x, y), (_, xc, yc)) in lim.iter().zip(limc) {
-                println!(
+                rep.line(&format!(
                     "  {:<15} {a} {x:>w$.1} {u}  {b} {y:>w$.1} {u} | {a} {xc:>w$.1} {u}  {b} {yc:>w$.1} {u}",
                     c.name()
-                );
+                ));
             }
-            println!("  (paper: {})", self.paper);
+            rep.line(&format!("  (paper: {})", self.paper));
         }
         (Some(limits_json(lim, a, b)), Some(limits_json(limc, a, b)))
     }
@@ -672,7 +681,7 @@ pub fn animate_runs(
     title: &str,
     push: Option<animation::PushMark>,
     path: &Path,
-) -> anyhow::Result<()> {
+) -> crate::Result<()> {
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
     let lanes: Vec<animation::Lane<'_>> = runs
         .iter()
@@ -691,7 +700,8 @@ pub fn animate_runs(
 }
 
 /// `evaluate push` (Fig. 3).
-pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate::Result<()> {
+    let (cfg, g) = (s.cfg, s.gait);
     let e = &cfg.evaluation;
     let mut at = o.at.unwrap_or(e.push_at);
     let mut window = e.survival_window;
@@ -703,22 +713,23 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
     let magnitude = o.impulse.unwrap_or(e.push_impulse);
     let impulse = if o.backward { -magnitude } else { magnitude };
     let push = Push::horizontal(at, duration, impulse);
-    let v = o.output.verbose();
+    let v = rep.wants_lines();
     if v {
-        println!(
+        rep.line(&format!(
             "push of {impulse} N s ({:.0} N for {duration} s) at t = {at} s on the hip; {window} s of walking after it",
             impulse / duration
-        );
+        ));
     }
-    let runs: Vec<(Controller, Run<10, 5>)> = controllers()
+    let runs: Vec<(Controller, Run<10, 5>)> = s
+        .controllers()
         .par_iter()
-        .map(|c| simulate(cfg, g, *c, 0.0, &[push], at + window, true).map(|r| (*c, r)))
-        .collect::<anyhow::Result<_>>()?;
+        .map(|c| s.simulate(*c, 0.0, &[push], at + window, true).map(|r| (*c, r)))
+        .collect::<crate::Result<_>>()?;
     let cases: Vec<CaseResult> =
         runs.iter().map(|(c, r)| case_result(&format!("push-{magnitude}"), *c, r, cfg)).collect();
     if v {
         for c in &cases {
-            print_case(c);
+            print_case(c, rep);
         }
     }
     for (c, r) in &runs {
@@ -775,11 +786,11 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
     save(&Figure { panels: vec![pa, pv, pc], columns: 1, panel_size: (900, 300) }, &out.join("fig3a.svg"))?;
     save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join("fig3b.svg"))?;
     let (max_push, max_push_contact) = if o.sweep {
-        let lim = push_limits(cfg, g, &controllers(), at, window, false);
-        let limc = push_limits(cfg, g, &controllers(), at, window, true);
+        let lim = push_limits(s, &s.controllers(), at, window, false);
+        let limc = push_limits(s, &s.controllers(), at, window, true);
         LimitsReport {
             heading: format!(
-                "largest push survived (bisection to {} N s, {window} s after the push; SPEC criterion | also keeping the contact feasible):",
+                "largest push survived (bisection to {} N s, {window} s after the push; fall criterion | also keeping the contact feasible):",
                 e.sweep_push_resolution
             ),
             directions: ("forward", "backward"),
@@ -787,7 +798,7 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
             width: 6,
             paper: "PD 5 N s, proposed 36 N s",
         }
-        .emit(&lim, &limc, v)
+        .emit(&lim, &limc, rep)
     } else {
         (None, None)
     };
@@ -806,13 +817,12 @@ pub fn push(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Resu
         paper: serde_json::json!({"recovers_from": 30.0, "max_push": {"proposed": 36.0, "pd": 5.0}}),
     };
     artifact::write_json(&out.join("evaluate-push.json"), &art)?;
-    if o.output == Output::Json {
-        println!("{}", serde_json::to_string(&art)?);
-    } else if v {
-        println!(
+    rep.summary(&serde_json::to_value(&art)?);
+    if v {
+        rep.line(&format!(
             "wrote {}/evaluate-push.json, evaluate-push-<controller>.csv, fig3a, fig3b (.svg, .png)",
             out.display()
-        );
+        ));
     }
     if !art.cases[0].survived {
         return Err(crate::goal_failed(format!(
@@ -841,22 +851,24 @@ struct InclineArtifact {
 }
 
 /// `evaluate incline` (Fig. 4).
-pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+pub fn incline(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate::Result<()> {
+    let (cfg, g) = (s.cfg, s.gait);
     let e = &cfg.evaluation;
     let deg = o.degrees.unwrap_or(e.incline_degrees);
     let duration = o.horizon.unwrap_or(e.incline_duration);
-    let v = o.output.verbose();
+    let v = rep.wants_lines();
     if v {
-        println!("walking onto a {deg} degree slope for {duration} s from the flat gait's start");
+        rep.line(&format!("walking onto a {deg} degree slope for {duration} s from the flat gait's start"));
     }
-    let runs: Vec<(Controller, Run<10, 5>)> = controllers()
+    let runs: Vec<(Controller, Run<10, 5>)> = s
+        .controllers()
         .par_iter()
-        .map(|c| simulate(cfg, g, *c, deg, &[], duration, true).map(|r| (*c, r)))
-        .collect::<anyhow::Result<_>>()?;
+        .map(|c| s.simulate(*c, deg, &[], duration, true).map(|r| (*c, r)))
+        .collect::<crate::Result<_>>()?;
     let cases: Vec<CaseResult> = runs.iter().map(|(c, r)| case_result(&format!("incline-{deg}"), *c, r, cfg)).collect();
     if v {
         for c in &cases {
-            print_case(c);
+            print_case(c, rep);
         }
     }
     for (c, r) in &runs {
@@ -919,11 +931,11 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         (b.stance_position[0] - a.stance_position[0]) / (b.time - a.time)
     });
     let (max_incline, max_incline_contact) = if o.sweep {
-        let lim = slope_limits(cfg, g, &controllers(), duration, false);
-        let limc = slope_limits(cfg, g, &controllers(), duration, true);
+        let lim = slope_limits(s, &s.controllers(), duration, false);
+        let limc = slope_limits(s, &s.controllers(), duration, true);
         LimitsReport {
             heading: format!(
-                "steepest slope walked for {duration} s (bisection to {} degrees; SPEC criterion | also keeping the contact feasible):",
+                "steepest slope walked for {duration} s (bisection to {} degrees; fall criterion | also keeping the contact feasible):",
                 e.sweep_slope_resolution
             ),
             directions: ("uphill", "downhill"),
@@ -931,7 +943,7 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             width: 5,
             paper: "PD 3 degrees, proposed 30 degrees",
         }
-        .emit(&lim, &limc, v)
+        .emit(&lim, &limc, rep)
     } else {
         (None, None)
     };
@@ -949,13 +961,12 @@ pub fn incline(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         paper: serde_json::json!({"walks": 10.0, "max_incline": {"proposed": 30.0, "pd": 3.0}}),
     };
     artifact::write_json(&out.join("evaluate-incline.json"), &art)?;
-    if o.output == Output::Json {
-        println!("{}", serde_json::to_string(&art)?);
-    } else if v {
-        println!(
+    rep.summary(&serde_json::to_value(&art)?);
+    if v {
+        rep.line(&format!(
             "wrote {}/evaluate-incline.json, evaluate-incline-<controller>.csv, fig4a, fig4b (.svg, .png)",
             out.display()
-        );
+        ));
     }
     if !art.cases[0].survived {
         return Err(crate::goal_failed(format!(
@@ -986,7 +997,7 @@ struct PdArtifact {
 /// The diagnosis of the nearest-model rule on the gait's models
 /// (`controller::selection_diagnosis`, models more than 3 grid steps apart)
 /// in the paper's Euclidean metric and in the scaled one.
-pub fn diagnosis(g: &GaitFile, cfg: &Config) -> anyhow::Result<serde_json::Value> {
+pub fn diagnosis(g: &GaitFile, cfg: &Config) -> crate::Result<serde_json::Value> {
     let models = pipeline::controller_models(g);
     let euclid = controller::selection_diagnosis(&models, &SVector::repeat(1.0), 3)?;
     let w = scaled_weights(cfg);
@@ -996,14 +1007,8 @@ pub fn diagnosis(g: &GaitFile, cfg: &Config) -> anyhow::Result<serde_json::Value
 
 /// The paper's three cases (normal walking, a 5 N s push at `at`, a 3 degree
 /// incline) over `horizon` for every controller of `list`, in parallel.
-fn paper_cases(
-    cfg: &Config,
-    g: &GaitFile,
-    list: &[Controller],
-    horizon: f64,
-    at: f64,
-) -> anyhow::Result<Vec<CaseResult>> {
-    let e = &cfg.evaluation;
+fn paper_cases(s: &Setup<'_>, list: &[Controller], horizon: f64, at: f64) -> crate::Result<Vec<CaseResult>> {
+    let (cfg, e) = (s.cfg, &s.cfg.evaluation);
     let jobs: Vec<(&str, Controller)> =
         ["normal", "push-5", "incline-3"].iter().flat_map(|case| list.iter().map(move |c| (*case, *c))).collect();
     jobs.par_iter()
@@ -1013,24 +1018,25 @@ fn paper_cases(
                 "incline-3" => (e.table_incline, vec![]),
                 _ => (0.0, vec![]),
             };
-            simulate(cfg, g, *c, slope, &pushes, horizon, true).map(|r| case_result(case, *c, &r, cfg))
+            s.simulate(*c, slope, &pushes, horizon, true).map(|r| case_result(case, *c, &r, cfg))
         })
         .collect()
 }
 
 /// `evaluate pd`: the torque table of section 4 and each controller's limits.
-pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
+pub fn pd_table(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate::Result<()> {
+    let (cfg, g) = (s.cfg, s.gait);
     let e = &cfg.evaluation;
     let horizon = o.horizon.unwrap_or(e.torque_cost_horizon);
     let at = e.push_at.min(horizon / 2.0);
-    let v = o.output.verbose();
-    let results = paper_cases(cfg, g, &controllers(), horizon, at)?;
+    let v = rep.wants_lines();
+    let results = paper_cases(s, &s.controllers(), horizon, at)?;
     let diag = diagnosis(g, cfg)?;
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
-    let pl = push_limits(cfg, g, &controllers(), at, window, false);
-    let sl = slope_limits(cfg, g, &controllers(), o.horizon.unwrap_or(e.incline_duration), false);
-    let plc = push_limits(cfg, g, &controllers(), at, window, true);
-    let slc = slope_limits(cfg, g, &controllers(), o.horizon.unwrap_or(e.incline_duration), true);
+    let pl = push_limits(s, &s.controllers(), at, window, false);
+    let sl = slope_limits(s, &s.controllers(), o.horizon.unwrap_or(e.incline_duration), false);
+    let plc = push_limits(s, &s.controllers(), at, window, true);
+    let slc = slope_limits(s, &s.controllers(), o.horizon.unwrap_or(e.incline_duration), true);
     let paper = serde_json::json!({
         "normal": {"pd": 16270.0, "proposed": 4588.0},
         "push-5": {"pd": 22676.0, "proposed": 4714.0},
@@ -1039,15 +1045,17 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
         "max_incline": {"pd": 3.0, "proposed": 30.0},
     });
     if v {
-        println!("integral of u^T u dt over {horizon} s from the gait's start (paper's numbers beside ours):");
-        let list = controllers();
+        rep.line(&format!(
+            "integral of u^T u dt over {horizon} s from the gait's start (paper's numbers beside ours):"
+        ));
+        let list = s.controllers();
         let (dflt, ppd) = (Controller::DEFAULT.name(), Controller::PAPER_PD.name());
         let mut head = format!("  {:<10}", "case");
         for c in &list {
             head.push_str(&format!(" {:>19}", c.name()));
         }
         head.push_str(&format!(" | {:>8} {:>8} | {:>8} {:>7}", "paper PD", "paper", "ours PD/", "paper"));
-        println!("{head}");
+        rep.line(&head);
         for case in ["normal", "push-5", "incline-3"] {
             let get = |c: &str| results.iter().find(|r| r.case == case && r.controller == c);
             let mut line = format!("  {case:<10}");
@@ -1064,45 +1072,45 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
                 _ => f64::NAN,
             };
             line.push_str(&format!(" | {pdp:>8.0} {pp:>8.0} | {ratio:>8.2} {:>7.2}", pdp / pp));
-            println!("{line}");
+            rep.line(&line);
         }
-        println!("  (the paper's PD column is {ppd}; the proposed column is the default, {dflt})");
+        rep.line(&format!("  (the paper's PD column is {ppd}; the proposed column is the default, {dflt})"));
         for (name, d) in [("Euclidean", &diag["euclidean"]), ("scaled", &diag["scaled"])] {
-            println!(
+            rep.line(&format!(
                 "  nearest-model diagnosis, {name} metric: consecutive models {:.3} apart (median), models more than 3 grid steps apart as close as {:.3} ({})",
                 d["median_consecutive"].as_f64().unwrap_or(f64::NAN),
                 d["closest_far"].as_f64().unwrap_or(f64::NAN),
                 d["closest_far_pair"]
-            );
+            ));
         }
-        println!("  limits, SPEC survival (paper: PD 5 N s and 3 deg; proposed 36 N s and 30 deg):");
+        rep.line("  limits, no fall (paper: PD 5 N s and 3 deg; proposed 36 N s and 30 deg):");
         for ((c, f, b), (_, up, down)) in pl.iter().zip(&sl) {
-            println!(
+            rep.line(&format!(
                 "  {:<15} push forward {:>6.1} N s, backward {:>6.1} N s; slope up {:>5.1} deg, down {:>5.1} deg",
                 c.name(),
                 f,
                 b,
                 up,
                 down
-            );
+            ));
         }
-        println!(
+        rep.line(&format!(
             "  limits, survival with a feasible contact (no stretch > {} s with f_n <= 0, slip or CoP off the foot):",
             e.contact_grace
-        );
+        ));
         for ((c, f, b), (_, up, down)) in plc.iter().zip(&slc) {
-            println!(
+            rep.line(&format!(
                 "  {:<15} push forward {:>6.1} N s, backward {:>6.1} N s; slope up {:>5.1} deg, down {:>5.1} deg",
                 c.name(),
                 f,
                 b,
                 up,
                 down
-            );
+            ));
         }
-        println!("  contact feasibility of the table's runs:");
+        rep.line("  contact feasibility of the table's runs:");
         for r in &results {
-            print_case(r);
+            print_case(r, rep);
         }
     }
     let art = PdArtifact {
@@ -1119,10 +1127,9 @@ pub fn pd_table(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::
         paper,
     };
     artifact::write_json(&out.join("evaluate-pd.json"), &art)?;
-    if o.output == Output::Json {
-        println!("{}", serde_json::to_string(&art)?);
-    } else if v {
-        println!("wrote {}/evaluate-pd.json", out.display());
+    rep.summary(&serde_json::to_value(&art)?);
+    if v {
+        rep.line(&format!("wrote {}/evaluate-pd.json", out.display()));
     }
     let fell: Vec<String> = art
         .cases
@@ -1147,7 +1154,7 @@ pub struct CompareRow {
     pub controller: String,
     /// Which controller of this crate the row is.
     pub implementation: &'static str,
-    /// Largest forward push survived [N s] (SPEC criterion).
+    /// Largest forward push survived [N s] (fall criterion).
     pub max_push_forward: f64,
     /// Largest backward push survived [N s].
     pub max_push_backward: f64,
@@ -1185,7 +1192,7 @@ struct CompareArtifact {
 pub struct LookaheadReport {
     /// What was run, e.g. "push +40 N s".
     pub case: String,
-    /// Whether it survived (SPEC criterion).
+    /// Whether it survived (fall criterion).
     pub survived: bool,
     /// Why it fell.
     pub fell: Option<String>,
@@ -1207,7 +1214,7 @@ pub fn lookahead_report(
     slope_deg: f64,
     pushes: &[Push],
     duration: f64,
-) -> anyhow::Result<LookaheadReport> {
+) -> crate::Result<LookaheadReport> {
     let gaits = crate::library::gaits_on(lib, Some(slope_deg));
     let mut c = lookahead_controller(lib, g, cfg, slope_deg)?;
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
@@ -1273,7 +1280,7 @@ pub fn library_selection(
     lib: &crate::library::LibraryFile,
     slope_deg: f64,
     horizon: f64,
-) -> anyhow::Result<SelectionReport> {
+) -> crate::Result<SelectionReport> {
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
     let sim = Simulator::new(&robot, SimSettings { record: false, ..cfg.simulation })?;
     let mut p = SelectionLog { inner: crate::library::controller(lib, cfg, true, None)?, log: Vec::new() };
@@ -1299,13 +1306,12 @@ pub fn library_selection(
 /// `at`) for each controller of `list`: one panel per controller, survived
 /// in green, fell in red (the basin figure).
 fn basin_figure(
-    cfg: &Config,
-    g: &GaitFile,
+    s: &Setup<'_>,
     list: &[(&str, Controller)],
     at: f64,
     window: f64,
     path: &Path,
-) -> anyhow::Result<Vec<(String, usize, usize)>> {
+) -> crate::Result<Vec<(String, usize, usize)>> {
     let impulses: Vec<f64> = (-8..=8).map(|k| 7.5 * k as f64).collect();
     let phases: Vec<f64> = (0..10).map(|k| k as f64 / 10.0).collect();
     let mut panels = Vec::new();
@@ -1315,9 +1321,9 @@ fn basin_figure(
         let ok: Vec<bool> = jobs
             .par_iter()
             .map(|(j, p)| {
-                let start = at + p * g.period;
-                let push = Push::horizontal(start, cfg.evaluation.push_duration, *j);
-                simulate(cfg, g, *c, 0.0, &[push], start + window, false).is_ok_and(|r| r.outcome.survived())
+                let start = at + p * s.gait.period;
+                let push = Push::horizontal(start, s.cfg.evaluation.push_duration, *j);
+                s.simulate(*c, 0.0, &[push], start + window, false).is_ok_and(|r| r.outcome.survived())
             })
             .collect();
         let pts = |want: bool| -> Vec<(f64, f64)> {
@@ -1362,9 +1368,9 @@ fn basin_figure(
 /// lookahead), the literal library's gait selection on three slopes, and
 /// the gaits the lookahead walks after pushes just beyond the single
 /// gait's limits and on the incline.
-pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::Result<()> {
-    let lib =
-        LIBRARY.get().ok_or_else(|| crate::bad_input("`evaluate compare` needs `--library results/library.json`"))?;
+pub fn compare(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate::Result<()> {
+    let (cfg, g) = (s.cfg, s.gait);
+    let lib = s.library.ok_or_else(|| crate::bad_input("`evaluate compare` needs `--library results/library.json`"))?;
     let e = &cfg.evaluation;
     let horizon = o.horizon.unwrap_or(e.torque_cost_horizon);
     let at = e.push_at.min(horizon / 2.0);
@@ -1383,11 +1389,11 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         ("library-step", Controller::LibraryStep),
     ];
     let list: Vec<Controller> = named.iter().map(|(_, c)| *c).collect();
-    let results = paper_cases(cfg, g, &list, horizon, at)?;
-    let pl = push_limits(cfg, g, &list, at, window, false);
-    let sl = slope_limits(cfg, g, &list, slope_horizon, false);
-    let plc = push_limits(cfg, g, &list, at, window, true);
-    let slc = slope_limits(cfg, g, &list, slope_horizon, true);
+    let results = paper_cases(s, &list, horizon, at)?;
+    let pl = push_limits(s, &list, at, window, false);
+    let sl = slope_limits(s, &list, slope_horizon, false);
+    let plc = push_limits(s, &list, at, window, true);
+    let slc = slope_limits(s, &list, slope_horizon, true);
     let rows: Vec<CompareRow> = named
         .iter()
         .enumerate()
@@ -1411,14 +1417,14 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             }
         })
         .collect();
-    if o.output.verbose() {
-        println!(
-            "single gait ({:.2} m/s, {} deg) vs a library of {} gaits; torque cost over {horizon} s, limits by bisection (SPEC survival | feasible contact):",
+    if rep.wants_lines() {
+        rep.line(&format!(
+            "single gait ({:.2} m/s, {} deg) vs a library of {} gaits; torque cost over {horizon} s, limits by bisection (no fall | feasible contact):",
             g.speed,
             g.slope_degrees,
             lib.gaits.len()
-        );
-        println!(
+        ));
+        rep.line(&format!(
             "  {:<18} {:>9} {:>9} {:>9} | {:>7} {:>7} {:>6} {:>6} | {:>7} {:>7} {:>6} {:>6} | {:>6} {:>6} {:>6}",
             "controller",
             "normal",
@@ -1435,13 +1441,13 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             "pull",
             "slip",
             "CoP"
-        );
+        ));
         for r in &rows {
             let tc = |k: &str| {
                 let v = r.torque_cost.get(k).copied().unwrap_or(f64::NAN);
                 if r.survived.get(k).copied().unwrap_or(false) { format!("{v:.0}") } else { "fell".into() }
             };
-            println!(
+            rep.line(&format!(
                 "  {:<18} {:>9} {:>9} {:>9} | {:>7.1} {:>7.1} {:>6.1} {:>6.1} | {:>7.1} {:>7.1} {:>6.1} {:>6.1} | {:>5.1}% {:>5.1}% {:>5.1}%",
                 r.controller,
                 tc("normal"),
@@ -1458,12 +1464,11 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
                 100.0 * r.normal_feasibility.pulling,
                 100.0 * r.normal_feasibility.slipping,
                 100.0 * r.normal_feasibility.cop_outside
-            );
+            ));
         }
     }
     let basin = basin_figure(
-        cfg,
-        g,
+        s,
         &[
             ("single", Controller::DEFAULT),
             ("library-step", Controller::LibraryStep),
@@ -1474,19 +1479,19 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         window,
         &out.join("basin.svg"),
     )?;
-    if o.output.verbose() {
+    if rep.wants_lines() {
         for (name, n, of) in &basin {
-            println!("basin (impulse -60..60 N s x push time over one period): {name} survived {n} of {of}");
+            rep.line(&format!("basin (impulse -60..60 N s x push time over one period): {name} survived {n} of {of}"));
         }
     }
     let selection: Vec<SelectionReport> = [0.0, e.table_incline, e.incline_degrees]
         .par_iter()
         .map(|s| library_selection(cfg, g, lib, *s, horizon))
-        .collect::<anyhow::Result<_>>()?;
-    if o.output.verbose() {
-        println!("gait selection of the library controller (scaled metric) over {horizon} s:");
+        .collect::<crate::Result<_>>()?;
+    if rep.wants_lines() {
+        rep.line(&format!("gait selection of the library controller (scaled metric) over {horizon} s:"));
         for r in &selection {
-            println!(
+            rep.line(&format!(
                 "  slope {:>5.1} deg: {} samples, {} gait switches, {} gaits used, most used ({:.2} m/s, {:.0} deg) {:.0}% of the samples, {}",
                 r.slope,
                 r.samples,
@@ -1496,7 +1501,7 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
                 r.most_used.1,
                 100.0 * r.most_used.2,
                 if r.survived { "survived" } else { "fell" }
-            );
+            ));
         }
     }
     let beyond = |limit: f64| limit + 2.0 * e.sweep_push_resolution;
@@ -1512,24 +1517,22 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
             let duration = if *j == 0.0 { slope_horizon } else { at + window };
             lookahead_report(cfg, g, lib, case.clone(), *slope, &pushes, duration)
         })
-        .collect::<anyhow::Result<_>>()?;
-    if o.output.verbose() {
-        println!(
-            "gaits the library controller (lookahead) walked, (speed m/s, slope deg) from time s, * = decided within a step:"
-        );
+        .collect::<crate::Result<_>>()?;
+    if rep.wants_lines() {
+        rep.line("gaits the library controller (lookahead) walked, (speed m/s, slope deg) from time s, * = decided within a step:");
         for r in &lookahead {
             let path: Vec<String> = r
                 .switches
                 .iter()
                 .map(|(t, v, s, mid)| format!("{t:.2}{} ({v:.1}, {s:.0})", if *mid { "*" } else { "" }))
                 .collect();
-            println!(
+            rep.line(&format!(
                 "  {}: {} ({} decisions): {}",
                 r.case,
                 r.fell.as_deref().map_or("survived".to_string(), |f| format!("fell: {f}")),
                 r.decisions,
                 path.join(" -> ")
-            );
+            ));
         }
     }
     let (rows, extra_rows) = {
@@ -1550,10 +1553,9 @@ pub fn compare(cfg: &Config, g: &GaitFile, o: &Options, out: &Path) -> anyhow::R
         basin,
     };
     artifact::write_json(&out.join("evaluate-compare.json"), &art)?;
-    if o.output == Output::Json {
-        println!("{}", serde_json::to_string(&art)?);
-    } else if o.output.verbose() {
-        println!("wrote {}/evaluate-compare.json", out.display());
+    rep.summary(&serde_json::to_value(&art)?);
+    if rep.wants_lines() {
+        rep.line(&format!("wrote {}/evaluate-compare.json", out.display()));
     }
     Ok(())
 }

@@ -9,12 +9,12 @@ use collocation::transcription::PeriodicTrajectory;
 
 use crate::evaluate::{self, Controller};
 use crate::pipeline;
-use crate::{Output, goal_failed};
+use crate::{Reporter, goal_failed};
 
 /// Runs both stages for `cfg` at `speed` on `slope_deg`, prints progress per
 /// `out`, and returns the gait (not written).
-pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, output: Output) -> anyhow::Result<GaitFile> {
-    optimize_gait_from(cfg, speed, slope_deg, None, output)
+pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, rep: &dyn Reporter) -> crate::Result<GaitFile> {
+    optimize_gait_from(cfg, speed, slope_deg, None, rep)
 }
 
 /// [`optimize_gait`] from a given collocation guess (`None`: the default
@@ -24,18 +24,18 @@ pub fn optimize_gait_from(
     speed: f64,
     slope_deg: f64,
     guess: Option<PeriodicTrajectory<10, 5>>,
-    output: Output,
-) -> anyhow::Result<GaitFile> {
-    let v = output.verbose();
+    rep: &dyn Reporter,
+) -> crate::Result<GaitFile> {
+    let v = rep.wants_lines();
     let robot = pipeline::robot(cfg, speed, slope_deg)?;
     let (traj, sqp, fine_cost, stage_one) = match guess {
         Some(guess) => {
-            let (t, s, f) = single_start(&robot, cfg, &guess, v)?;
+            let (t, s, f) = single_start(&robot, cfg, &guess, rep)?;
             (t, s, f, None)
         }
         None => {
             if v {
-                println!(
+                rep.line(&format!(
                     "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg), {}",
                     cfg.collocation.intervals,
                     cfg.collocation.substeps,
@@ -44,16 +44,16 @@ pub fn optimize_gait_from(
                     } else {
                         "from the inverse-dynamics guess"
                     }
-                );
+                ));
             }
             let one = pipeline::multi_start_collocation(&robot, cfg)?;
             if v {
-                println!(
+                rep.line(&format!(
                     "  {:>12} {:>9} {:>9} {:>5} {:>9} {:<26} {:<16} starts",
                     "J", "T [s]", "step [m]", "its", "violation", "swing pattern", "status"
-                );
+                ));
                 for o in &one.record.optima {
-                    println!(
+                    rep.line(&format!(
                         "  {:>12.6} {:>9.5} {:>9.4} {:>5} {:>9.1e} {:<26} {:<16} {}",
                         o.cost,
                         o.period,
@@ -63,12 +63,12 @@ pub fn optimize_gait_from(
                         o.swing_pattern,
                         o.status,
                         o.starts.join("; ")
-                    );
+                    ));
                 }
-                println!(
+                rep.line(&format!(
                     "  kept the best, from the start \"{}\" ({:.3} s wall for every start)",
                     one.record.start, one.record.seconds
-                );
+                ));
             }
             (one.traj, one.sqp, one.fine_cost, Some(one.record))
         }
@@ -77,8 +77,13 @@ pub fn optimize_gait_from(
     let max_u = traj.phases[0].controls.iter().fold(0.0f64, |m, u| m.max(u.amax()));
     let active = pipeline::active_constraints(&robot, cfg, &traj);
     if v {
-        println!("stage 1: {} after {} iterations in {:.3} s", sqp.status.describe(), sqp.iterations, sqp.seconds);
-        println!(
+        rep.line(&format!(
+            "stage 1: {} after {} iterations in {:.3} s",
+            sqp.status.describe(),
+            sqp.iterations,
+            sqp.seconds
+        ));
+        rep.line(&format!(
             "  period T = {:.4} s, step length = {:.4} m, mean speed = {:.4} m/s, J = {:.6} (with 4x finer quadrature {:.6}), max |u| = {:.1} N m, max violation {:.1e}",
             traj.period(),
             step_length,
@@ -87,8 +92,8 @@ pub fn optimize_gait_from(
             fine_cost,
             max_u,
             sqp.max_violation
-        );
-        println!(
+        ));
+        rep.line(&format!(
             "  time: evaluation {:.3} s, Hessian {:.3} s, convexification {:.3} s, QP {:.3} s ({} QP solves, {} of them by the active-set shortcut, the rest by clarabel)",
             sqp.profile.evaluation,
             sqp.profile.hessian,
@@ -96,17 +101,17 @@ pub fn optimize_gait_from(
             sqp.profile.qp,
             sqp.profile.qp_solves,
             sqp.profile.qp_shortcuts
-        );
+        ));
         if active.is_empty() {
-            println!("  active constraints: none");
+            rep.line("  active constraints: none");
         } else {
-            println!("  active constraints ({}): {}", active.len(), active.join("; "));
+            rep.line(&format!("  active constraints ({}): {}", active.len(), active.join("; ")));
         }
     }
     if sqp.status == collocation::SqpStatus::Infeasible {
         if v {
-            println!(
-                "stage 2 skipped: the periodic gait problem is infeasible (see stage 1), there is no gait to refine"
+            rep.line(
+                "stage 2 skipped: the periodic gait problem is infeasible (see stage 1), there is no gait to refine",
             );
         }
         let mut g = pipeline::gait_file_without_ddp(&robot, cfg, &traj, &sqp);
@@ -118,20 +123,20 @@ pub fn optimize_gait_from(
     let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid);
     let problem = pipeline::ddp_problem(cfg, xs, us, dt);
     if v {
-        println!(
+        rep.line(&format!(
             "stage 2: discounted DDP on {} grid points (dt = {:.5} s, {} backward pass)",
             cfg.ddp.grid,
             dt,
             if cfg.ddp.solver.second_order { "full second-order" } else { "Gauss-Newton" }
-        );
-        println!(
+        ));
+        rep.line(&format!(
             "{:>4} {:>14} {:>14} {:>10} {:>7} {:>9} {:>6} {:>9} {:>9} {:>8}",
             "iter", "value V(x0)", "cost", "expected", "eps", "mu", "sweeps", "period.", "violation", "time [s]"
-        );
+        ));
     }
     let mut dobs = |r: &ddp::DdpIteration| {
         if v {
-            println!(
+            rep.line(&format!(
                 "{:>4} {:>14.8e} {:>14.8e} {:>10.2e} {:>7.4} {:>9.1e} {:>6} {:>9.1e} {:>9.1e} {:>8.3}",
                 r.iteration,
                 r.value,
@@ -143,7 +148,7 @@ pub fn optimize_gait_from(
                 r.periodicity,
                 r.violation,
                 r.seconds
-            );
+            ));
         }
         true
     };
@@ -155,7 +160,7 @@ pub fn optimize_gait_from(
         let its = d.iterations.max(1) as f64;
         let p = &d.profile;
         let (pd, pb, pf) = p.iteration_parts();
-        println!(
+        rep.line(&format!(
             "stage 2: {} after {} iterations in {:.3} s ({:.2} ms per iteration: derivatives {:.3} s in {} passes, \
              backward {:.3} s in {} sweeps, forward {:.3} s in {} rollouts; one pass + one sweep + one rollout = \
              {:.3} + {:.3} + {:.3} = {:.3} ms)",
@@ -173,24 +178,24 @@ pub fn optimize_gait_from(
             1e3 * pb,
             1e3 * pf,
             1e3 * (pd + pb + pf)
-        );
+        ));
         if let Some(note) = &d.phase_note {
-            println!("  note: {note}");
+            rep.line(&format!("  note: {note}"));
         }
         let last = d.final_record.as_ref();
-        println!(
+        rep.line(&format!(
             "  V(x0) = {:.6}, periodicity |H(x_N) - x_0| = {:.1e}, constraint violation {:.1e}, max |u| = {:.1} N m",
             last.map_or(f64::NAN, |h| h.value),
             last.map_or(f64::NAN, |h| h.periodicity),
             last.map_or(f64::NAN, |h| h.violation),
             g.max_torque
-        );
+        ));
         let mods: Vec<String> = floquet.iter().map(|c| format!("{:.4}", c.norm())).collect();
-        println!(
+        rep.line(&format!(
             "  closed-loop Floquet multipliers |lambda| (Poincare map on the impact section): {} -> {}",
             mods.join(", "),
             if floquet.iter().all(|c| c.norm() < 1.0) { "locally stable" } else { "NOT stable" }
-        );
+        ));
     }
     Ok(g)
 }
@@ -210,21 +215,22 @@ fn single_start(
     robot: &biped5::Biped,
     cfg: &Config,
     guess: &PeriodicTrajectory<10, 5>,
-    v: bool,
-) -> anyhow::Result<(PeriodicTrajectory<10, 5>, collocation::SqpSolution, f64)> {
+    rep: &dyn Reporter,
+) -> crate::Result<(PeriodicTrajectory<10, 5>, collocation::SqpSolution, f64)> {
     let speed = robot.cost.desired_speed;
     let slope_deg = robot.slope().to_degrees();
+    let v = rep.wants_lines();
     if v {
-        println!(
+        rep.line(&format!(
             "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg); guess T = {:.3} s",
             cfg.collocation.intervals,
             cfg.collocation.substeps,
             guess.period()
-        );
-        println!(
+        ));
+        rep.line(&format!(
             "{:>4} {:>13} {:>10} {:>10} {:>10} {:>9} {:>7} {:>4} {:>8}",
             "iter", "cost J", "violation", "stationar.", "step", "alpha", "QP its", "mode", "time [s]"
-        );
+        ));
     }
     let mut obs = |r: &collocation::IterationRecord| {
         if v {
@@ -235,7 +241,7 @@ fn single_start(
             } else {
                 "M"
             };
-            println!(
+            rep.line(&format!(
                 "{:>4} {:>13.6e} {:>10.2e} {:>10.2e} {:>10.2e} {:>9.2e} {:>7} {:>4} {:>8.3}",
                 r.iteration,
                 r.objective,
@@ -246,7 +252,7 @@ fn single_start(
                 r.qp_iterations,
                 format!("{mode}{}", if r.second_order_correction { "s" } else { "" }),
                 r.seconds
-            );
+            ));
         }
         true
     };
@@ -255,11 +261,11 @@ fn single_start(
 
 /// Writes the gait file, its CSV and Fig. 2 into `out`; the error for exit 1
 /// if a stage did not converge (the artifact is written first).
-pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, output: Output) -> anyhow::Result<()> {
+pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) -> crate::Result<()> {
     artifact::write_json(&out.join("gait.json"), g)?;
     if g.ddp.controls.is_empty() {
-        if output.verbose() {
-            println!("wrote {}/gait.json (stage one only)", out.display());
+        if rep.wants_lines() {
+            rep.line(&format!("wrote {}/gait.json (stage one only)", out.display()));
         }
         return Err(goal_failed(format!(
             "stage 1 ended {}: {}; no gait to refine or evaluate (the partial gait was written)",
@@ -291,7 +297,7 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, output: Output) -> any
     let runs: Vec<(Controller, sim::Run<10, 5>)> = [Controller::PhaseInterpolated, Controller::Proposed]
         .into_iter()
         .map(|c| evaluate::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
-        .collect::<anyhow::Result<_>>()?;
+        .collect::<crate::Result<_>>()?;
     evaluate::animate_runs(
         cfg,
         g,
@@ -301,8 +307,11 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, output: Output) -> any
         None,
         &out.join("gait.svg"),
     )?;
-    if output.verbose() {
-        println!("wrote {}/gait.json, gait.csv, fig2a..fig2d (.svg, .png), gait.svg (animation)", out.display());
+    if rep.wants_lines() {
+        rep.line(&format!(
+            "wrote {}/gait.json, gait.csv, fig2a..fig2d (.svg, .png), gait.svg (animation)",
+            out.display()
+        ));
     }
     if g.collocation.status != "converged" {
         return Err(goal_failed(format!(

@@ -39,7 +39,7 @@ use sim::{Policy, PolicyContext, SimSettings, Simulator};
 use crate::artifact::{self, GAIT_SCHEMA, GaitFile, ROBOT_ID};
 use crate::config::Config;
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
-use crate::{Output, bad_input, optimize, pipeline};
+use crate::{IoContext, Quiet, Reporter, bad_input, optimize, pipeline};
 
 /// Schema of the library file.
 pub const LIBRARY_SCHEMA: &str = "library/1";
@@ -111,7 +111,7 @@ fn solve_point(cfg: &Config, speed: f64, slope: f64, starts: &[Option<&GaitFile>
             Some(n) => (format!("the neighbour ({} m/s, {} deg)", n.speed, n.slope_degrees), Some(trajectory_of(n))),
             None => ("the default guess".to_string(), None),
         };
-        match optimize::optimize_gait_from(cfg, speed, slope, guess, Output::Quiet) {
+        match optimize::optimize_gait_from(cfg, speed, slope, guess, &Quiet) {
             Ok(g) => match rejection(&g) {
                 None => return (Some(g), why),
                 Some(r) => why.push(format!("from {name}: {r}")),
@@ -149,7 +149,7 @@ impl Checkpoints {
     /// The checkpoints of a build of `cfg` into `out`: resumed when the
     /// directory exists with the same configuration, `Err` (exit 2) when it
     /// holds another one.
-    pub fn open(out: &Path, cfg: &Config) -> anyhow::Result<Self> {
+    pub fn open(out: &Path, cfg: &Config) -> crate::Result<Self> {
         let dir = out.join("library-checkpoints");
         let config = cfg.to_toml();
         let stored = dir.join("config.toml");
@@ -196,8 +196,8 @@ impl Checkpoints {
     }
 
     /// Removes the checkpoints (the library is written).
-    pub fn remove(self) -> anyhow::Result<()> {
-        std::fs::remove_dir_all(&self.dir).map_err(|e| anyhow::anyhow!("removing {}: {e}", self.dir.display()))
+    pub fn remove(self) -> crate::Result<()> {
+        std::fs::remove_dir_all(&self.dir).io_context(|| format!("removing {}", self.dir.display()))
     }
 }
 
@@ -362,7 +362,7 @@ fn continuation_outward<G: Clone + Send + Sync>(
 }
 
 /// Builds the library over `cfg.library.speeds` x `cfg.library.slopes`.
-pub fn build(cfg: &Config, output: Output, checkpoints: Option<&Checkpoints>) -> anyhow::Result<LibraryFile> {
+pub fn build(cfg: &Config, rep: &dyn Reporter, checkpoints: Option<&Checkpoints>) -> crate::Result<LibraryFile> {
     let t0 = Instant::now();
     let (speeds, slopes) = (&cfg.library.speeds, &cfg.library.slopes);
     if speeds.is_empty() || slopes.is_empty() {
@@ -383,29 +383,24 @@ pub fn build(cfg: &Config, output: Output, checkpoints: Option<&Checkpoints>) ->
         })
         .expect("the grid is not empty");
     let ring = |p: (usize, usize)| p.0.abs_diff(seed.0).max(p.1.abs_diff(seed.1));
-    let v = output.verbose();
+    let v = rep.wants_lines();
     if v {
         let how = if cfg.library.continuation == "always" {
             format!("continuation outward from v = {} m/s, slope {} deg", speeds[seed.0], slopes[seed.1])
         } else {
             "each from the default guess, then from its nearest solved neighbour where that fails".to_string()
         };
-        println!("library: {} speeds x {} slopes = {} gaits, {how}", speeds.len(), slopes.len(), points.len());
+        rep.line(&format!(
+            "library: {} speeds x {} slopes = {} gaits, {how}",
+            speeds.len(),
+            slopes.len(),
+            points.len()
+        ));
     }
-    let bar = (output == Output::Normal).then(|| {
-        let b = indicatif::ProgressBar::new(points.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("  {bar:40} {pos}/{len} gaits  {elapsed_precise}  {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    });
+    let bar = rep.progress("gaits", points.len() as u64);
     type Attempt = ((usize, usize), (Option<GaitFile>, Vec<String>));
     let tick = |p: (usize, usize)| {
-        if let Some(b) = &bar {
-            b.inc(1);
-            b.set_message(format!("last: {} m/s, {} deg", at(p).0, at(p).1));
-        }
+        bar.advance(&format!("last: {} m/s, {} deg", at(p).0, at(p).1));
     };
     // index in `solved` of the solved point nearest to `p`
     let nearest = |solved: &[((usize, usize), GaitFile)], p: (usize, usize)| {
@@ -455,9 +450,7 @@ pub fn build(cfg: &Config, output: Output, checkpoints: Option<&Checkpoints>) ->
             if wave.is_empty() {
                 break;
             }
-            if let Some(b) = &bar {
-                b.inc_length(wave.len() as u64);
-            }
+            bar.extend(wave.len() as u64);
             let results: Vec<(usize, (usize, usize), (Option<GaitFile>, Vec<String>))> = wave
                 .par_iter()
                 .map(|k| {
@@ -482,9 +475,7 @@ pub fn build(cfg: &Config, output: Output, checkpoints: Option<&Checkpoints>) ->
             failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") });
         }
     }
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
+    bar.finish();
     solved.sort_by_key(|a| a.0);
     Ok(LibraryFile {
         schema: LIBRARY_SCHEMA.into(),
@@ -504,14 +495,14 @@ fn spectral_radius(g: &GaitFile) -> f64 {
     g.ddp.floquet_multipliers.iter().map(|m| m[0].hypot(m[1])).fold(0.0, f64::max)
 }
 
-/// Prints the summary table.
-pub fn print_summary(lib: &LibraryFile) {
-    println!(
+/// Reports the summary table.
+pub fn print_summary(lib: &LibraryFile, rep: &dyn Reporter) {
+    rep.line(&format!(
         "  {:>6} {:>7} {:>8} {:>8} {:>10} {:>10} {:>8} {:>9} {:>9}",
         "v_d", "slope", "T [s]", "step [m]", "J", "V(x0)", "DDP its", "rho", "SQP"
-    );
+    ));
     for g in &lib.gaits {
-        println!(
+        rep.line(&format!(
             "  {:>6.2} {:>7.1} {:>8.4} {:>8.4} {:>10.4} {:>10.4} {:>8} {:>9.4} {:>9}",
             g.speed,
             g.slope_degrees,
@@ -522,22 +513,22 @@ pub fn print_summary(lib: &LibraryFile) {
             g.ddp.iterations,
             spectral_radius(g),
             g.collocation.status
-        );
+        ));
     }
     for f in &lib.failures {
-        println!("  {:>6.2} {:>7.1}  left out: {}", f.speed, f.slope, f.reason);
+        rep.line(&format!("  {:>6.2} {:>7.1}  left out: {}", f.speed, f.slope, f.reason));
     }
-    println!(
+    rep.line(&format!(
         "  {} of {} gaits kept, {} left out, built in {:.1} s",
         lib.gaits.len(),
         lib.gaits.len() + lib.failures.len(),
         lib.failures.len(),
         lib.seconds
-    );
+    ));
 }
 
 /// The figure of J, T and step length over the grid (one line per slope).
-pub fn figure(lib: &LibraryFile, out: &Path) -> anyhow::Result<()> {
+pub fn figure(lib: &LibraryFile, out: &Path) -> crate::Result<()> {
     let mut panels = Vec::new();
     for (title, ylabel, f) in [
         ("cost J of the gaits", "J", (|g: &GaitFile| g.collocation.cost) as fn(&GaitFile) -> f64),
@@ -562,7 +553,7 @@ pub fn figure(lib: &LibraryFile, out: &Path) -> anyhow::Result<()> {
 
 /// Reads a library file, refusing a missing file, another schema, another
 /// robot or inconsistent gaits with a message saying what to do.
-pub fn read_library(path: &Path) -> anyhow::Result<LibraryFile> {
+pub fn read_library(path: &Path) -> crate::Result<LibraryFile> {
     let lib: LibraryFile = artifact::read_artifact(path, LIBRARY_SCHEMA, "library", "cargo xtask library")?;
     if lib.gaits.is_empty() {
         return Err(bad_input(format!("{} holds no gait; run `cargo xtask library`", path.display())));
@@ -599,7 +590,7 @@ pub fn controller(
     cfg: &Config,
     scaled: bool,
     terrain: Option<f64>,
-) -> anyhow::Result<LibraryController<10, 5>> {
+) -> crate::Result<LibraryController<10, 5>> {
     let chosen = gaits_on(lib, terrain);
     let gaits = chosen.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
     let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
@@ -608,7 +599,7 @@ pub fn controller(
         "cost_to_go" => GaitChoice::CostToGo,
         _ => GaitChoice::NearestStart,
     };
-    let values = chosen.iter().map(|g| start_value(g)).collect::<anyhow::Result<Vec<_>>>()?;
+    let values = chosen.iter().map(|g| start_value(g)).collect::<crate::Result<Vec<_>>>()?;
     Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?.gait_choice(choice, values)?)
 }
 
@@ -625,7 +616,7 @@ pub fn gaits_on(lib: &LibraryFile, terrain: Option<f64>) -> Vec<&GaitFile> {
 }
 
 /// DDP's value model at the gait's orbit start (its `ddp.value`, `value_gradients[0]`, `value_hessians[0]`).
-fn start_value(g: &GaitFile) -> anyhow::Result<StartValue<10>> {
+fn start_value(g: &GaitFile) -> crate::Result<StartValue<10>> {
     let (Some(value), Some(gradient), Some(hessian)) =
         (g.ddp.value, g.ddp.value_gradients.first(), g.ddp.value_hessians.first())
     else {
@@ -640,23 +631,23 @@ fn start_value(g: &GaitFile) -> anyhow::Result<StartValue<10>> {
 /// `cargo xtask library`: builds (resuming from the checkpoints of a build
 /// of the same configuration into `out` that was killed), prints, writes
 /// `library.json` and `library.{svg,png}`.
-pub fn run(cfg: &Config, out: &Path, output: Output) -> anyhow::Result<LibraryFile> {
+pub fn run(cfg: &Config, out: &Path, rep: &dyn Reporter) -> crate::Result<LibraryFile> {
     let checkpoints = Checkpoints::open(out, cfg)?;
-    let lib = build(cfg, output, Some(&checkpoints))?;
+    let lib = build(cfg, rep, Some(&checkpoints))?;
     artifact::write_json(&out.join("library.json"), &lib)?;
     let unwritten = checkpoints.unwritten();
     if !unwritten.is_empty() {
-        eprintln!(
+        rep.warning(&format!(
             "warning: {} checkpoints could not be written (a killed build would have solved those points again); first: {}",
             unwritten.len(),
             unwritten[0]
-        );
+        ));
     }
     checkpoints.remove()?;
     figure(&lib, out)?;
-    if output.verbose() {
-        print_summary(&lib);
-        println!("wrote {}/library.json, library.svg, library.png", out.display());
+    if rep.wants_lines() {
+        print_summary(&lib, rep);
+        rep.line(&format!("wrote {}/library.json, library.svg, library.png", out.display()));
     }
     Ok(lib)
 }
@@ -693,7 +684,7 @@ struct SpeedCommand {
 fn speed_family(
     flat: &[&GaitFile],
     step: f64,
-) -> anyhow::Result<(Vec<f64>, Vec<(f64, Vec<controller::LocalModel<10, 5>>)>)> {
+) -> crate::Result<(Vec<f64>, Vec<(f64, Vec<controller::LocalModel<10, 5>>)>)> {
     let mut sorted: Vec<(f64, f64, Vec<controller::LocalModel<10, 5>>)> =
         flat.iter().map(|g| (g.mean_speed, g.ddp.dt, pipeline::controller_models(g))).collect();
     sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -783,7 +774,7 @@ pub struct SpeedRun {
 }
 
 /// `cargo xtask evaluate speed --library`: the speed-change run and its figure.
-pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output) -> anyhow::Result<SpeedRun> {
+pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, rep: &dyn Reporter) -> crate::Result<SpeedRun> {
     let flat: Vec<&GaitFile> = lib.gaits.iter().filter(|g| g.slope_degrees.abs() < 1e-6).collect();
     let v0 = speed_profile(0.0);
     let Some(start) = flat.iter().min_by(|a, b| (a.mean_speed - v0).abs().total_cmp(&(b.mean_speed - v0).abs())) else {
@@ -877,8 +868,8 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
     };
     save(&Figure { panels: vec![panel], columns: 1, panel_size: (1100, 420) }, &out.join("speed-change.svg"))?;
     artifact::write_json(&out.join("evaluate-speed.json"), &res)?;
-    if output.verbose() {
-        println!(
+    if rep.wants_lines() {
+        rep.line(&format!(
             "speed change 0.4 -> 0.8 -> 0.4 m/s over {duration} s ({} gaits, {:.3} m/s apart at most): {}, {} steps, mean |commanded - actual| per step {:.3} m/s, torque cost {:.0}; the predicted-step veto passed over the nearest-speed gait on {} steps",
             res.gaits,
             speeds.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max),
@@ -891,8 +882,8 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, output: Output)
             res.mean_abs_error,
             res.torque_cost,
             res.vetoed_steps
-        );
-        println!("wrote {}/evaluate-speed.json, speed-change.svg, speed-change.png", out.display());
+        ));
+        rep.line(&format!("wrote {}/evaluate-speed.json, speed-change.svg, speed-change.png", out.display()));
     }
     Ok(res)
 }

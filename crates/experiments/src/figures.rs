@@ -17,7 +17,7 @@ pub fn stick(robot: &Biped, q: &[f64; 5], origin: [f64; 2]) -> Vec<Vec<(f64, f64
 
 /// Fig. 2: (a) stick diagram every 50 ms over two steps, (b) value per DDP
 /// iteration, (c) norms of each control's feedback gains, (d) joint torques.
-pub fn fig2(robot: &Biped, g: &GaitFile, out: &Path) -> anyhow::Result<()> {
+pub fn fig2(robot: &Biped, g: &GaitFile, out: &Path) -> crate::Result<()> {
     let dt = g.ddp.dt;
     let n = g.ddp.controls.len();
     // (a)

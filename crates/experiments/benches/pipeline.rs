@@ -3,18 +3,18 @@
 //! order) and the whole refinement at N = 100, a 10 s closed-loop simulation
 //! with the local-model controller, one decision of the lookahead library
 //! controller and a 10 s run with it. Run:
-//! `cargo bench -p xtask --bench pipeline`.
+//! `cargo bench -p experiments --bench pipeline`.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use ddp::DdpSettings;
+use experiments::config::Config;
+use experiments::evaluate::{Controller, lookahead_controller, policy};
+use experiments::library::LibraryFile;
+use experiments::pipeline;
 use nalgebra::SVector;
 use sim::{Policy, PolicyContext, SimSettings, Simulator};
-use xtask::config::Config;
-use xtask::evaluate::{Controller, lookahead_controller, policy};
-use xtask::library::LibraryFile;
-use xtask::pipeline;
 
 fn bench(c: &mut Criterion) {
     let cfg = Config::default();

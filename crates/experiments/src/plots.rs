@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::Context;
+use crate::IoContext;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -110,7 +110,7 @@ fn bounds(p: &Panel) -> ((f64, f64), (f64, f64)) {
     (pad(x, false), pad(y, p.log_y))
 }
 
-fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> anyhow::Result<()>
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> crate::Result<()>
 where
     DB::ErrorType: 'static,
 {
@@ -141,7 +141,7 @@ where
                 .label_style(("sans-serif", 13))
                 .axis_desc_style(("sans-serif", 14))
                 .draw()
-                .map_err(|e| anyhow::anyhow!("drawing the mesh: {e}"))?;
+                .map_err(|e| crate::Error::Figure(format!("drawing the mesh: {e}")))?;
             let mut any_label = false;
             for s in &p.series {
                 // a non-finite point breaks a line (e.g. across an impact)
@@ -167,7 +167,7 @@ where
                         $chart.draw_series(runs.into_iter().flatten().map(|q| Circle::new(q, 2, color.filled())))
                     }
                 }
-                .map_err(|e| anyhow::anyhow!("drawing a series: {e}"))?;
+                .map_err(|e| crate::Error::Figure(format!("drawing a series: {e}")))?;
                 if !s.label.is_empty() {
                     any_label = true;
                     ann.label(s.label.clone())
@@ -178,7 +178,7 @@ where
                 let (ya, yb) = (y0, y1);
                 let ann = $chart
                     .draw_series(LineSeries::new(vec![(*v, ya), (*v, yb)], RED.mix(0.6).stroke_width(1)))
-                    .map_err(|e| anyhow::anyhow!("drawing a marker: {e}"))?;
+                    .map_err(|e| crate::Error::Figure(format!("drawing a marker: {e}")))?;
                 if !label.is_empty() {
                     any_label = true;
                     ann.label(label.clone()).legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.mix(0.6)));
@@ -191,33 +191,35 @@ where
                     .border_style(BLACK)
                     .label_font(("sans-serif", 13))
                     .draw()
-                    .map_err(|e| anyhow::anyhow!("drawing the legend: {e}"))?;
+                    .map_err(|e| crate::Error::Figure(format!("drawing the legend: {e}")))?;
             }
         }};
     }
     if p.log_y {
-        let mut chart =
-            b.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(|e| anyhow::anyhow!("chart: {e}"))?;
+        let mut chart = b
+            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+            .map_err(|e| crate::Error::Figure(format!("chart: {e}")))?;
         body!(chart);
     } else {
-        let mut chart = b.build_cartesian_2d(x0..x1, y0..y1).map_err(|e| anyhow::anyhow!("chart: {e}"))?;
+        let mut chart =
+            b.build_cartesian_2d(x0..x1, y0..y1).map_err(|e| crate::Error::Figure(format!("chart: {e}")))?;
         body!(chart);
     }
     Ok(())
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> anyhow::Result<()>
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> crate::Result<()>
 where
     DB::ErrorType: 'static,
 {
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.fill(&WHITE).map_err(|e| crate::Error::Figure(e.to_string()))?;
     let cols = fig.columns.max(1);
     let rows = fig.panels.len().div_ceil(cols);
     let areas = root.split_evenly((rows, cols));
     for (a, p) in areas.iter().zip(&fig.panels) {
         draw_panel(a, p)?;
     }
-    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.present().map_err(|e| crate::Error::Figure(e.to_string()))?;
     Ok(())
 }
 
@@ -232,22 +234,26 @@ fn register_font() {
 }
 
 /// Renders `fig` to `<stem>.svg` and `<stem>.png` beside it (atomically).
-pub fn save(fig: &Figure, svg_path: &Path) -> anyhow::Result<()> {
+pub fn save(fig: &Figure, svg_path: &Path) -> crate::Result<()> {
     register_font();
     let cols = fig.columns.max(1) as u32;
     let rows = fig.panels.len().div_ceil(cols as usize) as u32;
     let size = (fig.panel_size.0 * cols, fig.panel_size.1 * rows);
     let dir = svg_path.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let stem = svg_path.file_stem().context("figure path has no stem")?.to_string_lossy().to_string();
+    std::fs::create_dir_all(dir).io_context(|| format!("creating {}", dir.display()))?;
+    let stem = svg_path
+        .file_stem()
+        .ok_or_else(|| crate::Error::Figure(format!("{} has no file stem", svg_path.display())))?
+        .to_string_lossy()
+        .to_string();
     let tmp_svg = dir.join(format!(".{stem}.tmp.svg"));
     draw(SVGBackend::new(&tmp_svg, size).into_drawing_area(), fig)
-        .with_context(|| format!("rendering {}", svg_path.display()))?;
-    std::fs::rename(&tmp_svg, svg_path)?;
+        .map_err(|e| crate::Error::Figure(format!("rendering {}: {e}", svg_path.display())))?;
+    std::fs::rename(&tmp_svg, svg_path).io_context(|| format!("renaming {}", tmp_svg.display()))?;
     let png = dir.join(format!("{stem}.png"));
     let tmp_png = dir.join(format!(".{stem}.tmp.png"));
     draw(BitMapBackend::new(&tmp_png, size).into_drawing_area(), fig)
-        .with_context(|| format!("rendering {}", png.display()))?;
-    std::fs::rename(&tmp_png, &png)?;
+        .map_err(|e| crate::Error::Figure(format!("rendering {}: {e}", png.display())))?;
+    std::fs::rename(&tmp_png, &png).io_context(|| format!("renaming {}", tmp_png.display()))?;
     Ok(())
 }

@@ -18,7 +18,7 @@ pub type X = SVector<f64, 10>;
 pub type U = SVector<f64, 5>;
 
 /// The robot of a configuration at `speed` [m/s] on `slope_deg` \[degrees\].
-pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> anyhow::Result<Biped> {
+pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> crate::Result<Biped> {
     let mut cost = cfg.cost;
     cost.desired_speed = speed;
     let contact = ContactParams { friction: cfg.bounds.friction, cop_limit: cfg.bounds.cop_limit };
@@ -27,7 +27,7 @@ pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> anyhow::Result<Biped> 
         .map_err(|e| bad_input(e.to_string()))
 }
 
-/// The transcription settings of SPEC section 7 from the configuration.
+/// The transcription settings of docs/model.md section 7 from the configuration.
 pub fn transcription_settings(cfg: &Config) -> TranscriptionSettings<10, 5> {
     let b = &cfg.bounds;
     let (xl, xu) = b.state_bounds();
@@ -55,7 +55,7 @@ pub fn run_collocation(
     cfg: &Config,
     guess: &PeriodicTrajectory<10, 5>,
     observer: &mut dyn FnMut(&IterationRecord) -> bool,
-) -> anyhow::Result<(PeriodicTrajectory<10, 5>, SqpSolution, f64)> {
+) -> crate::Result<(PeriodicTrajectory<10, 5>, SqpSolution, f64)> {
     let mut tr = Transcription::new(robot, transcription_settings(cfg)).map_err(|e| bad_input(e.to_string()))?;
     let w0 = tr.pack(guess).map_err(|e| bad_input(e.to_string()))?;
     let sol = collocation::solve(&mut tr, &w0, &cfg.collocation.solver, observer)?;
@@ -67,7 +67,7 @@ pub fn run_collocation(
 
 /// The collocation gait on the DDP grid: each collocation interval is split
 /// into `grid / N` steps under its held control, the states integrated with
-/// four RK4 substeps per step from the interval's node (SPEC section 8).
+/// four RK4 substeps per step from the interval's node (docs/model.md section 8).
 pub fn interpolate(robot: &Biped, t: &PeriodicTrajectory<10, 5>, grid: usize) -> (Vec<X>, Vec<U>, f64) {
     let ph = &t.phases[0];
     let n = ph.controls.len();
@@ -108,7 +108,7 @@ pub fn run_ddp(
     cfg: &Config,
     problem: &PeriodicProblem<10, 5>,
     observer: &mut dyn FnMut(&DdpIteration) -> bool,
-) -> anyhow::Result<DdpSolution<10, 5>> {
+) -> crate::Result<DdpSolution<10, 5>> {
     Ok(ddp::solve_periodic(robot, problem, &cfg.ddp.solver, observer)?)
 }
 
@@ -375,7 +375,7 @@ fn starts(
     robot: &Biped,
     cfg: &Config,
     speed: f64,
-) -> anyhow::Result<Vec<(String, PeriodicTrajectory<10, 5>, Option<f64>)>> {
+) -> crate::Result<Vec<(String, PeriodicTrajectory<10, 5>, Option<f64>)>> {
     let n = cfg.collocation.intervals;
     let l = biped5::gait::guess_step_length(speed);
     let traj = |g: biped5::GaitGuess| PeriodicTrajectory {
@@ -409,11 +409,13 @@ fn rank(s: &SqpSolution) -> (u8, f64) {
     }
 }
 
-/// Stage one by multi-start: the SQP from every structured start of
-/// [`starts`] in parallel (rayon), the best kept: converged before merely
+/// Stage one by multi-start: the SQP from every structured start (the
+/// inverse-dynamics guess, steps 15% longer and shorter, the swing foot
+/// raised to 0.30 m, and `collocation.continuation_starts`) in parallel
+/// (rayon), the best kept: converged before merely
 /// feasible, then the lowest J. With `collocation.multi_start = false`,
 /// the inverse-dynamics guess alone.
-pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> anyhow::Result<StageOne> {
+pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> crate::Result<StageOne> {
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let speed = robot.cost.desired_speed;
@@ -434,7 +436,7 @@ pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> anyhow::Result<St
             let (t, sol, fine) = run_collocation(robot, cfg, &guess, &mut |_| true)?;
             Ok((label, t, sol, fine))
         })
-        .collect::<anyhow::Result<_>>()?;
+        .collect::<crate::Result<_>>()?;
     let mut optima: Vec<LocalOptimum> = Vec::new();
     let mut order: Vec<usize> = (0..results.len()).collect();
     order.sort_by(|a, b| {

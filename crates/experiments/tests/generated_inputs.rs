@@ -4,18 +4,18 @@
 //! field and the command that writes a new file, as a bad-input error (exit 2).
 //!
 //! A fixed seed each; 500 cases per file kind here, 10,000 with
-//! `cargo test -p xtask --test generated_inputs -- --ignored`.
+//! `cargo test -p experiments --test generated_inputs -- --ignored`.
 
 use std::cell::Cell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::OnceLock;
 
+use experiments::artifact::GaitFile;
+use experiments::config::Config;
+use experiments::evaluate::{self, Controller};
 use proptest::prelude::*;
 use proptest::test_runner::{Config as RunnerConfig, RngAlgorithm, TestRng, TestRunner};
 use serde_json::Value;
-use xtask::artifact::GaitFile;
-use xtask::config::Config;
-use xtask::evaluate::{self, Controller};
 
 fn runner(cases: u32, seed: u8) -> TestRunner {
     let config = RunnerConfig { cases, failure_persistence: None, ..RunnerConfig::default() };
@@ -29,7 +29,8 @@ fn gait_json() -> &'static Value {
     static G: OnceLock<Value> = OnceLock::new();
     G.get_or_init(|| {
         let cfg = Config::default();
-        let mut g = xtask::optimize::optimize_gait(&cfg, 0.5, 0.0, xtask::Output::Quiet).expect("the default gait");
+        let mut g =
+            experiments::optimize::optimize_gait(&cfg, 0.5, 0.0, &experiments::Quiet).expect("the default gait");
         g.collocation.history.clear();
         g.ddp.history.clear();
         serde_json::to_value(&g).expect("a gait serialises")
@@ -160,7 +161,7 @@ fn check_mutations(
     remedy: &str,
     seed: u8,
     cases: u32,
-    read_and_use: &dyn Fn(&std::path::Path) -> anyhow::Result<Result<(), String>>,
+    read_and_use: &dyn Fn(&std::path::Path) -> experiments::Result<Result<(), String>>,
 ) -> (u32, u32) {
     let fields = leaves_by_field(base);
     let dir = tempfile::tempdir().expect("temporary directory");
@@ -177,7 +178,7 @@ fn check_mutations(
                 Ok(used) => used.map(|()| true),
                 Err(e) => {
                     let msg = format!("{e:#}");
-                    let exit_2 = matches!(e.downcast_ref::<xtask::CliError>(), Some(xtask::CliError::BadInput(_)));
+                    let exit_2 = matches!(e, experiments::Error::BadInput(_));
                     let named = exit_2 && msg.contains(file) && msg.contains(remedy);
                     if named { Ok(false) } else { Err(format!("an error without the file or the remedy: {msg}")) }
                 }
@@ -199,7 +200,7 @@ fn check_mutations(
 fn check_gait_mutations(cases: u32) {
     let cfg = Config::default();
     let (accepted, refused) = check_mutations(gait_json(), "gait.json", "cargo xtask optimize", 17, cases, &|path| {
-        let g = xtask::artifact::read_gait(path)?;
+        let g = experiments::artifact::read_gait(path)?;
         Ok(sound(&g).and_then(|()| use_gait(&cfg, &g)))
     });
     // both answers occur: the mutations reach fields that are checked and fields that are not
@@ -220,8 +221,8 @@ fn mutated_gait_files_long() {
 fn check_library_mutations(cases: u32) {
     let gait: GaitFile = serde_json::from_value(gait_json().clone()).expect("a gait");
     let lib = serde_json::json!({
-        "schema": xtask::library::LIBRARY_SCHEMA,
-        "robot": xtask::artifact::ROBOT_ID,
+        "schema": experiments::library::LIBRARY_SCHEMA,
+        "robot": experiments::artifact::ROBOT_ID,
         "speeds": [0.5],
         "slopes": [0.0],
         "gaits": [gait],
@@ -232,9 +233,9 @@ fn check_library_mutations(cases: u32) {
     });
     let cfg = Config::default();
     let (_, refused) = check_mutations(&lib, "library.json", "cargo xtask library", 29, cases, &|path| {
-        let l = xtask::library::read_library(path)?;
+        let l = experiments::library::read_library(path)?;
         // a library the reader accepts but the controller refuses must say why
-        Ok(match xtask::library::controller(&l, &cfg, true, None) {
+        Ok(match experiments::library::controller(&l, &cfg, true, None) {
             Err(e) if format!("{e:#}").is_empty() => Err("an empty error".to_string()),
             _ => Ok(()),
         })
@@ -309,13 +310,13 @@ fn check_config_mutations(cases: u32) {
             }
             let text = toml::to_string(&doc).expect("TOML");
             let outcome = catch_unwind(AssertUnwindSafe(|| match Config::from_toml(&text) {
-                Ok(cfg) => {
-                    xtask::pipeline::robot(&cfg, cfg.cost.desired_speed, 0.0).map(|_| ()).map_err(|e| format!("{e:#}"))
-                }
+                Ok(cfg) => experiments::pipeline::robot(&cfg, cfg.cost.desired_speed, 0.0)
+                    .map(|_| ())
+                    .map_err(|e| format!("{e:#}")),
                 Err(e) => {
                     refused.set(refused.get() + 1);
                     let msg = format!("{e:#}");
-                    let exit_2 = matches!(e.downcast_ref::<xtask::CliError>(), Some(xtask::CliError::BadInput(_)));
+                    let exit_2 = matches!(e, experiments::Error::BadInput(_));
                     let named = exit_2 && (parts.iter().any(|p| msg.contains(p)) || msg.contains("_typo"));
                     if named { Ok(()) } else { Err(format!("the error does not name `{key}`: {msg}")) }
                 }

@@ -8,7 +8,7 @@
 //! and the lookahead choose at that impact; then the lookahead library
 //! controller's own run (the evidence behind it, RESULTS.md).
 //!
-//! `cargo run --release -p xtask --example forced_gait -- IMPULSE [results/library.json] [results/gait.json]`
+//! `cargo run --release -p experiments --example forced_gait -- IMPULSE [results/library.json] [results/gait.json]`
 
 use std::path::Path;
 
@@ -38,23 +38,24 @@ impl Policy<10, 5> for Forced {
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let impulse: f64 = args.get(1).context("usage: forced_gait IMPULSE [library.json] [gait.json]")?.parse()?;
-    let lib = xtask::library::read_library(Path::new(args.get(2).map_or("results/library.json", String::as_str)))?;
-    let g = xtask::artifact::read_gait(Path::new(args.get(3).map_or("results/gait.json", String::as_str)))?;
-    let cfg = xtask::load_config(None)?;
+    let lib =
+        experiments::library::read_library(Path::new(args.get(2).map_or("results/library.json", String::as_str)))?;
+    let g = experiments::artifact::read_gait(Path::new(args.get(3).map_or("results/gait.json", String::as_str)))?;
+    let cfg = experiments::load_config(None)?;
     let e = &cfg.evaluation;
-    let flat = xtask::library::gaits_on(&lib, Some(0.0));
+    let flat = experiments::library::gaits_on(&lib, Some(0.0));
     let single = flat
         .iter()
         .position(|f| (f.speed - g.speed).abs() < 1e-9)
         .context("the library has no flat gait at the single gait's speed")?;
-    let robot = xtask::pipeline::robot(&cfg, g.speed, 0.0)?;
+    let robot = experiments::pipeline::robot(&cfg, g.speed, 0.0)?;
     let sim = Simulator::new(&robot, SimSettings { record: false, ..cfg.simulation })?;
     let x0 = SVector::from(g.ddp.states[0]);
     let push = [Push::horizontal(e.push_at, e.push_duration, impulse)];
     let window = e.push_at + e.survival_window;
     // the impact after the push, under the single gait
     let reference =
-        sim.run(&mut xtask::library::controller(&lib, &cfg, true, Some(0.0))?.per_step(), &x0, window, &push);
+        sim.run(&mut experiments::library::controller(&lib, &cfg, true, Some(0.0))?.per_step(), &x0, window, &push);
     match reference.events.iter().position(|ev| ev.time > e.push_at) {
         Some(after) => forced_runs(&cfg, &lib, &g, &sim, &push, window, after, single, &reference)?,
         None => println!(
@@ -63,7 +64,7 @@ fn main() -> anyhow::Result<()> {
             reference.outcome.reason().unwrap_or("it ends before one")
         ),
     }
-    let r = xtask::evaluate::lookahead_report(&cfg, &g, &lib, String::new(), 0.0, &push, window)?;
+    let r = experiments::evaluate::lookahead_report(&cfg, &g, &lib, String::new(), 0.0, &push, window)?;
     let path: Vec<String> =
         r.switches.iter().map(|(t, v, _, mid)| format!("{t:.2}{} {v:.1}", if *mid { "*" } else { "" })).collect();
     println!(
@@ -77,9 +78,9 @@ fn main() -> anyhow::Result<()> {
 /// Walks each flat gait for good from the impact number `after` (0-based) after the push.
 #[allow(clippy::too_many_arguments)]
 fn forced_runs(
-    cfg: &xtask::config::Config,
-    lib: &xtask::library::LibraryFile,
-    g: &xtask::artifact::GaitFile,
+    cfg: &experiments::config::Config,
+    lib: &experiments::library::LibraryFile,
+    g: &experiments::artifact::GaitFile,
     sim: &Simulator<'_, biped5::Biped>,
     push: &[Push],
     window: f64,
@@ -88,13 +89,13 @@ fn forced_runs(
     reference: &sim::Run<10, 5>,
 ) -> anyhow::Result<()> {
     let (e, impulse, flat) =
-        (&cfg.evaluation, push[0].force[0] * push[0].duration, xtask::library::gaits_on(lib, Some(0.0)));
+        (&cfg.evaluation, push[0].force[0] * push[0].duration, experiments::library::gaits_on(lib, Some(0.0)));
     let x0 = SVector::from(g.ddp.states[0]);
     let x_impact = SVector::from(reference.events[after].x_plus);
-    let scoring = xtask::library::controller(lib, cfg, true, Some(0.0))?;
+    let scoring = experiments::library::controller(lib, cfg, true, Some(0.0))?;
     let nearest = (0..scoring.num_gaits())
         .min_by(|a, b| scoring.start_score(*a, &x_impact).total_cmp(&scoring.start_score(*b, &x_impact)));
-    let mut la = xtask::evaluate::lookahead_controller(lib, g, cfg, 0.0)?;
+    let mut la = experiments::evaluate::lookahead_controller(lib, g, cfg, 0.0)?;
     let _ = la.control(0.0, &x_impact, &PolicyContext { time_since_event: 0.0, events: 0 });
     let lookahead = la.decisions[0].gait;
     println!(
@@ -103,7 +104,7 @@ fn forced_runs(
     );
     for (k, f) in flat.iter().enumerate() {
         let mut p = Forced {
-            library: xtask::library::controller(lib, cfg, true, Some(0.0))?.per_step(),
+            library: experiments::library::controller(lib, cfg, true, Some(0.0))?.per_step(),
             single,
             gait: k,
             switch_at_event: after + 1,
