@@ -86,8 +86,9 @@ fn evaluate(which: &str, extra: &[&str]) -> (Output, tempfile::TempDir) {
 #[test]
 fn evaluate_push_writes_its_artifact() {
     let (o, dir) = evaluate("push", &["--horizon", "4"]);
-    // exit 0, or 1 when the configured controller fell (its artifact is still written)
-    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    // the default controller survives the paper's 30 N s push (its limit is
+    // above 100 N s) and the literal Euclidean rule falls (limit about 2 N s)
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let out = dir.path();
     let a = json(&out.join("evaluate-push.json"));
     assert_eq!(a["schema"], "evaluate-push/2");
@@ -103,8 +104,10 @@ fn evaluate_push_writes_its_artifact() {
         let applied = c["peak_applied_torque"].as_f64().expect("applied peak");
         assert!(applied <= 300.0 + 1e-9 && applied <= c["peak_commanded_torque"].as_f64().expect("commanded"));
     }
-    let fell = cases.iter().any(|c| c["controller"] == a["default_controller"] && c["survived"] == false);
-    assert_eq!(o.status.code() == Some(1), fell, "exit 1 exactly when the default controller fell");
+    let case = |name: &str| cases.iter().find(|c| c["controller"] == name).expect("the controller ran");
+    assert_eq!(case("phase-interpolated")["survived"], true);
+    assert_eq!(case("paper-euclidean")["survived"], false);
+    assert!(case("paper-euclidean")["fall_reason"].as_str().is_some_and(|r| !r.is_empty()));
     for f in ["fig3a.svg", "fig3a.png", "fig3b.svg", "fig3b.png", "evaluate-push-phase-interpolated.csv"] {
         assert!(out.join(f).exists(), "{f} missing");
     }
@@ -112,13 +115,18 @@ fn evaluate_push_writes_its_artifact() {
 
 #[test]
 fn evaluate_incline_writes_its_artifact() {
-    let (o, dir) = evaluate("incline", &["--horizon", "3", "--degrees", "2"]);
-    assert!(matches!(o.status.code(), Some(0 | 1)), "{}", stderr(&o));
+    let (o, dir) = evaluate("incline", &["--horizon", "3", "--degrees", "10"]);
+    // the default controller walks the paper's 10 degrees; the Euclidean rule does not
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let out = dir.path();
     let a = json(&out.join("evaluate-incline.json"));
     assert_eq!(a["schema"], "evaluate-incline/2");
-    assert_eq!(a["degrees"], 2.0);
-    assert_eq!(a["cases"].as_array().expect("cases").len(), 8);
+    assert_eq!(a["degrees"], 10.0);
+    let cases = a["cases"].as_array().expect("cases");
+    assert_eq!(cases.len(), 8);
+    let case = |name: &str| cases.iter().find(|c| c["controller"] == name).expect("the controller ran");
+    assert_eq!(case("phase-interpolated")["survived"], true);
+    assert_eq!(case("paper-euclidean")["survived"], false);
     for f in ["fig4a.svg", "fig4a.png", "fig4b.svg", "fig4b.png", "evaluate-incline-pd.csv"] {
         assert!(out.join(f).exists(), "{f} missing");
     }
@@ -138,7 +146,28 @@ fn evaluate_pd_writes_the_table_and_the_limits() {
     for key in ["max_push", "max_incline", "max_push_contact", "max_incline_contact"] {
         assert!(a[key]["pd"].is_object(), "{key}");
     }
-    assert_eq!(a["paper"]["normal"]["pd"], 16270.0);
+    // the table's columns are the cases of the variants they name
+    let cost = |case: &str, c: &serde_json::Value| {
+        cases.iter().find(|r| r["case"] == case && r["controller"] == *c).expect("case")["torque_cost"].as_f64()
+    };
+    let (default, pd) = (&a["default_controller"], &a["paper_pd_controller"]);
+    for case in ["normal", "push-5", "incline-3"] {
+        let (d, p) = (cost(case, default).expect("cost"), cost(case, pd).expect("cost"));
+        assert!(d > 0.0 && p > d, "{case}: the PD servo costs more than the default ({p} against {d})");
+    }
+}
+
+#[test]
+fn a_push_the_default_controller_cannot_take_exits_1_and_keeps_the_artifact() {
+    // 300 N s is beyond every controller's limit (the sweep stops at 120)
+    let (o, dir) = evaluate("push", &["--horizon", "4", "--impulse", "300"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("fell after the 300 N s push"), "{}", stderr(&o));
+    let a = json(&dir.path().join("evaluate-push.json"));
+    let default = &a["default_controller"];
+    let case = a["cases"].as_array().expect("cases").iter().find(|c| c["controller"] == *default).expect("default");
+    assert_eq!(case["survived"], false);
+    assert!(case["fall_time"].as_f64().is_some_and(|t| t > 1.0 && t < 4.0), "it falls after the push at 1.33 s");
 }
 
 #[test]
@@ -175,8 +204,9 @@ fn the_default_configuration_round_trips() {
     let checked = xtask(&["config", "--check", p.to_str().expect("utf-8")]);
     assert!(checked.status.success(), "{}", stderr(&checked));
     // the resolved configuration of the printed defaults is the default
-    let resolved = xtask(&["config", "--check", dir.path().join("absent-keys.toml").to_str().expect("utf-8")]);
-    assert_eq!(resolved.status.code(), Some(2), "a missing file is bad input");
+    assert_eq!(String::from_utf8_lossy(&checked.stdout), experiments::config::Config::default().to_toml());
+    let missing = xtask(&["config", "--check", dir.path().join("absent.toml").to_str().expect("utf-8")]);
+    assert_eq!(missing.status.code(), Some(2), "a missing file is bad input");
     std::fs::write(dir.path().join("empty.toml"), "").expect("write");
     let empty = xtask(&["config", "--check", dir.path().join("empty.toml").to_str().expect("utf-8")]);
     assert!(empty.status.success());

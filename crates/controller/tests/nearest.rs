@@ -1,4 +1,4 @@
-//! The k-d tree search equals brute force; the controller reproduces the
+//! The k-d tree finds the nearest model in the documented metric; the controller reproduces the
 //! nominal torques on the nominal trajectory.
 
 use controller::{LocalModel, LocalModelController, Metric, Selection};
@@ -18,21 +18,28 @@ fn random_models(rng: &mut ChaCha8Rng, n: usize) -> Vec<LocalModel<10, 5>> {
 }
 
 #[test]
-fn kd_tree_nearest_equals_brute_force() {
+fn kd_tree_nearest_is_the_nearest_model_in_the_metric() {
     let mut rng = ChaCha8Rng::seed_from_u64(42);
-    for (n, metric) in [
-        (1, Metric::Euclidean),
-        (100, Metric::Euclidean),
-        (5000, Metric::Weighted(vec![1.0, 2.0, 0.5, 1.0, 1.0, 0.1, 0.2, 0.3, 0.1, 0.1])),
-    ] {
-        let c =
-            LocalModelController::with_options(random_models(&mut rng, n), metric, Selection::Nearest, None).unwrap();
+    let w = [1.0, 2.0, 0.5, 1.0, 1.0, 0.1, 0.2, 0.3, 0.1, 0.1];
+    for (n, weights) in [(1, [1.0; 10]), (100, [1.0; 10]), (5000, w)] {
+        let metric = if weights == [1.0; 10] { Metric::Euclidean } else { Metric::Weighted(weights.to_vec()) };
+        let models = random_models(&mut rng, n);
+        let c = LocalModelController::with_options(models.clone(), metric, Selection::Nearest, None).unwrap();
+        // the metric as documented: the Euclidean norm after scaling component i by w_i
+        let scale = SVector::<f64, 10>::from(weights);
+        let distance = |a: &SVector<f64, 10>, b: &SVector<f64, 10>| (a - b).component_mul(&scale).norm();
         for _ in 0..2000 {
             let q: SVector<f64, 10> = SVector::from_fn(|_, _| rng.gen_range(-1.5..1.5));
+            let (j, e) = models
+                .iter()
+                .enumerate()
+                .map(|(j, m)| (j, distance(&m.x, &q)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("models");
             let (i, d) = c.nearest(&q);
-            let (j, e) = c.nearest_brute_force(&q);
-            assert!(i == j || (d - e).abs() <= 1e-12 * e.max(1.0), "n = {n}: tree {i} ({d}) vs brute {j} ({e})");
-            assert!((d - e).abs() <= 1e-12 * e.max(1.0));
+            let d = d.sqrt();
+            assert!(i == j || (d - e).abs() <= 1e-12 * e.max(1.0), "n = {n}: tree {i} ({d}) vs nearest {j} ({e})");
+            assert!((d - e).abs() <= 1e-12 * e.max(1.0), "n = {n}: distance {d} vs {e}");
         }
     }
 }

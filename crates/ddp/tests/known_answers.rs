@@ -90,17 +90,20 @@ fn discounted_lqr_gains_equal_the_riccati_solution() {
     }
 }
 
-#[test]
-fn linear_reset_value_hessian_equals_the_periodic_riccati_solution() {
-    let reset = SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7);
-    let pimp = SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2);
-    let sys = lti(reset, pimp);
-    let (n, dt) = (6, 0.08);
-    let sol = solve_periodic(&sys, &problem(n, dt), &exact_settings(), &mut |_| true).unwrap();
-    assert_eq!(sol.status, DdpStatus::Converged);
+/// The periodic Riccati solution of the linear system with the linear reset,
+/// computed independently of DDP on the problem lifted over one period: the
+/// value Hessian at the period's start and the lifted feedback `K_U` with
+/// `U = -K_U x0` (its first row is the first step's gain).
+fn periodic_riccati(
+    sys: &LinearReset<2, 1>,
+    reset: &SMatrix<f64, 2, 2>,
+    pimp: &SMatrix<f64, 2, 2>,
+    n: usize,
+    dt: f64,
+) -> (DMatrix<f64>, DMatrix<f64>) {
     // lifted problem over one period: state x0 (2), input U (n), one-period cost
     // 1/2 [x0; U]' G [x0; U] and next start R (Phi x0 + Gamma U), discount lambda^n
-    let (a, b, h) = step_matrices(&sys, dt);
+    let (a, b, h) = step_matrices(sys, dt);
     let lambda: f64 = (-sys.discount * dt).exp();
     let dim = 2 + n;
     let mut sx = DMatrix::<f64>::zeros(2, dim); // x_k as a linear map of [x0; U]
@@ -143,6 +146,22 @@ fn linear_reset_value_hessian_equals_the_periodic_riccati_solution() {
         }
         p = pn;
     }
+    let full = &g + next.transpose() * &p * &next * ln;
+    let gxu = full.view((0, 2), (2, n)).clone_owned();
+    let guu = full.view((2, 2), (n, n)).clone_owned();
+    let k_u = guu.try_inverse().unwrap() * gxu.transpose();
+    (p, k_u)
+}
+
+#[test]
+fn linear_reset_value_hessian_equals_the_periodic_riccati_solution() {
+    let reset = SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7);
+    let pimp = SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2);
+    let sys = lti(reset, pimp);
+    let (n, dt) = (6, 0.08);
+    let sol = solve_periodic(&sys, &problem(n, dt), &exact_settings(), &mut |_| true).unwrap();
+    assert_eq!(sol.status, DdpStatus::Converged);
+    let (p, _) = periodic_riccati(&sys, &reset, &pimp, n, dt);
     let v = sol.models[0].v_xx;
     for i in 0..2 {
         for j in 0..2 {
@@ -354,13 +373,25 @@ fn the_iterations_use_the_reset_jacobian_and_the_models_the_configured_one() {
 #[test]
 fn zero_iterations_give_the_local_models_of_the_start() {
     let (sys, prob) = moving_problem();
-    let s = DdpSettings { max_iterations: 0, ..exact_settings() };
+    // the reset's own Jacobian: the saltation matrix would add the flow at
+    // the start's (off-guard) end, which the lifted solution has not
+    let s = DdpSettings { max_iterations: 0, impact_jacobian: ddp::ImpactJacobian::Reset, ..exact_settings() };
     let sol = solve_periodic(&sys, &prob, &s, &mut |_| true).unwrap();
     assert_eq!(sol.states, prob.states);
     assert_eq!(sol.controls, prob.controls);
     assert_eq!(sol.models.len(), prob.controls.len());
-    assert!(sol.models.iter().all(|m| m.gain.amax() > 0.0 && m.v_xx[(0, 0)] > 0.0));
-    // and the same models as a run's first backward pass along that start
-    let first = solve_periodic(&sys, &prob, &DdpSettings { max_iterations: 1, ..s.clone() }, &mut |_| true).unwrap();
-    assert_eq!(first.history[0].value, sol.history[0].value);
+    for (k, m) in sol.models.iter().enumerate() {
+        assert_eq!((m.x, m.u), (prob.states[k], prob.controls[k]), "model {k} sits on the start");
+    }
+    // the system is linear with a linear reset and the cost quadratic, so the
+    // backward pass along any start gives the periodic Riccati solution
+    let (reset, pimp) = (sys.reset, sys.p);
+    let (p, k_u) = periodic_riccati(&sys, &reset, &pimp, prob.controls.len(), prob.dt);
+    let (v, k) = (sol.models[0].v_xx, sol.models[0].gain);
+    for i in 0..2 {
+        for j in 0..2 {
+            assert!((v[(i, j)] - p[(i, j)]).abs() < 1e-8 * p.amax(), "V_xx(0) = {v}, periodic Riccati {p}");
+        }
+        assert!((k[(0, i)] - k_u[(0, i)]).abs() < 1e-8 * k_u.amax(), "K_0 = {k}, lifted {k_u}");
+    }
 }

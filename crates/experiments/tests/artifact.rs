@@ -1,6 +1,7 @@
 //! The atomic writer: a reader sees the old file or the new one, a failed
-//! write leaves the old content and no temporary file, and the debris of an
-//! interrupted writer does not disturb the target.
+//! write leaves the old content and no temporary file, a writer killed
+//! mid-write leaves the old file or the new one (never a part), and its
+//! debris is replaced by the next write.
 
 use experiments::artifact::write_atomic;
 
@@ -39,13 +40,48 @@ fn a_failed_write_keeps_the_old_target_and_cleans_up() {
 }
 
 #[test]
-fn debris_of_an_interrupted_writer_does_not_disturb_the_target() {
+fn a_temporary_file_left_by_a_killed_writer_is_replaced_not_appended_to() {
     let d = tempfile::tempdir().expect("temporary directory");
     let p = d.path().join("gait.json");
-    write_atomic(&p, b"complete").expect("write");
-    // a writer killed before its rename leaves only its temporary file
-    std::fs::write(d.path().join(".gait.json.tmp-999999"), b"parti").expect("write");
+    // the debris of an earlier writer under the name this process writes to
+    let debris = d.path().join(format!(".gait.json.tmp-{}", std::process::id()));
+    std::fs::write(&debris, b"a partial write of an earlier run, longer than the new content").expect("write");
+    write_atomic(&p, b"complete").expect("a write over the debris succeeds");
     assert_eq!(std::fs::read(&p).expect("read"), b"complete");
-    write_atomic(&p, b"complete again").expect("a new write succeeds");
-    assert_eq!(std::fs::read(&p).expect("read"), b"complete again");
+    assert_eq!(entries(d.path()), vec!["gait.json"], "the debris is gone");
+}
+
+/// Set in the child process of the kill test: the path it writes to.
+const WRITER: &str = "EXPERIMENTS_ARTIFACT_TEST_WRITER";
+
+fn version(i: u8) -> Vec<u8> {
+    vec![b'a' + i; 8 << 20]
+}
+
+#[test]
+fn a_writer_killed_mid_write_leaves_the_old_file_or_the_new_one_whole() {
+    if let Some(path) = std::env::var_os(WRITER) {
+        // the child: rewrite the file with alternating versions until killed
+        for i in 0.. {
+            write_atomic(std::path::Path::new(&path), &version(i % 2)).expect("write");
+        }
+    }
+    let d = tempfile::tempdir().expect("temporary directory");
+    let p = d.path().join("library.json");
+    let (old, new) = (version(0), version(1));
+    for round in 0..6u64 {
+        write_atomic(&p, &old).expect("first version");
+        let mut child = std::process::Command::new(std::env::current_exe().expect("test binary"))
+            .args(["--exact", "a_writer_killed_mid_write_leaves_the_old_file_or_the_new_one_whole", "--test-threads=1"])
+            .env(WRITER, &p)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn the writer");
+        std::thread::sleep(std::time::Duration::from_millis(40 + 23 * round));
+        child.kill().expect("kill the writer");
+        child.wait().expect("reap the writer");
+        let seen = std::fs::read(&p).expect("the target exists");
+        assert!(seen == old || seen == new, "round {round}: a torn file of {} bytes", seen.len());
+    }
 }
