@@ -614,11 +614,113 @@ struct Sqp<'a, P: NlpProblem> {
     sigma_f: f64,
     sigma_c: Vec<f64>,
     elements: Vec<HessianElement>,
+    /// The variables of each Hessian element.
+    element_vars: Vec<Vec<usize>>,
     /// Step box (max norm, scaled variables) of the QP.
     delta: f64,
 }
 
-impl<P: NlpProblem> Sqp<'_, P> {
+impl<'a, P: NlpProblem> Sqp<'a, P> {
+    /// The solver state of `problem` after checking its sizes and structure
+    /// against a start of `n0` variables.
+    fn new(problem: &'a mut P, n0: usize, settings: &'a SqpSettings) -> Result<Self, Error> {
+        let n = problem.num_variables();
+        let m_e = problem.num_equalities();
+        let m_i = problem.num_inequalities();
+        let m = m_e + m_i;
+        if n0 != n {
+            return Err(Error::Dimension { what: "starting point", expected: n, got: n0 });
+        }
+        let (lo, hi) = problem.bounds();
+        if lo.len() != n || hi.len() != n {
+            return Err(Error::Dimension { what: "bounds", expected: n, got: lo.len().min(hi.len()) });
+        }
+        for i in 0..n {
+            if !(lo[i] <= hi[i]) {
+                return Err(Error::InvertedBounds { index: i, lo: lo[i], hi: hi[i] });
+            }
+        }
+        let scale = problem.variable_scales();
+        if scale.len() != n || scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(Error::Dimension { what: "positive finite variable scales", expected: n, got: scale.len() });
+        }
+        let jac = problem.jacobian_structure();
+        if let Some(&(r, c)) = jac.iter().find(|(r, c)| *r >= m || *c >= n) {
+            return Err(Error::Structure(format!("Jacobian entry ({r}, {c}) outside {m}x{n}")));
+        }
+        let element_vars = problem.hessian_structure();
+        if let Some(v) = element_vars.iter().flatten().find(|v| **v >= n) {
+            return Err(Error::Structure(format!("Hessian element variable {v} >= n = {n}")));
+        }
+        let elements = element_vars
+            .iter()
+            .map(|v| HessianElement { vars: v.clone(), values: vec![0.0; v.len() * v.len()] })
+            .collect();
+        let lo = lo.iter().zip(&scale).map(|(l, s)| l / s).collect();
+        let hi = hi.iter().zip(&scale).map(|(h, s)| h / s).collect();
+        // every variable gets both rows: the bound, or the step box where it has none
+        let lay = Layout { n, m_e, m_i, upper: (0..n).collect(), lower: (0..n).collect() };
+        Ok(Self {
+            prob: problem,
+            set: settings,
+            lay,
+            jac,
+            scale,
+            lo,
+            hi,
+            sigma_f: 1.0,
+            sigma_c: vec![1.0; m],
+            elements,
+            element_vars,
+            delta: settings.step_box,
+        })
+    }
+
+    /// Gradient-based scaling at the starting point: the objective and each
+    /// constraint row scaled so that its largest gradient entry (in the
+    /// scaled variables) is at most `gradient_scaling`.
+    fn scale_by_gradients(&mut self, ev: &Evaluation) {
+        if self.set.gradient_scaling <= 0.0 {
+            return;
+        }
+        let gmax = self.set.gradient_scaling;
+        let gi = ev.gradient.iter().zip(&self.scale).fold(0.0f64, |a, (g, s)| a.max((g * s).abs()));
+        self.sigma_f = if gi > gmax { gmax / gi } else { 1.0 };
+        let mut rmax = vec![0.0f64; self.sigma_c.len()];
+        for (k, &(r, c)) in self.jac.iter().enumerate() {
+            rmax[r] = rmax[r].max((ev.jacobian[k] * self.scale[c]).abs());
+        }
+        for (s, r) in self.sigma_c.iter_mut().zip(&rmax) {
+            *s = if *r > gmax { gmax / r } else { 1.0 };
+        }
+    }
+
+    /// The solution at the iterate, in the user's variables and multipliers.
+    fn finish(&self, status: SqpStatus, it: &Iterate, stationarity: f64, mem: Memory, t0: Instant) -> SqpSolution {
+        let multipliers = it.y.iter().zip(&self.sigma_c).map(|(y, s)| y * s / self.sigma_f).collect();
+        SqpSolution {
+            status,
+            w: self.unscale(&it.wh),
+            multipliers,
+            objective: it.ev.objective,
+            max_violation: self.unscaled_violation(&it.ev),
+            stationarity,
+            iterations: mem.history.len().saturating_sub(1),
+            seconds: t0.elapsed().as_secs_f64(),
+            history: mem.history,
+            profile: mem.profile,
+        }
+    }
+
+    /// The largest violation of the unscaled constraints.
+    fn unscaled_violation(&self, ev: &Evaluation) -> f64 {
+        let mut vmax = 0.0f64;
+        for (i, &ci) in ev.constraints.iter().enumerate() {
+            vmax = vmax.max(if i < self.lay.m_e { ci.abs() } else { ci.max(0.0) });
+        }
+        vmax
+    }
+
     fn unscale(&self, wh: &[f64]) -> Vec<f64> {
         wh.iter().zip(&self.scale).map(|(w, s)| w * s).collect()
     }
@@ -639,19 +741,17 @@ impl<P: NlpProblem> Sqp<'_, P> {
 
     /// Relative stationarity and complementarity of the scaled problem at
     /// `wh` with multipliers `y` (constraints) and `z_up`, `z_lo` (bounds).
-    #[allow(clippy::too_many_arguments)]
     fn kkt_residuals(
         &self,
         ev: &Evaluation,
         sc: &Scaled,
-        jac: &[(usize, usize)],
         wh: &[f64],
         y: &[f64],
         z_up: &[f64],
         z_lo: &[f64],
     ) -> (f64, f64) {
         let mut r = sc.g.clone();
-        for (k, &(row, c)) in jac.iter().enumerate() {
+        for (k, &(row, c)) in self.jac.iter().enumerate() {
             r[c] += ev.jacobian[k] * self.sigma_c[row] * self.scale[c] * y[row];
         }
         for (k, &i) in self.lay.upper.iter().enumerate() {
@@ -751,8 +851,153 @@ impl<P: NlpProblem> Sqp<'_, P> {
     }
 }
 
+/// The primal-dual iterate, in the scaled variables, and its evaluation.
+struct Iterate {
+    /// Scaled variables.
+    wh: Vec<f64>,
+    ev: Evaluation,
+    sc: Scaled,
+    /// Multipliers of the scaled constraints.
+    y: Vec<f64>,
+    /// Multipliers of the upper and the lower bound rows.
+    z_up: Vec<f64>,
+    z_lo: Vec<f64>,
+}
+
+/// What the step into the current iterate did (its iteration record).
+#[derive(Debug, Clone, Copy, Default)]
+struct LastStep {
+    step: f64,
+    alpha: f64,
+    qp_iterations: u32,
+    elastic: bool,
+    second_order_correction: bool,
+}
+
+/// The Hessian of an iteration's QP.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum HessianModel {
+    /// The exact Hessian plus `rho A_S^T A_S` over the active rows `S`
+    /// (shifted by `Memory::shift` where that alone was not convex).
+    Augmented { rho: f64 },
+    /// Each element projected onto the PSD cone.
+    Projected,
+}
+
+impl HessianModel {
+    /// The augmentation weight (0 for the projection).
+    fn rho(self) -> f64 {
+        match self {
+            Self::Augmented { rho } => rho,
+            Self::Projected => 0.0,
+        }
+    }
+
+    /// The iteration record's `augmentation` (negative: the projection).
+    fn recorded(self) -> f64 {
+        match self {
+            Self::Augmented { rho } => rho,
+            Self::Projected => -1.0,
+        }
+    }
+}
+
+/// What the solver carries from one iteration to the next, besides the iterate.
+struct Memory {
+    /// Penalty of the l1 merit function.
+    nu: f64,
+    model: HessianModel,
+    /// Diagonal shift of this iteration's augmented Hessian (0: none).
+    shift: f64,
+    /// The last nonzero shift: the next ladder starts at a third of it.
+    last_shift: f64,
+    /// Whether the next iteration tries the augmented exact Hessian: after
+    /// the element-wise model took a full step near feasibility, and as long
+    /// as the augmented model's steps are taken whole.
+    try_augmented: bool,
+    /// The lowest violation so far and the iterations since it last fell by 1%.
+    best_violation: f64,
+    stalled: usize,
+    last: LastStep,
+    history: Vec<IterationRecord>,
+    profile: Profile,
+}
+
+/// The two QPs of the backend chain: the regular QP (solved by the
+/// active-set shortcut when the last working set gives its solution, else by
+/// clarabel) and the elastic (l1) QP, always feasible, made on first use.
+struct QpChain {
+    regular: Qp,
+    elastic: Option<Qp>,
+}
+
+impl QpChain {
+    fn elastic<P: NlpProblem>(&mut self, sqp: &Sqp<'_, P>) -> &mut Qp {
+        self.elastic.get_or_insert_with(|| build_qp(&sqp.lay, &sqp.jac, &sqp.element_vars, true))
+    }
+}
+
+/// The QP model of one iteration: the Hessian elements, the regularisation,
+/// and the rows the augmentation acts on.
+struct Convexified {
+    exact: Vec<Vec<f64>>,
+    projected: Option<Vec<Vec<f64>>>,
+    reg: f64,
+    /// Constraint rows augmented: the equalities and the inequalities active now.
+    aug_rows: Vec<bool>,
+    /// Variables whose bound is active now.
+    aug_diag: Vec<bool>,
+}
+
+/// A multiplier counts as positive above this.
+const ACTIVE_MULTIPLIER: f64 = 1e-9;
+/// A constraint or bound within this of its limit counts as on it.
+const ON_BOUND: f64 = 1e-6;
+
+/// The search direction of one iteration and the QP's multipliers.
+struct Direction {
+    d: Vec<f64>,
+    y: Vec<f64>,
+    z_up: Vec<f64>,
+    z_lo: Vec<f64>,
+    qp_iterations: u32,
+    elastic: bool,
+    /// The linearised l1 violation after the step (0 for the regular QP).
+    linear_violation: f64,
+}
+
+/// A point the line search accepted.
+struct Trial {
+    wh: Vec<f64>,
+    ev: Evaluation,
+    sc: Scaled,
+    alpha: f64,
+    second_order_correction: bool,
+}
+
+/// What an iteration does after its QP.
+enum Next {
+    /// Move to the trial point.
+    Take(Trial, Direction),
+    /// The QP's multipliers prove the current point a KKT point: keep it,
+    /// take the multipliers.
+    KeepPoint(Direction),
+    /// The elastic step could not reduce the violation, but a larger
+    /// penalty may: raise it and solve again.
+    RaisePenalty(u32),
+    /// The solve ends.
+    End(SqpStatus),
+}
+
 /// Solves the problem from `w0`. `observer` sees every iteration and may
 /// return `false` to stop. `Err` only for misuse (wrong sizes, bad settings).
+///
+/// Each iteration runs the phases in order: the stopping criteria
+/// ([`SqpStatus`]), the restoration phase when the violation has stalled,
+/// the convexification of the QP's Hessian, the direction from the QP chain
+/// (regular QP, then the elastic QP), the line search on the l1 merit
+/// function with a second-order correction, and the update of the
+/// multipliers and the step box.
 pub fn solve<P: NlpProblem>(
     problem: &mut P,
     w0: &[f64],
@@ -761,524 +1006,496 @@ pub fn solve<P: NlpProblem>(
 ) -> Result<SqpSolution, Error> {
     settings.validate()?;
     let t0 = Instant::now();
-    let n = problem.num_variables();
-    let m_e = problem.num_equalities();
-    let m_i = problem.num_inequalities();
-    let m = m_e + m_i;
-    if w0.len() != n {
-        return Err(Error::Dimension { what: "starting point", expected: n, got: w0.len() });
-    }
-    let (lo, hi) = problem.bounds();
-    if lo.len() != n || hi.len() != n {
-        return Err(Error::Dimension { what: "bounds", expected: n, got: lo.len().min(hi.len()) });
-    }
-    for i in 0..n {
-        if !(lo[i] <= hi[i]) {
-            return Err(Error::InvertedBounds { index: i, lo: lo[i], hi: hi[i] });
-        }
-    }
-    let scale = problem.variable_scales();
-    if scale.len() != n || scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-        return Err(Error::Dimension { what: "positive finite variable scales", expected: n, got: scale.len() });
-    }
-    let jac = problem.jacobian_structure();
-    if let Some(&(r, c)) = jac.iter().find(|(r, c)| *r >= m || *c >= n) {
-        return Err(Error::Structure(format!("Jacobian entry ({r}, {c}) outside {m}x{n}")));
-    }
-    let hstruct = problem.hessian_structure();
-    if let Some(v) = hstruct.iter().flatten().find(|v| **v >= n) {
-        return Err(Error::Structure(format!("Hessian element variable {v} >= n = {n}")));
-    }
-    let elements: Vec<HessianElement> =
-        hstruct.iter().map(|v| HessianElement { vars: v.clone(), values: vec![0.0; v.len() * v.len()] }).collect();
-    let lo_h: Vec<f64> = lo.iter().zip(&scale).map(|(l, s)| l / s).collect();
-    let hi_h: Vec<f64> = hi.iter().zip(&scale).map(|(h, s)| h / s).collect();
-    let lay = Layout {
-        n,
-        m_e,
-        m_i,
-        // every variable gets both rows: the bound, or the step box where it has none
-        upper: (0..n).collect(),
-        lower: (0..n).collect(),
+    let mut sqp = Sqp::new(problem, w0.len(), settings)?;
+    let (n, m) = (sqp.lay.n, sqp.lay.m_e + sqp.lay.m_i);
+    let wh: Vec<f64> = (0..n).map(|i| (w0[i] / sqp.scale[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+    let mut ev = Evaluation::new(n, m, sqp.jac.len());
+    let mut mem = Memory {
+        nu: 1.0,
+        model: HessianModel::Augmented { rho: 0.0 },
+        shift: 0.0,
+        last_shift: 0.0,
+        try_augmented: false,
+        best_violation: f64::INFINITY,
+        stalled: 0,
+        last: LastStep::default(),
+        history: Vec::new(),
+        profile: Profile::default(),
     };
-    let mut sqp = Sqp {
-        prob: problem,
-        set: settings,
-        lay,
-        jac: jac.clone(),
-        scale: scale.clone(),
-        lo: lo_h,
-        hi: hi_h,
-        sigma_f: 1.0,
-        sigma_c: vec![1.0; m],
-        elements,
-        delta: settings.step_box,
-    };
-    let mut wh: Vec<f64> = (0..n).map(|i| (w0[i] / scale[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
-    let nnz = jac.len();
-    let mut ev = Evaluation::new(n, m, nnz);
-    let finish = |sqp: &Sqp<'_, P>,
-                  status,
-                  wh: &[f64],
-                  y: &[f64],
-                  ev: &Evaluation,
-                  stat,
-                  history: Vec<IterationRecord>,
-                  profile| {
-        let yu: Vec<f64> = y.iter().zip(&sqp.sigma_c).map(|(y, s)| y * s / sqp.sigma_f).collect();
-        let mut vmax = 0.0f64;
-        for (i, &ci) in ev.constraints.iter().enumerate() {
-            vmax = vmax.max(if i < sqp.lay.m_e { ci.abs() } else { ci.max(0.0) });
-        }
-        SqpSolution {
-            status,
-            w: sqp.unscale(wh),
-            multipliers: yu,
-            objective: ev.objective,
-            max_violation: vmax,
-            stationarity: stat,
-            iterations: history.len().saturating_sub(1),
-            seconds: t0.elapsed().as_secs_f64(),
-            history,
-            profile,
-        }
-    };
-    if !sqp.evaluate(&wh.clone(), &mut ev) {
-        return Ok(finish(
-            &sqp,
-            SqpStatus::NonFiniteEvaluation,
-            &wh,
-            &vec![0.0; m],
-            &ev,
-            f64::INFINITY,
-            Vec::new(),
-            Profile::default(),
-        ));
+    if !sqp.evaluate(&wh, &mut ev) {
+        let sc = Scaled { f: f64::NAN, g: Vec::new(), c: Vec::new() };
+        let it = Iterate { wh, ev, sc, y: vec![0.0; m], z_up: Vec::new(), z_lo: Vec::new() };
+        return Ok(sqp.finish(SqpStatus::NonFiniteEvaluation, &it, f64::INFINITY, mem, t0));
     }
-    // gradient-based scaling at the starting point
-    if settings.gradient_scaling > 0.0 {
-        let gmax = settings.gradient_scaling;
-        let gi = ev.gradient.iter().zip(&scale).fold(0.0f64, |a, (g, s)| a.max((g * s).abs()));
-        sqp.sigma_f = if gi > gmax { gmax / gi } else { 1.0 };
-        let mut rmax = vec![0.0f64; m];
-        for (k, &(r, c)) in jac.iter().enumerate() {
-            rmax[r] = rmax[r].max((ev.jacobian[k] * scale[c]).abs());
-        }
-        for r in 0..m {
-            sqp.sigma_c[r] = if rmax[r] > gmax { gmax / rmax[r] } else { 1.0 };
-        }
-    }
-    let mut qp = build_qp(&sqp.lay, &jac, &hstruct, false);
-    let mut elastic_qp: Option<Qp> = None;
-    let mut y = vec![0.0; m];
-    let mut z_up = vec![0.0; sqp.lay.upper.len()];
-    let mut z_lo = vec![0.0; sqp.lay.lower.len()];
-    let mut nu = 1.0f64;
-    let mut history = Vec::new();
-    let mut last = (0.0, 0.0, 0u32, false, false); // step, alpha, qp iterations, elastic, soc
-    let mut prof = Profile::default();
-    let mut rho = 0.0f64;
-    // the augmented exact Hessian is tried once the element-wise model takes
-    // full steps near feasibility, and abandoned for the next iteration after
-    // a step it could not take whole
-    let mut shift = 0.0f64;
-    let mut best_viol = f64::INFINITY;
-    let mut stalled = 0usize;
-    let mut aug_ok = false;
-    let mut last_shift = 0.0f64;
-    let mut sc = sqp.scaled(&ev);
+    sqp.scale_by_gradients(&ev);
+    let sc = sqp.scaled(&ev);
+    let (nu_, nl_) = (sqp.lay.upper.len(), sqp.lay.lower.len());
+    let mut it = Iterate { wh, ev, sc, y: vec![0.0; m], z_up: vec![0.0; nu_], z_lo: vec![0.0; nl_] };
+    let mut qps = QpChain { regular: build_qp(&sqp.lay, &sqp.jac, &sqp.element_vars, false), elastic: None };
     for iter in 0..=settings.max_iterations {
-        // KKT check
-        let (stat, comp) = sqp.kkt_residuals(&ev, &sc, &jac, &wh, &y, &z_up, &z_lo);
-        let (viol, _) = sqp.violation(&sc.c);
-        let mut vun = 0.0f64;
-        for (i, &ci) in ev.constraints.iter().enumerate() {
-            vun = vun.max(if i < m_e { ci.abs() } else { ci.max(0.0) });
+        let (stat, status) = stopping_criteria(&sqp, &it, &mut mem, iter, t0, observer);
+        if let Some(status) = status {
+            return Ok(sqp.finish(status, &it, stat, mem, t0));
         }
-        let rec = IterationRecord {
-            iteration: iter,
-            objective: ev.objective,
-            violation: viol,
-            violation_unscaled: vun,
-            stationarity: stat,
-            complementarity: comp,
-            step: last.0,
-            alpha: last.1,
-            penalty: nu,
-            qp_iterations: last.2,
-            elastic: last.3,
-            second_order_correction: last.4,
-            seconds: t0.elapsed().as_secs_f64(),
-            augmentation: rho,
-            shift,
-        };
-        history.push(rec);
-        let keep_going = observer(&rec);
-        if viol <= settings.tol_primal && stat <= settings.tol_stationarity && comp <= settings.tol_complementarity {
-            return Ok(finish(&sqp, SqpStatus::Converged, &wh, &y, &ev, stat, history, prof));
-        }
-        if !keep_going {
-            return Ok(finish(&sqp, SqpStatus::Stopped, &wh, &y, &ev, stat, history, prof));
-        }
-        if iter == settings.max_iterations {
-            return Ok(finish(&sqp, SqpStatus::MaxIterations, &wh, &y, &ev, stat, history, prof));
-        }
-        if t0.elapsed().as_secs_f64() > settings.time_limit {
-            return Ok(finish(&sqp, SqpStatus::TimeLimit, &wh, &y, &ev, stat, history, prof));
-        }
-        // feasibility restoration when the violation has stopped falling
-        if viol < 0.99 * best_viol {
-            best_viol = viol;
-            stalled = 0;
-        } else {
-            stalled += 1;
-        }
-        if stalled >= settings.restoration_after && viol > 100.0 * settings.tol_primal {
-            stalled = 0;
-            let eqp = elastic_qp.get_or_insert_with(|| build_qp(&sqp.lay, &jac, &hstruct, true));
-            sqp.fill_a(&ev, eqp);
-            let saved_delta = sqp.delta;
-            let mut restored = false;
-            for _ in 0..settings.restoration_iterations {
-                let (_, v1) = sqp.violation(&sc.c);
-                sqp.delta = settings.step_box;
-                let Some((d, lin)) = feasibility_step(&sqp, eqp, &sc.c, &wh, settings)? else { break };
-                if lin >= v1 * (1.0 - 1e-6) - 1e-12 {
-                    break; // a stationary point of the violation
-                }
-                let mut alpha = 1.0;
-                let mut took = false;
-                while alpha >= settings.min_step {
-                    let wt: Vec<f64> = (0..n).map(|i| (wh[i] + alpha * d[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
-                    let mut ev_t = Evaluation::new(n, m, nnz);
-                    if sqp.evaluate(&wt, &mut ev_t) {
-                        let st = sqp.scaled(&ev_t);
-                        let (_, v1t) = sqp.violation(&st.c);
-                        if v1t <= v1 - 1e-4 * alpha * (v1 - lin) {
-                            wh = wt;
-                            ev = ev_t;
-                            sc = st;
-                            sqp.fill_a(&ev, eqp);
-                            took = true;
-                            break;
-                        }
-                    }
-                    alpha *= settings.backtrack;
-                }
-                if !took {
-                    break;
-                }
-                if sqp.violation(&sc.c).0 <= 10.0 * settings.tol_primal {
-                    restored = true;
-                    break;
-                }
+        if restoration_due(&sqp, &it, &mut mem) {
+            if !restore(&mut sqp, &mut qps, &mut it)? {
+                return Ok(sqp.finish(SqpStatus::Infeasible, &it, stat, mem, t0));
             }
-            sqp.delta = saved_delta;
-            if !restored && sqp.violation(&sc.c).0 > 100.0 * settings.tol_primal {
-                return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history, prof));
-            }
-            best_viol = sqp.violation(&sc.c).0;
-            y.iter_mut().for_each(|v| *v = 0.0);
+            mem.best_violation = sqp.violation(&it.sc.c).0;
+            it.y.iter_mut().for_each(|v| *v = 0.0);
             continue;
         }
-
-        // QP
-        let th = Instant::now();
-        sqp.exact_hessian(&wh, &y);
-        prof.hessian += th.elapsed().as_secs_f64();
-        let tc = Instant::now();
-        let vars: Vec<Vec<usize>> = sqp.elements.iter().map(|e| e.vars.clone()).collect();
-        let exact: Vec<Vec<f64>> = sqp.elements.iter().map(|e| e.values.clone()).collect();
-        let mut projected: Option<Vec<Vec<f64>>> = None;
-        sqp.fill_a(&ev, &mut qp);
-        let mut reg = settings.regularization;
-        // rows augmented: equalities and the inequalities and bounds active in the last QP
-        // (an inequality is augmented only when it is active now: positive multiplier and on its bound)
-        let act_tol = 1e-9;
-        let near = 1e-6;
-        let aug_rows: Vec<bool> = (0..m).map(|i| i < m_e || (y[i] > act_tol && sc.c[i] > -near)).collect();
-        let mut aug_diag = vec![false; n];
-        for (k, &i) in sqp.lay.upper.iter().enumerate() {
-            aug_diag[i] |= z_up[k] > act_tol && sqp.hi[i] - wh[i] < near;
-        }
-        for (k, &i) in sqp.lay.lower.iter().enumerate() {
-            aug_diag[i] |= z_lo[k] > act_tol && wh[i] - sqp.lo[i] < near;
-        }
-        let augs = Some((&aug_rows[..], &aug_diag[..]));
-        shift = 0.0;
-        rho = match settings.convexification {
-            Convexification::Augmented if aug_ok => {
-                // smallest rho of a factor-10 ladder for which P is positive definite
-                let mut r = if rho > 0.0 { rho * 0.1 } else { 0.0 };
-                let mut found = false;
-                loop {
-                    qp.fill_p(&exact, &vars, n, reg, r, augs);
-                    if qp.p_is_positive_definite() {
-                        found = true;
-                        break;
-                    }
-                    if r >= settings.max_augmentation {
-                        break;
-                    }
-                    r = if r == 0.0 { 1e-3 } else { (r * 10.0).min(settings.max_augmentation) };
-                }
-                if found {
-                    last_shift = 0.0;
-                    r
-                } else {
-                    // the reduced Hessian is indefinite here: shift it by delta I, the
-                    // smallest of an IPOPT-like ladder (start at delta_last / 3, grow by 8)
-                    let mut d = if last_shift > 0.0 { (last_shift / 3.0).max(1e-12) } else { 1e-4 };
-                    loop {
-                        qp.fill_p(&exact, &vars, n, reg + d, r, augs);
-                        if qp.p_is_positive_definite() {
-                            break;
-                        }
-                        d *= if last_shift > 0.0 { 8.0 } else { 100.0 };
-                        if d > 1e12 {
-                            d = f64::NAN;
-                            break;
-                        }
-                    }
-                    if d.is_nan() {
-                        -1.0
-                    } else {
-                        last_shift = d;
-                        shift = d;
-                        r
-                    }
-                }
-            }
-            _ => -1.0,
+        let mut cvx = convexify(&mut sqp, &mut qps.regular, &it, &mut mem);
+        let Some(dir) = compute_direction(&mut sqp, &mut qps, &it, &mut mem, &mut cvx)? else {
+            return Ok(sqp.finish(SqpStatus::QpFailed, &it, stat, mem, t0));
         };
-        if rho < 0.0 {
-            let pe = projected.get_or_insert_with(|| sqp.projected_elements());
-            qp.fill_p(pe, &vars, n, reg, 0.0, None);
-        }
-        prof.convexification += tc.elapsed().as_secs_f64();
-        // q = g - rho A_S^T b_S (b = -c on constraint rows, distance to the bound on bound rows)
-        let upper_idx = sqp.lay.upper.clone();
-        let lower_idx = sqp.lay.lower.clone();
-        let set_q = |qp: &mut Qp, aug: f64| {
-            qp.q.iter_mut().for_each(|v| *v = 0.0);
-            qp.q[..n].copy_from_slice(&sc.g);
-            if aug > 0.0 {
-                let mut bs = vec![0.0; qp.a.nrows];
-                for i in 0..m {
-                    if aug_rows[i] {
-                        bs[i] = -aug * qp.b[i];
-                    }
-                }
-                for (k, &i) in upper_idx.iter().enumerate() {
-                    if aug_diag[i] && z_up[k] > act_tol && qp.b[m + k] < near {
-                        bs[m + k] = -aug * qp.b[m + k];
-                    }
-                }
-                let nu_ = upper_idx.len();
-                for (k, &i) in lower_idx.iter().enumerate() {
-                    if aug_diag[i] && z_lo[k] > act_tol && qp.b[m + nu_ + k] < near {
-                        bs[m + nu_ + k] = -aug * qp.b[m + nu_ + k];
-                    }
-                }
-                qp.a.tr_mul_add(&bs, &mut qp.q);
+        match try_step(&mut sqp, &mut qps, &it, &mut mem, &cvx, dir)? {
+            Next::Take(trial, dir) => accept_step(&mut sqp, &mut it, &mut mem, trial, &dir, stat),
+            Next::KeepPoint(dir) => {
+                (it.y, it.z_up, it.z_lo) = (dir.y, dir.z_up, dir.z_lo);
+                mem.last = LastStep { qp_iterations: dir.qp_iterations, ..LastStep::default() };
             }
-        };
-        let mut solved = None;
-        let tq = Instant::now();
-        let mut rebuilt = false;
-        for _attempt in 0..4 {
-            fill_b(&sqp, &sc.c, &wh, &mut qp.b, None);
-            set_q(&mut qp, rho.max(0.0));
-            let QpResult { status: st, x, z, iterations: it, shortcut } = qp.solve(settings)?;
-            prof.count_qp(shortcut);
-            match st {
-                QpStatus::Solved | QpStatus::AlmostSolved => {
-                    solved = Some((x, z, it, false));
-                    break;
-                }
-                QpStatus::PrimalInfeasible | QpStatus::AlmostPrimalInfeasible => {
-                    // the step box may be what makes the linearisation infeasible: drop it once
-                    if sqp.delta < settings.step_box {
-                        sqp.delta = settings.step_box;
-                        continue;
-                    }
-                    break;
-                }
-                _ => {
-                    // clarabel keeps the equilibration of the first QP across data updates:
-                    // after a numerical failure rebuild it once for the current data, then
-                    // fall back to the projected Hessian with more regularisation
-                    if !rebuilt {
-                        qp.solver = None;
-                        rebuilt = true;
-                        continue;
-                    }
-                    reg = (reg * 100.0).max(1e-8);
-                    let pe = projected.get_or_insert_with(|| sqp.projected_elements());
-                    qp.fill_p(pe, &vars, n, reg, 0.0, None);
-                    rho = -1.0;
-                    qp.solver = None;
-                }
+            Next::RaisePenalty(qp_iterations) => {
+                mem.nu = (mem.nu * 10.0).min(settings.max_penalty);
+                mem.last = LastStep { qp_iterations, elastic: true, ..LastStep::default() };
             }
+            Next::End(status) => return Ok(sqp.finish(status, &it, stat, mem, t0)),
         }
-        if solved.is_none() {
-            // elastic (l1) QP: always feasible; the projected Hessian (no augmentation)
-            let eqp = elastic_qp.get_or_insert_with(|| build_qp(&sqp.lay, &jac, &hstruct, true));
-            let nu_el = nu.max(1.0);
-            let pe = projected.get_or_insert_with(|| sqp.projected_elements());
-            sqp.fill_a(&ev, eqp);
-            eqp.fill_p(pe, &vars, n, reg, 0.0, None);
-            eqp.q.iter_mut().for_each(|v| *v = nu_el);
-            eqp.q[..n].copy_from_slice(&sc.g);
-            fill_b(&sqp, &sc.c, &wh, &mut eqp.b, None);
-            let nb = sqp.lay.upper.len() + sqp.lay.lower.len();
-            for k in 0..(2 * m_e + m_i) {
-                eqp.b[m + nb + k] = 0.0;
-            }
-            let QpResult { status: st, x, z, iterations: it, shortcut } = eqp.solve(settings)?;
-            prof.count_qp(shortcut);
-            if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
-                prof.qp += tq.elapsed().as_secs_f64();
-                return Ok(finish(&sqp, SqpStatus::QpFailed, &wh, &y, &ev, stat, history, prof));
-            }
-            solved = Some((x, z, it, true));
-        }
-        prof.qp += tq.elapsed().as_secs_f64();
-        let (x, z, qp_it, elastic) = solved.expect("set above");
-        let d: Vec<f64> = x[..n].to_vec();
-        let y_qp: Vec<f64> = z[..m].to_vec();
-        let nu_ = sqp.lay.upper.len();
-        // multipliers of rows where the step box, not the bound, was the limit are not bound multipliers
-        let zu_qp: Vec<f64> = (0..nu_).map(|i| if sqp.hi[i] - wh[i] <= sqp.delta { z[m + i] } else { 0.0 }).collect();
-        let zl_qp: Vec<f64> =
-            (0..n).map(|i| if wh[i] - sqp.lo[i] <= sqp.delta { z[m + nu_ + i] } else { 0.0 }).collect();
-        let lin_viol = if elastic { x[n..].iter().map(|v| v.max(0.0)).sum::<f64>() } else { 0.0 };
-        let (viol0, v1) = sqp.violation(&sc.c);
-        if !elastic && viol0 <= settings.tol_primal {
-            // the QP's multipliers may prove the current point a KKT point: then its step is
-            // at the level of rounding, where a line search cannot judge it; stop here
-            let (stat_qp, comp_qp) = sqp.kkt_residuals(&ev, &sc, &jac, &wh, &y_qp, &zu_qp, &zl_qp);
-            if stat_qp <= settings.tol_stationarity && comp_qp <= settings.tol_complementarity {
-                y = y_qp;
-                z_up = zu_qp;
-                z_lo = zl_qp;
-                last = (0.0, 0.0, qp_it, false, false);
-                continue;
-            }
-        }
-        let ymax = y_qp.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        if !elastic {
-            nu = nu.max(1.1 * ymax + 1e-6);
-        }
-        let gd: f64 = sc.g.iter().zip(&d).map(|(g, d)| g * d).sum();
-        let dmax = d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        if elastic && (v1 - lin_viol) <= 1e-6 * v1.max(1e-12) {
-            // the elastic step does not reduce the linearised violation: is any step able to?
-            let eqp = elastic_qp.as_mut().expect("made above");
-            if feasibility_stalled(&sqp, eqp, &sc.c, &wh, v1, settings)? {
-                return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history, prof));
-            }
-            nu = (nu * 10.0).min(settings.max_penalty);
-            last = (0.0, 0.0, qp_it, true, false);
-            continue;
-        }
-        let dd = gd - nu * (v1 - lin_viol);
-
-        // J d (scaled) for the second-order correction
-        let jd = {
-            let mut full = vec![0.0; qp.a.nrows];
-            qp.a.mul_add(&d, &mut full);
-            full.truncate(m);
-            full
-        };
-        let phi0 = sqp.merit(&sc, nu);
-        let mut alpha = 1.0;
-        let mut ev_t = Evaluation::new(n, m, nnz);
-        let mut accepted = None;
-        let mut soc_used = false;
-        loop {
-            let wt: Vec<f64> = (0..n).map(|i| (wh[i] + alpha * d[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
-            let te = Instant::now();
-            let ok = sqp.evaluate(&wt, &mut ev_t);
-            prof.evaluation += te.elapsed().as_secs_f64();
-            if ok {
-                let st = sqp.scaled(&ev_t);
-                if sqp.merit(&st, nu) <= phi0 + settings.armijo * alpha * dd {
-                    accepted = Some((wt, st));
-                    break;
-                }
-                if alpha == 1.0 && settings.second_order_correction && !elastic {
-                    // second-order correction: J d_soc = -c(w + d) + J d, same Hessian
-                    fill_b(&sqp, &st.c, &wh, &mut qp.b, Some(&jd));
-                    // with the augmentation, q must see the shifted right-hand sides too
-                    set_q(&mut qp, rho.max(0.0));
-                    let tq = Instant::now();
-                    let soc = qp.solve(settings)?;
-                    prof.count_qp(soc.shortcut);
-                    prof.qp += tq.elapsed().as_secs_f64();
-                    if matches!(soc.status, QpStatus::Solved | QpStatus::AlmostSolved) {
-                        let ws: Vec<f64> = (0..n).map(|i| (wh[i] + soc.x[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
-                        let mut ev_s = Evaluation::new(n, m, nnz);
-                        let te = Instant::now();
-                        let ok = sqp.evaluate(&ws, &mut ev_s);
-                        prof.evaluation += te.elapsed().as_secs_f64();
-                        if ok {
-                            let ss = sqp.scaled(&ev_s);
-                            if sqp.merit(&ss, nu) <= phi0 + settings.armijo * dd {
-                                ev_t = ev_s;
-                                accepted = Some((ws, ss));
-                                soc_used = true;
-                                break;
-                            }
-                        }
-                    }
-                }
-            }
-            alpha *= settings.backtrack;
-            if alpha < settings.min_step {
-                break;
-            }
-        }
-        let Some((wt, st)) = accepted else {
-            if elastic {
-                let eqp = elastic_qp.as_mut().expect("made above");
-                if feasibility_stalled(&sqp, eqp, &sc.c, &wh, v1, settings)? {
-                    return Ok(finish(&sqp, SqpStatus::Infeasible, &wh, &y, &ev, stat, history, prof));
-                }
-                if nu < settings.max_penalty {
-                    nu = (nu * 10.0).min(settings.max_penalty);
-                    last = (0.0, 0.0, qp_it, true, false);
-                    continue;
-                }
-            }
-            return Ok(finish(&sqp, SqpStatus::LineSearchFailed, &wh, &y, &ev, stat, history, prof));
-        };
-        let step = (0..n).fold(0.0f64, |a, i| a.max((wt[i] - wh[i]).abs()));
-        let a_mult = if soc_used { 1.0 } else { alpha };
-        for i in 0..m {
-            y[i] += a_mult * (y_qp[i] - y[i]);
-        }
-        for k in 0..z_up.len() {
-            z_up[k] += a_mult * (zu_qp[k] - z_up[k]);
-        }
-        for k in 0..z_lo.len() {
-            z_lo[k] += a_mult * (zl_qp[k] - z_lo[k]);
-        }
-        let was_aug = rho >= 0.0;
-        aug_ok = if was_aug { alpha == 1.0 } else { alpha == 1.0 && sqp.violation(&st.c).0 < 1e-6 && stat < 1e-4 };
-        if was_aug {
-            sqp.delta = settings.step_box;
-        } else if alpha < 1.0 && !soc_used {
-            sqp.delta = (alpha * dmax).max(1e-8);
-        } else if dmax > 0.5 * sqp.delta {
-            sqp.delta = (2.0 * sqp.delta).min(settings.step_box);
-        }
-        wh = wt;
-        ev = ev_t;
-        sc = st;
-        last = (step, alpha, qp_it, elastic, soc_used);
     }
     unreachable!("the loop returns at max_iterations")
+}
+
+/// Records the iteration and decides whether the solve ends here; returns the
+/// relative stationarity with the status, if any. `Converged`: the scaled
+/// violation, the relative stationarity and the complementarity within their
+/// tolerances.
+fn stopping_criteria<P: NlpProblem>(
+    sqp: &Sqp<'_, P>,
+    it: &Iterate,
+    mem: &mut Memory,
+    iteration: usize,
+    t0: Instant,
+    observer: &mut dyn FnMut(&IterationRecord) -> bool,
+) -> (f64, Option<SqpStatus>) {
+    let set = sqp.set;
+    let (stat, comp) = sqp.kkt_residuals(&it.ev, &it.sc, &it.wh, &it.y, &it.z_up, &it.z_lo);
+    let (viol, _) = sqp.violation(&it.sc.c);
+    let rec = IterationRecord {
+        iteration,
+        objective: it.ev.objective,
+        violation: viol,
+        violation_unscaled: sqp.unscaled_violation(&it.ev),
+        stationarity: stat,
+        complementarity: comp,
+        step: mem.last.step,
+        alpha: mem.last.alpha,
+        penalty: mem.nu,
+        qp_iterations: mem.last.qp_iterations,
+        elastic: mem.last.elastic,
+        second_order_correction: mem.last.second_order_correction,
+        seconds: t0.elapsed().as_secs_f64(),
+        augmentation: mem.model.recorded(),
+        shift: mem.shift,
+    };
+    mem.history.push(rec);
+    let keep_going = observer(&rec);
+    let status = if viol <= set.tol_primal && stat <= set.tol_stationarity && comp <= set.tol_complementarity {
+        Some(SqpStatus::Converged)
+    } else if !keep_going {
+        Some(SqpStatus::Stopped)
+    } else if iteration == set.max_iterations {
+        Some(SqpStatus::MaxIterations)
+    } else if t0.elapsed().as_secs_f64() > set.time_limit {
+        Some(SqpStatus::TimeLimit)
+    } else {
+        None
+    };
+    (stat, status)
+}
+
+/// Whether the violation has stopped falling (not by 1% for
+/// `restoration_after` iterations) far from feasibility.
+fn restoration_due<P: NlpProblem>(sqp: &Sqp<'_, P>, it: &Iterate, mem: &mut Memory) -> bool {
+    let (viol, _) = sqp.violation(&it.sc.c);
+    if viol < 0.99 * mem.best_violation {
+        mem.best_violation = viol;
+        mem.stalled = 0;
+    } else {
+        mem.stalled += 1;
+    }
+    let due = mem.stalled >= sqp.set.restoration_after && viol > 100.0 * sqp.set.tol_primal;
+    if due {
+        mem.stalled = 0;
+    }
+    due
+}
+
+/// The restoration phase: steps of the feasibility QP (the linearised l1
+/// violation with a unit proximal term), each with a backtracking line
+/// search on the violation, until the violation is within 10 `tol_primal`.
+/// `false`: the violation stays above 100 `tol_primal` (no step of the
+/// feasibility QP reduces it).
+fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut QpChain, it: &mut Iterate) -> Result<bool, Error> {
+    let set = sqp.set;
+    let (n, m, nnz) = (sqp.lay.n, sqp.lay.m_e + sqp.lay.m_i, sqp.jac.len());
+    qps.elastic(sqp);
+    let eqp = qps.elastic.as_mut().expect("made above");
+    sqp.fill_a(&it.ev, eqp);
+    let saved_delta = sqp.delta;
+    let mut restored = false;
+    for _ in 0..set.restoration_iterations {
+        let (_, v1) = sqp.violation(&it.sc.c);
+        sqp.delta = set.step_box;
+        let Some((d, lin)) = feasibility_step(sqp, eqp, &it.sc.c, &it.wh, set)? else { break };
+        if lin >= v1 * (1.0 - 1e-6) - 1e-12 {
+            break; // a stationary point of the violation
+        }
+        let mut alpha = 1.0;
+        let mut took = false;
+        while alpha >= set.min_step {
+            let wt: Vec<f64> = (0..n).map(|i| (it.wh[i] + alpha * d[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+            let mut ev_t = Evaluation::new(n, m, nnz);
+            if sqp.evaluate(&wt, &mut ev_t) {
+                let st = sqp.scaled(&ev_t);
+                let (_, v1t) = sqp.violation(&st.c);
+                if v1t <= v1 - 1e-4 * alpha * (v1 - lin) {
+                    (it.wh, it.ev, it.sc) = (wt, ev_t, st);
+                    sqp.fill_a(&it.ev, eqp);
+                    took = true;
+                    break;
+                }
+            }
+            alpha *= set.backtrack;
+        }
+        if !took {
+            break;
+        }
+        if sqp.violation(&it.sc.c).0 <= 10.0 * set.tol_primal {
+            restored = true;
+            break;
+        }
+    }
+    sqp.delta = saved_delta;
+    Ok(restored || sqp.violation(&it.sc.c).0 <= 100.0 * set.tol_primal)
+}
+
+/// The QP's Hessian for this iteration, written into `qp.p`: the augmented
+/// exact Hessian with the smallest `rho` of a factor-10 ladder that makes it
+/// positive definite (and, where none does, the smallest shift `delta I` of
+/// an IPOPT-like ladder), when `try_augmented`; else each element projected
+/// onto the PSD cone. Also writes the Jacobian into `qp.a`.
+fn convexify<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qp: &mut Qp, it: &Iterate, mem: &mut Memory) -> Convexified {
+    let (set, n, m_e) = (sqp.set, sqp.lay.n, sqp.lay.m_e);
+    let th = Instant::now();
+    sqp.exact_hessian(&it.wh, &it.y);
+    mem.profile.hessian += th.elapsed().as_secs_f64();
+    let tc = Instant::now();
+    let exact: Vec<Vec<f64>> = sqp.elements.iter().map(|e| e.values.clone()).collect();
+    sqp.fill_a(&it.ev, qp);
+    let aug_rows: Vec<bool> =
+        (0..it.y.len()).map(|i| i < m_e || (it.y[i] > ACTIVE_MULTIPLIER && it.sc.c[i] > -ON_BOUND)).collect();
+    let mut aug_diag = vec![false; n];
+    for (k, &i) in sqp.lay.upper.iter().enumerate() {
+        aug_diag[i] |= it.z_up[k] > ACTIVE_MULTIPLIER && sqp.hi[i] - it.wh[i] < ON_BOUND;
+    }
+    for (k, &i) in sqp.lay.lower.iter().enumerate() {
+        aug_diag[i] |= it.z_lo[k] > ACTIVE_MULTIPLIER && it.wh[i] - sqp.lo[i] < ON_BOUND;
+    }
+    let mut cvx = Convexified { exact, projected: None, reg: set.regularization, aug_rows, aug_diag };
+    mem.shift = 0.0;
+    mem.model = match set.convexification {
+        Convexification::Augmented if mem.try_augmented => augmented_model(sqp, qp, &cvx, mem),
+        _ => HessianModel::Projected,
+    };
+    if mem.model == HessianModel::Projected {
+        let pe = cvx.projected.get_or_insert_with(|| sqp.projected_elements());
+        qp.fill_p(pe, &sqp.element_vars, n, cvx.reg, 0.0, None);
+    }
+    mem.profile.convexification += tc.elapsed().as_secs_f64();
+    cvx
+}
+
+/// The augmented exact Hessian of [`convexify`], or the projection where no
+/// shift up to 1e12 makes it positive definite.
+fn augmented_model<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, cvx: &Convexified, mem: &mut Memory) -> HessianModel {
+    let (set, n) = (sqp.set, sqp.lay.n);
+    let (vars, augs) = (&sqp.element_vars, Some((&cvx.aug_rows[..], &cvx.aug_diag[..])));
+    let previous = mem.model.rho();
+    let mut r = if previous > 0.0 { previous * 0.1 } else { 0.0 };
+    loop {
+        qp.fill_p(&cvx.exact, vars, n, cvx.reg, r, augs);
+        if qp.p_is_positive_definite() {
+            mem.last_shift = 0.0;
+            return HessianModel::Augmented { rho: r };
+        }
+        if r >= set.max_augmentation {
+            break;
+        }
+        r = if r == 0.0 { 1e-3 } else { (r * 10.0).min(set.max_augmentation) };
+    }
+    // the reduced Hessian is indefinite here: shift it by delta I, the
+    // smallest of an IPOPT-like ladder (start at delta_last / 3, grow by 8)
+    let mut d = if mem.last_shift > 0.0 { (mem.last_shift / 3.0).max(1e-12) } else { 1e-4 };
+    loop {
+        qp.fill_p(&cvx.exact, vars, n, cvx.reg + d, r, augs);
+        if qp.p_is_positive_definite() {
+            (mem.last_shift, mem.shift) = (d, d);
+            return HessianModel::Augmented { rho: r };
+        }
+        d *= if mem.last_shift > 0.0 { 8.0 } else { 100.0 };
+        if d > 1e12 {
+            return HessianModel::Projected;
+        }
+    }
+}
+
+/// The QP's linear term: `q = g - rho A_S^T b_S` (b = -c on constraint
+/// rows, the distance to the bound on bound rows) over the augmented rows.
+fn set_q<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, it: &Iterate, cvx: &Convexified, aug: f64) {
+    let (n, m) = (sqp.lay.n, it.y.len());
+    qp.q.iter_mut().for_each(|v| *v = 0.0);
+    qp.q[..n].copy_from_slice(&it.sc.g);
+    if aug > 0.0 {
+        let mut bs = vec![0.0; qp.a.nrows];
+        for i in 0..m {
+            if cvx.aug_rows[i] {
+                bs[i] = -aug * qp.b[i];
+            }
+        }
+        for (k, &i) in sqp.lay.upper.iter().enumerate() {
+            if cvx.aug_diag[i] && it.z_up[k] > ACTIVE_MULTIPLIER && qp.b[m + k] < ON_BOUND {
+                bs[m + k] = -aug * qp.b[m + k];
+            }
+        }
+        let nu_ = sqp.lay.upper.len();
+        for (k, &i) in sqp.lay.lower.iter().enumerate() {
+            if cvx.aug_diag[i] && it.z_lo[k] > ACTIVE_MULTIPLIER && qp.b[m + nu_ + k] < ON_BOUND {
+                bs[m + nu_ + k] = -aug * qp.b[m + nu_ + k];
+            }
+        }
+        qp.a.tr_mul_add(&bs, &mut qp.q);
+    }
+}
+
+/// The direction from the QP chain: the regular QP (up to four attempts:
+/// without the step box when that made it infeasible, with clarabel rebuilt
+/// once after a numerical failure, then with the projected Hessian and more
+/// regularisation), else the elastic QP. `None`: even the elastic QP failed.
+fn compute_direction<P: NlpProblem>(
+    sqp: &mut Sqp<'_, P>,
+    qps: &mut QpChain,
+    it: &Iterate,
+    mem: &mut Memory,
+    cvx: &mut Convexified,
+) -> Result<Option<Direction>, Error> {
+    let (set, n, m) = (sqp.set, sqp.lay.n, it.y.len());
+    let mut solved = None;
+    let tq = Instant::now();
+    let mut rebuilt = false;
+    let qp = &mut qps.regular;
+    for _attempt in 0..4 {
+        fill_b(sqp, &it.sc.c, &it.wh, &mut qp.b, None);
+        set_q(sqp, qp, it, cvx, mem.model.rho());
+        let QpResult { status: st, x, z, iterations, shortcut } = qp.solve(set)?;
+        mem.profile.count_qp(shortcut);
+        match st {
+            QpStatus::Solved | QpStatus::AlmostSolved => {
+                solved = Some((x, z, iterations, false));
+                break;
+            }
+            QpStatus::PrimalInfeasible | QpStatus::AlmostPrimalInfeasible => {
+                // the step box may be what makes the linearisation infeasible: drop it once
+                if sqp.delta < set.step_box {
+                    sqp.delta = set.step_box;
+                    continue;
+                }
+                break;
+            }
+            _ => {
+                // clarabel keeps the equilibration of the first QP across data updates:
+                // after a numerical failure rebuild it once for the current data, then
+                // fall back to the projected Hessian with more regularisation
+                if !rebuilt {
+                    qp.solver = None;
+                    rebuilt = true;
+                    continue;
+                }
+                cvx.reg = (cvx.reg * 100.0).max(1e-8);
+                let pe = cvx.projected.get_or_insert_with(|| sqp.projected_elements());
+                qp.fill_p(pe, &sqp.element_vars, n, cvx.reg, 0.0, None);
+                mem.model = HessianModel::Projected;
+                qp.solver = None;
+            }
+        }
+    }
+    if solved.is_none() {
+        // elastic (l1) QP: always feasible; the projected Hessian (no augmentation)
+        let nu_el = mem.nu.max(1.0);
+        let pe = cvx.projected.get_or_insert_with(|| sqp.projected_elements());
+        let eqp = qps.elastic(sqp);
+        sqp.fill_a(&it.ev, eqp);
+        eqp.fill_p(pe, &sqp.element_vars, n, cvx.reg, 0.0, None);
+        eqp.q.iter_mut().for_each(|v| *v = nu_el);
+        eqp.q[..n].copy_from_slice(&it.sc.g);
+        fill_b(sqp, &it.sc.c, &it.wh, &mut eqp.b, None);
+        let nb = sqp.lay.upper.len() + sqp.lay.lower.len();
+        for k in 0..(2 * sqp.lay.m_e + sqp.lay.m_i) {
+            eqp.b[m + nb + k] = 0.0;
+        }
+        let QpResult { status: st, x, z, iterations, shortcut } = eqp.solve(set)?;
+        mem.profile.count_qp(shortcut);
+        if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
+            mem.profile.qp += tq.elapsed().as_secs_f64();
+            return Ok(None);
+        }
+        solved = Some((x, z, iterations, true));
+    }
+    mem.profile.qp += tq.elapsed().as_secs_f64();
+    let (x, z, qp_iterations, elastic) = solved.expect("set above");
+    let nu_ = sqp.lay.upper.len();
+    // multipliers of rows where the step box, not the bound, was the limit are not bound multipliers
+    let z_up = (0..nu_).map(|i| if sqp.hi[i] - it.wh[i] <= sqp.delta { z[m + i] } else { 0.0 }).collect();
+    let z_lo = (0..n).map(|i| if it.wh[i] - sqp.lo[i] <= sqp.delta { z[m + nu_ + i] } else { 0.0 }).collect();
+    let linear_violation = if elastic { x[n..].iter().map(|v| v.max(0.0)).sum::<f64>() } else { 0.0 };
+    Ok(Some(Direction { d: x[..n].to_vec(), y: z[..m].to_vec(), z_up, z_lo, qp_iterations, elastic, linear_violation }))
+}
+
+/// The line search on the l1 merit function `f + nu |c|_1` along the
+/// direction, with a second-order correction of a rejected full step.
+fn try_step<P: NlpProblem>(
+    sqp: &mut Sqp<'_, P>,
+    qps: &mut QpChain,
+    it: &Iterate,
+    mem: &mut Memory,
+    cvx: &Convexified,
+    dir: Direction,
+) -> Result<Next, Error> {
+    let (set, n, m, nnz) = (sqp.set, sqp.lay.n, it.y.len(), sqp.jac.len());
+    let (viol0, v1) = sqp.violation(&it.sc.c);
+    if !dir.elastic && viol0 <= set.tol_primal {
+        // the QP's multipliers may prove the current point a KKT point: then its step is
+        // at the level of rounding, where a line search cannot judge it; stop here
+        let (stat_qp, comp_qp) = sqp.kkt_residuals(&it.ev, &it.sc, &it.wh, &dir.y, &dir.z_up, &dir.z_lo);
+        if stat_qp <= set.tol_stationarity && comp_qp <= set.tol_complementarity {
+            return Ok(Next::KeepPoint(dir));
+        }
+    }
+    let ymax = dir.y.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    if !dir.elastic {
+        mem.nu = mem.nu.max(1.1 * ymax + 1e-6);
+    }
+    let d = &dir.d;
+    let gd: f64 = it.sc.g.iter().zip(d).map(|(g, d)| g * d).sum();
+    if dir.elastic && (v1 - dir.linear_violation) <= 1e-6 * v1.max(1e-12) {
+        // the elastic step does not reduce the linearised violation: is any step able to?
+        if feasibility_stalled(sqp, qps.elastic(sqp), &it.sc.c, &it.wh, v1, set)? {
+            return Ok(Next::End(SqpStatus::Infeasible));
+        }
+        return Ok(Next::RaisePenalty(dir.qp_iterations));
+    }
+    let dd = gd - mem.nu * (v1 - dir.linear_violation);
+    let qp = &mut qps.regular;
+    // J d (scaled) for the second-order correction
+    let jd = {
+        let mut full = vec![0.0; qp.a.nrows];
+        qp.a.mul_add(d, &mut full);
+        full.truncate(m);
+        full
+    };
+    let phi0 = sqp.merit(&it.sc, mem.nu);
+    let mut alpha = 1.0;
+    let mut ev_t = Evaluation::new(n, m, nnz);
+    loop {
+        let wt: Vec<f64> = (0..n).map(|i| (it.wh[i] + alpha * d[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+        let te = Instant::now();
+        let ok = sqp.evaluate(&wt, &mut ev_t);
+        mem.profile.evaluation += te.elapsed().as_secs_f64();
+        if ok {
+            let st = sqp.scaled(&ev_t);
+            if sqp.merit(&st, mem.nu) <= phi0 + set.armijo * alpha * dd {
+                let trial = Trial { wh: wt, ev: ev_t, sc: st, alpha, second_order_correction: false };
+                return Ok(Next::Take(trial, dir));
+            }
+            if alpha == 1.0 && set.second_order_correction && !dir.elastic {
+                // second-order correction: J d_soc = -c(w + d) + J d, same Hessian
+                fill_b(sqp, &st.c, &it.wh, &mut qp.b, Some(&jd));
+                // with the augmentation, q must see the shifted right-hand sides too
+                set_q(sqp, qp, it, cvx, mem.model.rho());
+                let tq = Instant::now();
+                let soc = qp.solve(set)?;
+                mem.profile.count_qp(soc.shortcut);
+                mem.profile.qp += tq.elapsed().as_secs_f64();
+                if matches!(soc.status, QpStatus::Solved | QpStatus::AlmostSolved) {
+                    let ws: Vec<f64> = (0..n).map(|i| (it.wh[i] + soc.x[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
+                    let mut ev_s = Evaluation::new(n, m, nnz);
+                    let te = Instant::now();
+                    let ok = sqp.evaluate(&ws, &mut ev_s);
+                    mem.profile.evaluation += te.elapsed().as_secs_f64();
+                    if ok {
+                        let ss = sqp.scaled(&ev_s);
+                        if sqp.merit(&ss, mem.nu) <= phi0 + set.armijo * dd {
+                            let trial = Trial { wh: ws, ev: ev_s, sc: ss, alpha, second_order_correction: true };
+                            return Ok(Next::Take(trial, dir));
+                        }
+                    }
+                }
+            }
+        }
+        alpha *= set.backtrack;
+        if alpha < set.min_step {
+            break;
+        }
+    }
+    if dir.elastic {
+        if feasibility_stalled(sqp, qps.elastic(sqp), &it.sc.c, &it.wh, v1, set)? {
+            return Ok(Next::End(SqpStatus::Infeasible));
+        }
+        if mem.nu < set.max_penalty {
+            return Ok(Next::RaisePenalty(dir.qp_iterations));
+        }
+    }
+    Ok(Next::End(SqpStatus::LineSearchFailed))
+}
+
+/// Moves to the accepted point: the multipliers move by the step length
+/// (whole after a second-order correction), and the step box follows the
+/// line search (reset under the augmented model, shrunk to a backtracked
+/// step, doubled after a full step that used more than half of it).
+fn accept_step<P: NlpProblem>(
+    sqp: &mut Sqp<'_, P>,
+    it: &mut Iterate,
+    mem: &mut Memory,
+    trial: Trial,
+    dir: &Direction,
+    stat: f64,
+) {
+    let set = sqp.set;
+    let Trial { wh, ev, sc, alpha, second_order_correction: soc } = trial;
+    let step = (0..sqp.lay.n).fold(0.0f64, |a, i| a.max((wh[i] - it.wh[i]).abs()));
+    let a_mult = if soc { 1.0 } else { alpha };
+    for (y, y_qp) in it.y.iter_mut().zip(&dir.y) {
+        *y += a_mult * (y_qp - *y);
+    }
+    for (z, z_qp) in it.z_up.iter_mut().zip(&dir.z_up) {
+        *z += a_mult * (z_qp - *z);
+    }
+    for (z, z_qp) in it.z_lo.iter_mut().zip(&dir.z_lo) {
+        *z += a_mult * (z_qp - *z);
+    }
+    let was_augmented = matches!(mem.model, HessianModel::Augmented { .. });
+    mem.try_augmented =
+        if was_augmented { alpha == 1.0 } else { alpha == 1.0 && sqp.violation(&sc.c).0 < 1e-6 && stat < 1e-4 };
+    let dmax = dir.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    if was_augmented {
+        sqp.delta = set.step_box;
+    } else if alpha < 1.0 && !soc {
+        sqp.delta = (alpha * dmax).max(1e-8);
+    } else if dmax > 0.5 * sqp.delta {
+        sqp.delta = (2.0 * sqp.delta).min(set.step_box);
+    }
+    (it.wh, it.ev, it.sc) = (wh, ev, sc);
+    mem.last =
+        LastStep { step, alpha, qp_iterations: dir.qp_iterations, elastic: dir.elastic, second_order_correction: soc };
 }
 
 /// The feasibility test of a stalled elastic step: minimise the linearised
