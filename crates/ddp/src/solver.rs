@@ -9,7 +9,7 @@ use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageWeights, StepData, Step
 
 use crate::{
     DdpIteration, DdpProfile, DdpSettings, DdpSolution, DdpStatus, Error, ImpactJacobian, InitialState, LocalModel,
-    PeriodicProblem,
+    Penalties, PeriodicProblem,
 };
 
 /// Penalty of one node: value, gradient and (Gauss-Newton plus, in the full
@@ -65,17 +65,54 @@ struct Terminal<const NX: usize> {
     violation: f64,
 }
 
+/// What every iteration of a phase reads: the system, the problem, the
+/// settings, the phase and the discount per grid step.
 struct Ctx<'a, Sys, const NX: usize, const NU: usize> {
     sys: &'a Sys,
     prob: &'a PeriodicProblem<NX, NU>,
     set: &'a DdpSettings,
+    phase: Phase,
     rk4: Rk4,
     lambda: f64,
     x_start: &'a [SVector<f64, NX>],
     u_start: &'a [SVector<f64, NU>],
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, NX, NU> {
+impl<'a, Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'a, Sys, NX, NU> {
+    /// The context of `phase` from the start `problem`, after checking its sizes.
+    fn new(
+        sys: &'a Sys,
+        problem: &'a PeriodicProblem<NX, NU>,
+        set: &'a DdpSettings,
+        phase: Phase,
+    ) -> Result<Self, Error> {
+        let n = problem.controls.len();
+        if n == 0 || problem.states.len() != n + 1 {
+            return Err(Error::Problem(format!(
+                "need N >= 1 controls and N + 1 states, got {} and {}",
+                n,
+                problem.states.len()
+            )));
+        }
+        if !(problem.dt.is_finite() && problem.dt > 0.0) {
+            return Err(Error::Problem(format!("dt must be positive, got {}", problem.dt)));
+        }
+        let lambda = (-sys.discount_rate() * problem.dt).exp();
+        if set.periodic_wrap && !(lambda < 1.0) {
+            return Err(Error::Problem("the periodic infinite-horizon value needs a discount rate beta > 0".into()));
+        }
+        Ok(Self {
+            sys,
+            prob: problem,
+            set,
+            phase,
+            rk4: Rk4::new(1),
+            lambda,
+            x_start: &problem.states,
+            u_start: &problem.controls,
+        })
+    }
+
     /// Penalty of node `k` at `(x, u)`; with `derivatives` also its gradient and Hessian.
     fn node_penalty(
         &self,
@@ -84,7 +121,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         u: &SVector<f64, NU>,
         derivatives: bool,
     ) -> NodePenalty<NX, NU> {
-        let w = &self.set.penalties;
+        let w = &self.phase.penalties;
         let p = self.prob;
         let mut out = NodePenalty::default();
         // state and control bounds
@@ -161,7 +198,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
                     }
                 }
             }
-            if derivatives && any && self.set.second_order {
+            if derivatives && any && self.phase.second_order {
                 let mut hb = HessianBlocks::zeros();
                 self.sys.stage_hessian(x, u, &StageWeights::path_only(&weights[..np]), &mut hb);
                 out.h.add_scaled(1.0, &hb);
@@ -191,7 +228,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
                     weights[j] = w.node * s[j];
                 }
             }
-            if derivatives && any && self.set.second_order {
+            if derivatives && any && self.phase.second_order {
                 out.h.xx += events::node_constraints_hessian(self.sys, x, &weights[..nn]);
             }
         }
@@ -209,7 +246,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         u_first: &SVector<f64, NU>,
         derivatives: bool,
     ) -> Terminal<NX> {
-        let w = &self.set.penalties;
+        let w = &self.phase.penalties;
         let p = self.prob;
         let n = self.prob.controls.len();
         let mut value;
@@ -235,7 +272,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         violation = violation.max(g.abs());
         gx += ggx * (w.guard * g);
         hxx += ggx * ggx.transpose() * w.guard;
-        if self.set.second_order {
+        if self.phase.second_order {
             hxx += ggxx * (w.guard * g);
         }
         // impact constraints
@@ -257,7 +294,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
                     weights[j] = w.impact * e[j];
                 }
             }
-            if derivatives && any && self.set.second_order {
+            if derivatives && any && self.phase.second_order {
                 hxx += events::impact_constraints_hessian(self.sys, xn, &weights[..ni]);
             }
         }
@@ -285,10 +322,10 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
         value += 0.5 * w.periodicity * r.norm_squared();
         gx += hx.tr_mul(&r) * w.periodicity;
         hxx += hx.tr_mul(&hx) * w.periodicity;
-        if derivatives && self.set.second_order && w.periodicity > 0.0 {
+        if derivatives && self.phase.second_order && w.periodicity > 0.0 {
             hxx += events::reset_hessian(self.sys, xn, &(r * w.periodicity));
         }
-        let jump = if derivatives && self.set.impact_jacobian == ImpactJacobian::Saltation {
+        let jump = if derivatives && self.phase.impact_jacobian == ImpactJacobian::Saltation {
             let f_minus = self.sys.flow(xn, u_last);
             let f_plus = self.sys.flow(&h, u_first);
             let gf = ggx.dot(&f_minus);
@@ -398,13 +435,17 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'_, Sys, N
 /// Runs discounted periodic DDP on `problem` (see the crate docs).
 /// `observer` sees each iteration's record and may return `false` to stop.
 ///
-/// With [`DdpSettings::gauss_newton_warmup`] (and `second_order`), the
-/// iterations start in the Gauss-Newton mode and switch to the full
-/// second-order backward pass once that has converged; if the full phase does
-/// not converge, the Gauss-Newton solution is returned with the full phase's
-/// status noted in its history. With [`DdpSettings::feedback_penalties`], the
-/// local models are finally recomputed at the solution with those penalty
-/// weights (one backward pass, no step).
+/// The phases, in order:
+/// 1. with [`DdpSettings::gauss_newton_warmup`] (and `second_order`), the
+///    Gauss-Newton phase, then, once it has converged, the full second-order
+///    phase (at most [`DdpSettings::full_phase_max_iterations`]); if the full
+///    phase does not converge, the Gauss-Newton solution is returned with the
+///    full phase's status noted in [`DdpSolution::phase_note`]. Without the
+///    warm-up, one phase in the configured mode;
+/// 2. with [`DdpSettings::feedback_penalties`] (or a models' impact Jacobian
+///    other than the reset's), the feedback-model pass: the local models
+///    recomputed at the solution with those penalty weights (one backward
+///    pass, no step).
 pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     problem: &PeriodicProblem<NX, NU>,
@@ -414,44 +455,38 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     settings.validate()?;
     let t0 = Instant::now();
     // the iterations minimise the merit, whose derivative through the impact
-    // is H_x; the configured Jacobian is that of the local models (below)
-    let models_jacobian = settings.impact_jacobian;
-    let settings = &DdpSettings { impact_jacobian: ImpactJacobian::Reset, ..settings.clone() };
+    // is H_x; the configured Jacobian is that of the local models (phase 2)
+    let configured = Phase {
+        second_order: settings.second_order,
+        max_iterations: settings.max_iterations,
+        penalties: settings.penalties,
+        impact_jacobian: ImpactJacobian::Reset,
+        first_iteration: 0,
+    };
     let mut sol = if settings.second_order && settings.gauss_newton_warmup {
-        let gn_settings = DdpSettings { second_order: false, ..settings.clone() };
-        let gn = solve_inner(sys, problem, &gn_settings, observer, 0)?;
+        let gn = run_phase(sys, problem, settings, Phase { second_order: false, ..configured }, observer)?;
         if gn.status == DdpStatus::Converged {
             let start = PeriodicProblem { states: gn.states.clone(), controls: gn.controls.clone(), ..problem.clone() };
-            let offset = gn.history.last().map_or(0, |h| h.iteration + 1);
-            let full_settings = DdpSettings { max_iterations: settings.full_phase_max_iterations, ..settings.clone() };
-            let full = solve_inner(sys, &start, &full_settings, observer, offset)?;
-            let mut history = gn.history.clone();
-            history.extend(full.history.iter().copied());
-            let profile = gn.profile.add(&full.profile);
-            let full_status = full.status;
-            let mut chosen = if full_status == DdpStatus::Converged { full } else { gn };
-            if full_status != DdpStatus::Converged {
-                chosen.phase_note = Some(format!(
-                    "the full second-order phase ended with status {full_status:?} after {} iterations; the solution \
-                     returned is the converged Gauss-Newton one of iteration {}",
-                    history.len().saturating_sub(offset),
-                    offset.saturating_sub(1)
-                ));
-            }
-            chosen.history = history;
-            chosen.profile = profile;
-            chosen
+            let first_iteration = gn.history.last().map_or(0, |h| h.iteration + 1);
+            let full_phase =
+                Phase { max_iterations: settings.full_phase_max_iterations, first_iteration, ..configured };
+            let full = run_phase(sys, &start, settings, full_phase, observer)?;
+            join_phases(gn, full, first_iteration)
         } else {
             gn
         }
     } else {
-        solve_inner(sys, problem, settings, observer, 0)?
+        run_phase(sys, problem, settings, configured, observer)?
     };
-    if settings.feedback_penalties.is_some() || models_jacobian != ImpactJacobian::Reset {
-        let fp = settings.feedback_penalties.unwrap_or(settings.penalties);
-        let fb = DdpSettings { penalties: fp, max_iterations: 1, impact_jacobian: models_jacobian, ..settings.clone() };
+    if settings.feedback_penalties.is_some() || settings.impact_jacobian != ImpactJacobian::Reset {
+        let feedback = Phase {
+            penalties: settings.feedback_penalties.unwrap_or(settings.penalties),
+            max_iterations: 0,
+            impact_jacobian: settings.impact_jacobian,
+            ..configured
+        };
         let at = PeriodicProblem { states: sol.states.clone(), controls: sol.controls.clone(), ..problem.clone() };
-        let m = solve_inner(sys, &at, &DdpSettings { max_iterations: 0, ..fb }, &mut |_| true, 0)?;
+        let m = run_phase(sys, &at, settings, feedback, &mut |_| true)?;
         sol.models = m.models;
         sol.terminal = m.terminal;
     }
@@ -460,48 +495,138 @@ pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usiz
     Ok(sol)
 }
 
-/// Stamps `rec` with the time since `t0` and appends it to the history;
-/// returns the stamped record (for the observer).
-fn record(history: &mut Vec<DdpIteration>, mut rec: DdpIteration, t0: Instant) -> DdpIteration {
-    rec.seconds = t0.elapsed().as_secs_f64();
-    history.push(rec);
-    rec
+/// The solution of the Gauss-Newton phase `gn` followed by the full phase
+/// `full` (which started at iteration `offset`): the full one if it
+/// converged, else the Gauss-Newton one with a note; the joint history.
+fn join_phases<const NX: usize, const NU: usize>(
+    gn: DdpSolution<NX, NU>,
+    full: DdpSolution<NX, NU>,
+    offset: usize,
+) -> DdpSolution<NX, NU> {
+    let mut history = gn.history.clone();
+    history.extend(full.history.iter().copied());
+    let profile = gn.profile.add(&full.profile);
+    let full_status = full.status;
+    let mut chosen = if full_status == DdpStatus::Converged { full } else { gn };
+    if full_status != DdpStatus::Converged {
+        chosen.phase_note = Some(format!(
+            "the full second-order phase ended with status {full_status:?} after {} iterations; the solution \
+             returned is the converged Gauss-Newton one of iteration {}",
+            history.len().saturating_sub(offset),
+            offset.saturating_sub(1)
+        ));
+    }
+    chosen.history = history;
+    chosen.profile = profile;
+    chosen
 }
 
-fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+/// What distinguishes the phases of [`solve_periodic`].
+#[derive(Debug, Clone, Copy)]
+struct Phase {
+    /// The second-order dynamics terms `V_x F_zz` in the backward pass
+    /// (false: Gauss-Newton).
+    second_order: bool,
+    /// Iterations of the phase (0: one backward pass along the start).
+    max_iterations: usize,
+    /// Penalty weights of the constraints.
+    penalties: Penalties,
+    /// The Jacobian the backward pass pulls the value back through at the impact.
+    impact_jacobian: ImpactJacobian,
+    /// The number of the phase's first iteration.
+    first_iteration: usize,
+}
+
+/// The nominal trajectory `(x_bar, u_bar)` and its one-step costs.
+struct Nominal<const NX: usize, const NU: usize> {
+    xs: Vec<SVector<f64, NX>>,
+    us: Vec<SVector<f64, NU>>,
+    costs: Vec<f64>,
+}
+
+/// A closed-loop rollout: states, controls, one-step costs.
+type Rollout<const NX: usize, const NU: usize> = (Vec<SVector<f64, NX>>, Vec<SVector<f64, NU>>, Vec<f64>);
+
+/// The per-node data and what a phase carries from one iteration to the next.
+struct PhaseData<const NX: usize, const NU: usize> {
+    nodes: Vec<Node<NX, NU>>,
+    term: Terminal<NX>,
+    /// The value model at the start of the period the merit uses.
+    wrap: Wrap<NX>,
+    /// The wrap the next sweep starts from while it is not at its fixed point.
+    pending: Option<Wrap<NX>>,
+    /// Levenberg-Marquardt regularisation of `Q_uu` and its factor.
+    mu: f64,
+    mu_delta: f64,
+    history: Vec<DdpIteration>,
+    profile: DdpProfile,
+    iteration: usize,
+    /// Sweeps of this iteration's backward pass.
+    last_sweeps: usize,
+    need_derivatives: bool,
+    just_closed: bool,
+    rolled_out: bool,
+}
+
+impl<const NX: usize, const NU: usize> PhaseData<NX, NU> {
+    /// Stamps `rec` with the time since `t0`, appends it to the history and
+    /// returns it (for the observer).
+    fn record(&mut self, mut rec: DdpIteration, t0: Instant) -> DdpIteration {
+        rec.seconds = t0.elapsed().as_secs_f64();
+        self.history.push(rec);
+        rec
+    }
+
+    /// The rollout becomes the nominal trajectory of the next iteration.
+    fn adopt(&mut self, nominal: &mut Nominal<NX, NU>, (xs, us, costs): Rollout<NX, NU>) {
+        *nominal = Nominal { xs, us, costs };
+        self.need_derivatives = true;
+        self.iteration += 1;
+    }
+}
+
+/// Whether the regularisation grows (a failed factorisation or line search)
+/// or shrinks (an accepted step).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Regularization {
+    Increase,
+    Decrease,
+}
+
+/// The Levenberg-Marquardt update of `mu` (the factor itself grows or
+/// shrinks geometrically); `false` when it exceeds `regularization_max`.
+fn update_regularization<const NX: usize, const NU: usize>(
+    data: &mut PhaseData<NX, NU>,
+    set: &DdpSettings,
+    how: Regularization,
+) -> bool {
+    let f = set.regularization_factor;
+    match how {
+        Regularization::Increase => {
+            data.mu_delta = (data.mu_delta * f).max(f);
+            data.mu = (data.mu * data.mu_delta).max(set.regularization_min);
+        }
+        Regularization::Decrease => {
+            data.mu_delta = (data.mu_delta / f).min(1.0 / f);
+            data.mu = if data.mu * data.mu_delta > set.regularization_min { data.mu * data.mu_delta } else { 0.0 };
+        }
+    }
+    data.mu <= set.regularization_max
+}
+
+/// One phase: iterations of backward sweep, initial-state update, line
+/// search and stopping test from the start `problem`.
+fn run_phase<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     problem: &PeriodicProblem<NX, NU>,
     settings: &DdpSettings,
+    phase: Phase,
     observer: &mut dyn FnMut(&DdpIteration) -> bool,
-    iteration_offset: usize,
 ) -> Result<DdpSolution<NX, NU>, Error> {
+    let ctx = Ctx::new(sys, problem, settings, phase)?;
     let n = problem.controls.len();
-    if n == 0 || problem.states.len() != n + 1 {
-        return Err(Error::Problem(format!(
-            "need N >= 1 controls and N + 1 states, got {} and {}",
-            n,
-            problem.states.len()
-        )));
-    }
-    if !(problem.dt.is_finite() && problem.dt > 0.0) {
-        return Err(Error::Problem(format!("dt must be positive, got {}", problem.dt)));
-    }
     let t0 = Instant::now();
-    let lambda = (-sys.discount_rate() * problem.dt).exp();
-    if settings.periodic_wrap && !(lambda < 1.0) {
-        return Err(Error::Problem("the periodic infinite-horizon value needs a discount rate beta > 0".into()));
-    }
-    let ctx = Ctx {
-        sys,
-        prob: problem,
-        set: settings,
-        rk4: Rk4::new(1),
-        lambda,
-        x_start: &problem.states,
-        u_start: &problem.controls,
-    };
-    let mut prof = DdpProfile::default();
-    let mut nodes: Vec<Node<NX, NU>> = (0..n)
+    let nodes: Vec<Node<NX, NU>> = (0..n)
         .map(|_| Node {
             step: ctx.rk4.create_data(),
             pen: NodePenalty::default(),
@@ -513,321 +638,393 @@ fn solve_inner<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
         })
         .collect();
     // nominal trajectory: the start, made consistent with the discrete dynamics
-    // by the first forward pass below (zero gains: open loop, so only if finite)
-    let mut xbar = problem.states.clone();
-    let mut ubar = problem.controls.clone();
-    let mut costs: Vec<f64> = (0..n).map(|k| ctx.rk4.step(sys, &xbar[k], &ubar[k], problem.dt).1).collect();
+    // by the first forward pass (zero gains: open loop, so only if finite)
+    let (xs, us) = (problem.states.clone(), problem.controls.clone());
+    let costs: Vec<f64> = (0..n).map(|k| ctx.rk4.step(sys, &xs[k], &us[k], problem.dt).1).collect();
     if costs.iter().any(|c| !c.is_finite()) {
-        return Ok(finish(DdpStatus::NonFinite, xbar, ubar, &nodes, None, Vec::new(), t0, prof));
+        return Ok(finish(DdpStatus::NonFinite, xs, us, &nodes, None, Vec::new(), t0, DdpProfile::default()));
     }
-    let mut mu = settings.regularization_initial;
-    let mut mu_delta = 1.0;
-    let mut wrap = Wrap { v: 0.0, vx: SVector::zeros(), vxx: SMatrix::zeros(), dv1: 0.0, dv2: 0.0 };
-    let mut history: Vec<DdpIteration> = Vec::new();
-    let mut status = DdpStatus::MaxIterations;
-    let linearize_all = |nodes: &mut [Node<NX, NU>], xbar: &[SVector<f64, NX>], ubar: &[SVector<f64, NU>]| {
-        let work = |(k, node): (usize, &mut Node<NX, NU>)| {
-            if settings.second_order {
-                ctx.rk4.linearize(sys, &xbar[k], &ubar[k], problem.dt, &mut node.step);
-            } else {
-                ctx.rk4.linearize_gauss_newton(sys, &xbar[k], &ubar[k], problem.dt, &mut node.step, &mut node.lzz);
-            }
-            node.pen = ctx.node_penalty(k, &xbar[k], &ubar[k], true);
-        };
-        if settings.parallel {
-            nodes.par_iter_mut().enumerate().for_each(work);
-        } else {
-            nodes.iter_mut().enumerate().for_each(work);
-        }
+    let term = ctx.terminal(&xs[n], &xs[0], &us[n - 1], &us[0], true);
+    let mut nominal = Nominal { xs, us, costs };
+    let mut data = PhaseData {
+        nodes,
+        term,
+        wrap: Wrap { v: 0.0, vx: SVector::zeros(), vxx: SMatrix::zeros(), dv1: 0.0, dv2: 0.0 },
+        pending: None,
+        mu: settings.regularization_initial,
+        mu_delta: 1.0,
+        history: Vec::new(),
+        profile: DdpProfile::default(),
+        iteration: phase.first_iteration,
+        last_sweeps: 0,
+        need_derivatives: true,
+        just_closed: false,
+        rolled_out: false,
     };
-    let mut iter = iteration_offset;
-    let max_iterations = iteration_offset + settings.max_iterations;
-    let mut need_derivatives = true;
-    let mut just_closed = false;
-    let mut rolled_out = false;
-    let mut term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
-    // the wrap the next sweep starts from while it is not at its fixed point
-    let mut pending: Option<Wrap<NX>> = None;
+    let status = iterate(&ctx, &mut data, &mut nominal, observer, t0);
+    let iterations = data.history.last().map_or(0, |h| h.iteration);
+    let Nominal { xs, us, .. } = nominal;
+    let mut sol = finish(status, xs, us, &data.nodes, Some(&data.wrap), data.history, t0, data.profile);
+    sol.iterations = iterations;
+    Ok(sol)
+}
+
+/// The iterations of a phase until a stopping criterion; returns the status.
+fn iterate<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &mut PhaseData<NX, NU>,
+    nominal: &mut Nominal<NX, NU>,
+    observer: &mut dyn FnMut(&DdpIteration) -> bool,
+    t0: Instant,
+) -> DdpStatus {
+    let set = ctx.set;
+    let last_iteration = ctx.phase.first_iteration + ctx.phase.max_iterations;
     loop {
-        if let Some(next) = pending.take() {
-            wrap = next;
+        if let Some(next) = data.pending.take() {
+            data.wrap = next;
         }
-        // derivatives along the nominal (parallel over the steps)
-        let td = Instant::now();
-        if need_derivatives {
-            linearize_all(&mut nodes, &xbar, &ubar);
-            term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
-            prof.derivative_passes += 1;
+        if data.need_derivatives {
+            derivatives(ctx, data, nominal);
         }
-        prof.derivatives += td.elapsed().as_secs_f64();
-        // backward sweeps around the cycle, with regularisation retries
-        let tb = Instant::now();
-        let mut sweeps = 0;
-        let sweep_cap = if iter == iteration_offset || settings.sweeps_per_iteration == 0 {
-            settings.max_sweeps
-        } else {
-            settings.sweeps_per_iteration.min(settings.max_sweeps)
-        };
-        let backward_ok = loop {
-            match sweep_to_fixed_point(&ctx, &mut nodes, &term, &xbar, &mut wrap, mu, sweep_cap, &mut sweeps) {
-                Ok(next) => {
-                    pending = next;
-                    break true;
-                }
-                Err(()) => {
-                    mu_delta = (mu_delta * settings.regularization_factor).max(settings.regularization_factor);
-                    mu = (mu * mu_delta).max(settings.regularization_min);
-                    if mu > settings.regularization_max {
-                        break false;
-                    }
-                }
-            }
-        };
-        prof.backward += tb.elapsed().as_secs_f64();
-        prof.sweeps += sweeps;
-        let (merit0, periodic, viol, per) = ctx.nominal_merit(&nodes, &costs, &term, &xbar[0], &wrap);
+        let backward_ok = backward_sweep(ctx, data, nominal);
+        let (merit0, periodic, violation, periodicity) =
+            ctx.nominal_merit(&data.nodes, &nominal.costs, &data.term, &nominal.xs[0], &data.wrap);
         let mut rec = DdpIteration {
-            iteration: iter,
+            iteration: data.iteration,
             cost: periodic,
-            value: pending.map_or(wrap.v, |w| w.v),
+            value: data.pending.map_or(data.wrap.v, |w| w.v),
             merit: merit0,
             merit_after: merit0,
             expected: 0.0,
             epsilon: 0.0,
-            regularization: mu,
-            sweeps,
-            periodicity: per,
-            violation: viol,
+            regularization: data.mu,
+            sweeps: data.last_sweeps,
+            periodicity,
+            violation,
             seconds: 0.0,
         };
         if !backward_ok {
-            record(&mut history, rec, t0);
-            status = DdpStatus::LineSearchFailed;
-            break;
+            data.record(rec, t0);
+            return DdpStatus::LineSearchFailed;
         }
-        if iter == max_iterations {
-            observer(&record(&mut history, rec, t0));
-            break;
+        if data.iteration == last_iteration {
+            observer(&data.record(rec, t0));
+            return DdpStatus::MaxIterations;
         }
-        // initial-state update (eq. 27) on the merit's model in x_0: V(x_0) plus
-        // the change of the periodicity penalty when the start itself moves,
-        // lambda^N w (-(H - x_0)' d + 1/2 |d|^2 - d' H_x Phi d), Phi = dx_N/dx_0:
-        // gradient V_x - lambda^N w (H - x_0), Hessian V_xx + lambda^N w (I - A - A^T), A = H_x Phi
-        // of the closed loop
-        let policy_expected = -(wrap.dv1 + wrap.dv2);
-        let policy_converged = policy_expected.abs() / (1.0 + merit0.abs()) < settings.initial_state_threshold;
-        let move_start = settings.initial_state == InitialState::Newton && policy_converged;
-        let (gx0, hx0) = if !move_start {
-            (SVector::zeros(), SMatrix::zeros())
-        } else {
-            let lam_n = lambda.powi(n as i32);
-            let wp = settings.penalties.periodicity;
-            let mut phi = SMatrix::<f64, NX, NX>::identity();
-            for nd in nodes.iter() {
-                phi = (nd.step.fx - nd.step.fu * nd.k) * phi;
-            }
-            let hphi = term.hx * phi;
-            let g = nodes[0].vx - (term.h - xbar[0]) * (lam_n * wp);
-            let h = nodes[0].vxx + (SMatrix::<f64, NX, NX>::identity() - hphi - hphi.transpose()) * (lam_n * wp);
-            (g, (h + h.transpose()) * 0.5)
-        };
-        // the start moves only once the policy has (nearly) converged for the
-        // current start (`move_start` above): alternating the two blocks
-        // converges where moving both at once cycles (the periodicity couples them)
-        let s0 = if move_start {
-            let mut reg = 0.0;
-            loop {
-                let m = hx0 + SMatrix::<f64, NX, NX>::identity() * reg;
-                if let Some(ch) = m.cholesky() {
-                    break ch.solve(&(-gx0));
-                }
-                reg = if reg == 0.0 { 1e-8 * hx0.amax().max(1e-12) } else { reg * 10.0 };
-            }
-        } else {
-            SVector::zeros()
-        };
-        if settings.initial_state == InitialState::Close
+        let (policy_converged, start_step) = initial_state_step(ctx, data, nominal, merit0);
+        if set.initial_state == InitialState::Close
             && policy_converged
-            && !just_closed
-            && per > settings.periodicity_tolerance
+            && !data.just_closed
+            && periodicity > set.periodicity_tolerance
         {
             // close the orbit: restart the period at H(x_N) under the feedback law
-            let x0 = term.h;
-            if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, x0, 0.0) {
-                if !observer(&record(&mut history, rec, t0)) {
-                    status = DdpStatus::Stopped;
-                    break;
+            if let Some(r) = ctx.forward(&data.nodes, &nominal.xs, &nominal.us, data.term.h, 0.0) {
+                if !observer(&data.record(rec, t0)) {
+                    return DdpStatus::Stopped;
                 }
-                xbar = xs;
-                ubar = us;
-                costs = cs;
-                need_derivatives = true;
-                iter += 1;
-                just_closed = true;
+                data.adopt(nominal, r);
+                data.just_closed = true;
                 continue;
             }
         }
-        just_closed = false;
-        let g0 = gx0.dot(&s0);
-        let h0 = s0.dot(&(hx0 * s0));
-        // line search on epsilon
-        let tf = Instant::now();
-        let mut eps = 1.0;
-        let mut accepted = None;
-        let mut first_expected = 0.0;
-        // the slope of the merit along the step at epsilon = 0 by the model
-        let slope = wrap.dv1 + g0;
-        let mut last_curvature = None;
-        while eps >= settings.min_step {
-            let expected = -(eps * slope + eps * eps * (wrap.dv2 + 0.5 * h0));
-            if eps == 1.0 {
-                first_expected = expected;
-            }
-            let mut curvature = None;
-            prof.rollouts += 1;
-            if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, xbar[0] + s0 * eps, eps) {
-                let (m, _, _, _) = ctx.merit(&xs, &us, &cs, &xbar[0], &wrap);
-                let actual = merit0 - m;
-                if m.is_finite() && actual > 0.0 && (expected <= 0.0 || actual >= settings.acceptance * expected) {
-                    accepted = Some((xs, us, cs, m, expected));
-                    break;
-                }
-                if m.is_finite() && slope < 0.0 {
-                    curvature = Some((-actual - slope * eps) / (eps * eps));
-                }
-            }
-            if let (Some(c), Some(c_prev)) = (curvature, last_curvature)
-                && hopeless_search(slope, c, c_prev, settings.min_step)
-            {
-                break;
-            }
-            last_curvature = curvature;
-            eps *= 0.5;
-        }
-        prof.forward += tf.elapsed().as_secs_f64();
+        data.just_closed = false;
+        let (accepted, first_expected) = try_step(ctx, data, nominal, &start_step, merit0);
         let scale = 1.0 + merit0.abs();
         match accepted {
-            Some((xs, us, cs, m, expected)) => {
-                rec.merit_after = m;
-                rec.expected = expected;
-                rec.epsilon = eps;
-                let stop = !observer(&record(&mut history, rec, t0));
-                let small = (merit0 - m) / scale < settings.tolerance
-                    && expected.abs() / scale < settings.tolerance
-                    && mu <= settings.converged_regularization_max
-                    && pending.is_none()
-                    && (settings.initial_state != InitialState::Close || per <= settings.periodicity_tolerance);
-                xbar = xs;
-                ubar = us;
-                costs = cs;
-                need_derivatives = true;
-                mu_delta = (mu_delta / settings.regularization_factor).min(1.0 / settings.regularization_factor);
-                mu = if mu * mu_delta > settings.regularization_min { mu * mu_delta } else { 0.0 };
-                iter += 1;
+            Some(step) => {
+                rec.merit_after = step.merit;
+                rec.expected = step.expected;
+                rec.epsilon = step.epsilon;
+                let stop = !observer(&data.record(rec, t0));
+                let small = stopping_criteria(ctx, data, merit0, &step, periodicity);
+                data.adopt(nominal, step.rollout);
+                update_regularization(data, set, Regularization::Decrease);
                 if stop {
-                    status = DdpStatus::Stopped;
-                    break;
+                    return DdpStatus::Stopped;
                 }
                 if small {
-                    status = DdpStatus::Converged;
-                    // the models of the final trajectory
-                    let td = Instant::now();
-                    linearize_all(&mut nodes, &xbar, &ubar);
-                    term = ctx.terminal(&xbar[n], &xbar[0], &ubar[n - 1], &ubar[0], true);
-                    prof.derivatives += td.elapsed().as_secs_f64();
-                    prof.derivative_passes += 1;
-                    let tb = Instant::now();
-                    let mut sw = 0;
-                    while sweep_to_fixed_point(
-                        &ctx,
-                        &mut nodes,
-                        &term,
-                        &xbar,
-                        &mut wrap,
-                        mu,
-                        settings.max_sweeps,
-                        &mut sw,
-                    )
-                    .is_err()
-                    {
-                        mu = (mu * 10.0).max(settings.regularization_min);
-                    }
-                    prof.backward += tb.elapsed().as_secs_f64();
-                    prof.sweeps += sw;
-                    let (m2, periodic, viol, per) = ctx.nominal_merit(&nodes, &costs, &term, &xbar[0], &wrap);
-                    let fin = DdpIteration {
-                        iteration: iter,
-                        cost: periodic,
-                        value: wrap.v,
-                        merit: m2,
-                        merit_after: m2,
-                        expected: 0.0,
-                        epsilon: 0.0,
-                        regularization: mu,
-                        sweeps: sw,
-                        periodicity: per,
-                        violation: viol,
-                        seconds: t0.elapsed().as_secs_f64(),
-                    };
-                    history.push(fin);
-                    observer(&fin);
-                    break;
+                    final_models(ctx, data, nominal, observer, t0);
+                    return DdpStatus::Converged;
                 }
             }
-            None if !rolled_out => {
+            None if !data.rolled_out => {
                 // the start need not be a trajectory of the discrete dynamics
                 // (e.g. a collocation gait integrated with finer substeps), and
                 // then no step can improve on its merit: replace it once by its
                 // closed-loop rollout under the current feedback (epsilon = 0)
-                rolled_out = true;
-                if let Some((xs, us, cs)) = ctx.forward(&nodes, &xbar, &ubar, xbar[0], 0.0) {
-                    if !observer(&record(&mut history, rec, t0)) {
-                        status = DdpStatus::Stopped;
-                        break;
+                data.rolled_out = true;
+                if let Some(r) = ctx.forward(&data.nodes, &nominal.xs, &nominal.us, nominal.xs[0], 0.0) {
+                    if !observer(&data.record(rec, t0)) {
+                        return DdpStatus::Stopped;
                     }
-                    xbar = xs;
-                    ubar = us;
-                    costs = cs;
-                    need_derivatives = true;
-                    iter += 1;
+                    data.adopt(nominal, r);
                 }
             }
             None => {
                 // nothing acceptable: converged if the model expects nothing
                 // (once the wrap is at its fixed point), else regularise more
-                if first_expected.abs() / scale < settings.tolerance && pending.is_some() {
-                    if !observer(&record(&mut history, rec, t0)) {
-                        status = DdpStatus::Stopped;
-                        break;
+                let nothing_expected = first_expected.abs() / scale < set.tolerance;
+                if nothing_expected && data.pending.is_some() {
+                    if !observer(&data.record(rec, t0)) {
+                        return DdpStatus::Stopped;
                     }
-                    need_derivatives = false;
-                    iter += 1;
+                    data.need_derivatives = false;
+                    data.iteration += 1;
                     continue;
                 }
-                if first_expected.abs() / scale < settings.tolerance {
-                    observer(&record(&mut history, rec, t0));
-                    status = if mu <= settings.converged_regularization_max {
+                if nothing_expected {
+                    observer(&data.record(rec, t0));
+                    return if data.mu <= set.converged_regularization_max {
                         DdpStatus::Converged
                     } else {
                         DdpStatus::Stalled
                     };
-                    break;
                 }
-                need_derivatives = false;
-                mu_delta = (mu_delta * settings.regularization_factor).max(settings.regularization_factor);
-                mu = (mu * mu_delta).max(settings.regularization_min);
-                if mu > settings.regularization_max {
-                    record(&mut history, rec, t0);
-                    status = DdpStatus::LineSearchFailed;
-                    break;
+                data.need_derivatives = false;
+                if !update_regularization(data, set, Regularization::Increase) {
+                    data.record(rec, t0);
+                    return DdpStatus::LineSearchFailed;
                 }
             }
         }
     }
-    let iters = history.last().map_or(0, |h| h.iteration);
-    let mut sol = finish(status, xbar, ubar, &nodes, Some(&wrap), history, t0, prof);
-    sol.iterations = iters;
-    Ok(sol)
+}
+
+/// The derivatives along the nominal trajectory (parallel over the steps
+/// with [`DdpSettings::parallel`]) and the terminal data at `x_N`.
+fn derivatives<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &mut PhaseData<NX, NU>,
+    nominal: &Nominal<NX, NU>,
+) {
+    let td = Instant::now();
+    let (xs, us, dt, n) = (&nominal.xs, &nominal.us, ctx.prob.dt, nominal.us.len());
+    let work = |(k, node): (usize, &mut Node<NX, NU>)| {
+        if ctx.phase.second_order {
+            ctx.rk4.linearize(ctx.sys, &xs[k], &us[k], dt, &mut node.step);
+        } else {
+            ctx.rk4.linearize_gauss_newton(ctx.sys, &xs[k], &us[k], dt, &mut node.step, &mut node.lzz);
+        }
+        node.pen = ctx.node_penalty(k, &xs[k], &us[k], true);
+    };
+    if ctx.set.parallel {
+        data.nodes.par_iter_mut().enumerate().for_each(work);
+    } else {
+        data.nodes.iter_mut().enumerate().for_each(work);
+    }
+    data.term = ctx.terminal(&xs[n], &xs[0], &us[n - 1], &us[0], true);
+    data.profile.derivative_passes += 1;
+    data.profile.derivatives += td.elapsed().as_secs_f64();
+}
+
+/// The backward pass (eqs. 17-26) swept around the cycle to the wrap's fixed
+/// point (at most `sweeps_per_iteration` sweeps after the phase's first
+/// iteration), raising the regularisation while `Q_uu` is not positive
+/// definite. `false`: the regularisation exceeded its maximum.
+fn backward_sweep<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &mut PhaseData<NX, NU>,
+    nominal: &Nominal<NX, NU>,
+) -> bool {
+    let set = ctx.set;
+    let tb = Instant::now();
+    let mut sweeps = 0;
+    let sweep_cap = if data.iteration == ctx.phase.first_iteration || set.sweeps_per_iteration == 0 {
+        set.max_sweeps
+    } else {
+        set.sweeps_per_iteration.min(set.max_sweeps)
+    };
+    let ok = loop {
+        let PhaseData { nodes, term, wrap, mu, .. } = data;
+        match sweep_to_fixed_point(ctx, nodes, term, &nominal.xs, wrap, *mu, sweep_cap, &mut sweeps) {
+            Ok(next) => {
+                data.pending = next;
+                break true;
+            }
+            Err(()) => {
+                if !update_regularization(data, set, Regularization::Increase) {
+                    break false;
+                }
+            }
+        }
+    };
+    data.profile.backward += tb.elapsed().as_secs_f64();
+    data.profile.sweeps += sweeps;
+    data.last_sweeps = sweeps;
+    ok
+}
+
+/// The step of the period's start and its model: direction `s0`, slope
+/// `g0 = g . s0` and curvature `h0 = s0' H s0`.
+struct StartStep<const NX: usize> {
+    s0: SVector<f64, NX>,
+    g0: f64,
+    h0: f64,
+}
+
+/// The initial-state update (eq. 27) on the merit's model in `x_0`: `V(x_0)`
+/// plus the change of the periodicity penalty when the start itself moves,
+/// `lambda^N w (-(H - x_0)' d + 1/2 |d|^2 - d' H_x Phi d)`, `Phi = dx_N/dx_0`
+/// of the closed loop: gradient `V_x - lambda^N w (H - x_0)`, Hessian
+/// `V_xx + lambda^N w (I - A - A^T)`, `A = H_x Phi`. The start moves only
+/// with [`InitialState::Newton`] once the policy has (nearly) converged for
+/// the current start: alternating the two blocks converges where moving
+/// both at once cycles (the periodicity couples them). Returns whether the
+/// policy has converged, and the step.
+fn initial_state_step<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &PhaseData<NX, NU>,
+    nominal: &Nominal<NX, NU>,
+    merit0: f64,
+) -> (bool, StartStep<NX>) {
+    let set = ctx.set;
+    let (nodes, term, wrap) = (&data.nodes, &data.term, &data.wrap);
+    let policy_expected = -(wrap.dv1 + wrap.dv2);
+    let policy_converged = policy_expected.abs() / (1.0 + merit0.abs()) < set.initial_state_threshold;
+    if !(set.initial_state == InitialState::Newton && policy_converged) {
+        return (policy_converged, StartStep { s0: SVector::zeros(), g0: 0.0, h0: 0.0 });
+    }
+    let lam_n = ctx.lambda.powi(nodes.len() as i32);
+    let wp = ctx.phase.penalties.periodicity;
+    let mut phi = SMatrix::<f64, NX, NX>::identity();
+    for nd in nodes.iter() {
+        phi = (nd.step.fx - nd.step.fu * nd.k) * phi;
+    }
+    let hphi = term.hx * phi;
+    let gx0 = nodes[0].vx - (term.h - nominal.xs[0]) * (lam_n * wp);
+    let h = nodes[0].vxx + (SMatrix::<f64, NX, NX>::identity() - hphi - hphi.transpose()) * (lam_n * wp);
+    let hx0 = (h + h.transpose()) * 0.5;
+    let mut reg = 0.0;
+    let s0 = loop {
+        let m = hx0 + SMatrix::<f64, NX, NX>::identity() * reg;
+        if let Some(ch) = m.cholesky() {
+            break ch.solve(&(-gx0));
+        }
+        reg = if reg == 0.0 { 1e-8 * hx0.amax().max(1e-12) } else { reg * 10.0 };
+    };
+    (policy_converged, StartStep { s0, g0: gx0.dot(&s0), h0: s0.dot(&(hx0 * s0)) })
+}
+
+/// A step the line search accepted.
+struct AcceptedStep<const NX: usize, const NU: usize> {
+    rollout: Rollout<NX, NU>,
+    merit: f64,
+    expected: f64,
+    epsilon: f64,
+}
+
+/// The line search on epsilon (eq. 28): forward passes with `eps = 1, 1/2,
+/// ...` until the merit falls by at least `acceptance` times the model's
+/// expectation, or the measured curvature says no step can
+/// ([`hopeless_search`]). Returns the accepted step and the expectation of
+/// the full step.
+fn try_step<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &mut PhaseData<NX, NU>,
+    nominal: &Nominal<NX, NU>,
+    start: &StartStep<NX>,
+    merit0: f64,
+) -> (Option<AcceptedStep<NX, NU>>, f64) {
+    let set = ctx.set;
+    let tf = Instant::now();
+    let mut eps = 1.0;
+    let mut accepted = None;
+    let mut first_expected = 0.0;
+    // the slope of the merit along the step at epsilon = 0 by the model
+    let slope = data.wrap.dv1 + start.g0;
+    let mut last_curvature = None;
+    while eps >= set.min_step {
+        let expected = -(eps * slope + eps * eps * (data.wrap.dv2 + 0.5 * start.h0));
+        if eps == 1.0 {
+            first_expected = expected;
+        }
+        let mut curvature = None;
+        data.profile.rollouts += 1;
+        let x0 = nominal.xs[0] + start.s0 * eps;
+        if let Some(r) = ctx.forward(&data.nodes, &nominal.xs, &nominal.us, x0, eps) {
+            let (m, _, _, _) = ctx.merit(&r.0, &r.1, &r.2, &nominal.xs[0], &data.wrap);
+            let actual = merit0 - m;
+            if m.is_finite() && actual > 0.0 && (expected <= 0.0 || actual >= set.acceptance * expected) {
+                accepted = Some(AcceptedStep { rollout: r, merit: m, expected, epsilon: eps });
+                break;
+            }
+            if m.is_finite() && slope < 0.0 {
+                curvature = Some((-actual - slope * eps) / (eps * eps));
+            }
+        }
+        if let (Some(c), Some(c_prev)) = (curvature, last_curvature)
+            && hopeless_search(slope, c, c_prev, set.min_step)
+        {
+            break;
+        }
+        last_curvature = curvature;
+        eps *= 0.5;
+    }
+    data.profile.forward += tf.elapsed().as_secs_f64();
+    (accepted, first_expected)
+}
+
+/// Converged after an accepted step: the actual and the expected decrease
+/// below `tolerance` (relative to the merit), the regularisation at most
+/// `converged_regularization_max`, the wrap at its fixed point and, with
+/// [`InitialState::Close`], the orbit closed to `periodicity_tolerance`.
+fn stopping_criteria<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &PhaseData<NX, NU>,
+    merit0: f64,
+    step: &AcceptedStep<NX, NU>,
+    periodicity: f64,
+) -> bool {
+    let set = ctx.set;
+    let scale = 1.0 + merit0.abs();
+    (merit0 - step.merit) / scale < set.tolerance
+        && step.expected.abs() / scale < set.tolerance
+        && data.mu <= set.converged_regularization_max
+        && data.pending.is_none()
+        && (set.initial_state != InitialState::Close || periodicity <= set.periodicity_tolerance)
+}
+
+/// The local models of the final trajectory: its derivatives and the
+/// backward pass to the wrap's fixed point (raising `mu` tenfold while
+/// `Q_uu` is not positive definite), recorded as the last iteration.
+fn final_models<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &mut PhaseData<NX, NU>,
+    nominal: &Nominal<NX, NU>,
+    observer: &mut dyn FnMut(&DdpIteration) -> bool,
+    t0: Instant,
+) {
+    let set = ctx.set;
+    derivatives(ctx, data, nominal);
+    let tb = Instant::now();
+    let mut sw = 0;
+    loop {
+        let PhaseData { nodes, term, wrap, mu, .. } = &mut *data;
+        if sweep_to_fixed_point(ctx, nodes, term, &nominal.xs, wrap, *mu, set.max_sweeps, &mut sw).is_ok() {
+            break;
+        }
+        data.mu = (data.mu * 10.0).max(set.regularization_min);
+    }
+    data.profile.backward += tb.elapsed().as_secs_f64();
+    data.profile.sweeps += sw;
+    let (m2, periodic, violation, periodicity) =
+        ctx.nominal_merit(&data.nodes, &nominal.costs, &data.term, &nominal.xs[0], &data.wrap);
+    let fin = DdpIteration {
+        iteration: data.iteration,
+        cost: periodic,
+        value: data.wrap.v,
+        merit: m2,
+        merit_after: m2,
+        expected: 0.0,
+        epsilon: 0.0,
+        regularization: data.mu,
+        sweeps: sw,
+        periodicity,
+        violation,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    data.history.push(fin);
+    observer(&fin);
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -896,7 +1093,7 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         let mut vn = term.value + tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh));
         let mut vx = term.gx + term.jump.tr_mul(&vx0);
         let mut vxx = term.hxx + term.jump.tr_mul(&(tail.vxx * term.jump));
-        if set.impact_second_order && set.second_order {
+        if set.impact_second_order && ctx.phase.second_order {
             vxx += events::reset_hessian(ctx.sys, &xbar[n], &vx0);
         }
         vxx = (vxx + vxx.transpose()) * 0.5;
@@ -910,7 +1107,7 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
             let node = &mut nodes[k];
             let lvx = vx * lambda;
             let lvxx = vxx * lambda;
-            if set.second_order && !reuse {
+            if ctx.phase.second_order && !reuse {
                 ctx.rk4.hessian(ctx.sys, &node.step, &lvx, 1.0, &mut node.lzz);
             }
             let d = &node.step;
@@ -952,7 +1149,7 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         }
         let gchange = (vx - wrap.vx).amax() / (1.0 + vx.amax());
         let change = gchange + (vxx - wrap.vxx).amax() / (1.0 + vxx.amax());
-        reuse = set.second_order && gchange < set.reuse_hessian_below;
+        reuse = ctx.phase.second_order && gchange < set.reuse_hessian_below;
         let swept = Wrap { v: vn, vx, vxx, dv1, dv2 };
         if !set.periodic_wrap {
             // finite horizon: the tail is zero, one sweep is exact
