@@ -25,7 +25,7 @@ pub mod sqp;
 pub mod transcription;
 
 pub use nlp::{Evaluation, HessianElement, NlpProblem};
-pub use sqp::{IterationRecord, SqpSettings, SqpSolution, SqpStatus, solve};
+pub use sqp::{Convexification, IterationRecord, QpDirectSolver, SqpSettings, SqpSolution, SqpStatus, solve};
 
 /// Errors for misuse (a solver that does not converge returns a status).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -85,8 +85,8 @@ pub struct SqpSettings {
     pub gradient_scaling: f64,
     /// Try a second-order correction when the full step is rejected. Default true.
     pub second_order_correction: bool,
-    /// clarabel's direct solver ("faer" or "qdldl"). Default "faer".
-    pub qp_direct_solver: String,
+    /// clarabel's direct solver of the QP's KKT system. Default `faer`.
+    pub qp_direct_solver: QpDirectSolver,
     /// clarabel iteration limit per QP. Default 200.
     pub qp_max_iterations: u32,
     /// clarabel feasibility and gap tolerance. Default 1e-10.
@@ -115,6 +115,26 @@ pub struct SqpSettings {
     /// clarabel; it only makes them cheaper (step 3 of the module docs).
     /// Default true.
     pub active_set_shortcut: bool,
+}
+
+/// clarabel's direct solver of the QP's KKT system.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpDirectSolver {
+    /// faer's supernodal LDL^T (the default).
+    Faer,
+    /// QDLDL, clarabel's own simplicial LDL^T.
+    Qdldl,
+}
+
+impl QpDirectSolver {
+    /// The name clarabel's settings take.
+    fn clarabel_name(self) -> &'static str {
+        match self {
+            Self::Faer => "faer",
+            Self::Qdldl => "qdldl",
+        }
+    }
 }
 
 /// How the QP's Hessian is made convex.
@@ -150,7 +170,7 @@ impl Default for SqpSettings {
             regularization: 1e-9,
             gradient_scaling: 100.0,
             second_order_correction: true,
-            qp_direct_solver: "faer".into(),
+            qp_direct_solver: QpDirectSolver::Faer,
             qp_max_iterations: 200,
             qp_tolerance: 1e-10,
             time_limit: f64::INFINITY,
@@ -199,13 +219,6 @@ impl SqpSettings {
                 name: "hessian_floor",
                 value: self.hessian_floor,
                 reason: "hessian_floor, regularization and gradient_scaling must be >= 0",
-            });
-        }
-        if !matches!(self.qp_direct_solver.as_str(), "faer" | "qdldl") {
-            return Err(Error::InvalidSetting {
-                name: "qp_direct_solver",
-                value: f64::NAN,
-                reason: "must be \"faer\" or \"qdldl\"",
             });
         }
         if !(self.time_limit > 0.0) {
@@ -396,7 +409,7 @@ impl Qp {
                 verbose: false,
                 presolve_enable: false,
                 input_sparse_dropzeros: false,
-                direct_solve_method: settings.qp_direct_solver.clone(),
+                direct_solve_method: settings.qp_direct_solver.clarabel_name().into(),
                 max_iter: settings.qp_max_iterations,
                 tol_feas: settings.qp_tolerance,
                 tol_gap_abs: settings.qp_tolerance,

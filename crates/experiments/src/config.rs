@@ -4,6 +4,7 @@
 
 use biped5::{BipedParams, CostWeights, GaitBounds};
 use collocation::SqpSettings;
+pub use controller::GaitChoice;
 use ddp::DdpSettings;
 use serde::{Deserialize, Serialize};
 use sim::SimSettings;
@@ -72,6 +73,32 @@ impl Default for DdpConfig {
     }
 }
 
+/// The model selection of the `paper-euclidean` controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelSelection {
+    /// The nearest model (eq. 30, the paper's).
+    Nearest,
+    /// The nearest among the models within `phase_window_steps` grid steps
+    /// of the time since the impact.
+    PhaseWindow,
+    /// The inverse-distance blend of the `blend_k` nearest models.
+    Blend,
+}
+
+/// How the library's gaits are warm-started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Continuation {
+    /// Rings outward from the desired speed on flat ground, each point from
+    /// its nearest solved neighbour first.
+    Always,
+    /// Every point from the default guess, all at once, then from its
+    /// nearest solved neighbour where that fails: faster, but it keeps other
+    /// local optima (RESULTS.md).
+    Fallback,
+}
+
 /// Settings of the experiments (docs/model.md section 11).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -113,11 +140,8 @@ pub struct EvaluationConfig {
     /// `phase-interpolated`, is a function of the state alone and always
     /// runs at every simulator step.
     pub sample_at_ddp_grid: bool,
-    /// Model selection of the `paper-euclidean` controller: "nearest" (eq. 30, the
-    /// paper's; the default), "phase_window" (nearest among the models within
-    /// `phase_window_steps` grid steps of the time since the impact) or
-    /// "blend" (inverse-distance blend of the `blend_k` nearest).
-    pub selection: String,
+    /// Model selection of the `paper-euclidean` controller. Default `nearest`.
+    pub selection: ModelSelection,
     /// Half width of the phase window in DDP grid steps, default 2.5.
     pub phase_window_steps: f64,
     /// Models blended by "blend", default 3.
@@ -149,7 +173,7 @@ impl Default for EvaluationConfig {
             sweep_push_resolution: 0.5,
             sweep_slope_resolution: 0.5,
             sample_at_ddp_grid: true,
-            selection: "nearest".into(),
+            selection: ModelSelection::Nearest,
             phase_window_steps: 2.5,
             blend_k: 3,
             metric_weights: Vec::new(),
@@ -189,12 +213,9 @@ pub struct LibraryConfig {
     /// against 135 of 170); from 3 on it equals the single gait on pushes
     /// and walks the steepest slopes (RESULTS.md, "Beyond the paper").
     pub switch_margin: f64,
-    /// How `library-step` chooses the gait of each step: "nearest_start"
-    /// (the gait whose orbit start is nearest in the scaled metric),
-    /// "value_metric" (the least `1/2 dx^T V_xx dx` of DDP's value Hessian
-    /// at each orbit start) or "cost_to_go" (the least `V + V_x dx + 1/2 dx^T
-    /// V_xx dx`). Default "nearest_start".
-    pub gait_choice: String,
+    /// How `library-step` chooses the gait of each step (in the scaled
+    /// metric for `nearest_start`). Default `nearest_start`.
+    pub gait_choice: GaitChoice,
     /// Hysteresis of `library-lookahead`: keep the last step's gait unless
     /// another's predicted score is lower by more than this factor squared.
     /// Default 1.
@@ -214,12 +235,8 @@ pub struct LibraryConfig {
     /// start, so that it returns to the nominal speed after a push; 0: the
     /// best-scored gait always. Default 0.
     pub lookahead_home: f64,
-    /// How gaits are warm-started: "always" (the default: rings outward from
-    /// the desired speed on flat ground, each from its nearest solved
-    /// neighbour first) or "fallback" (every point from the default guess,
-    /// all at once, then from its nearest solved neighbour where that fails;
-    /// faster, but it keeps other local optima, see RESULTS.md).
-    pub continuation: String,
+    /// How gaits are warm-started. Default `always`.
+    pub continuation: Continuation,
 }
 
 impl Default for LibraryConfig {
@@ -231,12 +248,12 @@ impl Default for LibraryConfig {
             speed_change_rate: 0.04,
             speed_veto: 0.1,
             switch_margin: 3.0,
-            gait_choice: "nearest_start".into(),
+            gait_choice: GaitChoice::NearestStart,
             lookahead_margin: 1.0,
             lookahead_contact: true,
             lookahead_redecide: 0.05,
             lookahead_home: 0.0,
-            continuation: "always".into(),
+            continuation: Continuation::Always,
         }
     }
 }
@@ -274,7 +291,13 @@ fn range(key: &str, v: f64, ok: bool, allowed: &str) -> crate::Result<()> {
 impl Config {
     /// Parses a TOML text, naming any unknown key or wrong type.
     pub fn from_toml(text: &str) -> crate::Result<Self> {
-        let cfg: Config = toml::from_str(text).map_err(|e| bad_input(format!("bad configuration: {e}")))?;
+        let cfg: Config = serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+            let path = e.path().to_string();
+            match path.as_str() {
+                "" | "." => bad_input(format!("bad configuration: {}", e.into_inner())),
+                _ => bad_input(format!("bad configuration, key `{path}`: {}", e.into_inner())),
+            }
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -344,12 +367,6 @@ impl Config {
             e.sweep_slope_resolution > 0.0,
             "> 0 degrees",
         )?;
-        if !matches!(e.selection.as_str(), "nearest" | "phase_window" | "blend") {
-            return Err(bad_input(format!(
-                "config key `evaluation.selection` = \"{}\" must be \"nearest\", \"phase_window\" or \"blend\"",
-                e.selection
-            )));
-        }
         range("evaluation.phase_window_steps", e.phase_window_steps, e.phase_window_steps > 0.0, "> 0 grid steps")?;
         if !e.metric_weights.is_empty()
             && (e.metric_weights.len() != 10 || e.metric_weights.iter().any(|w| !(w.is_finite() && *w > 0.0)))
@@ -372,18 +389,6 @@ impl Config {
         }
         for v in &l.slopes {
             range("library.slopes", *v, v.abs() < 45.0, "each in (-45, 45) degrees")?;
-        }
-        if !matches!(l.continuation.as_str(), "fallback" | "always") {
-            return Err(bad_input(format!(
-                "config key `library.continuation` = \"{}\" must be \"always\" or \"fallback\"",
-                l.continuation
-            )));
-        }
-        if !matches!(l.gait_choice.as_str(), "nearest_start" | "value_metric" | "cost_to_go") {
-            return Err(bad_input(format!(
-                "config key `library.gait_choice` = \"{}\" must be \"nearest_start\", \"value_metric\" or \"cost_to_go\"",
-                l.gait_choice
-            )));
         }
         range("library.speed_veto", l.speed_veto, l.speed_veto >= 0.0, ">= 0 (0: off)")?;
         range("library.speed_change_rate", l.speed_change_rate, l.speed_change_rate > 0.0, "> 0 m/s per step")?;

@@ -13,7 +13,7 @@ use sim::{Policy, Push, Run, SimSettings, Simulator};
 
 use crate::animation;
 use crate::artifact::{self, GaitFile};
-use crate::config::Config;
+use crate::config::{Config, ModelSelection};
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
 
 const BLACKISH: plotters::style::RGBColor = plotters::style::RGBColor(40, 40, 40);
@@ -235,11 +235,14 @@ fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<
             Box::new(controller::PhaseInterpolated::new(pipeline::controller_models(g), phase)?.ending_at(end)?)
         }
         Controller::Proposed | Controller::ProposedScaled | Controller::ProposedPhase => {
-            let name = if c == Controller::ProposedPhase { "phase_window" } else { cfg.evaluation.selection.as_str() };
+            let name =
+                if c == Controller::ProposedPhase { ModelSelection::PhaseWindow } else { cfg.evaluation.selection };
             let selection = match name {
-                "phase_window" => Selection::PhaseWindow { window: cfg.evaluation.phase_window_steps * g.ddp.dt },
-                "blend" => Selection::Blend { k: cfg.evaluation.blend_k },
-                _ => Selection::Nearest,
+                ModelSelection::PhaseWindow => {
+                    Selection::PhaseWindow { window: cfg.evaluation.phase_window_steps * g.ddp.dt }
+                }
+                ModelSelection::Blend => Selection::Blend { k: cfg.evaluation.blend_k },
+                ModelSelection::Nearest => Selection::Nearest,
             };
             let metric = if c == Controller::ProposedScaled {
                 Metric::Weighted(scaled_weights(cfg))

@@ -30,14 +30,14 @@ use std::path::Path;
 use std::time::Instant;
 
 use collocation::transcription::{PeriodicTrajectory, Phase};
-use controller::{GaitChoice, LibraryController, Metric, Selection, StartValue};
+use controller::{LibraryController, Metric, Selection, StartValue};
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim::{Policy, PolicyContext, SimSettings, Simulator};
 
 use crate::artifact::{self, GAIT_SCHEMA, GaitFile, ROBOT_ID};
-use crate::config::Config;
+use crate::config::{Config, Continuation};
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
 use crate::{IoContext, Quiet, Reporter, bad_input, optimize, pipeline};
 
@@ -385,7 +385,7 @@ pub fn build(cfg: &Config, rep: &dyn Reporter, checkpoints: Option<&Checkpoints>
     let ring = |p: (usize, usize)| p.0.abs_diff(seed.0).max(p.1.abs_diff(seed.1));
     let v = rep.wants_lines();
     if v {
-        let how = if cfg.library.continuation == "always" {
+        let how = if cfg.library.continuation == Continuation::Always {
             format!("continuation outward from v = {} m/s, slope {} deg", speeds[seed.0], slopes[seed.1])
         } else {
             "each from the default guess, then from its nearest solved neighbour where that fails".to_string()
@@ -408,7 +408,7 @@ pub fn build(cfg: &Config, rep: &dyn Reporter, checkpoints: Option<&Checkpoints>
     };
     let mut solved: Vec<((usize, usize), GaitFile)> = Vec::new();
     let mut failures = Vec::new();
-    if cfg.library.continuation == "always" {
+    if cfg.library.continuation == Continuation::Always {
         for (p, res) in continuation_outward(&points, &ring, &|a, b| d2(at(a), at(b)), &|p, starts| {
             let res = solve_point_checkpointed(cfg, at(p).0, at(p).1, starts, checkpoints);
             tick(p);
@@ -594,11 +594,7 @@ pub fn controller(
     let chosen = gaits_on(lib, terrain);
     let gaits = chosen.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
     let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
-    let choice = match cfg.library.gait_choice.as_str() {
-        "value_metric" => GaitChoice::ValueMetric,
-        "cost_to_go" => GaitChoice::CostToGo,
-        _ => GaitChoice::NearestStart,
-    };
+    let choice = cfg.library.gait_choice;
     let values = chosen.iter().map(|g| start_value(g)).collect::<crate::Result<Vec<_>>>()?;
     Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?.gait_choice(choice, values)?)
 }
