@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::{Biped, Error, model};
 
 /// Every bound of the gait optimisation (docs/model.md section 7), defaults as there.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GaitBounds {

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 
 /// One rigid link of the robot (Table 1).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Link {
@@ -24,6 +25,7 @@ pub struct Link {
 ///
 /// Deserialisation fills every absent key (a whole link or one field of it)
 /// from Table 1, and refuses unknown keys.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(from = "RawParams")]
 pub struct BipedParams {
@@ -49,6 +51,7 @@ impl Default for BipedParams {
 }
 
 /// A link as written in a file: every field optional.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawLink {
@@ -70,6 +73,7 @@ impl RawLink {
 }
 
 /// [`BipedParams`] as written in a file.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawParams {
@@ -121,6 +125,7 @@ impl BipedParams {
 }
 
 /// Weights of the running and impact costs (Table 2, docs/model.md section 6).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CostWeights {

@@ -58,6 +58,7 @@ use faer::Side;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 
 /// Settings of the SQP solver.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SqpSettings {
@@ -118,6 +119,7 @@ pub struct SqpSettings {
 }
 
 /// clarabel's direct solver of the QP's KKT system.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum QpDirectSolver {
@@ -138,6 +140,7 @@ impl QpDirectSolver {
 }
 
 /// How the QP's Hessian is made convex.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Convexification {

@@ -634,6 +634,7 @@ pub struct LibraryController<const NX: usize, const NU: usize> {
 }
 
 /// How the per-step mode of [`LibraryController`] chooses the gait of a step.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GaitChoice {

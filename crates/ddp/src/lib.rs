@@ -83,6 +83,7 @@ pub enum Error {
 }
 
 /// Weights of the quadratic penalties (docs/model.md section 8).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Penalties {
@@ -141,6 +142,7 @@ impl Penalties {
 }
 
 /// Settings of the DDP solver.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DdpSettings {
@@ -352,6 +354,7 @@ impl DdpSettings {
 }
 
 /// How the value after the impact is pulled back to the pre-impact state.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ImpactJacobian {
@@ -366,6 +369,7 @@ pub enum ImpactJacobian {
 }
 
 /// How the start of the period `x_0` is updated between iterations.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitialState {

@@ -12,7 +12,7 @@ use sim::SimSettings;
 use crate::bad_input;
 
 /// Settings of the periodic trajectory optimisation (docs/model.md section 7).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(schemars::JsonSchema, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollocationConfig {
     /// Intervals of the step, default 20.
@@ -58,7 +58,7 @@ impl Default for CollocationConfig {
 }
 
 /// Settings of the DDP refinement (docs/model.md section 8).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(schemars::JsonSchema, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DdpConfig {
     /// Grid points of the period, default 100 (a multiple of the collocation intervals).
@@ -74,7 +74,7 @@ impl Default for DdpConfig {
 }
 
 /// The model selection of the `paper-euclidean` controller.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(schemars::JsonSchema, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelSelection {
     /// The nearest model (eq. 30, the paper's).
@@ -87,7 +87,7 @@ pub enum ModelSelection {
 }
 
 /// How the library's gaits are warm-started.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(schemars::JsonSchema, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Continuation {
     /// Rings outward from the desired speed on flat ground, each point from
@@ -100,7 +100,7 @@ pub enum Continuation {
 }
 
 /// Settings of the experiments (docs/model.md section 11).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(schemars::JsonSchema, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvaluationConfig {
     /// Push impulse [N s], default 30.
@@ -183,7 +183,7 @@ impl Default for EvaluationConfig {
 }
 
 /// Settings of the trajectory library.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(schemars::JsonSchema, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LibraryConfig {
     /// Walking speeds [m/s], default 0.3 to 0.9 in 7 steps.
@@ -259,7 +259,7 @@ impl Default for LibraryConfig {
 }
 
 /// Every experiment parameter.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(schemars::JsonSchema, Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// The robot (Table 1).
@@ -405,9 +405,11 @@ impl Config {
         Ok(())
     }
 
-    /// The default configuration as TOML with a comment above every field
-    /// (taken from the documentation of the structs).
+    /// The default configuration as TOML with the documentation of every
+    /// section and key above it: the doc comments of the configuration
+    /// types, through their JSON schema (one source of truth).
     pub fn default_commented() -> String {
+        let docs = field_docs();
         let text = Config::default().to_toml();
         let mut out = String::from(
             "# Configuration of every experiment (defaults of docs/model.md). Pass with --config FILE.\n\
@@ -418,18 +420,14 @@ impl Config {
             let t = line.trim();
             if t.starts_with('[') {
                 section = t.trim_matches(|c| c == '[' || c == ']').to_string();
-                if let Some(doc) = field_doc(&section) {
-                    out.push_str(&format!("# {doc}\n"));
-                }
+                comment(&mut out, docs.get(&section));
                 out.push_str(line);
                 out.push('\n');
                 continue;
             }
             if let Some((key, _)) = t.split_once(" = ") {
                 let full = if section.is_empty() { key.to_string() } else { format!("{section}.{key}") };
-                if let Some(doc) = field_doc(&full) {
-                    out.push_str(&format!("# {doc}\n"));
-                }
+                comment(&mut out, docs.get(&full));
             }
             out.push_str(line);
             out.push('\n');
@@ -438,143 +436,70 @@ impl Config {
     }
 }
 
-/// One-line documentation of every key of the default file.
-fn field_doc(key: &str) -> Option<&'static str> {
-    Some(match key {
-        "robot" => "The robot, Table 1 of the paper.",
-        "robot.gravity" => "Gravity [m/s^2].",
-        "robot.calf" | "robot.thigh" | "robot.torso" => {
-            "A link: mass [kg], inertia about its own COM [kg m^2], length [m], COM distance from the proximal joint [m]."
+/// `doc` as comment lines.
+fn comment(out: &mut String, doc: Option<&String>) {
+    for line in doc.into_iter().flat_map(|d| d.lines()) {
+        let line = line.trim_end();
+        out.push_str(if line.is_empty() { "#\n" } else { "# " });
+        if !line.is_empty() {
+            out.push_str(line);
+            out.push('\n');
         }
-        "robot.calf.mass" | "robot.thigh.mass" | "robot.torso.mass" => "Mass [kg] (> 0).",
-        "robot.calf.inertia" | "robot.thigh.inertia" | "robot.torso.inertia" => {
-            "Inertia about the link's COM [kg m^2] (> 0)."
+    }
+}
+
+/// The documentation of every key of [`Config`] by its dotted path
+/// (`collocation.solver.max_iterations`), from the JSON schema of the
+/// configuration types; a key whose value is an enum also lists the
+/// allowed values with their own documentation.
+pub fn field_docs() -> std::collections::BTreeMap<String, String> {
+    // the serialising contract: the types as written, not the raw forms they deserialise from
+    let generator = schemars::generate::SchemaSettings::default().for_serialize().into_generator();
+    let schema = serde_json::to_value(generator.into_root_schema_for::<Config>()).unwrap_or_default();
+    let mut docs = std::collections::BTreeMap::new();
+    walk(&schema, &schema, "", &mut docs);
+    docs
+}
+
+fn resolve<'a>(root: &'a serde_json::Value, node: &'a serde_json::Value) -> &'a serde_json::Value {
+    // a plain reference, or the referenced branch of an `Option` (`anyOf`) or of a documented field (`allOf`)
+    let branches = ["allOf", "anyOf"].into_iter().filter_map(|k| node.get(k).and_then(|a| a.as_array())).flatten();
+    let target = node.get("$ref").or_else(|| branches.filter_map(|b| b.get("$ref")).next());
+    match target.and_then(|r| r.as_str()).and_then(|r| r.strip_prefix("#/$defs/")) {
+        Some(name) => root.get("$defs").and_then(|d| d.get(name)).unwrap_or(node),
+        None => node,
+    }
+}
+
+fn walk(
+    root: &serde_json::Value,
+    node: &serde_json::Value,
+    prefix: &str,
+    docs: &mut std::collections::BTreeMap<String, String>,
+) {
+    let Some(props) = resolve(root, node).get("properties").and_then(|p| p.as_object()) else { return };
+    for (key, field) in props {
+        let path = if prefix.is_empty() { key.clone() } else { format!("{prefix}.{key}") };
+        let target = resolve(root, field);
+        let mut doc = field
+            .get("description")
+            .or_else(|| target.get("description"))
+            .and_then(|d| d.as_str())
+            .unwrap_or_default()
+            .to_string();
+        if let Some(variants) = target.get("oneOf").and_then(|v| v.as_array()) {
+            for v in variants {
+                let name = v.get("const").or_else(|| v.get("enum").and_then(|e| e.get(0)));
+                if let Some(name) = name.and_then(|n| n.as_str()) {
+                    let what = v.get("description").and_then(|d| d.as_str()).unwrap_or_default();
+                    doc.push_str(&format!("\n  \"{name}\": {}", what.replace('\n', " ")));
+                }
+            }
         }
-        "robot.calf.length" | "robot.thigh.length" | "robot.torso.length" => "Length [m] (> 0).",
-        "robot.calf.com" | "robot.thigh.com" | "robot.torso.com" => {
-            "COM distance from the knee (calf) or the hip (thigh, torso) [m], in [0, length]."
+        if !doc.is_empty() {
+            // rustdoc's escaped brackets read as plain brackets in a comment
+            docs.insert(path.clone(), doc.replace("\\[", "[").replace("\\]", "]"));
         }
-        "cost" => "Cost weights, Table 2, the discount and the desired speed (docs/model.md section 6).",
-        "cost.torque" => "Diagonal of W_u (u^T W_u u).",
-        "cost.speed" => "w_v: weight of (hip speed - v_d)^2.",
-        "cost.ground_force" => "w_r: weight of f1h^2.",
-        "cost.clearance" => "w_c: weight of min(0, swing foot height - h_d)^2.",
-        "cost.clearance_height" => "h_d [m].",
-        "cost.torso_rate" => "w_t: weight of the torso angular velocity squared.",
-        "cost.impact" => "w_I: weight of the swing foot's horizontal velocity squared at impact.",
-        "cost.discount" => "beta [1/s], the discount rate (> 0).",
-        "cost.desired_speed" => "v_d [m/s], the walking speed (cargo xtask optimize --speed overrides it).",
-        "bounds" => "Hard constraints of the trajectory optimisation (docs/model.md section 7).",
-        "bounds.joint_lower" => "Lower joint limits q1..q5 [rad].",
-        "bounds.joint_upper" => "Upper joint limits q1..q5 [rad].",
-        "bounds.velocity_limit" => "|qdot_i| <= this [rad/s].",
-        "bounds.torque_limit" => "|u_i| <= this [N m].",
-        "bounds.period_min" => "Shortest step period [s].",
-        "bounds.period_max" => "Longest step period [s].",
-        "bounds.friction" => "mu of the friction cone |f_t| <= mu f_n.",
-        "bounds.cop_limit" => "|x_cop| <= this [m] (foot half length).",
-        "collocation" => "The periodic trajectory optimisation (sparse SQP).",
-        "collocation.intervals" => "N, intervals of the step.",
-        "collocation.substeps" => "RK4 substeps per interval.",
-        "collocation.angle_scale" => "Typical joint angle [rad], for variable scaling.",
-        "collocation.velocity_scale" => "Typical joint velocity [rad/s], for variable scaling.",
-        "collocation.torque_scale" => "Typical torque [N m], for variable scaling.",
-        "collocation.parallel" => "Evaluate the intervals in parallel.",
-        "collocation.continuation_starts" => {
-            "Speed offsets [m/s] of the multi-start's continuation starts (empty: none)."
-        }
-        "collocation.multi_start" => "Solve from several structured starts in parallel and keep the best optimum.",
-        "collocation.solver" => "SQP solver settings (see the collocation crate's SqpSettings docs).",
-        "collocation.solver.max_iterations" => "Maximum SQP iterations.",
-        "collocation.solver.tol_primal" => "Constraint violation tolerance (scaled rows).",
-        "collocation.solver.tol_stationarity" => "Relative stationarity tolerance.",
-        "collocation.solver.tol_complementarity" => "Complementarity tolerance.",
-        "collocation.solver.qp_direct_solver" => "clarabel's linear solver: \"faer\" or \"qdldl\".",
-        "collocation.solver.convexification" => "\"augmented\" (exact Hessian near the solution) or \"elementwise\".",
-        "collocation.solver.time_limit" => "Wall-clock limit [s].",
-        "collocation.solver.active_set_shortcut" => {
-            "Try each QP on the last QP's active set first (one KKT factorisation; same steps, less time)."
-        }
-        "ddp" => "The DDP refinement.",
-        "ddp.grid" => "Grid points of the period (a multiple of collocation.intervals).",
-        "ddp.solver" => "DDP settings (see the ddp crate's DdpSettings docs).",
-        "ddp.solver.second_order" => "Include V_x F_xx, V_x F_xu, V_x F_uu (false: Gauss-Newton).",
-        "ddp.solver.wrap_acceleration" => {
-            "Jump to the wrap's fixed point for each sweep's gains (false: plain value iteration)."
-        }
-        "ddp.solver.sweeps_per_iteration" => {
-            "Backward sweeps per iteration after the first (1: the wrap converges with the trajectory; 0: to its fixed point)."
-        }
-        "ddp.solver.impact_jacobian" => {
-            "Impact Jacobian of the local models: \"saltation\" or \"reset\" (H_x; the iterations always use H_x)."
-        }
-        "ddp.solver.parallel" => {
-            "Evaluate the step derivatives in parallel (off: a 100-step pass is too short to pay here)."
-        }
-        "ddp.solver.initial_state" => "\"fixed\", \"newton\" (eq. 27) or \"close\".",
-        "ddp.solver.penalties" => "Weights of the quadratic constraint penalties.",
-        "simulation" => "The fixed-step simulator.",
-        "simulation.dt" => "Step [s].",
-        "simulation.event_tolerance" => "Impact location tolerance [s].",
-        "simulation.max_time_without_event" => "A run fails after this long without an impact [s].",
-        "simulation.record" => "Record every step.",
-        "evaluation" => "The experiments of section 4.",
-        "evaluation.push_impulse" => "Push impulse [N s] of `evaluate push`.",
-        "evaluation.push_at" => "Push start [s].",
-        "evaluation.push_duration" => "Push duration [s].",
-        "evaluation.survival_window" => "A push or slope is survived with no fall for this long [s].",
-        "evaluation.incline_degrees" => "Slope of `evaluate incline` [degrees].",
-        "evaluation.incline_duration" => "Length of an incline run [s].",
-        "evaluation.torque_cost_horizon" => "Horizon of the integral of u^T u [s].",
-        "evaluation.table_push" => "Push of the PD table [N s].",
-        "evaluation.table_incline" => "Incline of the PD table [degrees].",
-        "evaluation.pd_kp" => "PD proportional gain.",
-        "evaluation.pd_kd" => "PD derivative gain.",
-        "evaluation.sweep_push_max" => "Largest push a sweep tries [N s].",
-        "evaluation.sweep_slope_max" => "Steepest slope a sweep tries [degrees].",
-        "evaluation.sweep_push_resolution" => "Bisection resolution of the push sweep [N s].",
-        "evaluation.sweep_slope_resolution" => "Bisection resolution of the slope sweep [degrees].",
-        "evaluation.selection" => {
-            "Model selection of the paper-euclidean row: \"nearest\" (eq. 30), \"phase_window\" or \"blend\"."
-        }
-        "evaluation.phase_window_steps" => "Half width of the phase window [DDP grid steps].",
-        "evaluation.blend_k" => "Models blended by \"blend\".",
-        "evaluation.contact_grace" => "Foot-aware criterion: longest infeasible-contact stretch tolerated [s].",
-        "evaluation.metric_weights" => {
-            "Weights of q1..q5, qdot1..qdot5 in the paper-euclidean row's distance; empty: Euclidean (the paper's)."
-        }
-        "evaluation.sample_at_ddp_grid" => {
-            "Sample the paper-euclidean row at the DDP grid step from each impact (false: every simulator step)."
-        }
-        "library" => "The trajectory library (cargo xtask library).",
-        "library.speeds" => "Walking speeds [m/s].",
-        "library.slopes" => "Ground slopes [degrees].",
-        "library.continuation" => {
-            "Warm starts: \"always\" (nearest solved neighbour first) or \"fallback\" (default guess first; faster)."
-        }
-        "library.speed_veto" => {
-            "evaluate speed: walk the nearest-speed gait whose predicted step ends this near the library; 0: off."
-        }
-        "library.speed_change_rate" => "Largest change of the gait's mean speed per step in `evaluate speed` [m/s].",
-        "library.switch_margin" => {
-            "Keep the last step's gait unless another is nearer by more than this factor (>= 1)."
-        }
-        "library.gait_choice" => {
-            "Per-step gait: \"nearest_start\", \"value_metric\" (1/2 dx'V_xx dx) or \"cost_to_go\" (DDP's value model)."
-        }
-        "library.lookahead_margin" => {
-            "library-lookahead keeps the last gait unless another's predicted score is lower by this factor squared."
-        }
-        "library.lookahead_contact" => "library-lookahead prefers predicted steps with a feasible contact.",
-        "library.lookahead_home" => {
-            "library-lookahead returns to the nominal speed's gait when its predicted step ends this near the library; 0: off."
-        }
-        "library.lookahead_redecide" => {
-            "library-lookahead decides again mid-step when the state leaves its prediction by this (scaled); 0: off."
-        }
-        "library.interpolation_step" => {
-            "Spacing of gaits interpolated between flat library gaits for `evaluate speed` [m/s]; 0: none."
-        }
-        _ => return None,
-    })
+        walk(root, target, &path, docs);
+    }
 }

@@ -67,6 +67,7 @@ pub enum Error {
 }
 
 /// Simulator settings.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimSettings {
