@@ -125,7 +125,9 @@ pub struct SqpSettings {
 pub enum QpDirectSolver {
     /// faer's supernodal LDL^T (the default).
     Faer,
-    /// QDLDL, clarabel's own simplicial LDL^T.
+    /// QDLDL, clarabel's own simplicial LDL^T: on the biped's gait the same
+    /// optimum and iteration count as faer (181), stage 1 in 0.80 s against
+    /// 0.73 s (one run each).
     Qdldl,
 }
 
@@ -154,7 +156,11 @@ pub enum Convexification {
     /// `delta I` with the smallest `delta` of an IPOPT-like ladder.
     Augmented,
     /// Only the global model: every element replaced by its absolute-value
-    /// modification (eigenvalues mirrored and floored).
+    /// modification (eigenvalues mirrored and floored). On the biped's gait
+    /// at 0.5 m/s it reaches the same optimum (J = 7.1786298104 against
+    /// 7.1786298098) in 173 iterations against 181 (`cargo xtask optimize
+    /// --config` with `convexification = "elementwise"`); it converges
+    /// linearly near a solution.
     Elementwise,
 }
 

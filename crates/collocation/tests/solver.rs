@@ -136,6 +136,23 @@ fn hock_schittkowski_71() {
     eprintln!("HS71: {} iterations", sol.iterations);
 }
 
+#[test]
+fn every_convexification_and_qp_solver_reaches_the_hs71_optimum() {
+    use collocation::{Convexification, QpDirectSolver};
+    let x = [1.0, 4.74299963, 3.82114998, 1.37940829];
+    for convexification in [Convexification::Augmented, Convexification::Elementwise] {
+        for qp_direct_solver in [QpDirectSolver::Faer, QpDirectSolver::Qdldl] {
+            let s = SqpSettings { convexification, qp_direct_solver, active_set_shortcut: false, ..Default::default() };
+            let sol = solve(&mut hs71(), &[1.0, 5.0, 5.0, 1.0], &s, &mut quiet()).unwrap();
+            let what = format!("{convexification:?} with {qp_direct_solver:?}");
+            assert_eq!(sol.status, SqpStatus::Converged, "{what}: {:?}", sol.history.last());
+            // the element-wise model converges linearly: 1.3e-6 from the optimum at the KKT tolerance
+            assert!(sol.w.iter().zip(x).all(|(w, x)| (w - x).abs() < 1e-5), "{what}: x = {:?}", sol.w);
+            assert!((sol.objective - 17.0140173).abs() < 1e-6, "{what}");
+        }
+    }
+}
+
 /// Hock-Schittkowski 21: optimum f* = -99.96 at (2, 0).
 fn hs21() -> Dense {
     Dense {

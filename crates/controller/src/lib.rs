@@ -135,7 +135,6 @@ pub struct LocalModelController<const NX: usize, const NU: usize> {
     weights: SVector<f64, NX>,
     tree: ImmutableKdTree<f64, NX>,
     selection: Selection,
-    saturation: Option<f64>,
     /// Index of the model used at the last call.
     pub last_model: usize,
 }
@@ -143,17 +142,11 @@ pub struct LocalModelController<const NX: usize, const NU: usize> {
 impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
     /// The paper's controller: nearest model by Euclidean distance.
     pub fn new(models: Vec<LocalModel<NX, NU>>) -> Result<Self, Error> {
-        Self::with_options(models, Metric::Euclidean, Selection::Nearest, None)
+        Self::with_options(models, Metric::Euclidean, Selection::Nearest)
     }
 
     /// A controller with a chosen metric, selection rule and an optional
-    /// symmetric torque saturation `|u_i| <= saturation`.
-    pub fn with_options(
-        models: Vec<LocalModel<NX, NU>>,
-        metric: Metric,
-        selection: Selection,
-        saturation: Option<f64>,
-    ) -> Result<Self, Error> {
+    pub fn with_options(models: Vec<LocalModel<NX, NU>>, metric: Metric, selection: Selection) -> Result<Self, Error> {
         if models.is_empty() {
             return Err(Error::NoModels);
         }
@@ -174,7 +167,7 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
         }
         let points: Vec<[f64; NX]> = models.iter().map(|m| std::array::from_fn(|i| m.x[i] * weights[i])).collect();
         let tree = ImmutableKdTree::new_from_slice(&points);
-        Ok(Self { models, weights, tree, selection, saturation, last_model: 0 })
+        Ok(Self { models, weights, tree, selection, last_model: 0 })
     }
 
     /// The models.
@@ -192,13 +185,9 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
         (nn.item as usize, nn.distance)
     }
 
-    /// The control of model `i` at `x`, saturated as configured.
+    /// The control of model `i` at `x`.
     pub fn control_of(&self, i: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
-        let u = self.models[i].control(x);
-        match self.saturation {
-            Some(s) => u.map(|v| v.clamp(-s, s)),
-            None => u,
-        }
+        self.models[i].control(x)
     }
 
     /// Squared distance of two states in the controller's metric.
@@ -226,7 +215,7 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
 
     /// The control at `x` with `time_since_event` for the phase window.
     pub fn control_at(&mut self, x: &SVector<f64, NX>, time_since_event: f64) -> SVector<f64, NU> {
-        let u = match self.selection {
+        match self.selection {
             Selection::Nearest => {
                 let (i, _) = self.nearest(x);
                 self.last_model = i;
@@ -264,10 +253,6 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
                     acc / wsum
                 }
             }
-        };
-        match self.saturation {
-            Some(s) => u.map(|v| v.clamp(-s, s)),
-            None => u,
         }
     }
 }
@@ -297,7 +282,7 @@ pub type PhaseCoordinate<const NX: usize> = std::sync::Arc<dyn Fn(&SVector<f64, 
 /// feedback acts on the deviation from the orbit, not on the motion along
 /// it (the paper's nearest-model rule applied at every step jumps from
 /// model to model, and `K (x - x_bar_k)` then "corrects" the motion along
-/// the orbit; see the crate README).
+/// the orbit; RESULTS.md, "Why the paper's Euclidean rule fails here").
 #[derive(Clone)]
 pub struct PhaseInterpolated<const NX: usize, const NU: usize> {
     models: Vec<LocalModel<NX, NU>>,
@@ -509,7 +494,7 @@ pub fn selection_diagnosis<const NX: usize, const NU: usize>(
 /// the models were computed for. Evaluated at every 1 ms simulator step
 /// instead, a state between two grid points is "corrected" by `K (x - x_bar_k)`
 /// for the motion along the orbit itself, which with DDP's stiff gains is a
-/// large spurious torque (see the controller crate README).
+/// large spurious torque.
 #[derive(Debug, Clone)]
 pub struct SampleHold<P> {
     /// The policy sampled.
@@ -683,7 +668,6 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         gaits: Vec<(f64, Vec<LocalModel<NX, NU>>)>,
         metric: Metric,
         selection: Selection,
-        saturation: Option<f64>,
     ) -> Result<Self, Error> {
         if gaits.is_empty() {
             return Err(Error::NoModels);
@@ -705,7 +689,7 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
             models.extend(ms);
         }
         gait_start.push(models.len());
-        let inner = LocalModelController::with_options(models, metric, selection, saturation)?;
+        let inner = LocalModelController::with_options(models, metric, selection)?;
         Ok(Self {
             inner,
             gait_of_model,

@@ -27,7 +27,7 @@ fn settings() -> SimSettings {
 }
 
 fn library(gaits: Vec<(f64, Vec<LocalModel<2, 1>>)>) -> LibraryController<2, 1> {
-    LibraryController::new(gaits, Metric::Euclidean, Selection::Nearest, None).unwrap()
+    LibraryController::new(gaits, Metric::Euclidean, Selection::Nearest).unwrap()
 }
 
 fn first_control(p: &mut impl Policy<2, 1>, x: &SVector<f64, 2>) -> f64 {
@@ -84,7 +84,7 @@ fn a_one_gait_lookahead_is_the_single_gait_controller() {
     let sim = Simulator::new(&ball, settings()).unwrap();
     let x0 = vector![0.3, 1.0];
     let mut single = SampleHold::new(
-        LocalModelController::with_options(models(), Metric::Euclidean, Selection::Nearest, None).unwrap(),
+        LocalModelController::with_options(models(), Metric::Euclidean, Selection::Nearest).unwrap(),
         0.02,
     );
     let a = sim.run(&mut single, &x0, 3.0, &[]);

@@ -24,7 +24,7 @@ fn kd_tree_nearest_is_the_nearest_model_in_the_metric() {
     for (n, weights) in [(1, [1.0; 10]), (100, [1.0; 10]), (5000, w)] {
         let metric = if weights == [1.0; 10] { Metric::Euclidean } else { Metric::Weighted(weights.to_vec()) };
         let models = random_models(&mut rng, n);
-        let c = LocalModelController::with_options(models.clone(), metric, Selection::Nearest, None).unwrap();
+        let c = LocalModelController::with_options(models.clone(), metric, Selection::Nearest).unwrap();
         // the metric as documented: the Euclidean norm after scaling component i by w_i
         let scale = SVector::<f64, 10>::from(weights);
         let distance = |a: &SVector<f64, 10>, b: &SVector<f64, 10>| (a - b).component_mul(&scale).norm();
@@ -55,7 +55,7 @@ fn on_the_nominal_states_the_nominal_torques_come_out() {
     }
     // and a blend of one model is the model
     let mut b =
-        LocalModelController::with_options(models.clone(), Metric::Euclidean, Selection::Blend { k: 1 }, None).unwrap();
+        LocalModelController::with_options(models.clone(), Metric::Euclidean, Selection::Blend { k: 1 }).unwrap();
     let x = models[7].x + SVector::repeat(1e-3);
     let mut c2 = LocalModelController::new(models.clone()).unwrap();
     assert!((b.control_at(&x, 0.0) - c2.control_at(&x, 0.0)).amax() < 1e-12);
@@ -79,10 +79,10 @@ fn a_one_gait_library_is_the_single_gait_controller() {
     let dt = 0.0066;
     for metric in [Metric::Euclidean, Metric::Weighted(vec![2.0; 10])] {
         let mut single = SampleHold::new(
-            LocalModelController::with_options(models.clone(), metric.clone(), Selection::Nearest, None).unwrap(),
+            LocalModelController::with_options(models.clone(), metric.clone(), Selection::Nearest).unwrap(),
             dt,
         );
-        let mut lib = LibraryController::new(vec![(dt, models.clone())], metric, Selection::Nearest, None).unwrap();
+        let mut lib = LibraryController::new(vec![(dt, models.clone())], metric, Selection::Nearest).unwrap();
         for k in 0..500 {
             let x: SVector<f64, 10> = SVector::from_fn(|_, _| rng.gen_range(-1.2..1.2));
             let tau = rng.gen_range(0.0..0.7);
@@ -107,7 +107,6 @@ fn two_gaits(
         vec![(0.01, a.clone()), (0.007, b.clone())],
         Metric::Euclidean,
         Selection::Nearest,
-        None,
     )
     .unwrap();
     (a, b, lib)
@@ -127,8 +126,8 @@ fn a_library_samples_on_the_grid_of_the_gait_it_chose() {
     let u = lib.control(0.0, &a[5].x, &ctx);
     assert_eq!((lib.last_gait(), u), (0, a[5].u));
     assert!((lib.next_sample(0.0305).unwrap() - 0.04).abs() < 1e-12);
-    assert!(LibraryController::<10, 5>::new(vec![], Metric::Euclidean, Selection::Nearest, None).is_err());
-    assert!(LibraryController::new(vec![(0.0, a)], Metric::Euclidean, Selection::Nearest, None).is_err());
+    assert!(LibraryController::<10, 5>::new(vec![], Metric::Euclidean, Selection::Nearest).is_err());
+    assert!(LibraryController::new(vec![(0.0, a)], Metric::Euclidean, Selection::Nearest).is_err());
 }
 
 #[test]
@@ -150,10 +149,9 @@ fn per_step_selection_keeps_the_gait_until_the_next_impact() {
     assert_eq!(lib.control(0.3, &a[0].x, &next), a[0].u);
     assert_eq!(lib.last_gait(), 0);
     // with one gait, per-step selection is the plain nearest model
-    let mut one = LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest, None).unwrap();
-    let mut one_step = LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest, None)
-        .unwrap()
-        .per_step();
+    let mut one = LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest).unwrap();
+    let mut one_step =
+        LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest).unwrap().per_step();
     for k in 0..200 {
         let x: SVector<f64, 10> = SVector::from_fn(|_, _| rng.gen_range(-1.2..1.2));
         let ctx = PolicyContext { time_since_event: 0.01 * (k % 7) as f64, events: k / 7 };
@@ -245,8 +243,8 @@ fn the_value_choices_rate_the_deviation_by_each_gaits_value_model() {
     let cheap_b = StartValue { value: 0.0, ..gentle };
     assert_eq!(choose(GaitChoice::CostToGo, vec![steep, cheap_b]), 1);
     // one value model per gait, finite
-    let lib = controller::LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest, None)
-        .unwrap();
+    let lib =
+        controller::LibraryController::new(vec![(0.01, a.clone())], Metric::Euclidean, Selection::Nearest).unwrap();
     assert!(lib.clone().gait_choice(GaitChoice::ValueMetric, vec![]).is_err());
     let nan = StartValue { value: f64::NAN, ..gentle };
     assert!(lib.gait_choice(GaitChoice::CostToGo, vec![nan]).is_err());

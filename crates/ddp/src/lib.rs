@@ -165,10 +165,10 @@ pub struct DdpSettings {
     pub full_phase_max_iterations: usize,
     /// Penalty weights of the final backward pass that gives the local models
     /// (the feedback law); `None` keeps the solver's. Default: the solver's
-    /// with periodicity and guard weights of 1e2 (see the crate README).
+    /// with periodicity and guard weights of 1e2: the periodicity penalty
+    /// enters `V_xx` at the wrap, and the iterations' 1e5 would dominate the
+    /// feedback gains.
     pub feedback_penalties: Option<Penalties>,
-    /// Include `V_x H_xx` at the impact (eq. 26 omits it). Default false.
-    pub impact_second_order: bool,
     /// The Jacobian that pulls the value back through the impact in the
     /// backward pass that gives the local models of the result (the feedback
     /// law). Default [`ImpactJacobian::Saltation`]: a labelled deviation from
@@ -265,7 +265,6 @@ impl Default for DdpSettings {
             gauss_newton_warmup: true,
             full_phase_max_iterations: 60,
             feedback_penalties: Some(Penalties { periodicity: 1e2, guard: 1e2, ..Penalties::default() }),
-            impact_second_order: false,
             impact_jacobian: ImpactJacobian::Saltation,
             max_sweeps: 60,
             sweeps_per_iteration: 1,
@@ -382,7 +381,10 @@ pub enum InitialState {
     /// value, with the periodicity penalty's own dependence on `x_0` added to
     /// the model, taken with the line search. With the periodicity penalty
     /// this was seen to cycle on the biped (the value rises after each move of
-    /// the start): see the crate README.
+    /// the start). On the linear system with a linear reset of
+    /// `tests/known_answers.rs` it lowers the periodic cost of a start off
+    /// the guard from 36.9 (start fixed) to 6.5 in 400 iterations, without
+    /// converging; so does [`InitialState::Close`].
     Newton,
     /// Close the orbit: once the policy has converged for the current start,
     /// the next start is `H(x_N)` and the trajectory is rolled out from it

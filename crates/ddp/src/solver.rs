@@ -1092,11 +1092,9 @@ fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: us
         let vx0 = tail.vx + tail.vxx * dh;
         let mut vn = term.value + tail.v + tail.vx.dot(&dh) + 0.5 * dh.dot(&(tail.vxx * dh));
         let mut vx = term.gx + term.jump.tr_mul(&vx0);
-        let mut vxx = term.hxx + term.jump.tr_mul(&(tail.vxx * term.jump));
-        if set.impact_second_order && ctx.phase.second_order {
-            vxx += events::reset_hessian(ctx.sys, &xbar[n], &vx0);
-        }
-        vxx = (vxx + vxx.transpose()) * 0.5;
+        // eq. (26): the impact map enters linearly (no V_x H_xx term)
+        let vxx = term.hxx + term.jump.tr_mul(&(tail.vxx * term.jump));
+        let mut vxx = (vxx + vxx.transpose()) * 0.5;
         // the expected change is that of one period (the tail model is fixed in the merit)
         let mut dv1 = 0.0;
         let mut dv2 = 0.0;

@@ -395,3 +395,25 @@ fn zero_iterations_give_the_local_models_of_the_start() {
         assert!((k[(0, i)] - k_u[(0, i)]).abs() < 1e-8 * k_u.amax(), "K_0 = {k}, lifted {k_u}");
     }
 }
+
+#[test]
+fn moving_the_start_lowers_the_periodic_cost_that_a_fixed_start_keeps() {
+    // the start (0.5, -0.4) is off the guard x1 = 0: with it fixed, the
+    // periodicity and guard penalties cannot both be met; eq. (27) (`Newton`)
+    // and closing the orbit (`Close`) move the start and lower the cost
+    let (sys, prob) = moving_problem();
+    let run = |initial_state| {
+        let s = DdpSettings { initial_state, max_iterations: 400, penalties: Penalties::default(), ..exact_settings() };
+        solve_periodic(&sys, &prob, &s, &mut |_| true).unwrap()
+    };
+    let fixed = run(InitialState::Fixed);
+    assert_eq!(fixed.states[0], prob.states[0], "a fixed start stays where it is");
+    let fixed_cost = fixed.final_record.expect("a record").cost;
+    for rule in [InitialState::Newton, InitialState::Close] {
+        let sol = run(rule);
+        let cost = sol.final_record.expect("a record").cost;
+        assert!((sol.states[0] - prob.states[0]).amax() > 0.1, "{rule:?}: the start moved to {}", sol.states[0]);
+        // measured: 36.9 with the start fixed, 6.5 for either rule (neither converges in 400 iterations)
+        assert!(cost < 0.25 * fixed_cost, "{rule:?}: cost {cost} against {fixed_cost} with the start fixed");
+    }
+}

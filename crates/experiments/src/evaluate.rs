@@ -251,7 +251,7 @@ fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<
             } else {
                 Metric::Weighted(cfg.evaluation.metric_weights.clone())
             };
-            let c = LocalModelController::with_options(pipeline::controller_models(g), metric, selection, None)?;
+            let c = LocalModelController::with_options(pipeline::controller_models(g), metric, selection)?;
             if cfg.evaluation.sample_at_ddp_grid { Box::new(SampleHold::new(c, g.ddp.dt)) } else { Box::new(c) }
         }
         Controller::LibraryLookahead => {

@@ -596,7 +596,7 @@ pub fn controller(
     let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
     let choice = cfg.library.gait_choice;
     let values = chosen.iter().map(|g| start_value(g)).collect::<crate::Result<Vec<_>>>()?;
-    Ok(LibraryController::new(gaits, metric, Selection::Nearest, None)?.gait_choice(choice, values)?)
+    Ok(LibraryController::new(gaits, metric, Selection::Nearest)?.gait_choice(choice, values)?)
 }
 
 /// The gaits of the grid slope nearest to `terrain` (all gaits for `None`),
@@ -778,7 +778,7 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, rep: &dyn Repor
     };
     let (speeds, gaits) = speed_family(&flat, cfg.library.interpolation_step)?;
     let metric = Metric::Weighted(crate::evaluate::scaled_weights(cfg));
-    let inner = LibraryController::new(gaits, metric, Selection::Nearest, None)?.per_step();
+    let inner = LibraryController::new(gaits, metric, Selection::Nearest)?.per_step();
     let robot = pipeline::robot(cfg, start.speed, 0.0)?;
     let veto = if cfg.library.speed_veto > 0.0 {
         let (c, grace) = (cfg.clone(), cfg.evaluation.contact_grace);
