@@ -50,10 +50,10 @@ pub struct Refined {
 /// Runs both stages at `speed` (what `cargo xtask optimize --speed` computes).
 pub fn refined_gait(speed: f64) -> Refined {
     let gait = collocation_gait(speed);
-    let (xs, us, dt) = pipeline::interpolate(&gait.robot, &gait.trajectory, gait.cfg.ddp.grid);
+    let (xs, us, dt) = pipeline::interpolate(&gait.robot, &gait.trajectory, gait.cfg.ddp.grid).expect("a valid grid");
     let problem = pipeline::ddp_problem(&gait.cfg, xs, us, dt);
     let ddp = pipeline::run_ddp(&gait.robot, &gait.cfg, &problem, &mut |_| true).expect("valid problem");
     let floquet = ddp::floquet_multipliers(&gait.robot, &ddp.models, &ddp.states[ddp.states.len() - 1], dt);
-    let file = pipeline::gait_file(&gait.robot, &gait.cfg, &gait.trajectory, &gait.sqp, &ddp, dt, &floquet);
+    let file = pipeline::gait_file(&gait.robot, &gait.cfg, &gait.trajectory, &gait.sqp, &ddp, &floquet);
     Refined { gait, ddp, file }
 }

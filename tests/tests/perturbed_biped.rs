@@ -81,7 +81,7 @@ fn check_sqp(cases: u32) {
 
 fn check_ddp(cases: u32) {
     let g = collocation_gait(0.5);
-    let (xs, us, dt) = pipeline::interpolate(&g.robot, &g.trajectory, g.cfg.ddp.grid);
+    let (xs, us, dt) = pipeline::interpolate(&g.robot, &g.trajectory, g.cfg.ddp.grid).expect("a valid grid");
     let rk4 = Rk4::new(1);
     let strategy = (proptest::collection::vec(-1.0..1.0f64, 1010), proptest::collection::vec(-1.0..1.0f64, 500));
     let statuses = std::cell::RefCell::new(std::collections::BTreeMap::<String, u32>::new());

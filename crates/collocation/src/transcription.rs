@@ -142,6 +142,51 @@ impl<const NX: usize, const NU: usize> PeriodicTrajectory<NX, NU> {
     pub fn period(&self) -> f64 {
         self.phases.iter().map(|p| p.duration).sum()
     }
+
+    /// The one-phase trajectory on a grid of `grid` uniform steps (a multiple
+    /// of its intervals), the starting trajectory of DDP: each interval's
+    /// control held over its grid steps, the states integrated from the
+    /// interval's start by RK4 with `substeps` substeps per grid step; the
+    /// last state is the trajectory's pre-impact state. Returns the states
+    /// `x_0..x_grid`, the controls and the grid step.
+    #[allow(clippy::type_complexity)]
+    pub fn resample<Sys: HybridSystem<NX, NU>>(
+        &self,
+        sys: &Sys,
+        grid: usize,
+        substeps: usize,
+    ) -> Result<(Vec<SVector<f64, NX>>, Vec<SVector<f64, NU>>, f64), Error> {
+        let [ph] = &self.phases[..] else {
+            return Err(Error::Dimension {
+                what: "phases of a trajectory to resample",
+                expected: 1,
+                got: self.phases.len(),
+            });
+        };
+        let n = ph.controls.len();
+        if n == 0 || ph.states.len() != n + 1 || !grid.is_multiple_of(n) || substeps == 0 {
+            return Err(Error::Structure(format!(
+                "resampling {n} intervals ({} states) onto {grid} grid steps with {substeps} substeps: the grid must \
+                 be a positive multiple of the intervals, with N + 1 states and at least one substep",
+                ph.states.len()
+            )));
+        }
+        let per = grid / n;
+        let dt = ph.duration / grid as f64;
+        let rk4 = Rk4::new(substeps);
+        let mut xs = Vec::with_capacity(grid + 1);
+        let mut us = Vec::with_capacity(grid);
+        for k in 0..n {
+            let mut x = ph.states[k];
+            for _ in 0..per {
+                xs.push(x);
+                us.push(ph.controls[k]);
+                x = rk4.step_state(sys, &x, &ph.controls[k], dt);
+            }
+        }
+        xs.push(ph.states[n]);
+        Ok((xs, us, dt))
+    }
 }
 
 struct IntervalSlot<const NX: usize, const NU: usize> {

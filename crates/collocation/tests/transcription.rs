@@ -240,3 +240,43 @@ fn bouncing_ball_periodic_orbit() {
     }
     assert!(last < 1e-3 * j_cont);
 }
+
+#[test]
+fn resampling_holds_each_control_and_integrates_from_each_node() {
+    use collocation::transcription::{PeriodicTrajectory, Phase};
+    use hybrid_core::systems::LinearReset;
+    use nalgebra::{SMatrix, SVector, vector};
+    let a = SMatrix::<f64, 2, 2>::new(0.0, 1.0, -4.0, -0.3);
+    let b = SMatrix::<f64, 2, 1>::new(0.0, 1.0);
+    let sys = LinearReset {
+        a,
+        b,
+        reset: SMatrix::identity(),
+        guard_normal: vector![1.0, 0.0],
+        guard_offset: 0.0,
+        q: SMatrix::identity(),
+        r: SMatrix::identity(),
+        p: SMatrix::zeros(),
+        discount: 0.5,
+    };
+    let states = vec![vector![0.3, -0.1], vector![0.1, 0.4], vector![-0.2, 0.2]];
+    let controls = vec![vector![1.5], vector![-0.7]];
+    let traj = PeriodicTrajectory {
+        phases: vec![Phase { states: states.clone(), controls: controls.clone(), duration: 0.4 }],
+    };
+    let (xs, us, dt) = traj.resample(&sys, 4, 1).expect("4 is a multiple of 2");
+    assert_eq!((xs.len(), us.len(), dt), (5, 4, 0.1));
+    assert_eq!((xs[0], xs[2], xs[4]), (states[0], states[1], states[2]), "the nodes are kept");
+    assert_eq!((us[0], us[1], us[2], us[3]), (controls[0], controls[0], controls[1], controls[1]));
+    // one RK4 step of a linear system is its Taylor series to h^4
+    let h = dt;
+    let i = SMatrix::<f64, 2, 2>::identity();
+    let a2 = a * a;
+    let phi = i + a * h + a2 * (h * h / 2.0) + a2 * a * (h.powi(3) / 6.0) + a2 * a2 * (h.powi(4) / 24.0);
+    let gam = (i * h + a * (h * h / 2.0) + a2 * (h.powi(3) / 6.0) + a2 * a * (h.powi(4) / 24.0)) * b;
+    let expected: SVector<f64, 2> = phi * states[0] + gam * controls[0];
+    assert!((xs[1] - expected).amax() < 1e-14, "{} against {expected}", xs[1]);
+    assert!(traj.resample(&sys, 5, 1).is_err(), "5 grid steps do not split 2 intervals");
+    let two = PeriodicTrajectory { phases: vec![traj.phases[0].clone(), traj.phases[0].clone()] };
+    assert!(two.resample(&sys, 4, 1).is_err(), "one phase only");
+}

@@ -551,8 +551,12 @@ pub struct DdpSolution<const NX: usize, const NU: usize> {
     pub states: Vec<SVector<f64, NX>>,
     /// Controls `u_0..u_{N-1}`.
     pub controls: Vec<SVector<f64, NU>>,
-    /// Local models at `k = 0..N-1`.
+    /// Local models at `k = 0..N-1`, one per grid step: model `k` holds its
+    /// control over `[k dt, (k + 1) dt)` after the impact.
     pub models: Vec<LocalModel<NX, NU>>,
+    /// The grid step \[s\] of the states, controls and models (the
+    /// problem's).
+    pub dt: f64,
     /// Value gradient and Hessian at the pre-impact state `x_N`.
     pub terminal: (SVector<f64, NX>, SMatrix<f64, NX, NX>),
     /// History, one record per iteration.

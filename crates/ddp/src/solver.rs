@@ -642,7 +642,17 @@ fn run_phase<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     let (xs, us) = (problem.states.clone(), problem.controls.clone());
     let costs: Vec<f64> = (0..n).map(|k| ctx.rk4.step(sys, &xs[k], &us[k], problem.dt).1).collect();
     if costs.iter().any(|c| !c.is_finite()) {
-        return Ok(finish(DdpStatus::NonFinite, xs, us, &nodes, None, Vec::new(), t0, DdpProfile::default()));
+        return Ok(finish(
+            DdpStatus::NonFinite,
+            xs,
+            us,
+            problem.dt,
+            &nodes,
+            None,
+            Vec::new(),
+            t0,
+            DdpProfile::default(),
+        ));
     }
     let term = ctx.terminal(&xs[n], &xs[0], &us[n - 1], &us[0], true);
     let mut nominal = Nominal { xs, us, costs };
@@ -664,7 +674,7 @@ fn run_phase<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
     let status = iterate(&ctx, &mut data, &mut nominal, observer, t0);
     let iterations = data.history.last().map_or(0, |h| h.iteration);
     let Nominal { xs, us, .. } = nominal;
-    let mut sol = finish(status, xs, us, &data.nodes, Some(&data.wrap), data.history, t0, data.profile);
+    let mut sol = finish(status, xs, us, problem.dt, &data.nodes, Some(&data.wrap), data.history, t0, data.profile);
     sol.iterations = iterations;
     Ok(sol)
 }
@@ -1032,6 +1042,7 @@ fn finish<const NX: usize, const NU: usize>(
     status: DdpStatus,
     xbar: Vec<SVector<f64, NX>>,
     ubar: Vec<SVector<f64, NU>>,
+    dt: f64,
     nodes: &[Node<NX, NU>],
     wrap: Option<&Wrap<NX>>,
     history: Vec<DdpIteration>,
@@ -1051,6 +1062,7 @@ fn finish<const NX: usize, const NU: usize>(
         states: xbar,
         controls: ubar,
         models,
+        dt,
         terminal,
         iterations: history.len().saturating_sub(1),
         history,

@@ -27,7 +27,8 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid").1.objective))
     });
     let (traj, sqp, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid");
-    let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid);
+    let (xs, us, dt) =
+        pipeline::interpolate(&robot, &traj, cfg.ddp.grid).expect("the grid is a multiple of the intervals");
     let problem = pipeline::ddp_problem(&cfg, xs, us, dt);
     let d = pipeline::run_ddp(&robot, &cfg, &problem, &mut |_| true).expect("valid");
     // one iteration from the converged trajectory: a solve with one iteration
@@ -63,7 +64,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(pipeline::run_ddp(&robot, &cfg, &problem, &mut |_| true).expect("valid").iterations))
     });
     let floquet = ddp::floquet_multipliers(&robot, &d.models, &d.states[d.states.len() - 1], dt);
-    let file = pipeline::gait_file(&robot, &cfg, &traj, &sqp, &d, dt, &floquet);
+    let file = pipeline::gait_file(&robot, &cfg, &traj, &sqp, &d, &floquet);
     g.finish();
 
     let sim = Simulator::new(&robot, SimSettings { record: false, ..SimSettings::default() }).expect("valid");

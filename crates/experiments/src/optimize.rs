@@ -120,7 +120,7 @@ pub fn optimize_gait_from(
         return Ok(g);
     }
     // stage two
-    let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid);
+    let (xs, us, dt) = pipeline::interpolate(&robot, &traj, cfg.ddp.grid)?;
     let problem = pipeline::ddp_problem(cfg, xs, us, dt);
     if v {
         rep.line(&format!(
@@ -154,7 +154,7 @@ pub fn optimize_gait_from(
     };
     let d = pipeline::run_ddp(&robot, cfg, &problem, &mut dobs)?;
     let floquet = ddp::floquet_multipliers(&robot, &d.models, &d.states[d.states.len() - 1], dt);
-    let mut g = pipeline::gait_file(&robot, cfg, &traj, &sqp, &d, dt, &floquet);
+    let mut g = pipeline::gait_file(&robot, cfg, &traj, &sqp, &d, &floquet);
     record_stage_one(&mut g, stage_one.as_ref());
     if v {
         let its = d.iterations.max(1) as f64;

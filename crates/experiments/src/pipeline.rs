@@ -5,7 +5,7 @@ use biped5::{Biped, ContactParams};
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
 use collocation::{IterationRecord, NlpProblem, SqpSolution, SqpStatus};
 use ddp::{DdpIteration, DdpSolution, PeriodicProblem};
-use hybrid_core::{HybridSystem, Rk4};
+use hybrid_core::HybridSystem;
 use nalgebra::{SMatrix, SVector};
 
 use crate::artifact::{self, CollocationPart, DdpPart, GaitFile};
@@ -65,27 +65,10 @@ pub fn run_collocation(
     Ok((t, sol, fine_cost))
 }
 
-/// The collocation gait on the DDP grid: each collocation interval is split
-/// into `grid / N` steps under its held control, the states integrated with
-/// four RK4 substeps per step from the interval's node (docs/model.md section 8).
-pub fn interpolate(robot: &Biped, t: &PeriodicTrajectory<10, 5>, grid: usize) -> (Vec<X>, Vec<U>, f64) {
-    let ph = &t.phases[0];
-    let n = ph.controls.len();
-    let per = grid / n;
-    let dt = ph.duration / grid as f64;
-    let fine = Rk4::new(4);
-    let mut xs = Vec::with_capacity(grid + 1);
-    let mut us = Vec::with_capacity(grid);
-    for k in 0..n {
-        let mut x = ph.states[k];
-        for _ in 0..per {
-            xs.push(x);
-            us.push(ph.controls[k]);
-            x = fine.step_state(robot, &x, &ph.controls[k], dt);
-        }
-    }
-    xs.push(ph.states[n]);
-    (xs, us, dt)
+/// The gait on the DDP grid ([`PeriodicTrajectory::resample`] with the
+/// fine integration of 4 substeps per grid step).
+pub fn interpolate(robot: &Biped, t: &PeriodicTrajectory<10, 5>, grid: usize) -> crate::Result<(Vec<X>, Vec<U>, f64)> {
+    Ok(t.resample(robot, grid, 4)?)
 }
 
 /// The DDP problem on the grid.
@@ -184,9 +167,9 @@ pub fn gait_file(
     traj: &PeriodicTrajectory<10, 5>,
     sqp: &SqpSolution,
     ddp_sol: &DdpSolution<10, 5>,
-    dt: f64,
     floquet: &[nalgebra::Complex<f64>],
 ) -> GaitFile {
+    let dt = ddp_sol.dt;
     let (mean_speed, step_length) = gait_measures(robot, traj);
     let ph = &traj.phases[0];
     let max_torque = ddp_sol.controls.iter().fold(0.0f64, |m, u| m.max(u.amax()));
@@ -256,6 +239,7 @@ pub fn gait_file_without_ddp(
         states: Vec::new(),
         controls: Vec::new(),
         models: Vec::new(),
+        dt: 0.0,
         terminal: (SVector::zeros(), SMatrix::zeros()),
         history: Vec::new(),
         iterations: 0,
@@ -264,7 +248,7 @@ pub fn gait_file_without_ddp(
         phase_note: None,
         final_record: None,
     };
-    gait_file(robot, cfg, traj, sqp, &empty, 0.0, &[])
+    gait_file(robot, cfg, traj, sqp, &empty, &[])
 }
 
 /// The local models of a gait file for the controller (phase = time in the step).
