@@ -5,7 +5,7 @@ mod common;
 
 use biped5::Biped;
 use common::{AdBiped, random_control, random_state};
-use hybrid_core::numdiff::check_system;
+use hybrid_core::numdiff::{CheckPoint, check_system};
 use hybrid_core::{CostResidualRows, HessianBlocks, HybridSystem, Rk4, StageFirstOrder, StageWeights};
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng};
@@ -93,7 +93,11 @@ fn every_derivative_matches_finite_differences() {
                 let mu = SVector::<f64, 10>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
                 let path: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
                 let dt = rng.gen_range(0.005..0.03);
-                let rep = check_system(&robot, &rk4, &x, &u, dt, &mu, 0.7, &path);
+                let rep = check_system(
+                    &robot,
+                    &rk4,
+                    &CheckPoint { x: x, u: u, dt: dt, flow_weights: mu, cost_weight: 0.7, path_weights: path.to_vec() },
+                );
                 rep.assert_ok(1e-6);
             }
         }

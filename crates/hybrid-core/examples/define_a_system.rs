@@ -10,7 +10,7 @@
 //!
 //! Run: `cargo run --release -p hybrid-core --example define_a_system`.
 
-use hybrid_core::numdiff::check_system;
+use hybrid_core::numdiff::{CheckPoint, check_system};
 use hybrid_core::{HybridSystem, Rk4, Scalar};
 use nalgebra::{SVector, vector};
 
@@ -54,7 +54,8 @@ fn main() {
     println!("F_u = {:.6?}, one-step cost l = {:.6e}", d.fu.as_slice(), d.cost);
 
     // every derivative hook against central finite differences
-    let report = check_system(&wheel, &rk4, &x, &u, dt, &vector![0.7, -0.4], 1.0, &[]);
+    let at = CheckPoint { x, u, dt, flow_weights: vector![0.7, -0.4], cost_weight: 1.0, path_weights: vec![] };
+    let report = check_system(&wheel, &rk4, &at);
     for c in &report.checks {
         println!("  {:<40} relative error {:.1e}", c.name, c.error);
     }

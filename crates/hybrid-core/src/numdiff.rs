@@ -50,6 +50,43 @@ pub struct Check {
     pub name: String,
     /// Normwise relative error.
     pub error: f64,
+    /// The entry `(row, column)` with the largest difference.
+    pub worst_entry: (usize, usize),
+    /// The exact derivative at that entry.
+    pub exact: f64,
+    /// The finite-difference estimate at that entry.
+    pub finite_difference: f64,
+}
+
+impl std::fmt::Display for Check {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (i, j) = self.worst_entry;
+        write!(
+            f,
+            "{}: relative error {:.2e}, worst at entry ({i}, {j}): exact {:e}, finite difference {:e}",
+            self.name, self.error, self.exact, self.finite_difference
+        )
+    }
+}
+
+/// Where and how [`check_system`] compares: the point, the step, and the
+/// weights of the contracted second derivatives (pick them non-zero and
+/// generic, so that no term cancels by accident).
+#[derive(Debug, Clone)]
+pub struct CheckPoint<const NX: usize, const NU: usize> {
+    /// The state.
+    pub x: SVector<f64, NX>,
+    /// The control.
+    pub u: SVector<f64, NU>,
+    /// The RK4 step \[s\].
+    pub dt: f64,
+    /// The weights of the flow in the contracted Hessians (an adjoint).
+    pub flow_weights: SVector<f64, NX>,
+    /// The weight of the running cost.
+    pub cost_weight: f64,
+    /// The weights of the path constraints (one per constraint; ignored for
+    /// a system without any).
+    pub path_weights: Vec<f64>,
 }
 
 /// The result of [`check_system`]: every compared derivative and its error.
@@ -61,7 +98,15 @@ pub struct Report {
 
 impl Report {
     fn push(&mut self, name: impl Into<String>, exact: &DMatrix<f64>, fd: &DMatrix<f64>) {
-        self.checks.push(Check { name: name.into(), error: relative_error(exact, fd, 1e-8) });
+        let diff = exact - fd;
+        let worst_entry = diff.iamax_full();
+        self.checks.push(Check {
+            name: name.into(),
+            error: relative_error(exact, fd, 1e-8),
+            worst_entry,
+            exact: exact[worst_entry],
+            finite_difference: fd[worst_entry],
+        });
     }
 
     /// The largest error.
@@ -74,10 +119,11 @@ impl Report {
         self.checks.iter().filter(|c| !(c.error <= tol)).collect()
     }
 
-    /// Panics with the list of failed checks if any error exceeds `tol`.
+    /// Panics with the list of failed checks, each naming its worst entry,
+    /// if any error exceeds `tol`.
     pub fn assert_ok(&self, tol: f64) {
-        let bad = self.failures(tol);
-        assert!(bad.is_empty(), "derivative checks above {tol:e}: {bad:#?}");
+        let bad: Vec<String> = self.failures(tol).iter().map(|c| c.to_string()).collect();
+        assert!(bad.is_empty(), "derivative checks above {tol:e}:\n  {}", bad.join("\n  "));
     }
 }
 
@@ -130,24 +176,14 @@ fn step_hessian_full<const NX: usize, const NU: usize>(h: &StepHessian<NX, NU>) 
 }
 
 /// Checks every derivative hook of `sys` and the RK4 step derivatives at
-/// `(x, u, dt)` against central finite differences.
-///
-/// `weights` are used for the contracted Hessians (flow adjoint, cost weight,
-/// path weights; pick them non-zero and generic). Returns the report; call
-/// [`Report::assert_ok`] on it.
-pub fn check_system<Sys, const NX: usize, const NU: usize>(
-    sys: &Sys,
-    rk4: &Rk4,
-    x: &SVector<f64, NX>,
-    u: &SVector<f64, NU>,
-    dt: f64,
-    flow_weights: &SVector<f64, NX>,
-    cost_weight: f64,
-    path_weights: &[f64],
-) -> Report
+/// the point `at` against central finite differences. Returns the report;
+/// call [`Report::assert_ok`] on it.
+pub fn check_system<Sys, const NX: usize, const NU: usize>(sys: &Sys, rk4: &Rk4, at: &CheckPoint<NX, NU>) -> Report
 where
     Sys: HybridSystem<NX, NU>,
 {
+    let CheckPoint { x, u, dt, flow_weights, cost_weight, path_weights } = at;
+    let (dt, cost_weight, path_weights) = (*dt, *cost_weight, &path_weights[..]);
     let h1 = 1e-6;
     let h2 = 1e-5;
     let mut rep = Report::default();

@@ -2,7 +2,7 @@
 //! against central finite differences, on systems with non-zero second
 //! derivatives in every block.
 
-use hybrid_core::numdiff::check_system;
+use hybrid_core::numdiff::{CheckPoint, check_system};
 use hybrid_core::systems::{BouncingBall, LinearReset};
 use hybrid_core::{HybridSystem, Rk4, Scalar};
 use nalgebra::{SMatrix, SVector, vector};
@@ -59,7 +59,11 @@ fn nonlinear_system_derivatives_match_finite_differences() {
             let u = random_vec::<2>(&mut rng, 1.0);
             let w = random_vec::<3>(&mut rng, 1.0);
             let dt = rng.gen_range(0.01..0.3);
-            let rep = check_system(&Twisty, &rk4, &x, &u, dt, &w, 0.8, &[0.3, -1.2]);
+            let rep = check_system(
+                &Twisty,
+                &rk4,
+                &CheckPoint { x: x, u: u, dt: dt, flow_weights: w, cost_weight: 0.8, path_weights: vec![0.3, -1.2] },
+            );
             rep.assert_ok(1e-6);
         }
     }
@@ -105,7 +109,15 @@ fn full_second_derivative_tensors_are_consistent_with_contractions() {
 fn toy_systems_pass_the_checker() {
     let rk4 = Rk4::new(4);
     let ball = BouncingBall { discount: 0.5, impact_weight: 0.1, ..Default::default() };
-    check_system(&ball, &rk4, &vector![0.7, -1.0], &vector![2.0], 0.05, &vector![1.0, -0.5], 1.0, &[]).assert_ok(1e-6);
+    let at = CheckPoint {
+        x: vector![0.7, -1.0],
+        u: vector![2.0],
+        dt: 0.05,
+        flow_weights: vector![1.0, -0.5],
+        cost_weight: 1.0,
+        path_weights: vec![],
+    };
+    check_system(&ball, &rk4, &at).assert_ok(1e-6);
 
     let lin = LinearReset::<2, 1> {
         a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
@@ -118,7 +130,15 @@ fn toy_systems_pass_the_checker() {
         p: SMatrix::<f64, 2, 2>::identity() * 0.3,
         discount: 0.5,
     };
-    check_system(&lin, &rk4, &vector![0.3, 0.2], &vector![-0.4], 0.1, &vector![1.0, 2.0], 1.0, &[]).assert_ok(1e-6);
+    let at = CheckPoint {
+        x: vector![0.3, 0.2],
+        u: vector![-0.4],
+        dt: 0.1,
+        flow_weights: vector![1.0, 2.0],
+        cost_weight: 1.0,
+        path_weights: vec![],
+    };
+    check_system(&lin, &rk4, &at).assert_ok(1e-6);
 }
 
 #[test]
@@ -242,7 +262,11 @@ fn residual_costs_pass_the_checker() {
         let x = random_vec::<2>(&mut rng, 1.0);
         let u = random_vec::<2>(&mut rng, 1.0);
         let w = random_vec::<2>(&mut rng, 1.0);
-        let rep = check_system(&LeastSquares, &rk4, &x, &u, 0.05, &w, 0.8, &[]);
+        let rep = check_system(
+            &LeastSquares,
+            &rk4,
+            &CheckPoint { x: x, u: u, dt: 0.05, flow_weights: w, cost_weight: 0.8, path_weights: vec![] },
+        );
         assert!(rep.checks.iter().any(|c| c.name == "residual hook: jacobian rows"));
         rep.assert_ok(1e-6);
     }
@@ -289,4 +313,53 @@ fn the_residual_gauss_newton_step_hessian_matches_an_independent_assembly() {
     assert!(reference.amax() > 0.01);
     let err = hybrid_core::numdiff::relative_error(&exact, &reference, 1e-8);
     assert!(err < 1e-7, "Gauss-Newton step Hessian vs independent assembly: {err:e}");
+}
+
+/// The bouncing ball with one wrong entry in its analytic flow Jacobian.
+struct WrongJacobian(hybrid_core::systems::BouncingBall);
+
+impl HybridSystem<2, 1> for WrongJacobian {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> SVector<S, 2> {
+        self.0.flow(x, u)
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        self.0.guard(x)
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        self.0.reset(x)
+    }
+    fn running_cost<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> S {
+        self.0.running_cost(x, u)
+    }
+    fn stage_first_order(
+        &self,
+        x: &SVector<f64, 2>,
+        u: &SVector<f64, 1>,
+        out: &mut hybrid_core::StageFirstOrder<2, 1>,
+    ) {
+        self.0.stage_first_order(x, u, out);
+        out.fx[(1, 0)] += 0.5;
+    }
+}
+
+#[test]
+fn a_wrong_derivative_is_reported_by_its_check_and_entry() {
+    let rk4 = Rk4::new(2);
+    let at = CheckPoint {
+        x: vector![0.7, -1.0],
+        u: vector![2.0],
+        dt: 0.05,
+        flow_weights: vector![1.0, -0.5],
+        cost_weight: 1.0,
+        path_weights: vec![],
+    };
+    let report = check_system(&WrongJacobian(Default::default()), &rk4, &at);
+    let flow = report.failures(1e-6).into_iter().find(|c| c.name == "flow f_x").expect("flow f_x fails");
+    assert_eq!(flow.worst_entry, (1, 0));
+    assert!((flow.exact - 0.5).abs() < 1e-12 && flow.finite_difference.abs() < 1e-8, "{flow}");
+    let message = std::panic::catch_unwind(|| report.assert_ok(1e-6)).expect_err("it fails");
+    let text = message.downcast_ref::<String>().expect("a message");
+    assert!(text.contains("flow f_x") && text.contains("entry (1, 0)"), "{text}");
+    // the correct ball passes
+    check_system(&hybrid_core::systems::BouncingBall::default(), &rk4, &at).assert_ok(1e-6);
 }
