@@ -96,7 +96,7 @@ fn every_derivative_matches_finite_differences() {
                 let rep = check_system(
                     &robot,
                     &rk4,
-                    &CheckPoint { x: x, u: u, dt: dt, flow_weights: mu, cost_weight: 0.7, path_weights: path.to_vec() },
+                    &CheckPoint { x, u, dt, flow_weights: mu, cost_weight: 0.7, path_weights: path.to_vec() },
                 );
                 rep.assert_ok(1e-6);
             }

@@ -62,7 +62,7 @@ fn nonlinear_system_derivatives_match_finite_differences() {
             let rep = check_system(
                 &Twisty,
                 &rk4,
-                &CheckPoint { x: x, u: u, dt: dt, flow_weights: w, cost_weight: 0.8, path_weights: vec![0.3, -1.2] },
+                &CheckPoint { x, u, dt, flow_weights: w, cost_weight: 0.8, path_weights: vec![0.3, -1.2] },
             );
             rep.assert_ok(1e-6);
         }
@@ -265,7 +265,7 @@ fn residual_costs_pass_the_checker() {
         let rep = check_system(
             &LeastSquares,
             &rk4,
-            &CheckPoint { x: x, u: u, dt: 0.05, flow_weights: w, cost_weight: 0.8, path_weights: vec![] },
+            &CheckPoint { x, u, dt: 0.05, flow_weights: w, cost_weight: 0.8, path_weights: vec![] },
         );
         assert!(rep.checks.iter().any(|c| c.name == "residual hook: jacobian rows"));
         rep.assert_ok(1e-6);
