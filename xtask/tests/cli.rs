@@ -39,7 +39,7 @@ fn json(path: &Path) -> serde_json::Value {
 fn optimize_writes_the_gait_file_with_its_schema_and_figures() {
     let dir = optimized();
     let g = json(&dir.join("gait.json"));
-    assert_eq!(g["schema"], "gait/1");
+    assert_eq!(g["schema"], "gait/2");
     assert_eq!(g["collocation"]["status"], "converged");
     assert_eq!(g["ddp"]["status"], "converged");
     let n = g["ddp"]["controls"].as_array().expect("controls").len();

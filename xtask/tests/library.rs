@@ -38,13 +38,13 @@ fn two_by_two(continuation: &str) {
     let o = xtask(&["library", "--quiet", "--config", s(&cfg), "--out", s(d.path())]);
     assert!(o.status.success(), "{}", stderr(&o));
     let lib = json(&d.path().join("library.json"));
-    assert_eq!(lib["schema"], "library/1");
+    assert_eq!(lib["schema"], "library/2");
     let gaits = lib["gaits"].as_array().expect("gaits");
     let failures = lib["failures"].as_array().expect("failures");
     assert_eq!(gaits.len() + failures.len(), 4, "every grid point is kept or reported");
     assert!(gaits.len() >= 2, "{continuation}: most of this easy grid converges: {failures:?}");
     for g in gaits {
-        assert_eq!(g["schema"], "gait/1");
+        assert_eq!(g["schema"], "gait/2");
         assert_eq!(g["ddp"]["status"], "converged");
         assert!(g["collocation"]["max_violation"].as_f64().expect("violation") <= 1e-8);
         assert_eq!(g["ddp"]["controls"].as_array().expect("controls").len(), 100);
@@ -142,10 +142,10 @@ fn corrupted_or_mismatched_libraries_exit_2() {
     let o = xtask(&["optimize", "--quiet", "--out", s(d.path())]);
     assert!(o.status.success(), "{}", stderr(&o));
     for (name, body, needle) in [
-        ("truncated.json", r#"{"schema": "library/1", "robot": "#, "not valid JSON"),
+        ("truncated.json", r#"{"schema": "library/2", "robot": "#, "not valid JSON"),
         ("old.json", r#"{"schema": "library/0"}"#, "schema `library/0`"),
-        ("robot.json", r#"{"schema": "library/1", "robot": "compass-gait"}"#, "robot `compass-gait`"),
-        ("gait.json", "", "schema `gait/1`"),
+        ("robot.json", r#"{"schema": "library/2", "robot": "compass-gait"}"#, "robot `compass-gait`"),
+        ("gait.json", "", "schema `gait/2`"),
     ] {
         let p = d.path().join(name);
         if !body.is_empty() {

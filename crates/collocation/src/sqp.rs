@@ -116,6 +116,14 @@ pub struct SqpSettings {
     /// clarabel; it only makes them cheaper (step 3 of the module docs).
     /// Default true.
     pub active_set_shortcut: bool,
+    /// The acceptable level, a factor on the three tolerances: a solve that
+    /// stops without converging (the line search, the iteration or the time
+    /// limit) at a point with violation <= `acceptable_factor tol_primal`,
+    /// relative stationarity <= `acceptable_factor tol_stationarity` and
+    /// complementarity <= `acceptable_factor tol_complementarity` ends
+    /// [`SqpStatus::Acceptable`]. Default 100 (1e-6, 1e-4, 1e-4 with the
+    /// default tolerances); 1 reports only `Converged` points as good.
+    pub acceptable_factor: f64,
 }
 
 /// clarabel's direct solver of the QP's KKT system.
@@ -189,6 +197,7 @@ impl Default for SqpSettings {
             restoration_after: 25,
             restoration_iterations: 50,
             active_set_shortcut: true,
+            acceptable_factor: 100.0,
         }
     }
 }
@@ -233,6 +242,13 @@ impl SqpSettings {
         if !(self.time_limit > 0.0) {
             return Err(Error::InvalidSetting { name: "time_limit", value: self.time_limit, reason: "must be > 0 s" });
         }
+        if !(self.acceptable_factor >= 1.0 && self.acceptable_factor.is_finite()) {
+            return Err(Error::InvalidSetting {
+                name: "acceptable_factor",
+                value: self.acceptable_factor,
+                reason: "must be a finite factor >= 1",
+            });
+        }
         Ok(())
     }
 }
@@ -241,8 +257,15 @@ impl SqpSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SqpStatus {
-    /// The KKT conditions hold to the tolerances.
+    /// The KKT conditions hold to the tolerances: scaled violation <=
+    /// `tol_primal`, relative stationarity <= `tol_stationarity`,
+    /// complementarity <= `tol_complementarity`.
     Converged,
+    /// The solve stopped without converging (the line search found no step,
+    /// or the iteration or time limit came) at a point that meets the
+    /// tolerances relaxed by `acceptable_factor`; the history's last record
+    /// has its residuals.
+    Acceptable,
     /// The iteration limit was reached.
     MaxIterations,
     /// The constraints could not be satisfied: the iterates converged to a
@@ -260,11 +283,30 @@ pub enum SqpStatus {
     Stopped,
 }
 
+impl std::fmt::Display for SqpStatus {
+    /// The snake-case name, as in the artifacts (`line_search_failed`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = match self {
+            Self::Converged => "converged",
+            Self::Acceptable => "acceptable",
+            Self::MaxIterations => "max_iterations",
+            Self::Infeasible => "infeasible",
+            Self::LineSearchFailed => "line_search_failed",
+            Self::QpFailed => "qp_failed",
+            Self::NonFiniteEvaluation => "non_finite_evaluation",
+            Self::TimeLimit => "time_limit",
+            Self::Stopped => "stopped",
+        };
+        f.write_str(name)
+    }
+}
+
 impl SqpStatus {
     /// A one-line explanation.
     pub fn describe(&self) -> &'static str {
         match self {
             Self::Converged => "converged: KKT conditions satisfied",
+            Self::Acceptable => "stopped before convergence at a point meeting the acceptable tolerances",
             Self::MaxIterations => "stopped at the iteration limit before convergence",
             Self::Infeasible => "infeasible: the constraint violation cannot be reduced to zero (locally)",
             Self::LineSearchFailed => "the line search found no acceptable step",
@@ -717,8 +759,11 @@ impl<'a, P: NlpProblem> Sqp<'a, P> {
         }
     }
 
-    /// The solution at the iterate, in the user's variables and multipliers.
+    /// The solution at the iterate, in the user's variables and multipliers;
+    /// a stop before convergence at an acceptable point is `Acceptable`.
     fn finish(&self, status: SqpStatus, it: &Iterate, stationarity: f64, mem: Memory, t0: Instant) -> SqpSolution {
+        let stopped = matches!(status, SqpStatus::LineSearchFailed | SqpStatus::MaxIterations | SqpStatus::TimeLimit);
+        let status = if stopped && mem.acceptable(self.set) { SqpStatus::Acceptable } else { status };
         let multipliers = it.y.iter().zip(&self.sigma_c).map(|(y, s)| y * s / self.sigma_f).collect();
         SqpSolution {
             status,
@@ -943,6 +988,19 @@ struct Memory {
     last: LastStep,
     history: Vec<IterationRecord>,
     profile: Profile,
+}
+
+impl Memory {
+    /// Whether the last recorded point meets the tolerances relaxed by
+    /// `acceptable_factor`.
+    fn acceptable(&self, set: &SqpSettings) -> bool {
+        let f = set.acceptable_factor;
+        self.history.last().is_some_and(|r| {
+            r.violation <= f * set.tol_primal
+                && r.stationarity <= f * set.tol_stationarity
+                && r.complementarity <= f * set.tol_complementarity
+        })
+    }
 }
 
 /// The two QPs of the backend chain: the regular QP (solved by the

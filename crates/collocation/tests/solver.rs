@@ -153,6 +153,39 @@ fn every_convexification_and_qp_solver_reaches_the_hs71_optimum() {
     }
 }
 
+#[test]
+fn a_stop_near_the_optimum_is_acceptable_and_far_from_it_is_not() {
+    let start = [1.0, 5.0, 5.0, 1.0];
+    let run = |max_iterations, acceptable_factor| {
+        let s = SqpSettings { max_iterations, acceptable_factor, ..Default::default() };
+        solve(&mut hs71(), &start, &s, &mut quiet()).unwrap()
+    };
+    let full = run(200, 100.0);
+    assert_eq!(full.status, SqpStatus::Converged);
+    let k = full.iterations - 1;
+    // one iteration short of convergence: not converged, but near
+    let last = *run(k, 1.0).history.last().expect("records");
+    let s = SqpSettings::default();
+    assert!(
+        last.violation > s.tol_primal
+            || last.stationarity > s.tol_stationarity
+            || last.complementarity > s.tol_complementarity,
+        "iteration {k} is not yet converged: {last:?}"
+    );
+    assert_eq!(run(k, 1.0).status, SqpStatus::MaxIterations, "without a relaxed level it is the limit");
+    let factor = [
+        last.violation / s.tol_primal,
+        last.stationarity / s.tol_stationarity,
+        last.complementarity / s.tol_complementarity,
+    ]
+    .into_iter()
+    .fold(1.0, f64::max);
+    assert_eq!(run(k, 2.0 * factor).status, SqpStatus::Acceptable, "within twice its own residuals");
+    assert_eq!(run(k, 0.5 * factor.max(2.0)).status, SqpStatus::MaxIterations, "a level it does not meet");
+    assert_eq!(run(1, 100.0).status, SqpStatus::MaxIterations, "one step from the start is far from acceptable");
+    assert!(SqpSettings { acceptable_factor: 0.5, ..Default::default() }.validate().is_err());
+}
+
 /// Hock-Schittkowski 21: optimum f* = -99.96 at (2, 0).
 fn hs21() -> Dense {
     Dense {

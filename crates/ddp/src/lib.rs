@@ -433,6 +433,20 @@ pub enum DdpStatus {
     Stopped,
 }
 
+impl std::fmt::Display for DdpStatus {
+    /// The snake-case name, as in the artifacts (`line_search_failed`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Converged => "converged",
+            Self::MaxIterations => "max_iterations",
+            Self::LineSearchFailed => "line_search_failed",
+            Self::Stalled => "stalled",
+            Self::NonFinite => "non_finite",
+            Self::Stopped => "stopped",
+        })
+    }
+}
+
 impl DdpStatus {
     /// A one-line explanation.
     pub fn describe(&self) -> &'static str {

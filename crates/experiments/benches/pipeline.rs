@@ -82,7 +82,7 @@ fn bench(c: &mut Criterion) {
     // the lookahead library controller over 7 gaits (copies of this gait: a
     // decision costs one predicted step per gait whatever the gaits are)
     let lib = LibraryFile {
-        schema: "library/1".into(),
+        schema: "library/2".into(),
         robot: file.robot.clone(),
         speeds: vec![cfg.cost.desired_speed],
         slopes: vec![0.0],

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::bad_input;
 
 /// Schema of the gait file.
-pub const GAIT_SCHEMA: &str = "gait/1";
+pub const GAIT_SCHEMA: &str = "gait/2";
 /// The robot a gait file belongs to.
 pub const ROBOT_ID: &str = "biped5/liu-atkeson-table1";
 
@@ -60,8 +60,8 @@ pub struct CollocationPart {
     pub iterations: usize,
     /// Solve time \[s\].
     pub seconds: f64,
-    /// Solver status.
-    pub status: String,
+    /// How the SQP ended.
+    pub status: collocation::SqpStatus,
     /// Relative stationarity at the end.
     pub stationarity: f64,
     /// Per-iteration history.
@@ -101,8 +101,9 @@ pub struct DdpPart {
     pub iterations: usize,
     /// Time \[s\].
     pub seconds: f64,
-    /// Status.
-    pub status: String,
+    /// How the DDP ended; `null` when stage two did not run (an infeasible
+    /// stage one, with the reason in `note`).
+    pub status: Option<ddp::DdpStatus>,
     /// Floquet multipliers of the closed loop [re, im], by decreasing modulus.
     pub floquet_multipliers: Vec<[f64; 2]>,
     /// Per-iteration history.
@@ -114,7 +115,8 @@ pub struct DdpPart {
 /// The gait file `results/gait.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct GaitFile {
-    /// `"gait/1"`.
+    /// `"gait/2"` (the statuses are `collocation::SqpStatus` and
+    /// `ddp::DdpStatus` by their snake-case names).
     pub schema: String,
     /// The robot model the gait is for.
     pub robot: String,

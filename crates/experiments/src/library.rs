@@ -42,7 +42,7 @@ use crate::plots::{Figure, PALETTE, Panel, Series, save};
 use crate::{IoContext, Quiet, Reporter, bad_input, optimize, pipeline};
 
 /// Schema of the library file.
-pub const LIBRARY_SCHEMA: &str = "library/1";
+pub const LIBRARY_SCHEMA: &str = "library/2";
 
 /// A grid point that did not give a gait.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -58,7 +58,7 @@ pub struct Failure {
 /// The library file `results/library.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LibraryFile {
-    /// `"library/1"`.
+    /// `"library/2"` (its gaits are `gait/2`).
     pub schema: String,
     /// The robot model.
     pub robot: String,
@@ -96,8 +96,8 @@ fn rejection(g: &GaitFile) -> Option<String> {
             g.collocation.status, g.collocation.max_violation
         ));
     }
-    if g.ddp.status != "converged" {
-        return Some(format!("DDP {}", g.ddp.status));
+    if g.ddp.status != Some(ddp::DdpStatus::Converged) {
+        return Some(format!("DDP {}", g.ddp.status.map_or("not run".to_string(), |s| s.to_string())));
     }
     None
 }
@@ -135,7 +135,7 @@ pub struct Checkpoints {
 }
 
 /// Schema of one checkpoint.
-pub const CHECKPOINT_SCHEMA: &str = "library-checkpoint/1";
+pub const CHECKPOINT_SCHEMA: &str = "library-checkpoint/2";
 
 #[derive(Serialize, Deserialize)]
 struct Checkpoint {

@@ -116,7 +116,8 @@ pub fn optimize_gait_from(
         }
         let mut g = pipeline::gait_file_without_ddp(&robot, cfg, &traj, &sqp);
         record_stage_one(&mut g, stage_one.as_ref());
-        g.ddp.status = "skipped: collocation infeasible".into();
+        g.ddp.status = None;
+        g.ddp.note = Some("stage two skipped: the periodic gait problem of stage one is infeasible".into());
         return Ok(g);
     }
     // stage two
@@ -270,7 +271,7 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
         return Err(goal_failed(format!(
             "stage 1 ended {}: {}; no gait to refine or evaluate (the partial gait was written)",
             g.collocation.status,
-            if g.collocation.status == "infeasible" {
+            if g.collocation.status == collocation::SqpStatus::Infeasible {
                 "the bounds admit no periodic gait"
             } else {
                 "see the table above"
@@ -313,16 +314,16 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
             out.display()
         ));
     }
-    if g.collocation.status != "converged" {
+    if g.collocation.status != collocation::SqpStatus::Converged {
         return Err(goal_failed(format!(
             "stage 1 did not converge ({}); the partial gait was written",
             g.collocation.status
         )));
     }
-    if g.ddp.status != "converged" {
+    if g.ddp.status != Some(ddp::DdpStatus::Converged) {
         return Err(goal_failed(format!(
             "stage 2 (DDP) did not converge ({}); the partial gait was written",
-            g.ddp.status
+            g.ddp.status.map_or("not run".to_string(), |s| s.to_string())
         )));
     }
     Ok(())

@@ -190,7 +190,7 @@ pub fn gait_file(
             max_violation: sqp.max_violation,
             iterations: sqp.iterations,
             seconds: sqp.seconds,
-            status: format!("{:?}", sqp.status).to_lowercase(),
+            status: sqp.status,
             stationarity: sqp.stationarity,
             history: sqp.history.clone(),
             profile: sqp.profile,
@@ -217,7 +217,7 @@ pub fn gait_file(
             note: ddp_sol.phase_note.clone(),
             iterations: ddp_sol.iterations,
             seconds: ddp_sol.seconds,
-            status: format!("{:?}", ddp_sol.status).to_lowercase(),
+            status: Some(ddp_sol.status),
             floquet_multipliers: floquet.iter().map(|c| [c.re, c.im]).collect(),
             history: ddp_sol.history.clone(),
             profile: ddp_sol.profile,
@@ -277,7 +277,7 @@ pub struct LocalOptimum {
     /// The starts that reached it.
     pub starts: Vec<String>,
     /// Solver status.
-    pub status: String,
+    pub status: SqpStatus,
     /// The cost J (eqs. 8-9).
     pub cost: f64,
     /// Period T \[s\].
@@ -430,7 +430,7 @@ pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> crate::Result<Sta
     for &i in &order {
         let (label, t, sol, _) = &results[i];
         let (_, step_length) = gait_measures(robot, t);
-        let status = format!("{:?}", sol.status).to_lowercase();
+        let status = sol.status;
         let same = optima.iter_mut().find(|o| {
             o.status == status
                 && (o.cost - sol.objective).abs() <= 1e-6 * sol.objective.abs().max(1.0)
