@@ -3,6 +3,7 @@
 //! configuration, without printing or writing files.
 
 use biped5::Biped;
+use biped5::{NU, NX};
 use collocation::SqpSolution;
 use collocation::transcription::PeriodicTrajectory;
 use ddp::DdpSolution;
@@ -17,7 +18,7 @@ pub struct Gait {
     /// The robot at that speed.
     pub robot: Biped,
     /// The optimal periodic trajectory.
-    pub trajectory: PeriodicTrajectory<10, 5>,
+    pub trajectory: PeriodicTrajectory<NX, NU>,
     /// The SQP's result.
     pub sqp: SqpSolution,
     /// The same trajectory's cost with four times finer quadrature.
@@ -42,7 +43,7 @@ pub struct Refined {
     /// Stage one.
     pub gait: Gait,
     /// Stage two.
-    pub ddp: DdpSolution<10, 5>,
+    pub ddp: DdpSolution<NX, NU>,
     /// The gait file `cargo xtask optimize` would write.
     pub file: GaitFile,
 }

@@ -2,13 +2,14 @@
 //! simulated biped receives at most its torque limit on each joint.
 
 use biped5::Biped;
+use biped5::{NU, NX};
 use nalgebra::SVector;
 use sim::{OpenLoop, Policy, PolicyContext, SimSettings, Simulator};
 
 /// Commands a constant torque on every joint.
 struct Constant(SVector<f64, 5>);
 
-impl Policy<10, 5> for Constant {
+impl Policy<NX, NU> for Constant {
     fn control(&mut self, _t: f64, _x: &SVector<f64, 10>, _ctx: &PolicyContext) -> SVector<f64, 5> {
         self.0
     }

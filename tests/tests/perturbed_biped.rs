@@ -7,6 +7,7 @@
 //! a 64-substep RK4, closed through the impact, on the guard, every bound of
 //! the NLP), a converged DDP one is the RK4 discretisation of its controls.
 
+use biped5::{NU, NX};
 use collocation::SqpStatus;
 use collocation::transcription::PeriodicTrajectory;
 use ddp::DdpStatus;
@@ -23,7 +24,7 @@ fn runner(cases: u32, seed: u8) -> TestRunner {
     TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]))
 }
 
-fn perturbed(guess: &PeriodicTrajectory<10, 5>, scale: f64, dq: &[f64], du: &[f64]) -> PeriodicTrajectory<10, 5> {
+fn perturbed(guess: &PeriodicTrajectory<NX, NU>, scale: f64, dq: &[f64], du: &[f64]) -> PeriodicTrajectory<NX, NU> {
     let mut g = guess.clone();
     let ph = &mut g.phases[0];
     ph.duration *= scale;

@@ -26,8 +26,6 @@ pub const NZ: usize = 3 * NQ;
 /// The accelerations and their first derivatives at one point.
 #[derive(Debug, Clone)]
 pub struct Expansion {
-    /// Absolute angles.
-    pub th: [f64; NQ],
     /// Absolute angular velocities.
     pub om: [f64; NQ],
     /// sin(theta_k), cos(theta_k)
@@ -128,7 +126,7 @@ impl Expansion {
                 dalpha[k][2 * NQ + j] = rhs[k];
             }
         }
-        Self { th: *th, om: *om, sth, cth, s, c, ldl, alpha, dalpha }
+        Self { om: *om, sth, cth, s, c, ldl, alpha, dalpha }
     }
 
     /// Adds the contracted Hessian `mu . d^2 alpha / dz^2` to `out`.

@@ -41,10 +41,10 @@
 //! assert!((robot.params.total_mass() - 75.16).abs() < 1e-12);
 //! ```
 
-pub mod expansion;
+mod expansion;
 pub mod gait;
 mod impact;
-pub mod model;
+mod model;
 pub mod params;
 mod system;
 
@@ -52,7 +52,8 @@ use nalgebra::{SMatrix, SVector};
 
 pub use gait::{GaitBounds, GaitGuess};
 pub use impact::{ContactViolation, Impact};
-pub use model::{Chain, NQ};
+use model::Chain;
+pub use model::NQ;
 pub use params::{BipedParams, ContactParams, CostWeights, Link};
 
 /// State dimension.
@@ -199,7 +200,7 @@ impl Biped {
     }
 
     /// The chain constants.
-    pub fn chain(&self) -> &Chain {
+    pub(crate) fn chain(&self) -> &Chain {
         &self.chain
     }
 

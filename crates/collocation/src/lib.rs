@@ -20,7 +20,7 @@
 
 mod active_set;
 pub mod nlp;
-pub mod sparse;
+mod sparse;
 pub mod sqp;
 pub mod transcription;
 

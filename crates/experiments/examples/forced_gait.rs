@@ -10,6 +10,7 @@
 //!
 //! `cargo run --release -p experiments --example forced_gait -- IMPULSE [results/library.json] [results/gait.json]`
 
+use biped5::{NU, NX};
 use std::path::Path;
 
 use anyhow::Context;
@@ -18,13 +19,13 @@ use sim::{Policy, PolicyContext, Push, SimSettings, Simulator};
 
 /// The single gait's models until the first impact after the push, then one gait.
 struct Forced {
-    library: controller::LibraryController<10, 5>,
+    library: controller::LibraryController<NX, NU>,
     single: usize,
     gait: usize,
     switch_at_event: usize,
 }
 
-impl Policy<10, 5> for Forced {
+impl Policy<NX, NU> for Forced {
     fn control(&mut self, t: f64, x: &SVector<f64, 10>, ctx: &PolicyContext) -> SVector<f64, 5> {
         let g = if ctx.events >= self.switch_at_event { self.gait } else { self.single };
         self.library.choose_gait(g, ctx.events);
@@ -86,7 +87,7 @@ fn forced_runs(
     window: f64,
     after: usize,
     single: usize,
-    reference: &sim::Run<10, 5>,
+    reference: &sim::Run<NX, NU>,
 ) -> anyhow::Result<()> {
     let (e, impulse, flat) =
         (&cfg.evaluation, push[0].force[0] * push[0].duration, experiments::library::gaits_on(lib, Some(0.0)));

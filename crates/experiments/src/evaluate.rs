@@ -2,6 +2,7 @@
 //! the torque table against the PD servo, each with the proposed controller
 //! (the gait's local models, eq. 30), `pd` and `pd+ff`.
 
+use biped5::{NU, NX};
 use std::path::Path;
 
 use biped5::Biped;
@@ -155,7 +156,7 @@ impl<'a> Setup<'a> {
 
     /// The policy of controller `c` for a run on a ground of `slope_deg`
     /// (only the terrain-aware library controllers use the slope).
-    pub fn policy(&self, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<10, 5> + Send>> {
+    pub fn policy(&self, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<NX, NU> + Send>> {
         policy_of(self, c, slope_deg)
     }
 
@@ -168,7 +169,7 @@ impl<'a> Setup<'a> {
         pushes: &[Push],
         duration: f64,
         record: bool,
-    ) -> crate::Result<Run<10, 5>> {
+    ) -> crate::Result<Run<NX, NU>> {
         let robot = pipeline::robot(self.cfg, self.gait.speed, slope_deg)?;
         let settings = SimSettings { record, ..self.cfg.simulation };
         let sim = Simulator::new(&robot, settings)?;
@@ -218,11 +219,11 @@ impl Controller {
 }
 
 /// A policy of a gait file on flat ground (no library).
-pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> crate::Result<Box<dyn Policy<10, 5> + Send>> {
+pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> crate::Result<Box<dyn Policy<NX, NU> + Send>> {
     Setup::new(cfg, g).policy(c, 0.0)
 }
 
-fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<10, 5> + Send>> {
+fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<NX, NU> + Send>> {
     let (g, cfg) = (s.gait, s.cfg);
     let library =
         || s.library.ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"));
@@ -344,7 +345,7 @@ pub struct Feasibility {
 }
 
 /// The feasibility fractions of a recorded run.
-pub fn feasibility(run: &Run<10, 5>, cfg: &Config) -> Feasibility {
+pub fn feasibility(run: &Run<NX, NU>, cfg: &Config) -> Feasibility {
     let fnorm = run.output("f_normal").unwrap_or_default();
     let ftan = run.output("f_tangential").unwrap_or_default();
     let cop = run.output("cop").unwrap_or_default();
@@ -363,7 +364,7 @@ pub fn feasibility(run: &Run<10, 5>, cfg: &Config) -> Feasibility {
 /// outside the friction cone, or the CoP outside the foot) for longer than
 /// `grace` seconds without interruption: with a real foot it would have
 /// lifted, slipped or rolled. `None` if never.
-pub fn contact_failure(run: &Run<10, 5>, cfg: &Config, grace: f64) -> Option<f64> {
+pub fn contact_failure(run: &Run<NX, NU>, cfg: &Config, grace: f64) -> Option<f64> {
     let fnorm = run.output("f_normal")?;
     let ftan = run.output("f_tangential")?;
     let cop = run.output("cop")?;
@@ -428,11 +429,11 @@ pub fn simulate(
     pushes: &[Push],
     duration: f64,
     record: bool,
-) -> crate::Result<Run<10, 5>> {
+) -> crate::Result<Run<NX, NU>> {
     Setup::new(cfg, g).simulate(c, slope_deg, pushes, duration, record)
 }
 
-fn case_result(case: &str, c: Controller, run: &Run<10, 5>, cfg: &Config) -> CaseResult {
+fn case_result(case: &str, c: Controller, run: &Run<NX, NU>, cfg: &Config) -> CaseResult {
     CaseResult {
         case: case.into(),
         controller: c.name(),
@@ -452,7 +453,7 @@ fn case_result(case: &str, c: Controller, run: &Run<10, 5>, cfg: &Config) -> Cas
     }
 }
 
-fn survived(r: &Run<10, 5>, cfg: &Config, contact: bool) -> bool {
+fn survived(r: &Run<NX, NU>, cfg: &Config, contact: bool) -> bool {
     r.outcome.survived() && (!contact || contact_failure(r, cfg, cfg.evaluation.contact_grace).is_none())
 }
 
@@ -535,7 +536,7 @@ fn slope_limits(s: &Setup<'_>, list: &[Controller], duration: f64, contact: bool
 
 /// COM horizontal position and velocity relative to the stance ankle and the
 /// CoP of a run, as (t, value) series.
-fn com_series(run: &Run<10, 5>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
+fn com_series(run: &Run<NX, NU>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
     let cx = run.output("com_x").unwrap_or_default();
     let cv = run.output("com_vx").unwrap_or_default();
     let cop = run.output("cop").unwrap_or_default();
@@ -568,7 +569,7 @@ fn nominal_cycle(cfg: &Config, g: &GaitFile, slope: f64) -> crate::Result<Vec<(f
         .collect())
 }
 
-fn time_series_csv(run: &Run<10, 5>, path: &Path) -> crate::Result<()> {
+fn time_series_csv(run: &Run<NX, NU>, path: &Path) -> crate::Result<()> {
     let mut header = vec![
         "t", "q1", "q2", "q3", "q4", "q5", "qd1", "qd2", "qd3", "qd4", "qd5", "u1", "u2", "u3", "u4", "u5", "stance_x",
         "stance_y",
@@ -680,7 +681,7 @@ pub fn animate_runs(
     cfg: &Config,
     g: &GaitFile,
     slope_deg: f64,
-    runs: &[(Controller, Run<10, 5>)],
+    runs: &[(Controller, Run<NX, NU>)],
     title: &str,
     push: Option<animation::PushMark>,
     path: &Path,
@@ -723,7 +724,7 @@ pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate
             impulse / duration
         ));
     }
-    let runs: Vec<(Controller, Run<10, 5>)> = s
+    let runs: Vec<(Controller, Run<NX, NU>)> = s
         .controllers()
         .par_iter()
         .map(|c| s.simulate(*c, 0.0, &[push], at + window, true).map(|r| (*c, r)))
@@ -863,7 +864,7 @@ pub fn incline(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
     if v {
         rep.line(&format!("walking onto a {deg} degree slope for {duration} s from the flat gait's start"));
     }
-    let runs: Vec<(Controller, Run<10, 5>)> = s
+    let runs: Vec<(Controller, Run<NX, NU>)> = s
         .controllers()
         .par_iter()
         .map(|c| s.simulate(*c, deg, &[], duration, true).map(|r| (*c, r)))
@@ -1261,11 +1262,11 @@ pub struct SelectionReport {
 
 /// Logs the gait the library controller chose at every sample.
 struct SelectionLog {
-    inner: controller::LibraryController<10, 5>,
+    inner: controller::LibraryController<NX, NU>,
     log: Vec<usize>,
 }
 
-impl Policy<10, 5> for SelectionLog {
+impl Policy<NX, NU> for SelectionLog {
     fn control(&mut self, t: f64, x: &SVector<f64, 10>, ctx: &sim::PolicyContext) -> SVector<f64, 5> {
         let u = self.inner.control(t, x, ctx);
         self.log.push(self.inner.last_gait());

@@ -26,6 +26,7 @@
 //! often stops at its iteration limit at a feasible point); everything else
 //! is listed in `failures` with its reasons (every start tried), never kept.
 
+use biped5::{NU, NX};
 use std::path::Path;
 use std::time::Instant;
 
@@ -78,7 +79,7 @@ pub struct LibraryFile {
     pub created_unix: u64,
 }
 
-fn trajectory_of(g: &GaitFile) -> PeriodicTrajectory<10, 5> {
+fn trajectory_of(g: &GaitFile) -> PeriodicTrajectory<NX, NU> {
     PeriodicTrajectory {
         phases: vec![Phase {
             states: g.collocation.states.iter().map(|x| SVector::from(*x)).collect(),
@@ -590,7 +591,7 @@ pub fn controller(
     cfg: &Config,
     scaled: bool,
     terrain: Option<f64>,
-) -> crate::Result<LibraryController<10, 5>> {
+) -> crate::Result<LibraryController<NX, NU>> {
     let chosen = gaits_on(lib, terrain);
     let gaits = chosen.iter().map(|g| (g.ddp.dt, pipeline::controller_models(g))).collect();
     let metric = if scaled { Metric::Weighted(crate::evaluate::scaled_weights(cfg)) } else { Metric::Euclidean };
@@ -655,7 +656,7 @@ pub fn run(cfg: &Config, out: &Path, rep: &dyn Reporter) -> crate::Result<Librar
 /// its models are used within the step; with `library.speed_veto` only a
 /// gait whose step, predicted on the model, is walkable (see `veto`).
 struct SpeedCommand {
-    inner: LibraryController<10, 5>,
+    inner: LibraryController<NX, NU>,
     speeds: Vec<f64>,
     profile: fn(f64) -> f64,
     step: Option<usize>,
@@ -680,8 +681,8 @@ struct SpeedCommand {
 fn speed_family(
     flat: &[&GaitFile],
     step: f64,
-) -> crate::Result<(Vec<f64>, Vec<(f64, Vec<controller::LocalModel<10, 5>>)>)> {
-    let mut sorted: Vec<(f64, f64, Vec<controller::LocalModel<10, 5>>)> =
+) -> crate::Result<(Vec<f64>, Vec<(f64, Vec<controller::LocalModel<NX, NU>>)>)> {
+    let mut sorted: Vec<(f64, f64, Vec<controller::LocalModel<NX, NU>>)> =
         flat.iter().map(|g| (g.mean_speed, g.ddp.dt, pipeline::controller_models(g))).collect();
     sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut speeds = Vec::new();
@@ -703,7 +704,7 @@ fn speed_family(
     Ok((speeds, gaits))
 }
 
-impl Policy<10, 5> for SpeedCommand {
+impl Policy<NX, NU> for SpeedCommand {
     fn control(&mut self, t: f64, x: &SVector<f64, 10>, ctx: &PolicyContext) -> SVector<f64, 5> {
         if self.step != Some(ctx.events) {
             let mut v = (self.profile)(t);

@@ -1,6 +1,7 @@
 //! `cargo xtask optimize`: stage one (collocation) and stage two (DDP), the
 //! gait file and Fig. 2.
 
+use biped5::{NU, NX};
 use std::path::Path;
 
 use crate::artifact::{self, GaitFile};
@@ -23,7 +24,7 @@ pub fn optimize_gait_from(
     cfg: &Config,
     speed: f64,
     slope_deg: f64,
-    guess: Option<PeriodicTrajectory<10, 5>>,
+    guess: Option<PeriodicTrajectory<NX, NU>>,
     rep: &dyn Reporter,
 ) -> crate::Result<GaitFile> {
     let v = rep.wants_lines();
@@ -215,9 +216,9 @@ fn record_stage_one(g: &mut GaitFile, one: Option<&pipeline::MultiStartRecord>) 
 fn single_start(
     robot: &biped5::Biped,
     cfg: &Config,
-    guess: &PeriodicTrajectory<10, 5>,
+    guess: &PeriodicTrajectory<NX, NU>,
     rep: &dyn Reporter,
-) -> crate::Result<(PeriodicTrajectory<10, 5>, collocation::SqpSolution, f64)> {
+) -> crate::Result<(PeriodicTrajectory<NX, NU>, collocation::SqpSolution, f64)> {
     let speed = robot.cost.desired_speed;
     let slope_deg = robot.slope().to_degrees();
     let v = rep.wants_lines();
@@ -295,7 +296,7 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
     let robot = crate::pipeline::robot(cfg, g.speed, g.slope_degrees)?;
     crate::figures::fig2(&robot, g, out)?;
     // the closed loop of the default controller, and of the paper's Euclidean rule, for 4 s
-    let runs: Vec<(Controller, sim::Run<10, 5>)> = [Controller::PhaseInterpolated, Controller::Proposed]
+    let runs: Vec<(Controller, sim::Run<NX, NU>)> = [Controller::PhaseInterpolated, Controller::Proposed]
         .into_iter()
         .map(|c| evaluate::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
         .collect::<crate::Result<_>>()?;

@@ -2,6 +2,7 @@
 //! its DDP refinement on the fine grid (stage two), and the local models.
 
 use biped5::{Biped, ContactParams};
+use biped5::{NU, NX};
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
 use collocation::{IterationRecord, NlpProblem, SqpSolution, SqpStatus};
 use ddp::{DdpIteration, DdpSolution, PeriodicProblem};
@@ -28,11 +29,11 @@ pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> crate::Result<Biped> {
 }
 
 /// The transcription settings of docs/model.md section 7 from the configuration.
-pub fn transcription_settings(cfg: &Config) -> TranscriptionSettings<10, 5> {
+pub fn transcription_settings(cfg: &Config) -> TranscriptionSettings<NX, NU> {
     let b = &cfg.bounds;
     let (xl, xu) = b.state_bounds();
     let c = &cfg.collocation;
-    let mut set = TranscriptionSettings::<10, 5>::single_phase(c.intervals, c.substeps, (b.period_min, b.period_max));
+    let mut set = TranscriptionSettings::<NX, NU>::single_phase(c.intervals, c.substeps, (b.period_min, b.period_max));
     set.state_lower = xl;
     set.state_upper = xu;
     set.control_lower = SVector::repeat(-b.torque_limit);
@@ -44,7 +45,7 @@ pub fn transcription_settings(cfg: &Config) -> TranscriptionSettings<10, 5> {
 }
 
 /// The documented initial guess (biped5's `gait_guess`) as a trajectory.
-pub fn initial_guess(robot: &Biped, cfg: &Config) -> PeriodicTrajectory<10, 5> {
+pub fn initial_guess(robot: &Biped, cfg: &Config) -> PeriodicTrajectory<NX, NU> {
     let g = robot.gait_guess(robot.cost.desired_speed, cfg.collocation.intervals);
     PeriodicTrajectory { phases: vec![Phase { states: g.states, controls: g.controls, duration: g.period }] }
 }
@@ -53,9 +54,9 @@ pub fn initial_guess(robot: &Biped, cfg: &Config) -> PeriodicTrajectory<10, 5> {
 pub fn run_collocation(
     robot: &Biped,
     cfg: &Config,
-    guess: &PeriodicTrajectory<10, 5>,
+    guess: &PeriodicTrajectory<NX, NU>,
     observer: &mut dyn FnMut(&IterationRecord) -> bool,
-) -> crate::Result<(PeriodicTrajectory<10, 5>, SqpSolution, f64)> {
+) -> crate::Result<(PeriodicTrajectory<NX, NU>, SqpSolution, f64)> {
     let mut tr = Transcription::new(robot, transcription_settings(cfg)).map_err(|e| bad_input(e.to_string()))?;
     let w0 = tr.pack(guess).map_err(|e| bad_input(e.to_string()))?;
     let sol = collocation::solve(&mut tr, &w0, &cfg.collocation.solver, observer)?;
@@ -67,12 +68,12 @@ pub fn run_collocation(
 
 /// The gait on the DDP grid ([`PeriodicTrajectory::resample`] with the
 /// fine integration of 4 substeps per grid step).
-pub fn interpolate(robot: &Biped, t: &PeriodicTrajectory<10, 5>, grid: usize) -> crate::Result<(Vec<X>, Vec<U>, f64)> {
+pub fn interpolate(robot: &Biped, t: &PeriodicTrajectory<NX, NU>, grid: usize) -> crate::Result<(Vec<X>, Vec<U>, f64)> {
     Ok(t.resample(robot, grid, 4)?)
 }
 
 /// The DDP problem on the grid.
-pub fn ddp_problem(cfg: &Config, states: Vec<X>, controls: Vec<U>, dt: f64) -> PeriodicProblem<10, 5> {
+pub fn ddp_problem(cfg: &Config, states: Vec<X>, controls: Vec<U>, dt: f64) -> PeriodicProblem<NX, NU> {
     let (xl, xu) = cfg.bounds.state_bounds();
     PeriodicProblem {
         dt,
@@ -89,14 +90,14 @@ pub fn ddp_problem(cfg: &Config, states: Vec<X>, controls: Vec<U>, dt: f64) -> P
 pub fn run_ddp(
     robot: &Biped,
     cfg: &Config,
-    problem: &PeriodicProblem<10, 5>,
+    problem: &PeriodicProblem<NX, NU>,
     observer: &mut dyn FnMut(&DdpIteration) -> bool,
-) -> crate::Result<DdpSolution<10, 5>> {
+) -> crate::Result<DdpSolution<NX, NU>> {
     Ok(ddp::solve_periodic(robot, problem, &cfg.ddp.solver, observer)?)
 }
 
 /// Names of the constraints active (within 1e-6) at the collocation solution.
-pub fn active_constraints(robot: &Biped, cfg: &Config, t: &PeriodicTrajectory<10, 5>) -> Vec<String> {
+pub fn active_constraints(robot: &Biped, cfg: &Config, t: &PeriodicTrajectory<NX, NU>) -> Vec<String> {
     let ph = &t.phases[0];
     let b = &cfg.bounds;
     let mut out = Vec::new();
@@ -140,7 +141,7 @@ pub fn active_constraints(robot: &Biped, cfg: &Config, t: &PeriodicTrajectory<10
 }
 
 /// Mean hip speed [m/s] and step length \[m\] of a trajectory.
-pub fn gait_measures(robot: &Biped, t: &PeriodicTrajectory<10, 5>) -> (f64, f64) {
+pub fn gait_measures(robot: &Biped, t: &PeriodicTrajectory<NX, NU>) -> (f64, f64) {
     let ph = &t.phases[0];
     let n = ph.controls.len();
     let k0 = robot.kinematics(&ph.states[0]);
@@ -164,9 +165,9 @@ fn arr5(u: &U) -> [f64; 5] {
 pub fn gait_file(
     robot: &Biped,
     cfg: &Config,
-    traj: &PeriodicTrajectory<10, 5>,
+    traj: &PeriodicTrajectory<NX, NU>,
     sqp: &SqpSolution,
-    ddp_sol: &DdpSolution<10, 5>,
+    ddp_sol: &DdpSolution<NX, NU>,
     floquet: &[nalgebra::Complex<f64>],
 ) -> GaitFile {
     let dt = ddp_sol.dt;
@@ -231,10 +232,10 @@ pub fn gait_file(
 pub fn gait_file_without_ddp(
     robot: &Biped,
     cfg: &Config,
-    traj: &PeriodicTrajectory<10, 5>,
+    traj: &PeriodicTrajectory<NX, NU>,
     sqp: &SqpSolution,
 ) -> GaitFile {
-    let empty = DdpSolution::<10, 5> {
+    let empty = DdpSolution::<NX, NU> {
         status: ddp::DdpStatus::NonFinite,
         states: Vec::new(),
         controls: Vec::new(),
@@ -252,7 +253,7 @@ pub fn gait_file_without_ddp(
 }
 
 /// The local models of a gait file for the controller (phase = time in the step).
-pub fn controller_models(g: &GaitFile) -> Vec<controller::LocalModel<10, 5>> {
+pub fn controller_models(g: &GaitFile) -> Vec<controller::LocalModel<NX, NU>> {
     g.ddp
         .controls
         .iter()
@@ -332,7 +333,7 @@ pub fn swing_pattern(states: &[X]) -> String {
 /// Stage one's result: the best solution over every start.
 pub struct StageOne {
     /// The chosen trajectory.
-    pub traj: PeriodicTrajectory<10, 5>,
+    pub traj: PeriodicTrajectory<NX, NU>,
     /// Its solver result.
     pub sqp: SqpSolution,
     /// Its cost with 4x finer quadrature.
@@ -359,7 +360,7 @@ fn starts(
     robot: &Biped,
     cfg: &Config,
     speed: f64,
-) -> crate::Result<Vec<(String, PeriodicTrajectory<10, 5>, Option<f64>)>> {
+) -> crate::Result<Vec<(String, PeriodicTrajectory<NX, NU>, Option<f64>)>> {
     let n = cfg.collocation.intervals;
     let l = biped5::gait::guess_step_length(speed);
     let traj = |g: biped5::GaitGuess| PeriodicTrajectory {
@@ -407,7 +408,7 @@ pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> crate::Result<Sta
     if !cfg.collocation.multi_start {
         list.truncate(1);
     }
-    let results: Vec<(String, PeriodicTrajectory<10, 5>, SqpSolution, f64)> = list
+    let results: Vec<(String, PeriodicTrajectory<NX, NU>, SqpSolution, f64)> = list
         .into_par_iter()
         .map(|(label, guess, via)| {
             let guess = match via {
