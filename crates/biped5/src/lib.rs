@@ -25,7 +25,7 @@
 //!   foot moves down through the ground line) and `-p2h` (the foot is ahead).
 //!
 //! The model is generic over the scalar ([`hybrid_core::Scalar`]); the
-//! derivative hooks are analytic ([`expansion`]) and are checked against
+//! derivative hooks are analytic (a private expansion of the chain) and are checked against
 //! num-dual and finite differences in the tests.
 //!
 //! ```

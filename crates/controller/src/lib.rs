@@ -1,6 +1,6 @@
 //! # controller
 //!
-//! Feedback laws for periodic tasks, as [`sim::Policy`]s:
+//! Feedback laws for periodic tasks, as [`hybrid_core::Policy`]s:
 //!
 //! * [`PhaseInterpolated`]: eq. (30) as a function of the state alone: the
 //!   local models of eq. (29) interpolated along the orbit at the phase of
@@ -23,10 +23,11 @@
 
 use std::num::NonZero;
 
+use hybrid_core::{Policy, PolicyContext};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
-use sim::{Policy, PolicyContext, SimSettings, Simulator};
+use sim::{SimSettings, Simulator};
 
 /// Errors for misuse.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -486,7 +487,7 @@ pub fn selection_diagnosis<const NX: usize, const NU: usize>(
 
 /// Samples an inner policy every `period` seconds, counted from the last
 /// event (impact), with the control held in between (the simulator splits
-/// its steps at the sample times, see [`sim::Policy::next_sample`]).
+/// its steps at the sample times, see [`hybrid_core::Policy::next_sample`]).
 ///
 /// The local models of DDP are optimal for the discrete system whose control
 /// is held over each grid step `dt = T/N` from the impact; sampled at that

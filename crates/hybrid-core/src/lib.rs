@@ -40,6 +40,7 @@
 pub mod ad;
 pub mod events;
 pub mod numdiff;
+mod policy;
 mod rk4;
 mod scalar;
 mod simulation;
@@ -47,6 +48,7 @@ mod system;
 pub mod systems;
 
 pub use ad::HessianBlocks;
+pub use policy::{Policy, PolicyContext};
 pub use rk4::{Rk4, StepData, StepHessian, StepSecondDerivatives};
 pub use scalar::{NotPositiveDefinite, Scalar, ldl_factor, ldl_solve, spd_solve};
 pub use simulation::{EventReport, Penetration, SimulationModel};
