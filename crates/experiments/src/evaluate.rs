@@ -703,6 +703,126 @@ pub fn animate_runs(
     animation::write_filmstrip(&path.with_file_name(format!("{stem}-frames.svg")), title, &lanes, 0.25)
 }
 
+/// One disturbance of the paper's section 4 as data: what every controller
+/// is run through, and how its runs are named, animated and plotted.
+struct Scenario {
+    /// `push` or `incline`: the names of the artifact, the CSVs and the animation.
+    name: &'static str,
+    /// The case label of the runs (`push-30`, `incline-10`).
+    case: String,
+    slope: f64,
+    pushes: Vec<Push>,
+    horizon: f64,
+    /// The animation's title and push marker.
+    title: String,
+    mark: Option<animation::PushMark>,
+    /// Panel titles: COM position, COM phase portrait, CoP.
+    position_title: String,
+    portrait_title: String,
+    cop_title: &'static str,
+    /// Vertical marks of the time panels.
+    marks: Vec<(f64, String)>,
+    /// The two figure files (time series, phase portrait).
+    figures: [&'static str; 2],
+    /// The other files written, for the closing line.
+    written: &'static str,
+}
+
+/// The runs of a scenario: every controller simulated in parallel, each run
+/// reported as a case, written as a CSV time series and animated.
+fn scenario_runs(
+    s: &Setup<'_>,
+    sc: &Scenario,
+    out: &Path,
+    rep: &dyn Reporter,
+) -> crate::Result<(Vec<(Controller, Run<NX, NU>)>, Vec<CaseResult>)> {
+    let runs: Vec<(Controller, Run<NX, NU>)> = s
+        .controllers()
+        .par_iter()
+        .map(|c| s.simulate(*c, sc.slope, &sc.pushes, sc.horizon, true).map(|r| (*c, r)))
+        .collect::<crate::Result<_>>()?;
+    let cases: Vec<CaseResult> = runs.iter().map(|(c, r)| case_result(&sc.case, *c, r, s.cfg)).collect();
+    if rep.wants_lines() {
+        for c in &cases {
+            print_case(c, rep);
+        }
+    }
+    for (c, r) in &runs {
+        time_series_csv(r, &out.join(format!("evaluate-{}-{}.csv", sc.name, c.name())))?;
+    }
+    let svg = out.join(format!("evaluate-{}.svg", sc.name));
+    animate_runs(s.cfg, s.gait, sc.slope, &runs, &sc.title, sc.mark, &svg)?;
+    Ok((runs, cases))
+}
+
+/// The scenario's two figures for the first three controllers: COM position,
+/// velocity and CoP against time, and the COM phase portrait (`portrait`
+/// picks each run's part of it) beside the flat-ground limit cycle.
+fn scenario_figures(
+    s: &Setup<'_>,
+    sc: &Scenario,
+    runs: &[(Controller, Run<NX, NU>)],
+    nominal_label: &str,
+    portrait: impl Fn(&str, &Run<NX, NU>, &[(f64, f64)], &[(f64, f64)]) -> (String, Vec<(f64, f64)>, crate::plots::Style),
+    out: &Path,
+) -> crate::Result<()> {
+    let time_panel = |title: String, ylabel: &str| Panel {
+        title,
+        xlabel: "t [s]".into(),
+        ylabel: ylabel.into(),
+        vlines: sc.marks.clone(),
+        ..Default::default()
+    };
+    let mut pa = time_panel(sc.position_title.clone(), "x_com [m]");
+    let mut pv = time_panel("COM horizontal velocity".into(), "xdot_com [m/s]");
+    let mut pc = time_panel(sc.cop_title.into(), "x_cop [m]");
+    let mut pp = Panel {
+        title: sc.portrait_title.clone(),
+        xlabel: "x_com rel. to the stance ankle [m]".into(),
+        ylabel: "xdot_com [m/s]".into(),
+        ..Default::default()
+    };
+    for (i, (c, r)) in runs.iter().take(3).enumerate() {
+        let (cx, cv, cop) = com_series(r);
+        let label = format!("{}{}", c.name(), if r.outcome.survived() { "" } else { " (fell)" });
+        pa.series.push(Series::line(label.clone(), cx.clone(), PALETTE[i]));
+        pv.series.push(Series::line(label.clone(), cv.clone(), PALETTE[i]));
+        pc.series.push(Series::line(label.clone(), cop, PALETTE[i]));
+        let (label, points, style) = portrait(&label, r, &cx, &cv);
+        pp.series.push(Series { label, points, color: PALETTE[i], style });
+    }
+    pp.series.push(Series::line(nominal_label, nominal_cycle(s.cfg, s.gait, 0.0)?, BLACKISH));
+    save(&Figure { panels: vec![pa, pv, pc], columns: 1, panel_size: (900, 300) }, &out.join(sc.figures[0]))?;
+    save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join(sc.figures[1]))
+}
+
+/// Writes the scenario's artifact, reports it, and fails the goal (exit 1)
+/// when the default controller (the first case) fell: `what` names the
+/// disturbance in that message.
+fn conclude<A: Serialize>(
+    sc: &Scenario,
+    art: &A,
+    cases: &[CaseResult],
+    what: &str,
+    out: &Path,
+    rep: &dyn Reporter,
+) -> crate::Result<()> {
+    artifact::write_json(&out.join(format!("evaluate-{}.json", sc.name)), art)?;
+    rep.summary(&serde_json::to_value(art)?);
+    if rep.wants_lines() {
+        rep.line(&format!("wrote {}/evaluate-{}.json, {}", out.display(), sc.name, sc.written));
+    }
+    if !cases[0].survived {
+        return Err(crate::goal_failed(format!(
+            "the default controller ({}) fell {what}: {}; {}",
+            Controller::DEFAULT.name(),
+            cases[0].fall_reason.clone().unwrap_or_default(),
+            variants_note(cases)
+        )));
+    }
+    Ok(())
+}
+
 /// `evaluate push` (Fig. 3).
 pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate::Result<()> {
     let (cfg, g) = (s.cfg, s.gait);
@@ -716,79 +836,39 @@ pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate
     let duration = o.duration.unwrap_or(e.push_duration);
     let magnitude = o.impulse.unwrap_or(e.push_impulse);
     let impulse = if o.backward { -magnitude } else { magnitude };
-    let push = Push::horizontal(at, duration, impulse);
-    let v = rep.wants_lines();
-    if v {
+    if rep.wants_lines() {
         rep.line(&format!(
             "push of {impulse} N s ({:.0} N for {duration} s) at t = {at} s on the hip; {window} s of walking after it",
             impulse / duration
         ));
     }
-    let runs: Vec<(Controller, Run<NX, NU>)> = s
-        .controllers()
-        .par_iter()
-        .map(|c| s.simulate(*c, 0.0, &[push], at + window, true).map(|r| (*c, r)))
-        .collect::<crate::Result<_>>()?;
-    let cases: Vec<CaseResult> =
-        runs.iter().map(|(c, r)| case_result(&format!("push-{magnitude}"), *c, r, cfg)).collect();
-    if v {
-        for c in &cases {
-            print_case(c, rep);
-        }
-    }
-    for (c, r) in &runs {
-        time_series_csv(r, &out.join(format!("evaluate-push-{}.csv", c.name())))?;
-    }
-    animate_runs(
-        cfg,
-        g,
-        0.0,
+    let sc = Scenario {
+        name: "push",
+        case: format!("push-{magnitude}"),
+        slope: 0.0,
+        pushes: vec![Push::horizontal(at, duration, impulse)],
+        horizon: at + window,
+        title: format!("{impulse} N s push on the hip at t = {at} s"),
+        mark: Some(animation::PushMark { start: at, duration, impulse }),
+        position_title: "(a) COM horizontal position rel. to the stance ankle".into(),
+        portrait_title: format!("(b) COM phase portrait, {impulse} N s push"),
+        cop_title: "centre of pressure rel. to the ankle (foot: +-0.1 m)",
+        marks: vec![(at, "push".to_string()), (at + duration, String::new())],
+        figures: ["fig3a.svg", "fig3b.svg"],
+        written: "evaluate-push-<controller>.csv, fig3a, fig3b (.svg, .png)",
+    };
+    let (runs, cases) = scenario_runs(s, &sc, out, rep)?;
+    scenario_figures(
+        s,
+        &sc,
         &runs,
-        &format!("{impulse} N s push on the hip at t = {at} s"),
-        Some(animation::PushMark { start: at, duration, impulse }),
-        &out.join("evaluate-push.svg"),
+        "nominal limit cycle",
+        |label, _, cx, cv| {
+            let phase = cx.iter().zip(cv).map(|(a, b)| (a.1, b.1)).collect();
+            (label.to_string(), phase, crate::plots::Style::Thin)
+        },
+        out,
     )?;
-    // Fig. 3: the three local-model controllers
-    let marks = vec![(at, "push".to_string()), (at + duration, String::new())];
-    let mut pa = Panel {
-        title: "(a) COM horizontal position rel. to the stance ankle".into(),
-        xlabel: "t [s]".into(),
-        ylabel: "x_com [m]".into(),
-        vlines: marks.clone(),
-        ..Default::default()
-    };
-    let mut pv = Panel {
-        title: "COM horizontal velocity".into(),
-        xlabel: "t [s]".into(),
-        ylabel: "xdot_com [m/s]".into(),
-        vlines: marks.clone(),
-        ..Default::default()
-    };
-    let mut pc = Panel {
-        title: "centre of pressure rel. to the ankle (foot: +-0.1 m)".into(),
-        xlabel: "t [s]".into(),
-        ylabel: "x_cop [m]".into(),
-        vlines: marks,
-        ..Default::default()
-    };
-    let mut pp = Panel {
-        title: format!("(b) COM phase portrait, {impulse} N s push"),
-        xlabel: "x_com rel. to the stance ankle [m]".into(),
-        ylabel: "xdot_com [m/s]".into(),
-        ..Default::default()
-    };
-    for (i, (c, r)) in runs.iter().take(3).enumerate() {
-        let (cx, cv, cop) = com_series(r);
-        let label = format!("{}{}", c.name(), if r.outcome.survived() { "" } else { " (fell)" });
-        pa.series.push(Series::line(label.clone(), cx.clone(), PALETTE[i]));
-        pv.series.push(Series::line(label.clone(), cv.clone(), PALETTE[i]));
-        pc.series.push(Series::line(label.clone(), cop, PALETTE[i]));
-        let phase: Vec<(f64, f64)> = cx.iter().zip(&cv).map(|(a, b)| (a.1, b.1)).collect();
-        pp.series.push(Series { label, points: phase, color: PALETTE[i], style: crate::plots::Style::Thin });
-    }
-    pp.series.push(Series::line("nominal limit cycle", nominal_cycle(cfg, g, 0.0)?, BLACKISH));
-    save(&Figure { panels: vec![pa, pv, pc], columns: 1, panel_size: (900, 300) }, &out.join("fig3a.svg"))?;
-    save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join("fig3b.svg"))?;
     let (max_push, max_push_contact) = if o.sweep {
         let lim = push_limits(s, &s.controllers(), at, window, false);
         let limc = push_limits(s, &s.controllers(), at, window, true);
@@ -820,23 +900,7 @@ pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate
         max_push_contact,
         paper: serde_json::json!({"recovers_from": 30.0, "max_push": {"proposed": 36.0, "pd": 5.0}}),
     };
-    artifact::write_json(&out.join("evaluate-push.json"), &art)?;
-    rep.summary(&serde_json::to_value(&art)?);
-    if v {
-        rep.line(&format!(
-            "wrote {}/evaluate-push.json, evaluate-push-<controller>.csv, fig3a, fig3b (.svg, .png)",
-            out.display()
-        ));
-    }
-    if !art.cases[0].survived {
-        return Err(crate::goal_failed(format!(
-            "the default controller ({}) fell after the {impulse} N s push: {}; {}",
-            art.default_controller,
-            art.cases[0].fall_reason.clone().unwrap_or_default(),
-            variants_note(&art.cases)
-        )));
-    }
-    Ok(())
+    conclude(&sc, &art, &art.cases, &format!("after the {impulse} N s push"), out, rep)
 }
 
 #[derive(Serialize)]
@@ -856,77 +920,42 @@ struct InclineArtifact {
 
 /// `evaluate incline` (Fig. 4).
 pub fn incline(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate::Result<()> {
-    let (cfg, g) = (s.cfg, s.gait);
-    let e = &cfg.evaluation;
+    let e = &s.cfg.evaluation;
     let deg = o.degrees.unwrap_or(e.incline_degrees);
     let duration = o.horizon.unwrap_or(e.incline_duration);
-    let v = rep.wants_lines();
-    if v {
+    if rep.wants_lines() {
         rep.line(&format!("walking onto a {deg} degree slope for {duration} s from the flat gait's start"));
     }
-    let runs: Vec<(Controller, Run<NX, NU>)> = s
-        .controllers()
-        .par_iter()
-        .map(|c| s.simulate(*c, deg, &[], duration, true).map(|r| (*c, r)))
-        .collect::<crate::Result<_>>()?;
-    let cases: Vec<CaseResult> = runs.iter().map(|(c, r)| case_result(&format!("incline-{deg}"), *c, r, cfg)).collect();
-    if v {
-        for c in &cases {
-            print_case(c, rep);
-        }
-    }
-    for (c, r) in &runs {
-        time_series_csv(r, &out.join(format!("evaluate-incline-{}.csv", c.name())))?;
-    }
-    animate_runs(
-        cfg,
-        g,
-        deg,
+    let sc = Scenario {
+        name: "incline",
+        case: format!("incline-{deg}"),
+        slope: deg,
+        pushes: Vec::new(),
+        horizon: duration,
+        title: format!("walking a {deg} degree slope"),
+        mark: None,
+        position_title: format!("(a) COM horizontal position rel. to the stance ankle, {deg} degree incline"),
+        portrait_title: format!("(b) COM phase portrait on a {deg} degree incline"),
+        cop_title: "centre of pressure along the ground (foot: +-0.1 m)",
+        marks: Vec::new(),
+        figures: ["fig4a.svg", "fig4b.svg"],
+        written: "evaluate-incline-<controller>.csv, fig4a, fig4b (.svg, .png)",
+    };
+    let (runs, cases) = scenario_runs(s, &sc, out, rep)?;
+    // the new limit cycle: the last two steps of each run
+    scenario_figures(
+        s,
+        &sc,
         &runs,
-        &format!("walking a {deg} degree slope"),
-        None,
-        &out.join("evaluate-incline.svg"),
+        "flat-ground limit cycle",
+        |label, r, cx, cv| {
+            let ev = &r.events;
+            let t_from = if ev.len() >= 3 { ev[ev.len() - 3].time } else { 0.0 };
+            let cycle = cx.iter().zip(cv).filter(|(a, _)| a.0 >= t_from).map(|(a, b)| (a.1, b.1)).collect();
+            (format!("{label}: last two steps"), cycle, crate::plots::Style::Line)
+        },
+        out,
     )?;
-    let mut pa = Panel {
-        title: format!("(a) COM horizontal position rel. to the stance ankle, {deg} degree incline"),
-        xlabel: "t [s]".into(),
-        ylabel: "x_com [m]".into(),
-        ..Default::default()
-    };
-    let mut pv = Panel {
-        title: "COM horizontal velocity".into(),
-        xlabel: "t [s]".into(),
-        ylabel: "xdot_com [m/s]".into(),
-        ..Default::default()
-    };
-    let mut pc = Panel {
-        title: "centre of pressure along the ground (foot: +-0.1 m)".into(),
-        xlabel: "t [s]".into(),
-        ylabel: "x_cop [m]".into(),
-        ..Default::default()
-    };
-    let mut pp = Panel {
-        title: format!("(b) COM phase portrait on a {deg} degree incline"),
-        xlabel: "x_com rel. to the stance ankle [m]".into(),
-        ylabel: "xdot_com [m/s]".into(),
-        ..Default::default()
-    };
-    for (i, (c, r)) in runs.iter().take(3).enumerate() {
-        let (cx, cv, cop) = com_series(r);
-        let label = format!("{}{}", c.name(), if r.outcome.survived() { "" } else { " (fell)" });
-        pa.series.push(Series::line(label.clone(), cx.clone(), PALETTE[i]));
-        pv.series.push(Series::line(label.clone(), cv.clone(), PALETTE[i]));
-        pc.series.push(Series::line(label.clone(), cop, PALETTE[i]));
-        // the new limit cycle: the last two steps of the run
-        let ev = &r.events;
-        let t_from = if ev.len() >= 3 { ev[ev.len() - 3].time } else { 0.0 };
-        let cycle: Vec<(f64, f64)> =
-            cx.iter().zip(&cv).filter(|(a, _)| a.0 >= t_from).map(|(a, b)| (a.1, b.1)).collect();
-        pp.series.push(Series::line(format!("{label}: last two steps"), cycle, PALETTE[i]));
-    }
-    pp.series.push(Series::line("flat-ground limit cycle", nominal_cycle(cfg, g, 0.0)?, BLACKISH));
-    save(&Figure { panels: vec![pa, pv, pc], columns: 1, panel_size: (900, 300) }, &out.join("fig4a.svg"))?;
-    save(&Figure { panels: vec![pp], columns: 1, panel_size: (760, 560) }, &out.join("fig4b.svg"))?;
     let ev = &runs[0].1.events;
     let period = (ev.len() >= 3).then(|| (ev[ev.len() - 1].time - ev[ev.len() - 3].time) / 2.0);
     // mean horizontal speed over the last two steps of the default controller's run
@@ -964,23 +993,7 @@ pub fn incline(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
         new_cycle_speed: cycle_speed,
         paper: serde_json::json!({"walks": 10.0, "max_incline": {"proposed": 30.0, "pd": 3.0}}),
     };
-    artifact::write_json(&out.join("evaluate-incline.json"), &art)?;
-    rep.summary(&serde_json::to_value(&art)?);
-    if v {
-        rep.line(&format!(
-            "wrote {}/evaluate-incline.json, evaluate-incline-<controller>.csv, fig4a, fig4b (.svg, .png)",
-            out.display()
-        ));
-    }
-    if !art.cases[0].survived {
-        return Err(crate::goal_failed(format!(
-            "the default controller ({}) fell on the {deg} degree incline: {}; {}",
-            art.default_controller,
-            art.cases[0].fall_reason.clone().unwrap_or_default(),
-            variants_note(&art.cases)
-        )));
-    }
-    Ok(())
+    conclude(&sc, &art, &art.cases, &format!("on the {deg} degree incline"), out, rep)
 }
 
 #[derive(Serialize)]
