@@ -21,6 +21,7 @@ fn bench(c: &mut Criterion) {
                     u: SVector::zeros(),
                     gain: SMatrix::zeros(),
                     phase: 0.0,
+                    ..Default::default()
                 }
             })
             .collect();

@@ -40,25 +40,7 @@ pub enum Error {
     Invalid(String),
 }
 
-/// One local model of eq. (29).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LocalModel<const NX: usize, const NU: usize> {
-    /// State on the optimal trajectory.
-    pub x: SVector<f64, NX>,
-    /// Control on the optimal trajectory.
-    pub u: SVector<f64, NU>,
-    /// Feedback gain.
-    pub gain: SMatrix<f64, NU, NX>,
-    /// Phase of the model in its step \[s\] (time since the impact), for [`Selection::PhaseWindow`].
-    pub phase: f64,
-}
-
-impl<const NX: usize, const NU: usize> LocalModel<NX, NU> {
-    /// The model's control at `x`: `u_bar - K (x - x_bar)`.
-    pub fn control(&self, x: &SVector<f64, NX>) -> SVector<f64, NU> {
-        self.u - self.gain * (x - self.x)
-    }
-}
+pub use ddp::LocalModel;
 
 /// A gait between two gaits of a library: the models of `a` and `b` (each
 /// `(grid step dt, models)` on grids of the same length) blended at equal
@@ -94,6 +76,8 @@ pub fn interpolate_gait<const NX: usize, const NU: usize>(
                 x: ma.x.lerp(&mb.x, w),
                 u: ma.u.lerp(&mb.u, w),
                 gain: ma.gain * (1.0 - w) + mb.gain * w,
+                v_x: ma.v_x.lerp(&mb.v_x, w),
+                v_xx: ma.v_xx * (1.0 - w) + mb.v_xx * w,
                 phase: k as f64 * dt,
             })
             .collect();
@@ -146,7 +130,8 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
         Self::with_options(models, Metric::Euclidean, Selection::Nearest)
     }
 
-    /// A controller with a chosen metric, selection rule and an optional
+    /// A controller with a chosen metric and selection rule (the actuator
+    /// limits belong to the simulated robot, `SimulationModel::saturate`).
     pub fn with_options(models: Vec<LocalModel<NX, NU>>, metric: Metric, selection: Selection) -> Result<Self, Error> {
         if models.is_empty() {
             return Err(Error::NoModels);
@@ -411,6 +396,8 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
             x: a.x.lerp(&b.x, w),
             u: if self.held_feedforward { a.u } else { a.u.lerp(&b.u, w) },
             gain: a.gain * (1.0 - w) + b.gain * w,
+            v_x: a.v_x.lerp(&b.v_x, w),
+            v_xx: a.v_xx * (1.0 - w) + b.v_xx * w,
             phase: a.phase * (1.0 - w) + b.phase * w,
         };
         (k, m)

@@ -15,7 +15,16 @@ const DT: f64 = 0.5;
 
 /// A "gait" of one model: constant control `u`, orbit start `(0, v_start)`.
 fn gait(u: f64, v_start: f64) -> (f64, Vec<LocalModel<2, 1>>) {
-    (DT, vec![LocalModel { x: vector![0.0, v_start], u: vector![u], gain: SMatrix::zeros(), phase: 0.0 }])
+    (
+        DT,
+        vec![LocalModel {
+            x: vector![0.0, v_start],
+            u: vector![u],
+            gain: SMatrix::zeros(),
+            phase: 0.0,
+            ..Default::default()
+        }],
+    )
 }
 
 fn take_off_speed(ball: &BouncingBall, u: f64, h: f64) -> f64 {
@@ -78,6 +87,7 @@ fn a_one_gait_lookahead_is_the_single_gait_controller() {
                 u: vector![1.0 + 0.1 * k as f64],
                 gain: SMatrix::from_row_slice(&[2.0, 0.5]),
                 phase: 0.02 * k as f64,
+                ..Default::default()
             })
             .collect::<Vec<_>>()
     };

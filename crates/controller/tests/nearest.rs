@@ -13,6 +13,7 @@ fn random_models(rng: &mut ChaCha8Rng, n: usize) -> Vec<LocalModel<10, 5>> {
             u: SVector::from_fn(|_, _| rng.gen_range(-50.0..50.0)),
             gain: SMatrix::from_fn(|_, _| rng.gen_range(-100.0..100.0)),
             phase: k as f64 * 0.01,
+            ..Default::default()
         })
         .collect()
 }

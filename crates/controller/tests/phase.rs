@@ -10,8 +10,20 @@ use sim::{Policy, PolicyContext, SimSettings, Simulator};
 
 fn two_models() -> Vec<LocalModel<2, 1>> {
     vec![
-        LocalModel { x: vector![0.0, 0.0], u: vector![1.0], gain: SMatrix::from([[0.0], [2.0]]), phase: 0.0 },
-        LocalModel { x: vector![1.0, 0.0], u: vector![3.0], gain: SMatrix::from([[0.0], [4.0]]), phase: 0.1 },
+        LocalModel {
+            x: vector![0.0, 0.0],
+            u: vector![1.0],
+            gain: SMatrix::from([[0.0], [2.0]]),
+            phase: 0.0,
+            ..Default::default()
+        },
+        LocalModel {
+            x: vector![1.0, 0.0],
+            u: vector![3.0],
+            gain: SMatrix::from([[0.0], [4.0]]),
+            phase: 0.1,
+            ..Default::default()
+        },
     ]
 }
 
@@ -75,7 +87,13 @@ fn a_phase_coordinate_that_does_not_increase_is_refused_by_name() {
 fn the_diagnosis_finds_the_closest_models_far_apart_along_the_orbit() {
     // six models one apart on a line, then a seventh back near the first
     let mut m: Vec<LocalModel<2, 1>> = (0..6)
-        .map(|k| LocalModel { x: vector![k as f64, 0.0], u: vector![0.0], gain: SMatrix::zeros(), phase: 0.0 })
+        .map(|k| LocalModel {
+            x: vector![k as f64, 0.0],
+            u: vector![0.0],
+            gain: SMatrix::zeros(),
+            phase: 0.0,
+            ..Default::default()
+        })
         .collect();
     m.push(LocalModel { x: vector![0.3, 0.0], ..m[0] });
     let d = selection_diagnosis(&m, &SVector::repeat(1.0), 3).unwrap();

@@ -499,16 +499,39 @@ pub struct DdpIteration {
 /// A local model of eq. (29): `u = u_bar - K (x - x_bar)` with the value's expansion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LocalModel<const NX: usize, const NU: usize> {
-    /// State on the optimal trajectory.
+    /// State on the optimal trajectory, `x_bar_k`.
     pub x: SVector<f64, NX>,
-    /// Control on the optimal trajectory.
+    /// Control on the optimal trajectory, `u_bar_k`.
     pub u: SVector<f64, NU>,
-    /// Feedback gain.
+    /// Feedback gain `K_k` (eq. 29).
     pub gain: SMatrix<f64, NU, NX>,
-    /// Value gradient.
+    /// Value gradient `V_x` at `x_bar_k`.
     pub v_x: SVector<f64, NX>,
-    /// Value Hessian.
+    /// Value Hessian `V_xx` at `x_bar_k`.
     pub v_xx: SMatrix<f64, NX, NX>,
+    /// Time since the impact at which the model applies, `k dt` \[s\].
+    pub phase: f64,
+}
+
+impl<const NX: usize, const NU: usize> Default for LocalModel<NX, NU> {
+    /// All zeros (for models built by hand, e.g. in tests).
+    fn default() -> Self {
+        Self {
+            x: SVector::zeros(),
+            u: SVector::zeros(),
+            gain: SMatrix::zeros(),
+            v_x: SVector::zeros(),
+            v_xx: SMatrix::zeros(),
+            phase: 0.0,
+        }
+    }
+}
+
+impl<const NX: usize, const NU: usize> LocalModel<NX, NU> {
+    /// The model's control at `x`: `u_bar - K (x - x_bar)` (eq. 29).
+    pub fn control(&self, x: &SVector<f64, NX>) -> SVector<f64, NU> {
+        self.u - self.gain * (x - self.x)
+    }
 }
 
 /// Time spent in each part \[s\].

@@ -1052,7 +1052,14 @@ fn finish<const NX: usize, const NU: usize>(
     let models = nodes
         .iter()
         .enumerate()
-        .map(|(k, nd)| LocalModel { x: xbar[k], u: ubar[k], gain: nd.k, v_x: nd.vx, v_xx: nd.vxx })
+        .map(|(k, nd)| LocalModel {
+            x: xbar[k],
+            u: ubar[k],
+            gain: nd.k,
+            v_x: nd.vx,
+            v_xx: nd.vxx,
+            phase: k as f64 * dt,
+        })
         .collect();
     let terminal = wrap.map_or((SVector::zeros(), SMatrix::zeros()), |w| (w.vx, w.vxx));
     DdpSolution {

@@ -8,7 +8,7 @@
 
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
 use collocation::{SqpSettings, SqpStatus};
-use controller::{LocalModel, PhaseInterpolated};
+use controller::PhaseInterpolated;
 use ddp::{DdpSettings, DdpStatus, PeriodicProblem, solve_periodic};
 use hybrid_core::numdiff::{CheckPoint, check_system};
 use hybrid_core::{HybridSystem, Rk4, Scalar, SimulationModel};
@@ -205,13 +205,11 @@ fn main() {
     assert_eq!(refined.status, DdpStatus::Converged);
 
     // stage 3: the state-only controller, its phase the hip's position ahead of the stance foot
-    let models: Vec<LocalModel<4, 2>> = (refined.models.iter().enumerate())
-        .map(|(k, m)| LocalModel { x: m.x, u: m.u, gain: m.gain, phase: k as f64 * refined.dt })
-        .collect();
     let l = robot.l();
     let phase = std::sync::Arc::new(move |x: &SVector<f64, 4>| l * x[0].sin());
     let x_end = *refined.states.last().expect("N + 1 states");
-    let mut policy = PhaseInterpolated::new(models, phase).and_then(|c| c.ending_at(x_end)).expect("valid models");
+    let mut policy =
+        PhaseInterpolated::new(refined.models.clone(), phase).and_then(|c| c.ending_at(x_end)).expect("valid models");
     let sim = Simulator::new(&robot, SimSettings::default()).expect("valid settings");
     for impulse in [0.0, 10.0, -10.0, 20.0, -20.0, 40.0, -40.0] {
         let run = sim.run(&mut policy, &refined.states[0], 8.0, &[Push::horizontal(3.0, 0.01, impulse)]);

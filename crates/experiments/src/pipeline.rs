@@ -252,7 +252,7 @@ pub fn gait_file_without_ddp(
     gait_file(robot, cfg, traj, sqp, &empty, &[])
 }
 
-/// The local models of a gait file for the controller (phase = time in the step).
+/// The local models of a gait file (phase = time in the step).
 pub fn controller_models(g: &GaitFile) -> Vec<controller::LocalModel<NX, NU>> {
     g.ddp
         .controls
@@ -262,6 +262,8 @@ pub fn controller_models(g: &GaitFile) -> Vec<controller::LocalModel<NX, NU>> {
             x: SVector::from(g.ddp.states[k]),
             u: SVector::from(*u),
             gain: SMatrix::from_fn(|i, j| g.ddp.gains[k][i][j]),
+            v_x: g.ddp.value_gradients.get(k).map_or(SVector::zeros(), |v| SVector::from(*v)),
+            v_xx: g.ddp.value_hessians.get(k).map_or(SMatrix::zeros(), |h| SMatrix::from_fn(|i, j| h[i][j])),
             phase: k as f64 * g.ddp.dt,
         })
         .collect()
