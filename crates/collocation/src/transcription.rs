@@ -776,19 +776,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> NlpProblem for
                     v[j * nz + i] += val;
                 }
             };
-            for i in 0..NX {
-                for j in 0..=i {
-                    put(v, i, j, sh.blocks.xx[(i, j)]);
-                }
-                for j in 0..NU {
-                    put(v, i, NX + j, sh.blocks.xu[(i, j)]);
-                }
-            }
-            for i in 0..NU {
-                for j in 0..=i {
-                    put(v, NX + i, NX + j, sh.blocks.uu[(i, j)]);
-                }
-            }
+            add_blocks(v, nz, &sh.blocks);
             let tp = NX + NU + p;
             for i in 0..NX {
                 put(v, i, tp, sh.xdt[i] / np);
@@ -826,19 +814,7 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> NlpProblem for
                 if pw.iter().any(|v| *v != 0.0) {
                     let mut hb = HessianBlocks::<NX, NU>::zeros();
                     sys.stage_hessian(x, u, &StageWeights::path_only(pw), &mut hb);
-                    for i in 0..NX {
-                        for j in 0..=i {
-                            put(v, i, j, hb.xx[(i, j)]);
-                        }
-                        for j in 0..NU {
-                            put(v, i, NX + j, hb.xu[(i, j)]);
-                        }
-                    }
-                    for i in 0..NU {
-                        for j in 0..=i {
-                            put(v, NX + i, NX + j, hb.uu[(i, j)]);
-                        }
-                    }
+                    add_blocks(v, nz, &hb);
                 }
             }
             if let Some(nr) = node_rows[idx] {
@@ -864,7 +840,40 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> NlpProblem for
                 work(i, el);
             }
         }
-        // event elements over (x_N, T_1..T_M)
+        self.event_hessians(w, sigma, y, ev_els);
+    }
+}
+
+/// Adds the symmetric blocks `xx`, `xu`, `uu` of `h` into the dense element
+/// `v` (row length `nz`, the interval's `(x, u, ...)` variables first).
+fn add_blocks<const NX: usize, const NU: usize>(v: &mut [f64], nz: usize, h: &HessianBlocks<NX, NU>) {
+    let mut put = |i: usize, j: usize, val: f64| {
+        v[i * nz + j] += val;
+        if i != j {
+            v[j * nz + i] += val;
+        }
+    };
+    for i in 0..NX {
+        for j in 0..=i {
+            put(i, j, h.xx[(i, j)]);
+        }
+        for j in 0..NU {
+            put(i, NX + j, h.xu[(i, j)]);
+        }
+    }
+    for i in 0..NU {
+        for j in 0..=i {
+            put(NX + i, NX + j, h.uu[(i, j)]);
+        }
+    }
+}
+
+impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Transcription<'_, Sys, NX, NU> {
+    /// The event elements of the Lagrangian Hessian, over `(x_N, T_1..T_M)`
+    /// of each phase: the guard, the reset, the impact constraints and the
+    /// discounted impact cost.
+    fn event_hessians(&self, w: &[f64], sigma: f64, y: &[f64], ev_els: &mut [HessianElement]) {
+        let (sys, m) = (self.sys, self.num_phases());
         let ne = NX + m;
         let mut erow = self.rows.events;
         let mut irow = self.rows.impact;
