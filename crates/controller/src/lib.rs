@@ -367,47 +367,55 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
         (k, (s - c[k]) / (c[k + 1] - c[k]))
     }
 
-    /// The interpolated local model at the phase of `x`.
+    /// The interpolated local model at the phase of `x` (its value model
+    /// interpolated too).
     pub fn model_at(&self, x: &SVector<f64, NX>) -> LocalModel<NX, NU> {
-        self.model_at_phase((self.phase)(x)).1
-    }
-
-    /// The lower bracketing model and the interpolated local model at the
-    /// phase coordinate `s`.
-    fn model_at_phase(&self, s: f64) -> (usize, LocalModel<NX, NU>) {
+        let s = (self.phase)(x);
         let (k, w) = self.bracket(s);
-        let a = &self.models[k];
-        if k + 1 == self.models.len() {
-            let m = match self.end {
-                Some((x_end, s_end)) => {
-                    let last = self.coordinates[k];
-                    let w = ((s - last) / (s_end - last)).clamp(0.0, 1.0);
-                    LocalModel { x: a.x.lerp(&x_end, w), ..*a }
-                }
-                None => *a,
-            };
-            return (k, m);
-        }
-        if w == 0.0 {
-            return (k, *a);
-        }
-        let b = &self.models[k + 1];
-        let m = LocalModel {
-            x: a.x.lerp(&b.x, w),
-            u: if self.held_feedforward { a.u } else { a.u.lerp(&b.u, w) },
-            gain: a.gain * (1.0 - w) + b.gain * w,
+        let (x_bar, u, gain) = self.law_at_phase(s).1;
+        let (a, b) = (&self.models[k], &self.models[(k + 1).min(self.models.len() - 1)]);
+        let w = if k + 1 == self.models.len() { 0.0 } else { w };
+        LocalModel {
+            x: x_bar,
+            u,
+            gain,
             v_x: a.v_x.lerp(&b.v_x, w),
             v_xx: a.v_xx * (1.0 - w) + b.v_xx * w,
             phase: a.phase * (1.0 - w) + b.phase * w,
-        };
-        (k, m)
+        }
+    }
+
+    /// The lower bracketing model and the interpolated feedback law `(x_bar,
+    /// u_bar, K)` at the phase coordinate `s` (the value model is not needed
+    /// for the control, so the hot path leaves it alone).
+    #[allow(clippy::type_complexity)]
+    fn law_at_phase(&self, s: f64) -> (usize, (SVector<f64, NX>, SVector<f64, NU>, SMatrix<f64, NU, NX>)) {
+        let (k, w) = self.bracket(s);
+        let a = &self.models[k];
+        if k + 1 == self.models.len() {
+            let x = match self.end {
+                Some((x_end, s_end)) => {
+                    let last = self.coordinates[k];
+                    let w = ((s - last) / (s_end - last)).clamp(0.0, 1.0);
+                    a.x.lerp(&x_end, w)
+                }
+                None => a.x,
+            };
+            return (k, (x, a.u, a.gain));
+        }
+        if w == 0.0 {
+            return (k, (a.x, a.u, a.gain));
+        }
+        let b = &self.models[k + 1];
+        let u = if self.held_feedforward { a.u } else { a.u.lerp(&b.u, w) };
+        (k, (a.x.lerp(&b.x, w), u, a.gain * (1.0 - w) + b.gain * w))
     }
 
     /// The control at `x`: a function of `x` alone.
     pub fn control_at(&mut self, x: &SVector<f64, NX>) -> SVector<f64, NU> {
-        let (k, model) = self.model_at_phase((self.phase)(x));
+        let (k, (x_bar, u, gain)) = self.law_at_phase((self.phase)(x));
         self.last_model = k;
-        model.control(x)
+        u - gain * (x - x_bar)
     }
 }
 
