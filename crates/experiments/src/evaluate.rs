@@ -653,6 +653,22 @@ struct LimitsReport<'a> {
 }
 
 impl LimitsReport<'_> {
+    /// With `run`, the limits of every controller under the fall criterion
+    /// and under the feasible-contact one (`limits(contact)`), reported and
+    /// returned as JSON; without, none.
+    fn sweep(
+        &self,
+        run: bool,
+        limits: impl Fn(bool) -> Vec<(Controller, f64, f64)>,
+        rep: &dyn Reporter,
+    ) -> (Option<serde_json::Value>, Option<serde_json::Value>) {
+        if !run {
+            return (None, None);
+        }
+        let (lim, limc) = (limits(false), limits(true));
+        self.emit(&lim, &limc, rep)
+    }
+
     /// Reports the limits under the fall criterion beside those
     /// keeping the contact feasible, and returns both as JSON.
     fn emit(
@@ -869,23 +885,17 @@ pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate
         },
         out,
     )?;
-    let (max_push, max_push_contact) = if o.sweep {
-        let lim = push_limits(s, &s.controllers(), at, window, false);
-        let limc = push_limits(s, &s.controllers(), at, window, true);
-        LimitsReport {
-            heading: format!(
-                "largest push survived (bisection to {} N s, {window} s after the push; fall criterion | also keeping the contact feasible):",
-                e.sweep_push_resolution
-            ),
-            directions: ("forward", "backward"),
-            unit: "N s",
-            width: 6,
-            paper: "PD 5 N s, proposed 36 N s",
-        }
-        .emit(&lim, &limc, rep)
-    } else {
-        (None, None)
-    };
+    let (max_push, max_push_contact) = LimitsReport {
+        heading: format!(
+            "largest push survived (bisection to {} N s, {window} s after the push; fall criterion | also keeping the contact feasible):",
+            e.sweep_push_resolution
+        ),
+        directions: ("forward", "backward"),
+        unit: "N s",
+        width: 6,
+        paper: "PD 5 N s, proposed 36 N s",
+    }
+    .sweep(o.sweep, |contact| push_limits(s, &s.controllers(), at, window, contact), rep);
     let art = PushArtifact {
         schema: "evaluate-push/2",
         default_controller: Controller::DEFAULT.name(),
@@ -963,23 +973,17 @@ pub fn incline(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
         let (a, b) = (&ev[ev.len() - 3], &ev[ev.len() - 1]);
         (b.stance_position[0] - a.stance_position[0]) / (b.time - a.time)
     });
-    let (max_incline, max_incline_contact) = if o.sweep {
-        let lim = slope_limits(s, &s.controllers(), duration, false);
-        let limc = slope_limits(s, &s.controllers(), duration, true);
-        LimitsReport {
-            heading: format!(
-                "steepest slope walked for {duration} s (bisection to {} degrees; fall criterion | also keeping the contact feasible):",
-                e.sweep_slope_resolution
-            ),
-            directions: ("uphill", "downhill"),
-            unit: "deg",
-            width: 5,
-            paper: "PD 3 degrees, proposed 30 degrees",
-        }
-        .emit(&lim, &limc, rep)
-    } else {
-        (None, None)
-    };
+    let (max_incline, max_incline_contact) = LimitsReport {
+        heading: format!(
+            "steepest slope walked for {duration} s (bisection to {} degrees; fall criterion | also keeping the contact feasible):",
+            e.sweep_slope_resolution
+        ),
+        directions: ("uphill", "downhill"),
+        unit: "deg",
+        width: 5,
+        paper: "PD 3 degrees, proposed 30 degrees",
+    }
+    .sweep(o.sweep, |contact| slope_limits(s, &s.controllers(), duration, contact), rep);
     let art = InclineArtifact {
         schema: "evaluate-incline/2",
         default_controller: Controller::DEFAULT.name(),

@@ -105,18 +105,23 @@ fn full_second_derivative_tensors_are_consistent_with_contractions() {
     assert!(hybrid_core::numdiff::relative_error(&exact, &fd, 1e-8) < 1e-6);
 }
 
-#[test]
-fn toy_systems_pass_the_checker() {
-    let rk4 = Rk4::new(4);
-    let ball = BouncingBall { discount: 0.5, impact_weight: 0.1, ..Default::default() };
-    let at = CheckPoint {
+/// A point of the bouncing ball's state space with generic weights.
+fn ball_point() -> CheckPoint<2, 1> {
+    CheckPoint {
         x: vector![0.7, -1.0],
         u: vector![2.0],
         dt: 0.05,
         flow_weights: vector![1.0, -0.5],
         cost_weight: 1.0,
         path_weights: vec![],
-    };
+    }
+}
+
+#[test]
+fn toy_systems_pass_the_checker() {
+    let rk4 = Rk4::new(4);
+    let ball = BouncingBall { discount: 0.5, impact_weight: 0.1, ..Default::default() };
+    let at = ball_point();
     check_system(&ball, &rk4, &at).assert_ok(1e-6);
 
     let lin = LinearReset::<2, 1> {
@@ -345,14 +350,7 @@ impl HybridSystem<2, 1> for WrongJacobian {
 #[test]
 fn a_wrong_derivative_is_reported_by_its_check_and_entry() {
     let rk4 = Rk4::new(2);
-    let at = CheckPoint {
-        x: vector![0.7, -1.0],
-        u: vector![2.0],
-        dt: 0.05,
-        flow_weights: vector![1.0, -0.5],
-        cost_weight: 1.0,
-        path_weights: vec![],
-    };
+    let at = ball_point();
     let report = check_system(&WrongJacobian(Default::default()), &rk4, &at);
     let flow = report.failures(1e-6).into_iter().find(|c| c.name == "flow f_x").expect("flow f_x fails");
     assert_eq!(flow.worst_entry, (1, 0));
