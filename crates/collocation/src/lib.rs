@@ -16,7 +16,11 @@
 //!   hybrid trajectory of any [`hybrid_core::HybridSystem`]: RK4 defects
 //!   (with substeps), event conditions through the guard and the reset map,
 //!   bounds, path and node inequalities, and the discounted infinite-horizon
-//!   cost, with exact sparse derivatives.
+//!   cost, with exact sparse derivatives; [`transcription::PeriodicTrajectory::resample`]
+//!   puts a solution on the grid of a DDP refinement.
+//!
+//! A periodic orbit of a bouncing ball, start to end: `cargo run --release -p
+//! collocation --example bouncing_ball_orbit` (`examples/bouncing_ball_orbit.rs`).
 
 mod active_set;
 pub mod nlp;

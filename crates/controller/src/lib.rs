@@ -1,6 +1,8 @@
 //! # controller
 //!
-//! Feedback laws for periodic tasks, as [`hybrid_core::Policy`]s:
+//! Feedback laws for periodic tasks, as [`hybrid_core::Policy`]s (DDP's
+//! local models to a walking compass gait under pushes: `cargo run --release
+//! -p experiments --example compass_gait`):
 //!
 //! * [`PhaseInterpolated`]: eq. (30) as a function of the state alone: the
 //!   local models of eq. (29) interpolated along the orbit at the phase of

@@ -54,6 +54,11 @@
 //! stabilised from the first iteration (classical DDP rather than a
 //! multiple-shooting variant: the paper's algorithm, and the gains are needed
 //! as the output anyway).
+//!
+//! A discounted periodic DDP through an impact, start to end: `cargo run
+//! --release -p ddp --example bouncing_ball_ddp` (`examples/bouncing_ball_ddp.rs`);
+//! a walker from collocation through DDP to a controller and a push: `cargo
+//! run --release -p experiments --example compass_gait`.
 
 mod floquet;
 mod solver;
