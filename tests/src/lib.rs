@@ -2,7 +2,7 @@
 //! pipeline of `cargo xtask optimize` run in-process with the default
 //! configuration, without printing or writing files.
 
-use biped5::Biped;
+use biped5::WalkingProblem;
 use biped5::{NU, NX};
 use collocation::SqpSolution;
 use collocation::transcription::PeriodicTrajectory;
@@ -16,7 +16,7 @@ pub struct Gait {
     /// The configuration used (defaults with `cost.desired_speed` set).
     pub cfg: Config,
     /// The robot at that speed.
-    pub robot: Biped,
+    pub robot: WalkingProblem,
     /// The optimal periodic trajectory.
     pub trajectory: PeriodicTrajectory<NX, NU>,
     /// The SQP's result.

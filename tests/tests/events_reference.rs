@@ -9,6 +9,7 @@
 //! integrations, not of the location), and each is located to 1e-9 s of
 //! its own crossing (guard over guard rate at the located state).
 
+use biped5::HipForce;
 use std::sync::OnceLock;
 
 use e2e_tests::{Refined, refined_gait};
@@ -35,7 +36,7 @@ fn check(cases: u32) {
     let worst = std::cell::Cell::new(0.0f64);
     runner
         .run(&(-25.0..25.0f64, 0.3..1.5f64, -3.0..5.0f64), |(impulse, at, slope)| {
-            let push = [Push::horizontal(at, 0.01, impulse)];
+            let push = [Push::impulse(at, 0.01, HipForce::new(impulse, 0.0))];
             let horizon = 2.5;
             let run = simulate(&cfg, &r.file, Controller::ProposedPhase, slope, &push, horizon, false)
                 .expect("valid settings");
@@ -67,8 +68,8 @@ fn check(cases: u32) {
                 // rate at the located state is the time to the crossing
                 let xm = SVector::from(e.x_minus);
                 let g = robot.guard(&xm);
-                let v = robot.kinematics(&xm).swing_foot.vel;
-                let rate = v[1] - robot.slope().tan() * v[0];
+                let v = robot.system.kinematics(&xm).swing_foot.vel;
+                let rate = v[1] - robot.system.slope().tan() * v[0];
                 prop_assert!(g <= 0.0 && rate < 0.0, "impact {k}: guard {g}, rate {rate}");
                 prop_assert!(-g / -rate < 1e-9, "impact {k} located {} s past the crossing", g / rate);
             }

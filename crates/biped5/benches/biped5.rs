@@ -3,7 +3,7 @@
 
 use std::hint::black_box;
 
-use biped5::Biped;
+use biped5::WalkingProblem;
 use criterion::{Criterion, criterion_group, criterion_main};
 use hybrid_core::{HybridSystem, Rk4, StepHessian};
 use nalgebra::SVector;
@@ -16,7 +16,7 @@ fn fixture() -> (SVector<f64, 10>, SVector<f64, 5>) {
 }
 
 fn bench(c: &mut Criterion) {
-    let robot = Biped::default();
+    let robot = WalkingProblem::default();
     let (x, u) = fixture();
     let rk4 = Rk4::new(1);
     let dt = 0.01;

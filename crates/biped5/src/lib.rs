@@ -1,11 +1,13 @@
 //! # biped5
 //!
 //! The five-link planar biped of Liu and Atkeson (Table 1) as a
-//! [`hybrid_core::HybridSystem`]: single-support dynamics (eqs. 31-32), the
-//! swing-foot guard on a sloped ground line, the 7-DoF impact map of
-//! Appendix A with its impulse and the relabelling `E` (eqs. 33-39), the
-//! ground reaction force and centre of pressure, the cost of section 3.3
-//! (Table 2) and the contact constraints of docs/model.md section 7.
+//! [`hybrid_core::HybridSystem`], [`Biped`]: single-support dynamics (eqs.
+//! 31-32), the swing-foot guard on a sloped ground line, the 7-DoF impact map
+//! of Appendix A with its impulse and the relabelling `E` (eqs. 33-39), the
+//! ground reaction force and centre of pressure. The task of walking,
+//! [`WalkingTask`], is posed on it apart: the cost of section 3.3 (Table 2)
+//! and the contact constraints of docs/model.md section 7;
+//! [`WalkingProblem`] is the two together, what the solvers take.
 //!
 //! Coordinates (docs/model.md section 3): `x = (q, qdot)`, `q = (q1..q5)` relative
 //! joint angles (stance ankle, stance knee, stance hip, swing hip, swing
@@ -55,6 +57,7 @@ pub use impact::{ContactViolation, Impact};
 use model::Chain;
 pub use model::NQ;
 pub use params::{BipedParams, ContactParams, CostWeights, Link};
+pub use system::{HipForce, WalkingProblem, WalkingTask};
 
 /// State dimension.
 pub const NX: usize = 10;
@@ -77,14 +80,13 @@ pub enum Error {
 }
 
 /// The five-link biped on a ground line of slope `slope` (radians, uphill
-/// positive), with its cost weights and contact limits.
+/// positive), with its contact limits: the dynamics alone. The cost of
+/// walking is the [`WalkingTask`] posed on it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Biped {
     /// Physical parameters (Table 1).
     pub params: BipedParams,
-    /// Cost weights (Table 2).
-    pub cost: CostWeights,
-    /// Contact limits (friction, CoP).
+    /// Contact limits (the ground's friction, the foot's length).
     pub contact: ContactParams,
     /// Every joint torque saturates at `|u_i| <=` this \[N m\] before it
     /// reaches the plant in a simulation (docs/model.md section 10; default the
@@ -98,8 +100,7 @@ pub struct Biped {
 impl Default for Biped {
     fn default() -> Self {
         // The defaults are Table 1 and Table 2, which validate.
-        Self::new(BipedParams::default(), CostWeights::default(), ContactParams::default(), 0.0)
-            .expect("the default parameters are valid")
+        Self::new(BipedParams::default(), ContactParams::default(), 0.0).expect("the default parameters are valid")
     }
 }
 
@@ -144,9 +145,8 @@ pub struct Contact {
 
 impl Biped {
     /// A biped with the given parameters on a ground of slope `slope` \[rad\].
-    pub fn new(params: BipedParams, cost: CostWeights, contact: ContactParams, slope: f64) -> Result<Self, Error> {
+    pub fn new(params: BipedParams, contact: ContactParams, slope: f64) -> Result<Self, Error> {
         params.validate()?;
-        cost.validate()?;
         contact.validate()?;
         if !(slope.is_finite() && slope.abs() < 1.2) {
             return Err(Error::InvalidParameter {
@@ -156,7 +156,7 @@ impl Biped {
             });
         }
         let torque_limit = GaitBounds::default().torque_limit;
-        Ok(Self { chain: Chain::new(&params), params, cost, contact, torque_limit, slope, tan_slope: slope.tan() })
+        Ok(Self { chain: Chain::new(&params), params, contact, torque_limit, slope, tan_slope: slope.tan() })
     }
 
     /// The same robot whose actuators saturate at `|u_i| <= limit` \[N m\].
@@ -179,19 +179,12 @@ impl Biped {
 
     /// The same robot on another slope \[rad\].
     pub fn with_slope(&self, slope: f64) -> Result<Self, Error> {
-        Self::new(self.params, self.cost, self.contact, slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
+        Self::new(self.params, self.contact, slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
     }
 
     /// The same robot with other contact limits.
     pub fn with_contact(&self, contact: ContactParams) -> Result<Self, Error> {
-        Self::new(self.params, self.cost, contact, self.slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
-    }
-
-    /// The same robot with another desired speed [m/s].
-    pub fn with_speed(&self, speed: f64) -> Result<Self, Error> {
-        let mut cost = self.cost;
-        cost.desired_speed = speed;
-        Self::new(self.params, cost, self.contact, self.slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
+        Self::new(self.params, contact, self.slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
     }
 
     /// Ground slope \[rad\], uphill positive.

@@ -1,19 +1,52 @@
-//! The biped as a [`HybridSystem`] and a [`SimulationModel`].
+//! The biped as a [`HybridSystem`] and a [`SimulationModel`], and the
+//! walking task posed on it.
 
 use nalgebra::{SMatrix, SVector};
 
 use hybrid_core::{
-    CostResidualRows, EventReport, HessianBlocks, HybridSystem, Scalar, SimulationModel, StageFirstOrder, StageWeights,
+    CostResidualRows, EventReport, HessianBlocks, HybridSystem, Problem, Scalar, SimulationModel, StageFirstOrder,
+    StageWeights, Task,
 };
 
-use crate::Biped;
 use crate::expansion::{Expansion, ForceFunctional, NZ, to_joint_gradient, to_joint_hessian};
 use crate::model::{self, NQ};
+use crate::{Biped, CostWeights, Error};
+
+/// The task of walking (docs/model.md sections 6-7): the running and impact
+/// costs of Table 2 with their desired speed and discount, and the
+/// constraints of a step: the contact constraints on the stance foot (with
+/// the robot's friction and foot length, [`Biped::contact`]), the swing foot
+/// above the ground, and an admissible impact.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WalkingTask {
+    cost: CostWeights,
+}
+
+impl WalkingTask {
+    /// The task with the cost weights `cost`, refused when a weight is invalid.
+    pub fn new(cost: CostWeights) -> Result<Self, Error> {
+        cost.validate()?;
+        Ok(Self { cost })
+    }
+
+    /// The cost weights.
+    pub fn cost(&self) -> &CostWeights {
+        &self.cost
+    }
+
+    /// The same task at another desired speed [m/s].
+    pub fn with_speed(&self, speed: f64) -> Result<Self, Error> {
+        Self::new(CostWeights { desired_speed: speed, ..self.cost })
+    }
+}
+
+/// The biped with the walking task posed on it, what the solvers take.
+pub type WalkingProblem = Problem<Biped, WalkingTask>;
 
 /// Number of path constraints (docs/model.md section 7, see the crate docs for the order).
 pub const NUM_PATH: usize = 5;
 
-/// Number of running-cost residuals ([`HybridSystem::cost_residuals`]).
+/// Number of running-cost residuals ([`OptimalControlProblem::cost_residuals`]).
 pub const NUM_RESIDUALS: usize = 9;
 
 impl Biped {
@@ -44,7 +77,13 @@ impl Biped {
 
     /// Flow, cost and first derivatives; returns the cost terms (for the
     /// Gauss-Newton Hessian).
-    fn first_order(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, out: &mut StageFirstOrder<10, 5>) -> CostTerms {
+    fn first_order(
+        &self,
+        w: &CostWeights,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        out: &mut StageFirstOrder<10, 5>,
+    ) -> CostTerms {
         let e = self.expansion(x, u);
         // alpha_z J (rows of the Jacobian over (q, v, u)), then a = T^{-1} alpha
         let mut rows = [[0.0; NZ]; NQ];
@@ -67,33 +106,38 @@ impl Biped {
                 }
             }
         }
-        let ct = self.cost_terms(&e);
+        let ct = self.cost_terms(w, &e);
         let g = to_joint_gradient(&ct.grad);
         let mut c = ct.val;
         for i in 0..5 {
-            c += self.cost.torque[i] * u[i] * u[i];
+            c += w.torque[i] * u[i] * u[i];
         }
         out.c = c;
         for j in 0..10 {
             out.cx[j] = g[j];
         }
         for j in 0..5 {
-            out.cu[j] = g[10 + j] + 2.0 * self.cost.torque[j] * u[j];
+            out.cu[j] = g[10 + j] + 2.0 * w.torque[j] * u[j];
         }
         ct
     }
 
     /// The accelerations and the unweighted terms of the running cost
     /// (docs/model.md section 6) at one point, for any scalar.
-    fn cost_terms_generic<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> GenericCostTerms<S> {
+    fn cost_terms_generic<S: Scalar>(
+        &self,
+        w: &CostWeights,
+        x: &SVector<S, 10>,
+        u: &SVector<S, 5>,
+    ) -> GenericCostTerms<S> {
         let ch = self.chain();
         let (th, om) = model::absolute_state(x);
         let tr = model::Trig::new(&th);
         let tau = model::torques_to_absolute(u.as_slice());
         let alpha = ch.accel_trig(&tr, &om, &tau);
-        let speed_error = model::point_velocity(&ch.hip, &tr, &om)[0] - self.cost.desired_speed;
+        let speed_error = model::point_velocity(&ch.hip, &tr, &om)[0] - w.desired_speed;
         let f1h = ch.ground_force_trig(&tr, &om, &alpha)[0];
-        let d = self.swing_height_trig(&tr) - self.cost.clearance_height;
+        let d = self.swing_height_trig(&tr) - w.clearance_height;
         GenericCostTerms { alpha, speed_error, f1h, clearance_gap: (d.re() < 0.0).then_some(d), torso_rate: om[2] }
     }
 
@@ -105,9 +149,8 @@ impl Biped {
 
     /// Running cost value, its gradient over z = (theta, omega, tau) without
     /// the torque term, and the pieces the Hessian needs.
-    fn cost_terms(&self, e: &Expansion) -> CostTerms {
+    fn cost_terms(&self, w: &CostWeights, e: &Expansion) -> CostTerms {
         let ch = self.chain();
-        let w = &self.cost;
         let mut val = 0.0;
         let mut grad = [0.0; NZ];
         // hip speed
@@ -214,17 +257,28 @@ impl HybridSystem<10, 5> for Biped {
         self.impact_map(x).x_plus
     }
 
+    fn guard_enabled(&self, x: &SVector<f64, 10>) -> bool {
+        self.kinematics(x).swing_foot.pos[0] > 0.0
+    }
+}
+
+impl Task<Biped, 10, 5> for WalkingTask {
     /// docs/model.md section 6: `u^T W_u u + w_v (p3h_dot - v_d)^2 + w_r f1h^2 +
     /// w_c min(0, height - h_d)^2 + w_t (qdot1 + qdot2 + qdot3)^2`.
-    fn running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
-        self.flow_and_running_cost(x, u).1
+    fn running_cost<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
+        self.flow_and_running_cost(sys, x, u).1
     }
 
     /// One evaluation of the angles' sines and cosines and of the
     /// accelerations for both (the running cost needs the ground force).
-    fn flow_and_running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> (SVector<S, 10>, S) {
+    fn flow_and_running_cost<S: Scalar>(
+        &self,
+        sys: &Biped,
+        x: &SVector<S, 10>,
+        u: &SVector<S, 5>,
+    ) -> (SVector<S, 10>, S) {
         let w = &self.cost;
-        let t = self.cost_terms_generic(x, u);
+        let t = sys.cost_terms_generic(&self.cost, x, u);
         let mut c = S::zero();
         for i in 0..5 {
             c += u[i] * u[i] * w.torque[i];
@@ -239,9 +293,9 @@ impl HybridSystem<10, 5> for Biped {
     }
 
     /// `w_I (p2h_dot)^2` at the pre-impact state.
-    fn impact_cost<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
+    fn impact_cost<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>) -> S {
         let (th, om) = model::absolute_state(x);
-        let v = self.chain().point_velocity(&self.chain().swing_foot, &th, &om);
+        let v = sys.chain().point_velocity(&sys.chain().swing_foot, &th, &om);
         v[0] * v[0] * self.cost.impact
     }
 
@@ -249,21 +303,17 @@ impl HybridSystem<10, 5> for Biped {
         self.cost.discount
     }
 
-    fn guard_enabled(&self, x: &SVector<f64, 10>) -> bool {
-        self.kinematics(x).swing_foot.pos[0] > 0.0
-    }
-
     fn num_path_constraints(&self) -> usize {
         NUM_PATH
     }
 
-    fn path_constraints<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
-        let ch = self.chain();
+    fn path_constraints<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+        let ch = sys.chain();
         let (th, om) = model::absolute_state(x);
         let tau = model::torques_to_absolute(u.as_slice());
         let al = ch.accel_abs(&th, &om, &tau);
         let f1 = ch.ground_force(&th, &om, &al);
-        for (i, (g, cu)) in self.path_rows().iter().enumerate() {
+        for (i, (g, cu)) in sys.path_rows().iter().enumerate() {
             out[i] = f1[0] * g.gh + f1[1] * g.gv + u[0] * *cu;
         }
     }
@@ -273,8 +323,8 @@ impl HybridSystem<10, 5> for Biped {
     }
 
     /// The swing foot stays above the ground: `-height <= 0`.
-    fn node_constraints<S: Scalar>(&self, x: &SVector<S, 10>, out: &mut [S]) {
-        out[0] = -self.guard(x);
+    fn node_constraints<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, out: &mut [S]) {
+        out[0] = -sys.guard(x);
     }
 
     fn num_impact_constraints(&self) -> usize {
@@ -282,12 +332,12 @@ impl HybridSystem<10, 5> for Biped {
     }
 
     /// `gdot <= 0` (moving down through the ground line) and `-p2h <= 0` (ahead).
-    fn impact_constraints<S: Scalar>(&self, x: &SVector<S, 10>, out: &mut [S]) {
+    fn impact_constraints<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, out: &mut [S]) {
         let (th, om) = model::absolute_state(x);
-        let ch = self.chain();
+        let ch = sys.chain();
         let v = ch.point_velocity(&ch.swing_foot, &th, &om);
         let p = ch.point(&ch.swing_foot, &th);
-        out[0] = v[1] - v[0] * self.tan_slope;
+        out[0] = v[1] - v[0] * sys.tan_slope;
         out[1] = -p[0];
     }
 
@@ -298,9 +348,9 @@ impl HybridSystem<10, 5> for Biped {
         NUM_RESIDUALS
     }
 
-    fn cost_residuals<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+    fn cost_residuals<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
         let w = &self.cost;
-        let t = self.cost_terms_generic(x, u);
+        let t = sys.cost_terms_generic(&self.cost, x, u);
         for i in 0..5 {
             out[i] = u[i] * w.torque[i].sqrt();
         }
@@ -313,12 +363,13 @@ impl HybridSystem<10, 5> for Biped {
     /// The residual rows from the gradients that the first order computes anyway.
     fn stage_first_order_residuals(
         &self,
+        sys: &Biped,
         x: &SVector<f64, 10>,
         u: &SVector<f64, 5>,
         out: &mut StageFirstOrder<10, 5>,
         rows: &mut CostResidualRows<10, 5>,
     ) {
-        let ct = self.first_order(x, u, out);
+        let ct = sys.first_order(&self.cost, x, u, out);
         let w = &self.cost;
         rows.len = NUM_RESIDUALS;
         for i in 0..5 {
@@ -343,19 +394,26 @@ impl HybridSystem<10, 5> for Biped {
         set(8, w.torso_rate, ct.om2, &torso);
     }
 
-    fn stage_first_order(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, out: &mut StageFirstOrder<10, 5>) {
-        self.first_order(x, u, out);
+    fn stage_first_order(
+        &self,
+        sys: &Biped,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        out: &mut StageFirstOrder<10, 5>,
+    ) {
+        sys.first_order(&self.cost, x, u, out);
     }
 
     fn stage_hessian(
         &self,
+        sys: &Biped,
         x: &SVector<f64, 10>,
         u: &SVector<f64, 5>,
         weights: &StageWeights<'_, 10>,
         out: &mut HessianBlocks<10, 5>,
     ) {
-        let ch = self.chain();
-        let e = self.expansion(x, u);
+        let ch = sys.chain();
+        let e = sys.expansion(x, u);
         let mut h = [[0.0; NZ]; NZ];
         // flow: mu_a . a = (T^{-T} mu_a) . alpha
         let mu_a: [f64; NQ] = std::array::from_fn(|i| weights.flow[5 + i]);
@@ -363,7 +421,7 @@ impl HybridSystem<10, 5> for Biped {
         let wc = weights.cost;
         if wc != 0.0 {
             let w = &self.cost;
-            let ct = self.cost_terms(&e);
+            let ct = sys.cost_terms(&self.cost, &e);
             // hip speed: 2 w_v (g g^T + e H), H diagonal blocks
             add_outer(&mut h, 2.0 * wc * w.speed, &ct.gvh);
             let lh = &ch.hip;
@@ -387,13 +445,13 @@ impl HybridSystem<10, 5> for Biped {
                 add_outer(&mut h, 2.0 * wc * w.clearance, &ct.gh);
                 let l2 = &ch.swing_foot;
                 for k in 0..NQ {
-                    h[k][k] += 2.0 * wc * w.clearance * ct.dc * l2[k] * (-e.cth[k] - self.tan_slope * e.sth[k]);
+                    h[k][k] += 2.0 * wc * w.clearance * ct.dc * l2[k] * (-e.cth[k] - sys.tan_slope * e.sth[k]);
                 }
             }
             h[NQ + 2][NQ + 2] += 2.0 * wc * w.torso_rate;
         }
         if !weights.path.is_empty() {
-            for (i, (g, _)) in self.path_rows().iter().enumerate() {
+            for (i, (g, _)) in sys.path_rows().iter().enumerate() {
                 let lam = weights.path[i];
                 if lam != 0.0 {
                     g.add_direct_hessian(ch, &e, lam, &mut h);
@@ -422,10 +480,18 @@ impl HybridSystem<10, 5> for Biped {
         }
     }
 
-    fn path_jacobian(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, b: &mut [f64], jx: &mut [f64], ju: &mut [f64]) {
-        let ch = self.chain();
-        let e = self.expansion(x, u);
-        for (i, (g, cu)) in self.path_rows().iter().enumerate() {
+    fn path_jacobian(
+        &self,
+        sys: &Biped,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        b: &mut [f64],
+        jx: &mut [f64],
+        ju: &mut [f64],
+    ) {
+        let ch = sys.chain();
+        let e = sys.expansion(x, u);
+        for (i, (g, cu)) in sys.path_rows().iter().enumerate() {
             b[i] = g.value(ch, &e) + cu * u[0];
             let gr = to_joint_gradient(&g.gradient(ch, &e));
             jx[i * 10..(i + 1) * 10].copy_from_slice(&gr[..10]);
@@ -435,14 +501,27 @@ impl HybridSystem<10, 5> for Biped {
     }
 }
 
+/// A push on the biped: a force `(F_h, F_v)` \[N\] on its hip, world horizontal and vertical.
+pub type HipForce = nalgebra::Vector2<f64>;
+
 impl SimulationModel<10, 5> for Biped {
+    type Force = HipForce;
+    /// The stance ankle's world position \[m\] (the step frame's origin).
+    type Frame = [f64; 2];
+
     /// The flow under a force `(F_h, F_v)` \[N\] on the hip: `u + J_hip^T F`.
-    fn forced_flow(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &[f64; 2]) -> SVector<f64, 10> {
+    fn forced_flow(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &HipForce) -> SVector<f64, 10> {
         if force[0] == 0.0 && force[1] == 0.0 {
             return self.flow(x, u);
         }
         let q: [f64; 5] = std::array::from_fn(|i| x[i]);
-        self.flow(x, &(u + self.hip_force_to_joints(&q, force)))
+        self.flow(x, &(u + self.hip_force_to_joints(&q, &[force[0], force[1]])))
+    }
+
+    /// The new stance ankle: the swing foot at the impact.
+    fn next_frame(&self, frame: &[f64; 2], x_minus: &SVector<f64, 10>) -> [f64; 2] {
+        let foot = self.kinematics(x_minus).swing_foot.pos;
+        [frame[0] + foot[0], frame[1] + foot[1]]
     }
 
     /// The swing foot passing under the ground line ahead of the stance foot
@@ -463,7 +542,7 @@ impl SimulationModel<10, 5> for Biped {
         self.guard_and_failure(x).1
     }
 
-    /// The swing-foot height ([`HybridSystem::guard`]) and [`Self::failure`]
+    /// The swing-foot height ([`OptimalControlProblem::guard`]) and [`Self::failure`]
     /// from one evaluation of the sines and cosines.
     fn guard_and_failure(&self, x: &SVector<f64, 10>) -> (f64, Option<&'static str>) {
         let ch = self.chain();
@@ -488,24 +567,19 @@ impl SimulationModel<10, 5> for Biped {
 
     fn event_report(&self, x_minus: &SVector<f64, 10>) -> EventReport {
         let imp = self.impact(x_minus);
-        let k = self.kinematics(x_minus);
-        EventReport {
-            impulse: imp.impulse.to_vec(),
-            violations: imp.violations.iter().map(|v| v.name()).collect(),
-            frame_shift: k.swing_foot.pos,
-        }
+        EventReport { impulse: imp.impulse.to_vec(), violations: imp.violations.iter().map(|v| v.name()).collect() }
     }
 
     fn output_names(&self) -> &'static [&'static str] {
         &["f1h", "f1v", "f_normal", "f_tangential", "cop", "com_x", "com_y", "com_vx", "com_vy", "hip_x", "hip_vx"]
     }
 
-    fn outputs(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &[f64; 2], out: &mut [f64]) {
+    fn outputs(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &HipForce, out: &mut [f64]) {
         let ue = if force[0] == 0.0 && force[1] == 0.0 {
             *u
         } else {
             let q: [f64; 5] = std::array::from_fn(|i| x[i]);
-            u + self.hip_force_to_joints(&q, force)
+            u + self.hip_force_to_joints(&q, &[force[0], force[1]])
         };
         // The ground force balances the hip force too; the stance ankle torque is u1 alone.
         let mut c = self.contact(x, &ue);

@@ -1,8 +1,8 @@
 //! Shared fixtures: random states in the walking range and an AD-only twin.
 #![allow(dead_code)]
 
-use biped5::Biped;
-use hybrid_core::{HybridSystem, Rk4, Scalar};
+use biped5::{Biped, WalkingProblem, WalkingTask};
+use hybrid_core::{Problem, Rk4, Scalar, Task};
 use nalgebra::SVector;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -24,25 +24,17 @@ pub fn random_control(rng: &mut ChaCha8Rng) -> SVector<f64, 5> {
     SVector::from_fn(|_, _| rng.gen_range(-80.0..80.0))
 }
 
-/// The biped with only its generic methods: every derivative hook takes the
-/// num-dual default, so it is an independent reference for the analytic hooks.
-pub struct AdBiped(pub Biped);
+/// The walking task with only its generic methods: every derivative hook
+/// takes the num-dual default, so it is an independent reference for the
+/// analytic hooks.
+pub struct AdWalking(pub WalkingTask);
 
-impl HybridSystem<10, 5> for AdBiped {
-    fn flow<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> SVector<S, 10> {
-        self.0.flow(x, u)
+impl Task<Biped, 10, 5> for AdWalking {
+    fn running_cost<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
+        self.0.running_cost(sys, x, u)
     }
-    fn guard<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
-        self.0.guard(x)
-    }
-    fn reset<S: Scalar>(&self, x: &SVector<S, 10>) -> SVector<S, 10> {
-        self.0.reset(x)
-    }
-    fn running_cost<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>) -> S {
-        self.0.running_cost(x, u)
-    }
-    fn impact_cost<S: Scalar>(&self, x: &SVector<S, 10>) -> S {
-        self.0.impact_cost(x)
+    fn impact_cost<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>) -> S {
+        self.0.impact_cost(sys, x)
     }
     fn discount_rate(&self) -> f64 {
         self.0.discount_rate()
@@ -50,15 +42,20 @@ impl HybridSystem<10, 5> for AdBiped {
     fn num_cost_residuals(&self) -> usize {
         self.0.num_cost_residuals()
     }
-    fn cost_residuals<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
-        self.0.cost_residuals(x, u, out)
+    fn cost_residuals<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+        self.0.cost_residuals(sys, x, u, out)
     }
     fn num_path_constraints(&self) -> usize {
         self.0.num_path_constraints()
     }
-    fn path_constraints<S: Scalar>(&self, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
-        self.0.path_constraints(x, u, out)
+    fn path_constraints<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
+        self.0.path_constraints(sys, x, u, out)
     }
+}
+
+/// The problem `p` with its task's derivative hooks replaced by num-dual's.
+pub fn ad_twin(p: &WalkingProblem) -> Problem<Biped, AdWalking> {
+    Problem::new(p.system.clone(), AdWalking(p.task))
 }
 
 /// The largest deviation of the energy from its start along the unactuated
@@ -75,7 +72,7 @@ pub fn energy_drift(robot: &Biped, x0: &SVector<f64, 10>, dt: f64, duration: f64
     let mut drift: f64 = 0.0;
     let steps = (duration / dt).round() as usize;
     for _ in 0..steps {
-        x = rk4.step_f64(robot, &x, &u, dt).0;
+        x = rk4.step_state(robot, &x, &u, dt);
         drift = drift.max((e(&x) - e0).abs());
     }
     (drift, e0)

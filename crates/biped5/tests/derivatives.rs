@@ -3,24 +3,27 @@
 
 mod common;
 
-use biped5::Biped;
-use common::{AdBiped, random_control, random_state};
+use biped5::{Biped, WalkingProblem};
+use common::{ad_twin, random_control, random_state};
 use hybrid_core::numdiff::{CheckPoint, check_system};
-use hybrid_core::{CostResidualRows, HessianBlocks, HybridSystem, Rk4, StageFirstOrder, StageWeights};
+use hybrid_core::{CostResidualRows, HessianBlocks, OptimalControlProblem, Rk4, StageFirstOrder, StageWeights};
 use nalgebra::SVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn robots() -> Vec<Biped> {
+fn robots() -> Vec<WalkingProblem> {
     let flat = Biped::default();
-    vec![flat.clone(), flat.with_slope(0.17).unwrap(), flat.with_slope(-0.1).unwrap()]
+    [flat.clone(), flat.with_slope(0.17).unwrap(), flat.with_slope(-0.1).unwrap()]
+        .into_iter()
+        .map(|robot| WalkingProblem::new(robot, Default::default()))
+        .collect()
 }
 
 #[test]
 fn analytic_hooks_equal_automatic_differentiation() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for robot in robots() {
-        let ad = AdBiped(robot.clone());
+        let ad = ad_twin(&robot);
         for _ in 0..40 {
             let x = random_state(&mut rng);
             let u = random_control(&mut rng);

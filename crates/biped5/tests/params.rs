@@ -1,6 +1,6 @@
 //! Bad parameter input is refused with an error naming the field.
 
-use biped5::{Biped, BipedParams, ContactParams, CostWeights, Error};
+use biped5::{Biped, BipedParams, ContactParams, CostWeights, Error, WalkingTask};
 
 #[test]
 fn default_is_table_1_and_round_trips_through_toml() {
@@ -28,7 +28,7 @@ fn unknown_key_is_named() {
 fn negative_mass_and_nan_are_refused_with_the_field_name() {
     let mut p = BipedParams::default();
     p.thigh.mass = -1.0;
-    let e = Biped::new(p, CostWeights::default(), ContactParams::default(), 0.0).unwrap_err();
+    let e = Biped::new(p, ContactParams::default(), 0.0).unwrap_err();
     assert!(matches!(e, Error::InvalidParameter { name: "thigh.mass", .. }), "{e}");
     assert!(e.to_string().contains("thigh.mass"));
 
@@ -42,5 +42,8 @@ fn negative_mass_and_nan_are_refused_with_the_field_name() {
 
     let c = CostWeights { discount: 0.0, ..Default::default() };
     assert!(c.validate().unwrap_err().to_string().contains("discount"));
+    let e = WalkingTask::new(c).unwrap_err();
+    assert!(matches!(e, Error::InvalidParameter { name: "discount", .. }), "{e}");
+    assert!(WalkingTask::default().with_speed(9.0).unwrap_err().to_string().contains("desired_speed"));
     assert!(Biped::default().with_slope(f64::NAN).unwrap_err().to_string().contains("slope"));
 }

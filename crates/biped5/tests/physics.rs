@@ -153,7 +153,7 @@ fn impact_stops_the_foot_and_conserves_angular_momentum() {
     let xp = SVector::<f64, 10>::from(imp.x_plus);
     let kp = robot.kinematics(&xp);
     assert!((kp.swing_foot.pos[0] + p2[0]).abs() < 1e-12 && (kp.swing_foot.pos[1] + p2[1]).abs() < 1e-12);
-    // and the reset is what the HybridSystem exposes
+    // and the reset is what the OptimalControlProblem exposes
     assert!((robot.reset(&x) - xp).amax() < 1e-15);
 }
 

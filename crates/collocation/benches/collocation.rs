@@ -2,6 +2,8 @@
 //! benchmarked in `crates/experiments/benches/pipeline.rs`). Run:
 //! `cargo bench -p collocation --bench collocation`.
 
+use hybrid_core::systems::Ball;
+use hybrid_core::systems::BallTask;
 use std::hint::black_box;
 
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
@@ -10,11 +12,13 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use hybrid_core::systems::BouncingBall;
 use nalgebra::vector;
 
-fn ball_problem(n: usize) -> (Transcription<'static, BouncingBall, 2, 1>, Vec<f64>) {
-    let ball: &'static BouncingBall =
-        Box::leak(Box::new(BouncingBall { restitution: 0.8, discount: 0.0, ..Default::default() }));
+fn ball_problem(n: usize) -> (Transcription<'static, Ball, 2, 1>, Vec<f64>) {
+    let ball: &'static Ball = Box::leak(Box::new(Ball::new(
+        BouncingBall { restitution: 0.8, ..Default::default() },
+        BallTask { discount: 0.0, ..Default::default() },
+    )));
     let big_t = 0.8;
-    let g = ball.gravity;
+    let g = ball.system.gravity;
     let set = TranscriptionSettings::<2, 1>::single_phase(n, 2, (big_t, big_t));
     let tr = Transcription::new(ball, set).expect("valid settings");
     let v0 = 0.5 * g * big_t;

@@ -7,24 +7,29 @@
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
 use collocation::{SqpSettings, solve};
 use hybrid_core::HybridSystem;
+use hybrid_core::systems::Ball;
+use hybrid_core::systems::BallTask;
 use hybrid_core::systems::BouncingBall;
 use nalgebra::vector;
 
 fn main() {
-    let ball = BouncingBall { restitution: 0.8, discount: 0.0, ..Default::default() };
+    let ball = Ball::new(
+        BouncingBall { restitution: 0.8, ..Default::default() },
+        BallTask { discount: 0.0, ..Default::default() },
+    );
     let (n, period) = (20, 0.8);
     // N intervals, 2 RK4 substeps each, the period fixed to 0.8 s
     let settings = TranscriptionSettings::<2, 1>::single_phase(n, 2, (period, period));
     let mut tr = Transcription::new(&ball, settings).expect("valid settings");
 
     // a guess: the uncontrolled parabola
-    let v0 = 0.5 * ball.gravity * period;
+    let v0 = 0.5 * ball.system.gravity * period;
     let guess = PeriodicTrajectory {
         phases: vec![Phase {
             states: (0..=n)
                 .map(|k| {
                     let t = k as f64 * period / n as f64;
-                    vector![(v0 * t - 0.5 * ball.gravity * t * t).max(0.0), v0 - ball.gravity * t]
+                    vector![(v0 * t - 0.5 * ball.system.gravity * t * t).max(0.0), v0 - ball.system.gravity * t]
                 })
                 .collect(),
             controls: vec![vector![0.0]; n],

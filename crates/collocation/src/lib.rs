@@ -13,7 +13,7 @@
 //!   of the exact Lagrangian Hessian, an elastic mode for infeasible QPs and
 //!   gradient-based scaling.
 //! * [`transcription`]: the multiple-shooting transcription of a periodic
-//!   hybrid trajectory of any [`hybrid_core::HybridSystem`]: RK4 defects
+//!   hybrid trajectory of any [`hybrid_core::OptimalControlProblem`]: RK4 defects
 //!   (with substeps), event conditions through the guard and the reset map,
 //!   bounds, path and node inequalities, and the discounted infinite-horizon
 //!   cost, with exact sparse derivatives; [`transcription::PeriodicTrajectory::resample`]

@@ -32,7 +32,9 @@
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
-use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageWeights, StepData, StepHessian, events};
+use hybrid_core::{
+    HessianBlocks, HybridSystem, OptimalControlProblem, Rk4, StageWeights, StepData, StepHessian, events,
+};
 
 use crate::Error;
 use crate::nlp::{Evaluation, HessianElement, NlpProblem};
@@ -220,7 +222,7 @@ struct Rows {
     m_i: usize,
 }
 
-impl<'a, Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Transcription<'a, Sys, NX, NU> {
+impl<'a, Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> Transcription<'a, Sys, NX, NU> {
     /// The transcription of `sys` with `settings`.
     pub fn new(sys: &'a Sys, settings: TranscriptionSettings<NX, NU>) -> Result<Self, Error> {
         settings.validate()?;
@@ -429,7 +431,9 @@ impl<'a, Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Transcript
     }
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> NlpProblem for Transcription<'_, Sys, NX, NU> {
+impl<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> NlpProblem
+    for Transcription<'_, Sys, NX, NU>
+{
     fn num_variables(&self) -> usize {
         self.n
     }
@@ -868,7 +872,7 @@ fn add_blocks<const NX: usize, const NU: usize>(v: &mut [f64], nz: usize, h: &He
     }
 }
 
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Transcription<'_, Sys, NX, NU> {
+impl<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> Transcription<'_, Sys, NX, NU> {
     /// The event elements of the Lagrangian Hessian, over `(x_N, T_1..T_M)`
     /// of each phase: the guard, the reset, the impact constraints and the
     /// discounted impact cost.

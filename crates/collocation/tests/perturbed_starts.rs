@@ -8,6 +8,8 @@
 
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
 use collocation::{SqpSettings, SqpStatus, solve};
+use hybrid_core::systems::Ball;
+use hybrid_core::systems::BallTask;
 use hybrid_core::systems::BouncingBall;
 use hybrid_core::{HybridSystem, Rk4};
 use nalgebra::vector;
@@ -36,10 +38,13 @@ fn guess(ball: &BouncingBall, v_scale: f64, noise: &[f64], controls: &[f64]) -> 
 }
 
 fn run(cases: u32) {
-    let ball = BouncingBall { restitution: 0.8, discount: 0.0, ..Default::default() };
+    let ball = Ball::new(
+        BouncingBall { restitution: 0.8, ..Default::default() },
+        BallTask { discount: 0.0, ..Default::default() },
+    );
     let settings = TranscriptionSettings::<2, 1>::single_phase(N, SUBSTEPS, (PERIOD, PERIOD));
     let mut tr = Transcription::new(&ball, settings.clone()).unwrap();
-    let w0 = tr.pack(&guess(&ball, 1.0, &[0.0; 2 * (N + 1)], &[0.0; N])).unwrap();
+    let w0 = tr.pack(&guess(&ball.system, 1.0, &[0.0; 2 * (N + 1)], &[0.0; N])).unwrap();
     let reference = solve(&mut tr, &w0, &SqpSettings::default(), &mut |_| true).unwrap();
     assert_eq!(reference.status, SqpStatus::Converged);
     let rk4 = Rk4::new(SUBSTEPS);
@@ -55,7 +60,7 @@ fn run(cases: u32) {
     TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[11; 32]))
         .run(&strategy, |(v_scale, noise, controls)| {
             let mut tr = Transcription::new(&ball, settings.clone()).unwrap();
-            let start = guess(&ball, v_scale, &noise, &controls);
+            let start = guess(&ball.system, v_scale, &noise, &controls);
             let w0 = tr.pack(&start).map_err(|e| TestCaseError::fail(e.to_string()))?;
             let sol = solve(&mut tr, &w0, &SqpSettings::default(), &mut |_| true)
                 .map_err(|e| TestCaseError::fail(format!("misuse error on a valid start: {e}")))?;

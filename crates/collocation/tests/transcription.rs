@@ -3,8 +3,10 @@
 
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
 use collocation::{Evaluation, HessianElement, NlpProblem, SqpSettings, SqpStatus, solve};
+use hybrid_core::systems::Ball;
+use hybrid_core::systems::BallTask;
 use hybrid_core::systems::BouncingBall;
-use hybrid_core::{HybridSystem, Scalar};
+use hybrid_core::{HybridSystem, OptimalControlProblem, Scalar};
 use nalgebra::{DMatrix, DVector, SVector, vector};
 
 fn fd_check<P: NlpProblem>(p: &mut P, w: &[f64], y: &[f64], sigma: f64) {
@@ -67,7 +69,7 @@ fn fd_check<P: NlpProblem>(p: &mut P, w: &[f64], y: &[f64], sigma: f64) {
 
 #[test]
 fn two_phase_ball_transcription_derivatives() {
-    let ball = BouncingBall { discount: 0.5, impact_weight: 0.3, ..Default::default() };
+    let ball = Ball::new(BouncingBall::default(), BallTask { discount: 0.5, impact_weight: 0.3, ..Default::default() });
     let mut set = TranscriptionSettings::<2, 1>::single_phase(4, 2, (0.2, 2.0));
     set.intervals = vec![4, 3];
     set.duration_bounds = vec![(0.2, 2.0), (0.2, 2.0)];
@@ -81,7 +83,7 @@ fn two_phase_ball_transcription_derivatives() {
 
 #[test]
 fn biped_transcription_derivatives() {
-    let robot = biped5::Biped::default();
+    let robot = biped5::WalkingProblem::default();
     let set = TranscriptionSettings::<10, 5>::single_phase(3, 2, (0.2, 1.5));
     let mut tr = Transcription::new(&robot, set).unwrap();
     let n = tr.num_variables();
@@ -121,6 +123,9 @@ impl HybridSystem<2, 1> for Shuttle {
     fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
         SVector::from([x[0] - 1.0, x[1] * 0.0])
     }
+}
+
+impl OptimalControlProblem<2, 1> for Shuttle {
     fn running_cost<S: Scalar>(&self, _x: &SVector<S, 2>, u: &SVector<S, 1>) -> S {
         u[0] * u[0]
     }
@@ -175,10 +180,13 @@ fn double_integrator_minimum_energy_transfer() {
 /// must approach it as N grows.
 #[test]
 fn bouncing_ball_periodic_orbit() {
-    let ball = BouncingBall { restitution: 0.8, discount: 0.0, ..Default::default() };
+    let ball = Ball::new(
+        BouncingBall { restitution: 0.8, ..Default::default() },
+        BallTask { discount: 0.0, ..Default::default() },
+    );
     let big_t: f64 = 0.8;
-    let g = ball.gravity;
-    let e = ball.restitution;
+    let g = ball.system.gravity;
+    let e = ball.system.restitution;
     // continuous optimum over (a, b, v0): minimise int (a + b t)^2 subject to
     // y(T) = v0 T + a T^2/2 + b T^3/6 - g T^2/2 = 0 and v0 + e (v0 + a T + b T^2/2 - g T) = 0
     let q = DMatrix::from_row_slice(
@@ -248,17 +256,7 @@ fn resampling_holds_each_control_and_integrates_from_each_node() {
     use nalgebra::{SMatrix, SVector, vector};
     let a = SMatrix::<f64, 2, 2>::new(0.0, 1.0, -4.0, -0.3);
     let b = SMatrix::<f64, 2, 1>::new(0.0, 1.0);
-    let sys = LinearReset {
-        a,
-        b,
-        reset: SMatrix::identity(),
-        guard_normal: vector![1.0, 0.0],
-        guard_offset: 0.0,
-        q: SMatrix::identity(),
-        r: SMatrix::identity(),
-        p: SMatrix::zeros(),
-        discount: 0.5,
-    };
+    let sys = LinearReset { a, b, reset: SMatrix::identity(), guard_normal: vector![1.0, 0.0], guard_offset: 0.0 };
     let states = vec![vector![0.3, -0.1], vector![0.1, 0.4], vector![-0.2, 0.2]];
     let controls = vec![vector![1.5], vector![-0.7]];
     let traj = PeriodicTrajectory {

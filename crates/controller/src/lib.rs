@@ -849,7 +849,7 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
 /// 0.339 away, recovers). The lookahead asks which gait's step brings the walker
 /// back near the library.
 #[derive(Clone)]
-pub struct LookaheadLibrary<Sys, const NX: usize, const NU: usize> {
+pub struct LookaheadLibrary<Sys: hybrid_core::SimulationModel<NX, NU>, const NX: usize, const NU: usize> {
     applied: LibraryController<NX, NU>,
     model: LibraryController<NX, NU>,
     system: Sys,
@@ -861,7 +861,7 @@ pub struct LookaheadLibrary<Sys, const NX: usize, const NU: usize> {
     pub horizon_periods: f64,
     /// Every decision, in order.
     pub decisions: Vec<LookaheadDecision>,
-    step_check: Option<StepCheck<NX, NU>>,
+    step_check: Option<StepCheck<NX, NU, Sys::Frame>>,
     redecide_threshold: Option<f64>,
     plan: Option<(f64, Vec<SVector<f64, NX>>)>,
     preference: Option<(Vec<usize>, f64)>,
@@ -880,10 +880,14 @@ pub struct LookaheadDecision {
     pub scores: Vec<f64>,
 }
 
-/// A test of a predicted step (a recorded [`sim::Run`]): `true` if admissible.
-pub type StepCheck<const NX: usize, const NU: usize> = std::sync::Arc<dyn Fn(&sim::Run<NX, NU>) -> bool + Send + Sync>;
+/// A test of a predicted step (a recorded [`sim::Run`] of a model whose
+/// reference frame is a `Frame`): `true` if admissible.
+pub type StepCheck<const NX: usize, const NU: usize, Frame> =
+    std::sync::Arc<dyn Fn(&sim::Run<NX, NU, Frame>) -> bool + Send + Sync>;
 
-impl<Sys, const NX: usize, const NU: usize> std::fmt::Debug for LookaheadLibrary<Sys, NX, NU> {
+impl<Sys: hybrid_core::SimulationModel<NX, NU>, const NX: usize, const NU: usize> std::fmt::Debug
+    for LookaheadLibrary<Sys, NX, NU>
+{
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("LookaheadLibrary")
             .field("gaits", &self.applied.num_gaits())
@@ -930,7 +934,7 @@ where
     /// Prefer predicted steps that pass `check` (run on the recorded
     /// prediction, e.g. a contact-feasibility test): the gait is chosen among
     /// those first, and among the steps that do not fall only if none passes.
-    pub fn step_check(mut self, check: StepCheck<NX, NU>) -> Self {
+    pub fn step_check(mut self, check: StepCheck<NX, NU, Sys::Frame>) -> Self {
         self.settings.record = true;
         self.step_check = Some(check);
         self
@@ -997,7 +1001,8 @@ where
         };
         self.model.choose_gait(g, 0);
         let horizon = self.horizon_periods * self.model.gait_period(g);
-        let run: sim::Run<NX, NU> = sim.run_from(&mut self.model, x, time_since_event, horizon, &[], 1);
+        let start = sim::Start { state: *x, time_since_event };
+        let run = sim.run_from(&mut self.model, start, sim::Until::next_event(horizon), &[]);
         if run.outcome.survived() && run.events.len() == 1 {
             let passes = self.step_check.as_ref().is_none_or(|c| c(&run));
             (self.applied.nearest_start_score(&run.final_state), passes, run.states)

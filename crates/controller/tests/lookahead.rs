@@ -136,13 +136,13 @@ fn a_step_check_rules_out_predictions_while_another_passes() {
     let v0 = take_off_speed(&ball, 0.0, 1.0);
     let gaits = || vec![gait(0.0, v0), gait(5.0, 1.0)];
     // gait 0 takes off at v0 = 3.54 m/s: the check admits slower take-offs only
-    let slow: controller::StepCheck<2, 1> = std::sync::Arc::new(|run| run.final_state[1] < 3.0);
+    let slow: controller::StepCheck<2, 1, ()> = std::sync::Arc::new(|run| run.final_state[1] < 3.0);
     let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().step_check(slow);
     assert_eq!(first_control(&mut la, &x0), 5.0);
     assert_eq!(la.decisions[0].gait, Some(1));
     assert_eq!(la.decisions[0].scores[0], f64::INFINITY);
     // a check nothing passes is ignored
-    let none: controller::StepCheck<2, 1> = std::sync::Arc::new(|_| false);
+    let none: controller::StepCheck<2, 1, ()> = std::sync::Arc::new(|_| false);
     let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().step_check(none);
     assert_eq!(first_control(&mut la, &x0), 0.0);
 }

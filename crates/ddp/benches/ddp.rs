@@ -2,6 +2,9 @@
 //! benchmarked in `crates/experiments/benches/pipeline.rs`). Run:
 //! `cargo bench -p ddp --bench ddp`.
 
+use hybrid_core::Problem;
+use hybrid_core::systems::LinearQuadratic;
+use hybrid_core::systems::QuadraticCost;
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -9,18 +12,22 @@ use ddp::{DdpSettings, PeriodicProblem, solve_periodic};
 use hybrid_core::systems::LinearReset;
 use nalgebra::{SMatrix, SVector, vector};
 
-fn system() -> LinearReset<2, 1> {
-    LinearReset {
-        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3),
-        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
-        reset: SMatrix::<f64, 2, 2>::new(0.8, 0.1, 0.0, -0.6),
-        guard_normal: vector![1.0, 0.0],
-        guard_offset: 0.0,
-        q: SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 0.5),
-        r: SMatrix::<f64, 1, 1>::new(0.1),
-        p: SMatrix::<f64, 2, 2>::new(0.5, 0.0, 0.0, 0.5),
-        discount: 0.5,
-    }
+fn system() -> LinearQuadratic<2, 1> {
+    Problem::new(
+        LinearReset {
+            a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3),
+            b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+            reset: SMatrix::<f64, 2, 2>::new(0.8, 0.1, 0.0, -0.6),
+            guard_normal: vector![1.0, 0.0],
+            guard_offset: 0.0,
+        },
+        QuadraticCost {
+            q: SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 0.5),
+            r: SMatrix::<f64, 1, 1>::new(0.1),
+            p: SMatrix::<f64, 2, 2>::new(0.5, 0.0, 0.0, 0.5),
+            discount: 0.5,
+        },
+    )
 }
 
 fn problem(n: usize, dt: f64) -> PeriodicProblem<2, 1> {

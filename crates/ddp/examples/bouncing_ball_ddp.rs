@@ -8,16 +8,21 @@
 
 use ddp::{DdpSettings, PeriodicProblem, floquet_multipliers, solve_periodic};
 use hybrid_core::Rk4;
+use hybrid_core::systems::Ball;
+use hybrid_core::systems::BallTask;
 use hybrid_core::systems::BouncingBall;
 use nalgebra::{SVector, vector};
 
 fn main() {
-    let ball = BouncingBall { restitution: 0.8, discount: 0.5, ..Default::default() };
+    let ball = Ball::new(
+        BouncingBall { restitution: 0.8, ..Default::default() },
+        BallTask { discount: 0.5, ..Default::default() },
+    );
     let (n, period) = (80, 0.8);
     let dt = period / n as f64;
     // the start: thrust that makes the free flight last the period, which is
     // periodic only in the flight phase; DDP restores periodicity through the impact
-    let v0 = 0.5 * ball.gravity * period;
+    let v0 = 0.5 * ball.system.gravity * period;
     let rk4 = Rk4::new(1);
     let mut states = vec![vector![0.0, v0]];
     let controls = vec![vector![0.0]; n];

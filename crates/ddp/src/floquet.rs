@@ -2,7 +2,7 @@
 
 use nalgebra::{Complex, SMatrix, SVector};
 
-use hybrid_core::{HybridSystem, Rk4, events};
+use hybrid_core::{OptimalControlProblem, Rk4, events};
 
 use crate::LocalModel;
 
@@ -11,7 +11,7 @@ use crate::LocalModel;
 /// through the saltation matrix
 /// `Xi = H_x + (f+ - H_x f-) g_x / (g_x f-)`, which accounts for the impact
 /// happening when the guard is reached rather than at a fixed time.
-pub fn monodromy<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn monodromy<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     models: &[LocalModel<NX, NU>],
     x_end: &SVector<f64, NX>,
@@ -42,7 +42,7 @@ pub fn monodromy<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
 /// [`monodromy`]. The flow direction (a multiplier 1 of `M` for an
 /// autonomous loop) is projected to 0; the orbit is locally stable when
 /// every multiplier is inside the unit circle. Sorted by decreasing modulus.
-pub fn floquet_multipliers<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn floquet_multipliers<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     models: &[LocalModel<NX, NU>],
     x_end: &SVector<f64, NX>,

@@ -2,7 +2,7 @@
 //!
 //! Discounted infinite-horizon differential dynamic programming for periodic
 //! tasks of hybrid systems (Liu and Atkeson, section 2.3, eqs. 13-28),
-//! generic over any [`hybrid_core::HybridSystem`].
+//! generic over any [`hybrid_core::OptimalControlProblem`].
 //!
 //! The period is a grid of `N` steps of `dt` (one RK4 step with the control
 //! held, [`hybrid_core::Rk4`]) ending at an impact `x_N -> H(x_N)`, after which
@@ -17,7 +17,7 @@
 //!   mode also takes the one-step cost's Hessian in Gauss-Newton form
 //!   ([`hybrid_core::Rk4::linearize_gauss_newton`]: the RK4 stage points
 //!   taken as linear in `(x, u)`, and for a running cost declared as a sum of
-//!   squares, [`hybrid_core::HybridSystem::cost_residuals`], the residuals'
+//!   squares, [`hybrid_core::OptimalControlProblem::cost_residuals`], the residuals'
 //!   own curvature dropped, as Crocoddyl's residual costs do), so it needs no
 //!   second derivatives at all;
 //! * the pass through the impact map, eqs. (24)-(26), with the impact cost;

@@ -5,7 +5,7 @@ use std::time::Instant;
 use nalgebra::{SMatrix, SVector};
 use rayon::prelude::*;
 
-use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageWeights, StepData, StepHessian, events};
+use hybrid_core::{HessianBlocks, OptimalControlProblem, Rk4, StageWeights, StepData, StepHessian, events};
 
 use crate::{
     DdpIteration, DdpProfile, DdpSettings, DdpSolution, DdpStatus, Error, ImpactJacobian, InitialState, LocalModel,
@@ -78,7 +78,7 @@ struct Ctx<'a, Sys, const NX: usize, const NU: usize> {
     u_start: &'a [SVector<f64, NU>],
 }
 
-impl<'a, Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'a, Sys, NX, NU> {
+impl<'a, Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> Ctx<'a, Sys, NX, NU> {
     /// The context of `phase` from the start `problem`, after checking its sizes.
     fn new(
         sys: &'a Sys,
@@ -446,7 +446,7 @@ impl<'a, Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> Ctx<'a, Sy
 ///    other than the reset's), the feedback-model pass: the local models
 ///    recomputed at the solution with those penalty weights (one backward
 ///    pass, no step).
-pub fn solve_periodic<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn solve_periodic<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     problem: &PeriodicProblem<NX, NU>,
     settings: &DdpSettings,
@@ -616,7 +616,7 @@ fn update_regularization<const NX: usize, const NU: usize>(
 
 /// One phase: iterations of backward sweep, initial-state update, line
 /// search and stopping test from the start `problem`.
-fn run_phase<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn run_phase<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     problem: &PeriodicProblem<NX, NU>,
     settings: &DdpSettings,
@@ -680,7 +680,7 @@ fn run_phase<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
 }
 
 /// The iterations of a phase until a stopping criterion; returns the status.
-fn iterate<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn iterate<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     data: &mut PhaseData<NX, NU>,
     nominal: &mut Nominal<NX, NU>,
@@ -802,7 +802,7 @@ fn iterate<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
 
 /// The derivatives along the nominal trajectory (parallel over the steps
 /// with [`DdpSettings::parallel`]) and the terminal data at `x_N`.
-fn derivatives<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn derivatives<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     data: &mut PhaseData<NX, NU>,
     nominal: &Nominal<NX, NU>,
@@ -831,7 +831,7 @@ fn derivatives<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
 /// point (at most `sweeps_per_iteration` sweeps after the phase's first
 /// iteration), raising the regularisation while `Q_uu` is not positive
 /// definite. `false`: the regularisation exceeded its maximum.
-fn backward_sweep<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn backward_sweep<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     data: &mut PhaseData<NX, NU>,
     nominal: &Nominal<NX, NU>,
@@ -881,7 +881,7 @@ struct StartStep<const NX: usize> {
 /// the current start: alternating the two blocks converges where moving
 /// both at once cycles (the periodicity couples them). Returns whether the
 /// policy has converged, and the step.
-fn initial_state_step<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn initial_state_step<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     data: &PhaseData<NX, NU>,
     nominal: &Nominal<NX, NU>,
@@ -928,7 +928,7 @@ struct AcceptedStep<const NX: usize, const NU: usize> {
 /// expectation, or the measured curvature says no step can
 /// ([`hopeless_search`]). Returns the accepted step and the expectation of
 /// the full step.
-fn try_step<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn try_step<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     data: &mut PhaseData<NX, NU>,
     nominal: &Nominal<NX, NU>,
@@ -978,7 +978,7 @@ fn try_step<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
 /// below `tolerance` (relative to the merit), the regularisation at most
 /// `converged_regularization_max`, the wrap at its fixed point and, with
 /// [`InitialState::Close`], the orbit closed to `periodicity_tolerance`.
-fn stopping_criteria<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn stopping_criteria<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     data: &PhaseData<NX, NU>,
     merit0: f64,
@@ -997,7 +997,7 @@ fn stopping_criteria<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize
 /// The local models of the final trajectory: its derivatives and the
 /// backward pass to the wrap's fixed point (raising `mu` tenfold while
 /// `Q_uu` is not positive definite), recorded as the last iteration.
-fn final_models<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn final_models<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     data: &mut PhaseData<NX, NU>,
     nominal: &Nominal<NX, NU>,
@@ -1081,7 +1081,7 @@ fn finish<const NX: usize, const NU: usize>(
 /// Sweeps the backward pass around the cycle until the value model at the
 /// start of the period is a fixed point. `Err` when `Q_uu + mu I` is not
 /// positive definite somewhere (the caller raises `mu`).
-fn sweep_to_fixed_point<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+fn sweep_to_fixed_point<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     ctx: &Ctx<'_, Sys, NX, NU>,
     nodes: &mut [Node<NX, NU>],
     term: &Terminal<NX>,

@@ -4,22 +4,29 @@
 //! second-order expansion of a nonlinear problem's cost-to-go.
 
 use ddp::{DdpSettings, DdpStatus, InitialState, Penalties, PeriodicProblem, solve_periodic};
+use hybrid_core::Problem;
+use hybrid_core::systems::LinearQuadratic;
 use hybrid_core::systems::LinearReset;
-use hybrid_core::{HybridSystem, Rk4, Scalar, StepHessian};
+use hybrid_core::systems::QuadraticCost;
+use hybrid_core::{HybridSystem, OptimalControlProblem, Rk4, Scalar, StepHessian};
 use nalgebra::{DMatrix, SMatrix, SVector, vector};
 
-fn lti(reset: SMatrix<f64, 2, 2>, p: SMatrix<f64, 2, 2>) -> LinearReset<2, 1> {
-    LinearReset {
-        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3), // unstable open loop
-        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
-        reset,
-        guard_normal: vector![1.0, 0.0],
-        guard_offset: 0.0,
-        q: SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 0.5),
-        r: SMatrix::<f64, 1, 1>::new(0.1),
-        p,
-        discount: 0.5,
-    }
+fn lti(reset: SMatrix<f64, 2, 2>, p: SMatrix<f64, 2, 2>) -> LinearQuadratic<2, 1> {
+    Problem::new(
+        LinearReset {
+            a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3), // unstable open loop
+            b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+            reset,
+            guard_normal: vector![1.0, 0.0],
+            guard_offset: 0.0,
+        },
+        QuadraticCost {
+            q: SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 0.5),
+            r: SMatrix::<f64, 1, 1>::new(0.1),
+            p,
+            discount: 0.5,
+        },
+    )
 }
 
 fn problem(n: usize, dt: f64) -> PeriodicProblem<2, 1> {
@@ -48,7 +55,7 @@ fn exact_settings() -> DdpSettings {
 }
 
 /// One-step matrices of the discretised system: A, B and the Hessian blocks of l.
-fn step_matrices<Sys: HybridSystem<2, 1>>(
+fn step_matrices<Sys: OptimalControlProblem<2, 1>>(
     sys: &Sys,
     dt: f64,
 ) -> (SMatrix<f64, 2, 2>, SMatrix<f64, 2, 1>, StepHessian<2, 1>) {
@@ -69,7 +76,7 @@ fn discounted_lqr_gains_equal_the_riccati_solution() {
     assert_eq!(sol.status, DdpStatus::Converged);
     // independent discounted DARE by value iteration
     let (a, b, h) = step_matrices(&sys, dt);
-    let lambda = (-sys.discount * dt).exp();
+    let lambda = (-sys.task.discount * dt).exp();
     let (lxx, lxu, luu) = (h.blocks.xx, h.blocks.xu, h.blocks.uu);
     let mut p = SMatrix::<f64, 2, 2>::zeros();
     let mut k = SMatrix::<f64, 1, 2>::zeros();
@@ -95,7 +102,7 @@ fn discounted_lqr_gains_equal_the_riccati_solution() {
 /// value Hessian at the period's start and the lifted feedback `K_U` with
 /// `U = -K_U x0` (its first row is the first step's gain).
 fn periodic_riccati(
-    sys: &LinearReset<2, 1>,
+    sys: &LinearQuadratic<2, 1>,
     reset: &SMatrix<f64, 2, 2>,
     pimp: &SMatrix<f64, 2, 2>,
     n: usize,
@@ -104,7 +111,7 @@ fn periodic_riccati(
     // lifted problem over one period: state x0 (2), input U (n), one-period cost
     // 1/2 [x0; U]' G [x0; U] and next start R (Phi x0 + Gamma U), discount lambda^n
     let (a, b, h) = step_matrices(sys, dt);
-    let lambda: f64 = (-sys.discount * dt).exp();
+    let lambda: f64 = (-sys.task.discount * dt).exp();
     let dim = 2 + n;
     let mut sx = DMatrix::<f64>::zeros(2, dim); // x_k as a linear map of [x0; U]
     sx[(0, 0)] = 1.0;
@@ -187,6 +194,9 @@ impl HybridSystem<2, 1> for Pendulum {
     fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
         *x
     }
+}
+
+impl OptimalControlProblem<2, 1> for Pendulum {
     fn running_cost<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> S {
         let c = (x[0] - 2.5).cos();
         -(c * 3.0) + x[1] * x[1] * 0.1 + u[0] * u[0] * 0.05
@@ -311,7 +321,7 @@ fn wrap_acceleration_reaches_the_same_fixed_point_in_fewer_sweeps() {
 
 /// A start away from the optimum of the linear system with a linear reset
 /// (the trajectory must move; the start of the period is fixed).
-fn moving_problem() -> (LinearReset<2, 1>, PeriodicProblem<2, 1>) {
+fn moving_problem() -> (LinearQuadratic<2, 1>, PeriodicProblem<2, 1>) {
     let sys = lti(SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7), SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2));
     let n = 30;
     let prob = PeriodicProblem {
@@ -385,7 +395,7 @@ fn zero_iterations_give_the_local_models_of_the_start() {
     }
     // the system is linear with a linear reset and the cost quadratic, so the
     // backward pass along any start gives the periodic Riccati solution
-    let (reset, pimp) = (sys.reset, sys.p);
+    let (reset, pimp) = (sys.system.reset, sys.task.p);
     let (p, k_u) = periodic_riccati(&sys, &reset, &pimp, prob.controls.len(), prob.dt);
     let (v, k) = (sol.models[0].v_xx, sol.models[0].gain);
     for i in 0..2 {

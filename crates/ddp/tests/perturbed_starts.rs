@@ -7,8 +7,11 @@
 //! Hessians finite) and is the solution the unperturbed start reaches.
 
 use ddp::{DdpSettings, DdpStatus, InitialState, Penalties, PeriodicProblem, solve_periodic};
+use hybrid_core::Problem;
 use hybrid_core::Rk4;
+use hybrid_core::systems::LinearQuadratic;
 use hybrid_core::systems::LinearReset;
+use hybrid_core::systems::QuadraticCost;
 use nalgebra::{SMatrix, SVector, vector};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
@@ -16,18 +19,22 @@ use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 const N: usize = 30;
 const DT: f64 = 0.03;
 
-fn system() -> LinearReset<2, 1> {
-    LinearReset {
-        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3),
-        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
-        reset: SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7),
-        guard_normal: vector![1.0, 0.0],
-        guard_offset: 0.0,
-        q: SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 0.5),
-        r: SMatrix::<f64, 1, 1>::new(0.1),
-        p: SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2),
-        discount: 0.5,
-    }
+fn system() -> LinearQuadratic<2, 1> {
+    Problem::new(
+        LinearReset {
+            a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, 2.0, -0.3),
+            b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+            reset: SMatrix::<f64, 2, 2>::new(0.6, 0.3, -0.2, -0.7),
+            guard_normal: vector![1.0, 0.0],
+            guard_offset: 0.0,
+        },
+        QuadraticCost {
+            q: SMatrix::<f64, 2, 2>::new(1.0, 0.2, 0.2, 0.5),
+            r: SMatrix::<f64, 1, 1>::new(0.1),
+            p: SMatrix::<f64, 2, 2>::new(0.4, 0.1, 0.1, 0.2),
+            discount: 0.5,
+        },
+    )
 }
 
 fn settings() -> DdpSettings {

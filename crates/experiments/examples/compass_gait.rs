@@ -11,8 +11,8 @@ use collocation::{SqpSettings, SqpStatus};
 use controller::PhaseInterpolated;
 use ddp::{DdpSettings, DdpStatus, PeriodicProblem, solve_periodic};
 use hybrid_core::numdiff::{CheckPoint, check_system};
-use hybrid_core::{HybridSystem, Rk4, Scalar, SimulationModel};
-use nalgebra::{SVector, vector};
+use hybrid_core::{HybridSystem, Problem, Rk4, Scalar, SimulationModel, Task};
+use nalgebra::{SVector, Vector2, vector};
 use sim::{Push, SimSettings, Simulator};
 
 /// x = (q1, q2, qdot1, qdot2): the stance and the swing leg's angles from the
@@ -25,6 +25,10 @@ struct CompassGait {
     /// Foot to leg mass, and leg mass to hip [m].
     a: f64,
     b: f64,
+}
+
+/// The task posed on the walker: walk at `speed` [m/s] with little torque.
+struct Walk {
     speed: f64,
 }
 
@@ -100,8 +104,11 @@ impl HybridSystem<4, 2> for CompassGait {
         let v2 = (c1[0] * before[1] - before[0] * c1[1]) / det;
         vector![qp[0], qp[1], v1, v2]
     }
-    fn running_cost<S: Scalar>(&self, x: &SVector<S, 4>, u: &SVector<S, 2>) -> S {
-        let hip_speed = x[0].cos() * x[2] * self.l() - self.speed;
+}
+
+impl Task<CompassGait, 4, 2> for Walk {
+    fn running_cost<S: Scalar>(&self, walker: &CompassGait, x: &SVector<S, 4>, u: &SVector<S, 2>) -> S {
+        let hip_speed = x[0].cos() * x[2] * walker.l() - self.speed;
         (u[0] * u[0] + u[1] * u[1]) * 1e-2 + hip_speed * hip_speed * 10.0
     }
     fn discount_rate(&self) -> f64 {
@@ -112,30 +119,35 @@ impl HybridSystem<4, 2> for CompassGait {
     fn num_node_constraints(&self) -> usize {
         1
     }
-    fn node_constraints<S: Scalar>(&self, x: &SVector<S, 4>, out: &mut [S]) {
+    fn node_constraints<S: Scalar>(&self, _: &CompassGait, x: &SVector<S, 4>, out: &mut [S]) {
         out[0] = x[0] - x[1];
     }
     /// At the impact the foot is ahead and moving down.
     fn num_impact_constraints(&self) -> usize {
         2
     }
-    fn impact_constraints<S: Scalar>(&self, x: &SVector<S, 4>, out: &mut [S]) {
+    fn impact_constraints<S: Scalar>(&self, walker: &CompassGait, x: &SVector<S, 4>, out: &mut [S]) {
         out[0] = -(x[0].sin() + x[1].sin());
-        out[1] = (x[1].sin() * x[3] - x[0].sin() * x[2]) * self.l();
+        out[1] = (x[1].sin() * x[3] - x[0].sin() * x[2]) * walker.l();
     }
 }
 
 impl SimulationModel<4, 2> for CompassGait {
+    /// A force on the hip \[N\], horizontal and vertical.
+    type Force = Vector2<f64>;
+    /// The stance foot's world position \[m\].
+    type Frame = [f64; 2];
+
     /// A force on the hip enters as `J_hip^T F`.
-    fn forced_flow(&self, x: &SVector<f64, 4>, u: &SVector<f64, 2>, force: &[f64; 2]) -> SVector<f64, 4> {
+    fn forced_flow(&self, x: &SVector<f64, 4>, u: &SVector<f64, 2>, force: &Vector2<f64>) -> SVector<f64, 4> {
         // the generalised force on q1 acts like an ankle torque of the opposite sign
         let q1 = self.l() * (x[0].cos() * force[0] - x[0].sin() * force[1]);
         self.flow(x, &vector![u[0] - q1, u[1]])
     }
     /// The step frame moves to the new stance foot.
-    fn event_report(&self, x: &SVector<f64, 4>) -> hybrid_core::EventReport {
+    fn next_frame(&self, frame: &[f64; 2], x: &SVector<f64, 4>) -> [f64; 2] {
         let foot = self.points([x[0], x[1]], [0.0, 0.0])[3].0;
-        hybrid_core::EventReport { frame_shift: foot, ..Default::default() }
+        [frame[0] + foot[0], frame[1] + foot[1]]
     }
     fn failure(&self, x: &SVector<f64, 4>) -> Option<&'static str> {
         (x[0].cos() < 0.7).then_some("the hip fell below 70% of the leg length")
@@ -143,7 +155,7 @@ impl SimulationModel<4, 2> for CompassGait {
 }
 
 fn main() {
-    let robot = CompassGait { hip_mass: 10.0, leg_mass: 5.0, a: 0.5, b: 0.5, speed: 0.6 };
+    let robot = Problem::new(CompassGait { hip_mass: 10.0, leg_mass: 5.0, a: 0.5, b: 0.5 }, Walk { speed: 0.6 });
     // the exact derivatives (num-dual, from the model above) against finite differences
     let at = CheckPoint {
         x: vector![0.2, -0.1, 0.7, 1.3],
@@ -183,7 +195,7 @@ fn main() {
         sqp.status,
         sqp.iterations,
         ph.duration,
-        2.0 * robot.l() * ph.states[n][0].sin(),
+        2.0 * robot.system.l() * ph.states[n][0].sin(),
         sqp.objective
     );
     assert!(matches!(sqp.status, SqpStatus::Converged | SqpStatus::Acceptable), "{}", sqp.status.describe());
@@ -205,15 +217,16 @@ fn main() {
     assert_eq!(refined.status, DdpStatus::Converged);
 
     // stage 3: the state-only controller, its phase the hip's position ahead of the stance foot
-    let l = robot.l();
+    let l = robot.system.l();
     let phase = std::sync::Arc::new(move |x: &SVector<f64, 4>| l * x[0].sin());
     let x_end = *refined.states.last().expect("N + 1 states");
     let mut policy =
         PhaseInterpolated::new(refined.models.clone(), phase).and_then(|c| c.ending_at(x_end)).expect("valid models");
-    let sim = Simulator::new(&robot, SimSettings::default()).expect("valid settings");
+    let sim = Simulator::new(&robot.system, SimSettings::default()).expect("valid settings");
     for impulse in [0.0, 10.0, -10.0, 20.0, -20.0, 40.0, -40.0] {
-        let run = sim.run(&mut policy, &refined.states[0], 8.0, &[Push::horizontal(3.0, 0.01, impulse)]);
-        let walked = run.events.last().map_or(0.0, |e| e.stance_position[0]);
+        let run =
+            sim.run(&mut policy, &refined.states[0], 8.0, &[Push::impulse(3.0, 0.01, Vector2::new(impulse, 0.0))]);
+        let walked = run.events.last().map_or(0.0, |e| e.frame[0]);
         println!(
             "push {impulse:+.1} N s at 3 s: {} after {:.2} s, {} steps, {walked:.2} m",
             if run.outcome.survived() { "walking" } else { "fell" },

@@ -10,7 +10,10 @@
 //!
 //! `cargo run --release -p experiments --example forced_gait -- IMPULSE [results/library.json] [results/gait.json]`
 
+use biped5::HipForce;
 use biped5::{NU, NX};
+use experiments::pipeline::BipedPush;
+use experiments::pipeline::BipedRun;
 use std::path::Path;
 
 use anyhow::Context;
@@ -50,9 +53,9 @@ fn main() -> anyhow::Result<()> {
         .position(|f| (f.speed - g.speed).abs() < 1e-9)
         .context("the library has no flat gait at the single gait's speed")?;
     let robot = experiments::pipeline::robot(&cfg, g.speed, 0.0)?;
-    let sim = Simulator::new(&robot, SimSettings { record: false, ..cfg.simulation })?;
+    let sim = Simulator::new(&robot.system, SimSettings { record: false, ..cfg.simulation })?;
     let x0 = SVector::from(g.ddp.states[0]);
-    let push = [Push::horizontal(e.push_at, e.push_duration, impulse)];
+    let push = [Push::impulse(e.push_at, e.push_duration, HipForce::new(impulse, 0.0))];
     let window = e.push_at + e.survival_window;
     // the impact after the push, under the single gait
     let reference =
@@ -83,11 +86,11 @@ fn forced_runs(
     lib: &experiments::library::LibraryFile,
     g: &experiments::artifact::GaitFile,
     sim: &Simulator<'_, biped5::Biped>,
-    push: &[Push],
+    push: &[BipedPush],
     window: f64,
     after: usize,
     single: usize,
-    reference: &sim::Run<NX, NU>,
+    reference: &BipedRun,
 ) -> anyhow::Result<()> {
     let (e, impulse, flat) =
         (&cfg.evaluation, push[0].force[0] * push[0].duration, experiments::library::gaits_on(lib, Some(0.0)));

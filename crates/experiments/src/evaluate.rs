@@ -5,12 +5,12 @@
 use biped5::{NU, NX};
 use std::path::Path;
 
-use biped5::Biped;
+use biped5::{Biped, HipForce, WalkingProblem};
 use controller::{LocalModelController, Metric, PdServo, ReferenceTiming, SampleHold, Selection};
 use nalgebra::SVector;
 use rayon::prelude::*;
 use serde::Serialize;
-use sim::{Policy, Push, Run, SimSettings, Simulator};
+use sim::{Policy, Push, SimSettings, Simulator};
 
 use crate::animation;
 use crate::artifact::{self, GaitFile};
@@ -19,6 +19,7 @@ use crate::plots::{Figure, PALETTE, Panel, Series, save};
 
 const BLACKISH: plotters::style::RGBColor = plotters::style::RGBColor(40, 40, 40);
 use crate::library::LibraryFile;
+use crate::pipeline::{BipedPush, BipedRun};
 use crate::{Reporter, pipeline};
 
 /// Options of an evaluation from the command line.
@@ -166,10 +167,10 @@ impl<'a> Setup<'a> {
         &self,
         c: Controller,
         slope_deg: f64,
-        pushes: &[Push],
+        pushes: &[BipedPush],
         duration: f64,
         record: bool,
-    ) -> crate::Result<Run<NX, NU>> {
+    ) -> crate::Result<BipedRun> {
         let robot = pipeline::robot(self.cfg, self.gait.speed, slope_deg)?;
         let settings = SimSettings { record, ..self.cfg.simulation };
         let sim = Simulator::new(&robot, settings)?;
@@ -230,7 +231,7 @@ fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<
     Ok(match c {
         Controller::PhaseInterpolated => {
             let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
-            let phase: controller::PhaseCoordinate<10> = std::sync::Arc::new(move |x| robot.hip_position(x)[0]);
+            let phase: controller::PhaseCoordinate<10> = std::sync::Arc::new(move |x| robot.system.hip_position(x)[0]);
             let end =
                 SVector::from(*g.ddp.states.last().ok_or_else(|| crate::bad_input("the gait has no DDP states"))?);
             Box::new(controller::PhaseInterpolated::new(pipeline::controller_models(g), phase)?.ending_at(end)?)
@@ -303,7 +304,7 @@ pub fn lookahead_controller(
     let l = &cfg.library;
     let lc = crate::library::controller(lib, cfg, true, Some(slope_deg))?;
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
-    let la = controller::LookaheadLibrary::new(lc, robot, cfg.simulation)
+    let la = controller::LookaheadLibrary::new(lc, robot.system, cfg.simulation)
         .and_then(|c| c.switch_margin(l.lookahead_margin))
         .and_then(|c| c.redecide((l.lookahead_redecide > 0.0).then_some(l.lookahead_redecide)))
         .and_then(|c| {
@@ -345,7 +346,7 @@ pub struct Feasibility {
 }
 
 /// The feasibility fractions of a recorded run.
-pub fn feasibility(run: &Run<NX, NU>, cfg: &Config) -> Feasibility {
+pub fn feasibility(run: &BipedRun, cfg: &Config) -> Feasibility {
     let fnorm = run.output("f_normal").unwrap_or_default();
     let ftan = run.output("f_tangential").unwrap_or_default();
     let cop = run.output("cop").unwrap_or_default();
@@ -364,7 +365,7 @@ pub fn feasibility(run: &Run<NX, NU>, cfg: &Config) -> Feasibility {
 /// outside the friction cone, or the CoP outside the foot) for longer than
 /// `grace` seconds without interruption: with a real foot it would have
 /// lifted, slipped or rolled. `None` if never.
-pub fn contact_failure(run: &Run<NX, NU>, cfg: &Config, grace: f64) -> Option<f64> {
+pub fn contact_failure(run: &BipedRun, cfg: &Config, grace: f64) -> Option<f64> {
     let fnorm = run.output("f_normal")?;
     let ftan = run.output("f_tangential")?;
     let cop = run.output("cop")?;
@@ -426,14 +427,14 @@ pub fn simulate(
     g: &GaitFile,
     c: Controller,
     slope_deg: f64,
-    pushes: &[Push],
+    pushes: &[BipedPush],
     duration: f64,
     record: bool,
-) -> crate::Result<Run<NX, NU>> {
+) -> crate::Result<BipedRun> {
     Setup::new(cfg, g).simulate(c, slope_deg, pushes, duration, record)
 }
 
-fn case_result(case: &str, c: Controller, run: &Run<NX, NU>, cfg: &Config) -> CaseResult {
+fn case_result(case: &str, c: Controller, run: &BipedRun, cfg: &Config) -> CaseResult {
     CaseResult {
         case: case.into(),
         controller: c.name(),
@@ -444,7 +445,7 @@ fn case_result(case: &str, c: Controller, run: &Run<NX, NU>, cfg: &Config) -> Ca
         impacts: run.events.len(),
         contact_violations: run.contact_violations().len(),
         feasibility: feasibility(run, cfg),
-        distance: run.events.last().map_or(0.0, |e| e.stance_position[0]),
+        distance: run.events.last().map_or(0.0, |e| e.frame[0]),
         survived_contact: run.outcome.survived() && contact_failure(run, cfg, cfg.evaluation.contact_grace).is_none(),
         contact_failure_time: contact_failure(run, cfg, cfg.evaluation.contact_grace),
         peak_commanded_torque: run.peak_commanded_control,
@@ -453,14 +454,14 @@ fn case_result(case: &str, c: Controller, run: &Run<NX, NU>, cfg: &Config) -> Ca
     }
 }
 
-fn survived(r: &Run<NX, NU>, cfg: &Config, contact: bool) -> bool {
+fn survived(r: &BipedRun, cfg: &Config, contact: bool) -> bool {
     r.outcome.survived() && (!contact || contact_failure(r, cfg, cfg.evaluation.contact_grace).is_none())
 }
 
 /// Whether `c` survives a horizontal push of `impulse` (sign: direction);
 /// with `contact` also the foot-aware criterion.
 fn survives_push(s: &Setup<'_>, c: Controller, impulse: f64, at: f64, window: f64, contact: bool) -> bool {
-    let push = Push::horizontal(at, s.cfg.evaluation.push_duration, impulse);
+    let push = Push::impulse(at, s.cfg.evaluation.push_duration, HipForce::new(impulse, 0.0));
     s.simulate(c, 0.0, &[push], at + window, contact).is_ok_and(|r| survived(&r, s.cfg, contact))
 }
 
@@ -536,7 +537,7 @@ fn slope_limits(s: &Setup<'_>, list: &[Controller], duration: f64, contact: bool
 
 /// COM horizontal position and velocity relative to the stance ankle and the
 /// CoP of a run, as (t, value) series.
-fn com_series(run: &Run<NX, NU>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
+fn com_series(run: &BipedRun) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
     let cx = run.output("com_x").unwrap_or_default();
     let cv = run.output("com_vx").unwrap_or_default();
     let cop = run.output("cop").unwrap_or_default();
@@ -544,7 +545,7 @@ fn com_series(run: &Run<NX, NU>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64,
     let gap = (f64::NAN, f64::NAN);
     for (k, t) in run.times.iter().enumerate() {
         // break the lines at every impact (the stance ankle moves)
-        if k > 0 && run.stance_positions[k] != run.stance_positions[k - 1] {
+        if k > 0 && run.frames[k] != run.frames[k - 1] {
             a.push(gap);
             b.push(gap);
             c.push(gap);
@@ -558,18 +559,18 @@ fn com_series(run: &Run<NX, NU>) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64,
 
 /// The nominal limit cycle in the COM phase plane (x, xdot relative to the ankle).
 fn nominal_cycle(cfg: &Config, g: &GaitFile, slope: f64) -> crate::Result<Vec<(f64, f64)>> {
-    let robot: Biped = pipeline::robot(cfg, g.speed, slope)?;
+    let robot: WalkingProblem = pipeline::robot(cfg, g.speed, slope)?;
     Ok(g.ddp
         .states
         .iter()
         .map(|x| {
-            let k = robot.kinematics(&SVector::from(*x));
+            let k = robot.system.kinematics(&SVector::from(*x));
             (k.com.pos[0], k.com.vel[0])
         })
         .collect())
 }
 
-fn time_series_csv(run: &Run<NX, NU>, path: &Path) -> crate::Result<()> {
+fn time_series_csv(run: &BipedRun, path: &Path) -> crate::Result<()> {
     let mut header = vec![
         "t", "q1", "q2", "q3", "q4", "q5", "qd1", "qd2", "qd3", "qd4", "qd5", "u1", "u2", "u3", "u4", "u5", "stance_x",
         "stance_y",
@@ -581,7 +582,7 @@ fn time_series_csv(run: &Run<NX, NU>, path: &Path) -> crate::Result<()> {
             let mut r = vec![run.times[k]];
             r.extend(run.states[k].iter());
             r.extend(run.controls[k].iter());
-            r.extend(run.stance_positions[k]);
+            r.extend(run.frames[k]);
             r.extend_from_slice(&run.outputs[k * n..(k + 1) * n]);
             r
         })
@@ -697,7 +698,7 @@ pub fn animate_runs(
     cfg: &Config,
     g: &GaitFile,
     slope_deg: f64,
-    runs: &[(Controller, Run<NX, NU>)],
+    runs: &[(Controller, BipedRun)],
     title: &str,
     push: Option<animation::PushMark>,
     path: &Path,
@@ -707,10 +708,10 @@ pub fn animate_runs(
         .iter()
         .map(|(c, r)| animation::Lane {
             label: c.name().to_string(),
-            robot: &robot,
+            robot: &robot.system,
             times: &r.times,
             states: &r.states,
-            stance: &r.stance_positions,
+            stance: &r.frames,
             outcome: r.outcome.reason().map(|why| format!("fell at {:.2} s: {why}", r.final_time)),
         })
         .collect();
@@ -727,7 +728,7 @@ struct Scenario {
     /// The case label of the runs (`push-30`, `incline-10`).
     case: String,
     slope: f64,
-    pushes: Vec<Push>,
+    pushes: Vec<BipedPush>,
     horizon: f64,
     /// The animation's title and push marker.
     title: String,
@@ -751,8 +752,8 @@ fn scenario_runs(
     sc: &Scenario,
     out: &Path,
     rep: &dyn Reporter,
-) -> crate::Result<(Vec<(Controller, Run<NX, NU>)>, Vec<CaseResult>)> {
-    let runs: Vec<(Controller, Run<NX, NU>)> = s
+) -> crate::Result<(Vec<(Controller, BipedRun)>, Vec<CaseResult>)> {
+    let runs: Vec<(Controller, BipedRun)> = s
         .controllers()
         .par_iter()
         .map(|c| s.simulate(*c, sc.slope, &sc.pushes, sc.horizon, true).map(|r| (*c, r)))
@@ -777,9 +778,9 @@ fn scenario_runs(
 fn scenario_figures(
     s: &Setup<'_>,
     sc: &Scenario,
-    runs: &[(Controller, Run<NX, NU>)],
+    runs: &[(Controller, BipedRun)],
     nominal_label: &str,
-    portrait: impl Fn(&str, &Run<NX, NU>, &[(f64, f64)], &[(f64, f64)]) -> (String, Vec<(f64, f64)>, crate::plots::Style),
+    portrait: impl Fn(&str, &BipedRun, &[(f64, f64)], &[(f64, f64)]) -> (String, Vec<(f64, f64)>, crate::plots::Style),
     out: &Path,
 ) -> crate::Result<()> {
     let time_panel = |title: String, ylabel: &str| Panel {
@@ -862,7 +863,7 @@ pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate
         name: "push",
         case: format!("push-{magnitude}"),
         slope: 0.0,
-        pushes: vec![Push::horizontal(at, duration, impulse)],
+        pushes: vec![Push::impulse(at, duration, HipForce::new(impulse, 0.0))],
         horizon: at + window,
         title: format!("{impulse} N s push on the hip at t = {at} s"),
         mark: Some(animation::PushMark { start: at, duration, impulse }),
@@ -971,7 +972,7 @@ pub fn incline(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
     // mean horizontal speed over the last two steps of the default controller's run
     let cycle_speed = (ev.len() >= 3).then(|| {
         let (a, b) = (&ev[ev.len() - 3], &ev[ev.len() - 1]);
-        (b.stance_position[0] - a.stance_position[0]) / (b.time - a.time)
+        (b.frame[0] - a.frame[0]) / (b.time - a.time)
     });
     let (max_incline, max_incline_contact) = LimitsReport {
         heading: format!(
@@ -1035,7 +1036,7 @@ fn paper_cases(s: &Setup<'_>, list: &[Controller], horizon: f64, at: f64) -> cra
     jobs.par_iter()
         .map(|(case, c)| {
             let (slope, pushes) = match *case {
-                "push-5" => (0.0, vec![Push::horizontal(at, e.push_duration, e.table_push)]),
+                "push-5" => (0.0, vec![Push::impulse(at, e.push_duration, HipForce::new(e.table_push, 0.0))]),
                 "incline-3" => (e.table_incline, vec![]),
                 _ => (0.0, vec![]),
             };
@@ -1233,7 +1234,7 @@ pub fn lookahead_report(
     lib: &crate::library::LibraryFile,
     case: String,
     slope_deg: f64,
-    pushes: &[Push],
+    pushes: &[BipedPush],
     duration: f64,
 ) -> crate::Result<LookaheadReport> {
     let gaits = crate::library::gaits_on(lib, Some(slope_deg));
@@ -1343,7 +1344,7 @@ fn basin_figure(
             .par_iter()
             .map(|(j, p)| {
                 let start = at + p * s.gait.period;
-                let push = Push::horizontal(start, s.cfg.evaluation.push_duration, *j);
+                let push = Push::impulse(start, s.cfg.evaluation.push_duration, HipForce::new(*j, 0.0));
                 s.simulate(*c, 0.0, &[push], start + window, false).is_ok_and(|r| r.outcome.survived())
             })
             .collect();
@@ -1534,7 +1535,8 @@ pub fn compare(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
     let lookahead: Vec<LookaheadReport> = cases
         .par_iter()
         .map(|(case, slope, j)| {
-            let pushes: Vec<Push> = if *j == 0.0 { vec![] } else { vec![Push::horizontal(at, e.push_duration, *j)] };
+            let pushes: Vec<BipedPush> =
+                if *j == 0.0 { vec![] } else { vec![Push::impulse(at, e.push_duration, HipForce::new(*j, 0.0))] };
             let duration = if *j == 0.0 { slope_horizon } else { at + window };
             lookahead_report(cfg, g, lib, case.clone(), *slope, &pushes, duration)
         })

@@ -783,7 +783,7 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, rep: &dyn Repor
     let robot = pipeline::robot(cfg, start.speed, 0.0)?;
     let veto = if cfg.library.speed_veto > 0.0 {
         let (c, grace) = (cfg.clone(), cfg.evaluation.contact_grace);
-        let la = controller::LookaheadLibrary::new(inner.clone(), robot.clone(), cfg.simulation)?
+        let la = controller::LookaheadLibrary::new(inner.clone(), robot.system.clone(), cfg.simulation)?
             .step_check(std::sync::Arc::new(move |run| crate::evaluate::contact_failure(run, &c, grace).is_none()));
         Some((la, cfg.library.speed_veto * cfg.library.speed_veto))
     } else {
@@ -805,7 +805,7 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, rep: &dyn Repor
     let hip_x = run.output("hip_x").unwrap_or_default();
     let hip_v = run.output("hip_vx").unwrap_or_default();
     // mean hip speed per step: world hip displacement over the step's duration
-    let world_hip: Vec<f64> = hip_x.iter().zip(&run.stance_positions).map(|(h, s)| h + s[0]).collect();
+    let world_hip: Vec<f64> = hip_x.iter().zip(&run.frames).map(|(h, s)| h + s[0]).collect();
     let mut bounds = vec![0.0];
     bounds.extend(run.events.iter().map(|e| e.time));
     let at = |t: f64| run.times.partition_point(|s| *s < t).min(run.times.len().saturating_sub(1));

@@ -9,7 +9,7 @@ use crate::config::Config;
 use collocation::transcription::PeriodicTrajectory;
 
 use crate::evaluate::{self, Controller};
-use crate::pipeline;
+use crate::pipeline::{self, BipedRun};
 use crate::{Reporter, goal_failed};
 
 /// Runs both stages for `cfg` at `speed` on `slope_deg`, prints progress per
@@ -214,13 +214,13 @@ fn record_stage_one(g: &mut GaitFile, one: Option<&pipeline::MultiStartRecord>) 
 
 /// Stage one from one given guess, printing the iteration table when `v`.
 fn single_start(
-    robot: &biped5::Biped,
+    robot: &biped5::WalkingProblem,
     cfg: &Config,
     guess: &PeriodicTrajectory<NX, NU>,
     rep: &dyn Reporter,
 ) -> crate::Result<(PeriodicTrajectory<NX, NU>, collocation::SqpSolution, f64)> {
-    let speed = robot.cost.desired_speed;
-    let slope_deg = robot.slope().to_degrees();
+    let speed = robot.task.cost().desired_speed;
+    let slope_deg = robot.system.slope().to_degrees();
     let v = rep.wants_lines();
     if v {
         rep.line(&format!(
@@ -294,9 +294,9 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
         &rows,
     )?;
     let robot = crate::pipeline::robot(cfg, g.speed, g.slope_degrees)?;
-    crate::figures::fig2(&robot, g, out)?;
+    crate::figures::fig2(&robot.system, g, out)?;
     // the closed loop of the default controller, and of the paper's Euclidean rule, for 4 s
-    let runs: Vec<(Controller, sim::Run<NX, NU>)> = [Controller::PhaseInterpolated, Controller::Proposed]
+    let runs: Vec<(Controller, BipedRun)> = [Controller::PhaseInterpolated, Controller::Proposed]
         .into_iter()
         .map(|c| evaluate::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
         .collect::<crate::Result<_>>()?;

@@ -1,12 +1,12 @@
 //! The pipeline of the paper: the periodic gait by collocation (stage one),
 //! its DDP refinement on the fine grid (stage two), and the local models.
 
-use biped5::{Biped, ContactParams};
+use biped5::{Biped, ContactParams, HipForce, WalkingProblem, WalkingTask};
 use biped5::{NU, NX};
 use collocation::transcription::{PeriodicTrajectory, Phase, Transcription, TranscriptionSettings};
 use collocation::{IterationRecord, NlpProblem, SqpSolution, SqpStatus};
 use ddp::{DdpIteration, DdpSolution, PeriodicProblem};
-use hybrid_core::HybridSystem;
+use hybrid_core::{HybridSystem, OptimalControlProblem};
 use nalgebra::{SMatrix, SVector};
 
 use crate::artifact::{self, CollocationPart, DdpPart, GaitFile};
@@ -17,15 +17,25 @@ use crate::config::Config;
 pub type X = SVector<f64, 10>;
 /// Controls of the biped.
 pub type U = SVector<f64, 5>;
+/// A run of the biped (its frame: the stance ankle's world position).
+pub type BipedRun = sim::Run<NX, NU, [f64; 2]>;
+/// A push on the biped's hip.
+pub type BipedPush = sim::Push<HipForce>;
 
-/// The robot of a configuration at `speed` [m/s] on `slope_deg` \[degrees\].
-pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> crate::Result<Biped> {
-    let mut cost = cfg.cost;
-    cost.desired_speed = speed;
+/// The robot of a configuration on `slope_deg` \[degrees\] with the
+/// walking task at `speed` [m/s].
+pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> crate::Result<WalkingProblem> {
     let contact = ContactParams { friction: cfg.bounds.friction, cop_limit: cfg.bounds.cop_limit };
-    Biped::new(cfg.robot, cost, contact, slope_deg.to_radians())
+    let biped = Biped::new(cfg.robot, contact, slope_deg.to_radians())
         .and_then(|b| b.with_torque_limit(cfg.bounds.torque_limit))
-        .map_err(|e| bad_input(e.to_string()))
+        .map_err(|e| bad_input(e.to_string()))?;
+    let task = WalkingTask::new(cfg.cost).and_then(|t| t.with_speed(speed)).map_err(|e| bad_input(e.to_string()))?;
+    Ok(WalkingProblem::new(biped, task))
+}
+
+/// The same robot with the walking task at another speed [m/s].
+pub fn at_speed(robot: &WalkingProblem, speed: f64) -> Result<WalkingProblem, biped5::Error> {
+    Ok(WalkingProblem::new(robot.system.clone(), robot.task.with_speed(speed)?))
 }
 
 /// The transcription settings of docs/model.md section 7 from the configuration.
@@ -45,14 +55,14 @@ pub fn transcription_settings(cfg: &Config) -> TranscriptionSettings<NX, NU> {
 }
 
 /// The documented initial guess (biped5's `gait_guess`) as a trajectory.
-pub fn initial_guess(robot: &Biped, cfg: &Config) -> PeriodicTrajectory<NX, NU> {
-    let g = robot.gait_guess(robot.cost.desired_speed, cfg.collocation.intervals);
+pub fn initial_guess(robot: &WalkingProblem, cfg: &Config) -> PeriodicTrajectory<NX, NU> {
+    let g = robot.system.gait_guess(robot.task.cost().desired_speed, cfg.collocation.intervals);
     PeriodicTrajectory { phases: vec![Phase { states: g.states, controls: g.controls, duration: g.period }] }
 }
 
 /// Stage one: the periodic gait by the SQP. Returns the trajectory and the solver's result.
 pub fn run_collocation(
-    robot: &Biped,
+    robot: &WalkingProblem,
     cfg: &Config,
     guess: &PeriodicTrajectory<NX, NU>,
     observer: &mut dyn FnMut(&IterationRecord) -> bool,
@@ -68,7 +78,11 @@ pub fn run_collocation(
 
 /// The gait on the DDP grid ([`PeriodicTrajectory::resample`] with the
 /// fine integration of 4 substeps per grid step).
-pub fn interpolate(robot: &Biped, t: &PeriodicTrajectory<NX, NU>, grid: usize) -> crate::Result<(Vec<X>, Vec<U>, f64)> {
+pub fn interpolate(
+    robot: &WalkingProblem,
+    t: &PeriodicTrajectory<NX, NU>,
+    grid: usize,
+) -> crate::Result<(Vec<X>, Vec<U>, f64)> {
     Ok(t.resample(robot, grid, 4)?)
 }
 
@@ -88,7 +102,7 @@ pub fn ddp_problem(cfg: &Config, states: Vec<X>, controls: Vec<U>, dt: f64) -> P
 
 /// Stage two: the DDP refinement.
 pub fn run_ddp(
-    robot: &Biped,
+    robot: &WalkingProblem,
     cfg: &Config,
     problem: &PeriodicProblem<NX, NU>,
     observer: &mut dyn FnMut(&DdpIteration) -> bool,
@@ -97,7 +111,7 @@ pub fn run_ddp(
 }
 
 /// Names of the constraints active (within 1e-6) at the collocation solution.
-pub fn active_constraints(robot: &Biped, cfg: &Config, t: &PeriodicTrajectory<NX, NU>) -> Vec<String> {
+pub fn active_constraints(robot: &WalkingProblem, cfg: &Config, t: &PeriodicTrajectory<NX, NU>) -> Vec<String> {
     let ph = &t.phases[0];
     let b = &cfg.bounds;
     let mut out = Vec::new();
@@ -141,11 +155,11 @@ pub fn active_constraints(robot: &Biped, cfg: &Config, t: &PeriodicTrajectory<NX
 }
 
 /// Mean hip speed [m/s] and step length \[m\] of a trajectory.
-pub fn gait_measures(robot: &Biped, t: &PeriodicTrajectory<NX, NU>) -> (f64, f64) {
+pub fn gait_measures(robot: &WalkingProblem, t: &PeriodicTrajectory<NX, NU>) -> (f64, f64) {
     let ph = &t.phases[0];
     let n = ph.controls.len();
-    let k0 = robot.kinematics(&ph.states[0]);
-    let kn = robot.kinematics(&ph.states[n]);
+    let k0 = robot.system.kinematics(&ph.states[0]);
+    let kn = robot.system.kinematics(&ph.states[n]);
     let step = kn.swing_foot.pos[0];
     // the hip moves from its post-impact position to its pre-impact one, and the
     // frame moves by the step length: hip displacement = hip_N - hip_0
@@ -163,7 +177,7 @@ fn arr5(u: &U) -> [f64; 5] {
 /// Everything of one optimised gait, ready to be written.
 #[allow(clippy::too_many_arguments)]
 pub fn gait_file(
-    robot: &Biped,
+    robot: &WalkingProblem,
     cfg: &Config,
     traj: &PeriodicTrajectory<NX, NU>,
     sqp: &SqpSolution,
@@ -177,8 +191,8 @@ pub fn gait_file(
     GaitFile {
         schema: artifact::GAIT_SCHEMA.into(),
         robot: artifact::ROBOT_ID.into(),
-        slope_degrees: robot.slope().to_degrees(),
-        speed: robot.cost.desired_speed,
+        slope_degrees: robot.system.slope().to_degrees(),
+        speed: robot.task.cost().desired_speed,
         period: ph.duration,
         step_length,
         mean_speed,
@@ -230,7 +244,7 @@ pub fn gait_file(
 
 /// A gait file with only the collocation part (stage two did not run).
 pub fn gait_file_without_ddp(
-    robot: &Biped,
+    robot: &WalkingProblem,
     cfg: &Config,
     traj: &PeriodicTrajectory<NX, NU>,
     sqp: &SqpSolution,
@@ -359,7 +373,7 @@ pub struct MultiStartRecord {
 /// continuation speed)`; a start with a continuation speed is first solved
 /// at that speed from its guess, and its solution is the guess at `speed`.
 fn starts(
-    robot: &Biped,
+    robot: &WalkingProblem,
     cfg: &Config,
     speed: f64,
 ) -> crate::Result<Vec<(String, PeriodicTrajectory<NX, NU>, Option<f64>)>> {
@@ -372,12 +386,12 @@ fn starts(
     for (label, scale, clearance) in
         [("steps 15% longer", 1.15, 0.08), ("steps 15% shorter", 0.85, 0.08), ("swing foot raised 0.30 m", 1.0, 0.3)]
     {
-        v.push((label.to_string(), traj(robot.gait_guess_shaped(speed, n, l * scale, clearance)), None));
+        v.push((label.to_string(), traj(robot.system.gait_guess_shaped(speed, n, l * scale, clearance)), None));
     }
     for dv in cfg.collocation.continuation_starts.iter().copied() {
         let s = speed + dv;
         if s > 0.05 {
-            let r = robot.with_speed(s).map_err(|e| {
+            let r = at_speed(robot, s).map_err(|e| {
                 bad_input(format!("config key `collocation.continuation_starts`: {dv} gives {s} m/s: {e}"))
             })?;
             v.push((format!("continued from {s:.2} m/s"), initial_guess(&r, cfg), Some(s)));
@@ -402,10 +416,10 @@ fn rank(s: &SqpSolution) -> (u8, f64) {
 /// (rayon), the best kept: converged before merely
 /// feasible, then the lowest J. With `collocation.multi_start = false`,
 /// the inverse-dynamics guess alone.
-pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> crate::Result<StageOne> {
+pub fn multi_start_collocation(robot: &WalkingProblem, cfg: &Config) -> crate::Result<StageOne> {
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
-    let speed = robot.cost.desired_speed;
+    let speed = robot.task.cost().desired_speed;
     let mut list = starts(robot, cfg, speed)?;
     if !cfg.collocation.multi_start {
         list.truncate(1);
@@ -415,7 +429,7 @@ pub fn multi_start_collocation(robot: &Biped, cfg: &Config) -> crate::Result<Sta
         .map(|(label, guess, via)| {
             let guess = match via {
                 Some(s) => {
-                    let r = robot.with_speed(s).map_err(|e| bad_input(e.to_string()))?;
+                    let r = at_speed(robot, s).map_err(|e| bad_input(e.to_string()))?;
                     run_collocation(&r, cfg, &guess, &mut |_| true)?.0
                 }
                 None => guess,

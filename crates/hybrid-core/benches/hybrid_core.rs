@@ -2,15 +2,17 @@
 //! differentiation defaults and the RK4 derivative sweeps.
 //! Run: `cargo bench -p hybrid-core --bench hybrid_core`.
 
+use hybrid_core::systems::Ball;
+use hybrid_core::systems::BallTask;
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hybrid_core::systems::BouncingBall;
-use hybrid_core::{HessianBlocks, HybridSystem, Rk4, StageFirstOrder, StageWeights, StepHessian};
+use hybrid_core::{HessianBlocks, OptimalControlProblem, Rk4, StageFirstOrder, StageWeights, StepHessian};
 use nalgebra::vector;
 
 fn bench(c: &mut Criterion) {
-    let ball = BouncingBall { discount: 0.5, ..Default::default() };
+    let ball = Ball::new(BouncingBall::default(), BallTask { discount: 0.5, ..Default::default() });
     let (x, u) = (vector![0.7, -1.0], vector![2.0]);
     let rk4 = Rk4::new(4);
     let mut data = rk4.create_data::<2, 1>();

@@ -11,7 +11,7 @@
 //! Run: `cargo run --release -p hybrid-core --example define_a_system`.
 
 use hybrid_core::numdiff::{CheckPoint, check_system};
-use hybrid_core::{HybridSystem, Rk4, Scalar};
+use hybrid_core::{HybridSystem, OptimalControlProblem, Rk4, Scalar};
 use nalgebra::{SVector, vector};
 
 struct RimlessWheel {
@@ -22,17 +22,22 @@ struct RimlessWheel {
 }
 
 impl HybridSystem<2, 1> for RimlessWheel {
-    // theta measured from the vertical; gravity tips it forward
     fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> SVector<S, 2> {
         vector![x[1], x[0].sin() * self.g_over_l + u[0]]
     }
-    // positive until the angle reaches alpha
     fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
         -x[0] + self.alpha
     }
     fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
         vector![x[0] - 2.0 * self.alpha, x[1] * (2.0 * self.alpha).cos()]
     }
+}
+
+impl OptimalControlProblem<2, 1> for RimlessWheel {
+    // theta measured from the vertical; gravity tips it forward
+
+    // positive until the angle reaches alpha
+
     fn running_cost<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> S {
         u[0] * u[0] + (x[1] - 1.0).powi(2) * 0.1
     }

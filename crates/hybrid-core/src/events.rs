@@ -7,7 +7,7 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::Scalar;
 use crate::ad::{self, MAX_OUTPUTS, ScalarFunction, VectorFunction};
-use crate::system::HybridSystem;
+use crate::system::{HybridSystem, OptimalControlProblem};
 
 type Empty = SVector<f64, 0>;
 
@@ -16,9 +16,9 @@ fn none() -> Empty {
 }
 
 macro_rules! state_scalar_fn {
-    ($name:ident, $method:ident) => {
+    ($name:ident, $method:ident, $bound:ident) => {
         struct $name<'a, Sys, const NU: usize>(&'a Sys);
-        impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, 0> for $name<'_, Sys, NU> {
+        impl<Sys: $bound<NX, NU>, const NX: usize, const NU: usize> ScalarFunction<NX, 0> for $name<'_, Sys, NU> {
             fn eval<S: Scalar>(&self, x: &SVector<S, NX>, _u: &SVector<S, 0>) -> S {
                 self.0.$method(x)
             }
@@ -26,8 +26,8 @@ macro_rules! state_scalar_fn {
     };
 }
 
-state_scalar_fn!(GuardFn, guard);
-state_scalar_fn!(ImpactCostFn, impact_cost);
+state_scalar_fn!(GuardFn, guard, HybridSystem);
+state_scalar_fn!(ImpactCostFn, impact_cost, OptimalControlProblem);
 
 struct ResetFn<'a, Sys, const NU: usize>(&'a Sys);
 impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0> for ResetFn<'_, Sys, NU> {
@@ -40,7 +40,9 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction
 }
 
 struct NodeFn<'a, Sys, const NU: usize>(&'a Sys);
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0> for NodeFn<'_, Sys, NU> {
+impl<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0>
+    for NodeFn<'_, Sys, NU>
+{
     fn len(&self) -> usize {
         self.0.num_node_constraints()
     }
@@ -50,7 +52,9 @@ impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction
 }
 
 struct ImpactFn<'a, Sys, const NU: usize>(&'a Sys);
-impl<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0> for ImpactFn<'_, Sys, NU> {
+impl<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> VectorFunction<NX, 0>
+    for ImpactFn<'_, Sys, NU>
+{
     fn len(&self) -> usize {
         self.0.num_impact_constraints()
     }
@@ -68,7 +72,7 @@ pub fn guard_derivatives<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: u
 }
 
 /// Impact cost value, gradient and Hessian.
-pub fn impact_cost_derivatives<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn impact_cost_derivatives<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     x: &SVector<f64, NX>,
 ) -> (f64, SVector<f64, NX>, SMatrix<f64, NX, NX>) {
@@ -109,7 +113,7 @@ pub fn reset_second_derivatives<Sys: HybridSystem<NX, NU>, const NX: usize, cons
 }
 
 /// Node constraints `s(x)` and their Jacobian (`jx[i * NX + j]`).
-pub fn node_constraints_jacobian<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn node_constraints_jacobian<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     x: &SVector<f64, NX>,
     val: &mut [f64],
@@ -119,7 +123,7 @@ pub fn node_constraints_jacobian<Sys: HybridSystem<NX, NU>, const NX: usize, con
 }
 
 /// Hessian of `w . s(x)` for the node constraints.
-pub fn node_constraints_hessian<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn node_constraints_hessian<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     x: &SVector<f64, NX>,
     w: &[f64],
@@ -128,7 +132,7 @@ pub fn node_constraints_hessian<Sys: HybridSystem<NX, NU>, const NX: usize, cons
 }
 
 /// Impact constraints `e(x)` and their Jacobian (`jx[i * NX + j]`).
-pub fn impact_constraints_jacobian<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn impact_constraints_jacobian<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     x: &SVector<f64, NX>,
     val: &mut [f64],
@@ -138,7 +142,7 @@ pub fn impact_constraints_jacobian<Sys: HybridSystem<NX, NU>, const NX: usize, c
 }
 
 /// Hessian of `w . e(x)` for the impact constraints.
-pub fn impact_constraints_hessian<Sys: HybridSystem<NX, NU>, const NX: usize, const NU: usize>(
+pub fn impact_constraints_hessian<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     x: &SVector<f64, NX>,
     w: &[f64],

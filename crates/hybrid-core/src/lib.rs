@@ -1,16 +1,19 @@
 //! # hybrid-core
 //!
 //! The abstraction every solver of this workspace is written against: a
-//! hybrid dynamical system (Liu and Atkeson, eqs. 1-2)
+//! hybrid dynamical system (Liu and Atkeson, eqs. 1-2), [`HybridSystem`],
 //!
 //! ```text
 //! xdot = f(x, u)      while the guard g(x) > 0
 //! x+   = H(x-)        when g crosses zero downward
 //! ```
 //!
-//! with a running cost rate `c(x, u)`, an impact cost `phi(x-)`, a discount
-//! rate `beta` and inequality constraints, all written once over the scalar
-//! type ([`Scalar`]: `f64` or a `num-dual` dual number), plus
+//! and, apart from it, the [`Task`] posed on it: a running cost rate
+//! `c(x, u)`, an impact cost `phi(x-)`, a discount rate `beta` and
+//! inequality constraints. A [`Problem`] is a system with a task; the
+//! solvers take any [`OptimalControlProblem`] (a [`Problem`], or a one-off
+//! model that implements it directly). All of it is written once over the
+//! scalar type ([`Scalar`]: `f64` or a `num-dual` dual number), plus
 //!
 //! * [`Rk4`]: the discretisation `F(x, u, dt)` (control held over the
 //!   interval) and the discounted one-step cost `l(x, u, dt)` integrated by
@@ -25,15 +28,15 @@
 //!   with a linear reset) that prove the abstraction is not tied to the biped.
 //!
 //! ```
-//! use hybrid_core::{HybridSystem, Rk4, systems::BouncingBall};
+//! use hybrid_core::{Rk4, systems::Ball};
 //! use nalgebra::vector;
 //!
-//! let ball = BouncingBall::default();
+//! let ball = Ball::default();
 //! let rk4 = Rk4::new(4);
 //! let mut data = rk4.create_data::<2, 1>();
 //! rk4.linearize(&ball, &vector![1.0, 0.0], &vector![0.0], 0.1, &mut data);
 //! // free fall is a quadratic, which RK4 integrates exactly
-//! assert!((data.x_next[0] - (1.0 - 0.5 * ball.gravity * 0.01)).abs() < 1e-12);
+//! assert!((data.x_next[0] - (1.0 - 0.5 * ball.system.gravity * 0.01)).abs() < 1e-12);
 //! assert!((data.fx[(0, 1)] - 0.1).abs() < 1e-12);
 //! ```
 
@@ -51,8 +54,11 @@ pub use ad::HessianBlocks;
 pub use policy::{Policy, PolicyContext};
 pub use rk4::{Rk4, StepData, StepHessian, StepSecondDerivatives};
 pub use scalar::{NotPositiveDefinite, Scalar, ldl_factor, ldl_solve, spd_solve};
-pub use simulation::{EventReport, Penetration, SimulationModel};
-pub use system::{CostResidualRows, HybridSystem, MAX_COST_RESIDUALS, StageFirstOrder, StageWeights};
+pub use simulation::{EventReport, NoForce, Penetration, SimulationModel};
+pub use system::{
+    CostResidualRows, HybridSystem, MAX_COST_RESIDUALS, OptimalControlProblem, Problem, StageFirstOrder, StageWeights,
+    Task,
+};
 
 /// Re-exported so that downstream crates name the same versions.
 pub use nalgebra;

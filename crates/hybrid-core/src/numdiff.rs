@@ -14,7 +14,7 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 use crate::ad::HessianBlocks;
 use crate::events;
 use crate::rk4::{Rk4, StepData, StepHessian};
-use crate::system::{CostResidualRows, HybridSystem, StageFirstOrder, StageWeights};
+use crate::system::{CostResidualRows, OptimalControlProblem, StageFirstOrder, StageWeights};
 
 /// Central-difference Jacobian of `f: R^n -> R^m` at `x` with step `h`.
 pub fn jacobian(f: impl Fn(&[f64]) -> Vec<f64>, x: &[f64], h: f64) -> DMatrix<f64> {
@@ -180,7 +180,7 @@ fn step_hessian_full<const NX: usize, const NU: usize>(h: &StepHessian<NX, NU>) 
 /// call [`Report::assert_ok`] on it.
 pub fn check_system<Sys, const NX: usize, const NU: usize>(sys: &Sys, rk4: &Rk4, at: &CheckPoint<NX, NU>) -> Report
 where
-    Sys: HybridSystem<NX, NU>,
+    Sys: OptimalControlProblem<NX, NU>,
 {
     let CheckPoint { x, u, dt, flow_weights, cost_weight, path_weights } = at;
     let (dt, cost_weight, path_weights) = (*dt, *cost_weight, &path_weights[..]);

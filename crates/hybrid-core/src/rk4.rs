@@ -11,10 +11,10 @@
 //!
 //! Derivatives are taken with respect to `z = (x, u, dt)`:
 //! * first order by a forward (tangent) sweep through the stages, from the
-//!   stage Jacobians of [`HybridSystem::stage_first_order`];
+//!   stage Jacobians of [`OptimalControlProblem::stage_first_order`];
 //! * second order as a contraction `w_x . F_zz + w_l l_zz` by a reverse
 //!   (adjoint) sweep over the recorded stages: each stage contributes
-//!   `W^T (kbar . f_ww + w_l rho c_ww) W` (from [`HybridSystem::stage_hessian`]),
+//!   `W^T (kbar . f_ww + w_l rho c_ww) W` (from [`OptimalControlProblem::stage_hessian`]),
 //!   and the products with `dt` add their mixed terms. This is exactly the
 //!   `V_x F_xx`, `V_x F_xu`, `V_x F_uu` of the paper's eqs. (17)-(19) when
 //!   `w_x = lambda V_x(k+1)`, at the cost of one scalar Hessian instead of `NX`.
@@ -26,7 +26,7 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::Scalar;
 use crate::ad::HessianBlocks;
-use crate::system::{CostResidualRows, HybridSystem, StageFirstOrder, StageWeights};
+use crate::system::{CostResidualRows, HybridSystem, OptimalControlProblem, StageFirstOrder, StageWeights};
 
 const C: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
 const MW: [f64; 4] = [1.0, 2.0, 2.0, 1.0];
@@ -172,7 +172,7 @@ impl Rk4 {
         dt: S,
     ) -> (SVector<S, NX>, S)
     where
-        Sys: HybridSystem<NX, NU>,
+        Sys: OptimalControlProblem<NX, NU>,
         S: Scalar,
     {
         let beta = sys.discount_rate();
@@ -231,7 +231,7 @@ impl Rk4 {
         dt: f64,
     ) -> (SVector<f64, NX>, f64)
     where
-        Sys: HybridSystem<NX, NU>,
+        Sys: OptimalControlProblem<NX, NU>,
     {
         self.step(sys, x, u, dt)
     }
@@ -246,7 +246,7 @@ impl Rk4 {
         dt: f64,
         data: &mut StepData<NX, NU>,
     ) where
-        Sys: HybridSystem<NX, NU>,
+        Sys: OptimalControlProblem<NX, NU>,
     {
         self.linearize_impl(sys, x, u, dt, data, None);
     }
@@ -257,9 +257,9 @@ impl Rk4 {
     /// c_ww,i W_i` plus the exact derivatives of the quadrature weights
     /// `rho_i(dt)`, with `W_i = d(y_i, u)/d(x, u, dt)` and the stage cost
     /// Hessian `c_ww` that of the residual form, `2 sum_j r_j,w r_j,w^T`
-    /// ([`HybridSystem::stage_first_order_residuals`]: a few outer products
+    /// ([`OptimalControlProblem::stage_first_order_residuals`]: a few outer products
     /// per stage, no second derivatives), or, for a system that declares no
-    /// residuals, the exact [`HybridSystem::stage_hessian`] of the cost. What
+    /// residuals, the exact [`OptimalControlProblem::stage_hessian`] of the cost. What
     /// a Gauss-Newton DDP uses in place of [`Self::hessian`] with `w_x = 0`.
     pub fn linearize_gauss_newton<Sys, const NX: usize, const NU: usize>(
         &self,
@@ -270,7 +270,7 @@ impl Rk4 {
         data: &mut StepData<NX, NU>,
         cost_hessian: &mut StepHessian<NX, NU>,
     ) where
-        Sys: HybridSystem<NX, NU>,
+        Sys: OptimalControlProblem<NX, NU>,
     {
         *cost_hessian = StepHessian::default();
         self.linearize_impl(sys, x, u, dt, data, Some(cost_hessian));
@@ -285,7 +285,7 @@ impl Rk4 {
         data: &mut StepData<NX, NU>,
         mut gauss_newton: Option<&mut StepHessian<NX, NU>>,
     ) where
-        Sys: HybridSystem<NX, NU>,
+        Sys: OptimalControlProblem<NX, NU>,
     {
         assert_eq!(data.stages.len(), 4 * self.substeps, "StepData was made for another Rk4");
         let beta = sys.discount_rate();
@@ -394,7 +394,7 @@ impl Rk4 {
         w_l: f64,
         out: &mut StepHessian<NX, NU>,
     ) where
-        Sys: HybridSystem<NX, NU>,
+        Sys: OptimalControlProblem<NX, NU>,
     {
         let n = self.substeps as f64;
         let h = data.dt / n;
@@ -454,7 +454,7 @@ impl Rk4 {
         data: &StepData<NX, NU>,
     ) -> StepSecondDerivatives<NX, NU>
     where
-        Sys: HybridSystem<NX, NU>,
+        Sys: OptimalControlProblem<NX, NU>,
     {
         let mut hh = StepHessian::default();
         let mut fxx = [SMatrix::zeros(); NX];

@@ -1,10 +1,11 @@
 //! Optional hooks a model offers to a simulator: external forces, failure
-//! detection, event reports and recorded outputs. The `sim` crate drives any
-//! [`SimulationModel`]; the defaults make every [`HybridSystem`] one.
+//! detection, event reports, a moving reference frame and recorded outputs.
+//! The `sim` crate drives any [`SimulationModel`]; apart from the force and
+//! frame types, the defaults make every [`HybridSystem`] one.
 
 use nalgebra::SVector;
 
-use crate::HybridSystem;
+use crate::{HybridSystem, Problem};
 
 /// What a model reports about one event (impact) at the pre-event state.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -13,9 +14,18 @@ pub struct EventReport {
     pub impulse: Vec<f64>,
     /// Named violations of the event's admissibility conditions (empty: admissible).
     pub violations: Vec<&'static str>,
-    /// Displacement of the model's reference frame at the event (for a walker:
-    /// the new stance foot in the old step frame), used to track world positions.
-    pub frame_shift: [f64; 2],
+}
+
+/// The external force of a model without one: [`SimulationModel::Force`] of
+/// a model that takes no disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct NoForce;
+
+impl std::ops::Add for NoForce {
+    type Output = NoForce;
+    fn add(self, _: NoForce) -> NoForce {
+        NoForce
+    }
 }
 
 /// What a simulator does when it finds the state past the guard surface
@@ -38,11 +48,28 @@ pub enum Penetration {
 /// A [`HybridSystem`] that a simulator can drive with disturbances, stop when
 /// it fails, and record outputs of.
 pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU> {
-    /// The flow under an external force `force` (model-defined meaning, e.g.
-    /// a horizontal and vertical force on the hip). Default: the force is ignored.
-    fn forced_flow(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &[f64; 2]) -> SVector<f64, NX> {
+    /// An external force on the model (a walker's: a force on its hip;
+    /// [`NoForce`] for none). Forces of overlapping pushes add; the default
+    /// value is no force, which the simulator integrates with the plain flow.
+    type Force: Copy + Default + PartialEq + std::fmt::Debug + std::ops::Add<Output = Self::Force> + Send + Sync;
+
+    /// Where the model's reference frame is in the world (a walker's: the
+    /// stance foot; `()` for a model whose frame never moves). A run records
+    /// it at every sample and event.
+    type Frame: Copy + Default + PartialEq + std::fmt::Debug + Send + Sync;
+
+    /// The flow under an external force `force`. Default: the force is ignored.
+    fn forced_flow(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &Self::Force) -> SVector<f64, NX> {
         let _ = force;
         self.flow(x, u)
+    }
+
+    /// The reference frame after an event at the pre-event state `x_minus`,
+    /// the frame before it being `frame` (a walker's moves to the new stance
+    /// foot). Default: unchanged.
+    fn next_frame(&self, frame: &Self::Frame, x_minus: &SVector<f64, NX>) -> Self::Frame {
+        let _ = x_minus;
+        *frame
     }
 
     /// The control that reaches the plant when `u` is commanded: the
@@ -90,7 +117,45 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
     }
 
     /// Outputs to record at `(x, u)` under the external force `force`, one per name.
-    fn outputs(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &[f64; 2], out: &mut [f64]) {
+    fn outputs(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &Self::Force, out: &mut [f64]) {
         let _ = (x, u, force, out);
+    }
+}
+
+/// A problem is simulated as its system: the task plays no part in a run.
+impl<Sys: SimulationModel<NX, NU>, T: Sync, const NX: usize, const NU: usize> SimulationModel<NX, NU>
+    for Problem<Sys, T>
+{
+    type Force = Sys::Force;
+    type Frame = Sys::Frame;
+    fn forced_flow(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &Self::Force) -> SVector<f64, NX> {
+        self.system.forced_flow(x, u, force)
+    }
+    fn next_frame(&self, frame: &Self::Frame, x_minus: &SVector<f64, NX>) -> Self::Frame {
+        self.system.next_frame(frame, x_minus)
+    }
+    fn saturate(&self, u: &SVector<f64, NU>) -> SVector<f64, NU> {
+        self.system.saturate(u)
+    }
+    fn penetration(&self) -> Penetration {
+        self.system.penetration()
+    }
+    fn penetration_reason(&self) -> &'static str {
+        self.system.penetration_reason()
+    }
+    fn failure(&self, x: &SVector<f64, NX>) -> Option<&'static str> {
+        self.system.failure(x)
+    }
+    fn guard_and_failure(&self, x: &SVector<f64, NX>) -> (f64, Option<&'static str>) {
+        self.system.guard_and_failure(x)
+    }
+    fn event_report(&self, x_minus: &SVector<f64, NX>) -> EventReport {
+        self.system.event_report(x_minus)
+    }
+    fn output_names(&self) -> &'static [&'static str] {
+        self.system.output_names()
+    }
+    fn outputs(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &Self::Force, out: &mut [f64]) {
+        self.system.outputs(x, u, force, out)
     }
 }

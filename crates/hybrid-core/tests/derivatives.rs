@@ -2,9 +2,13 @@
 //! against central finite differences, on systems with non-zero second
 //! derivatives in every block.
 
+use hybrid_core::Problem;
 use hybrid_core::numdiff::{CheckPoint, check_system};
+use hybrid_core::systems::Ball;
+use hybrid_core::systems::BallTask;
+use hybrid_core::systems::QuadraticCost;
 use hybrid_core::systems::{BouncingBall, LinearReset};
-use hybrid_core::{HybridSystem, Rk4, Scalar};
+use hybrid_core::{HybridSystem, OptimalControlProblem, Rk4, Scalar};
 use nalgebra::{SMatrix, SVector, vector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -27,6 +31,9 @@ impl HybridSystem<3, 2> for Twisty {
     fn reset<S: Scalar>(&self, x: &SVector<S, 3>) -> SVector<S, 3> {
         SVector::from([x[1] * x[2], x[0].cos(), x[2] * 0.5 + x[0] * x[1]])
     }
+}
+
+impl OptimalControlProblem<3, 2> for Twisty {
     fn running_cost<S: Scalar>(&self, x: &SVector<S, 3>, u: &SVector<S, 2>) -> S {
         u[0] * u[0] + x[0] * x[0] * u[1] + x[1].sin() * x[2] + u[0] * u[1] * x[2]
     }
@@ -120,21 +127,25 @@ fn ball_point() -> CheckPoint<2, 1> {
 #[test]
 fn toy_systems_pass_the_checker() {
     let rk4 = Rk4::new(4);
-    let ball = BouncingBall { discount: 0.5, impact_weight: 0.1, ..Default::default() };
+    let ball = Ball::new(BouncingBall::default(), BallTask { discount: 0.5, impact_weight: 0.1, ..Default::default() });
     let at = ball_point();
     check_system(&ball, &rk4, &at).assert_ok(1e-6);
 
-    let lin = LinearReset::<2, 1> {
-        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
-        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
-        reset: SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, -0.5),
-        guard_normal: vector![1.0, 0.0],
-        guard_offset: 0.0,
-        q: SMatrix::<f64, 2, 2>::identity(),
-        r: SMatrix::<f64, 1, 1>::new(0.1),
-        p: SMatrix::<f64, 2, 2>::identity() * 0.3,
-        discount: 0.5,
-    };
+    let lin = Problem::new(
+        LinearReset::<2, 1> {
+            a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
+            b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+            reset: SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, -0.5),
+            guard_normal: vector![1.0, 0.0],
+            guard_offset: 0.0,
+        },
+        QuadraticCost {
+            q: SMatrix::<f64, 2, 2>::identity(),
+            r: SMatrix::<f64, 1, 1>::new(0.1),
+            p: SMatrix::<f64, 2, 2>::identity() * 0.3,
+            discount: 0.5,
+        },
+    );
     let at = CheckPoint {
         x: vector![0.3, 0.2],
         u: vector![-0.4],
@@ -149,17 +160,21 @@ fn toy_systems_pass_the_checker() {
 #[test]
 fn rk4_is_fourth_order_and_cost_is_the_discounted_integral() {
     // xdot = -x, c = x^2: x(t) = x0 e^-t, l = x0^2 (1 - e^-(2+beta) dt) / (2 + beta)
-    let lin = LinearReset::<1, 1> {
-        a: SMatrix::<f64, 1, 1>::new(-1.0),
-        b: SMatrix::<f64, 1, 1>::new(0.0),
-        reset: SMatrix::<f64, 1, 1>::identity(),
-        guard_normal: vector![1.0],
-        guard_offset: 0.0,
-        q: SMatrix::<f64, 1, 1>::identity(),
-        r: SMatrix::<f64, 1, 1>::new(0.0),
-        p: SMatrix::<f64, 1, 1>::zeros(),
-        discount: 0.5,
-    };
+    let lin = Problem::new(
+        LinearReset::<1, 1> {
+            a: SMatrix::<f64, 1, 1>::new(-1.0),
+            b: SMatrix::<f64, 1, 1>::new(0.0),
+            reset: SMatrix::<f64, 1, 1>::identity(),
+            guard_normal: vector![1.0],
+            guard_offset: 0.0,
+        },
+        QuadraticCost {
+            q: SMatrix::<f64, 1, 1>::identity(),
+            r: SMatrix::<f64, 1, 1>::new(0.0),
+            p: SMatrix::<f64, 1, 1>::zeros(),
+            discount: 0.5,
+        },
+    );
     let dt: f64 = 0.8;
     let exact_x = (-dt).exp();
     let exact_l = (1.0 - (-2.5 * dt).exp()) / 2.5;
@@ -183,17 +198,21 @@ fn rk4_is_fourth_order_and_cost_is_the_discounted_integral() {
 /// difference by about 4.
 #[test]
 fn the_gauss_newton_step_hessian_drops_only_the_stage_curvature() {
-    let lin = LinearReset::<2, 1> {
-        a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
-        b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
-        reset: SMatrix::<f64, 2, 2>::identity(),
-        guard_normal: vector![1.0, 0.0],
-        guard_offset: 0.0,
-        q: SMatrix::<f64, 2, 2>::new(1.0, 0.3, 0.3, 2.0),
-        r: SMatrix::<f64, 1, 1>::new(0.1),
-        p: SMatrix::<f64, 2, 2>::identity(),
-        discount: 0.5,
-    };
+    let lin = Problem::new(
+        LinearReset::<2, 1> {
+            a: SMatrix::<f64, 2, 2>::new(0.0, 1.0, -2.0, -0.1),
+            b: SMatrix::<f64, 2, 1>::new(0.0, 1.0),
+            reset: SMatrix::<f64, 2, 2>::identity(),
+            guard_normal: vector![1.0, 0.0],
+            guard_offset: 0.0,
+        },
+        QuadraticCost {
+            q: SMatrix::<f64, 2, 2>::new(1.0, 0.3, 0.3, 2.0),
+            r: SMatrix::<f64, 1, 1>::new(0.1),
+            p: SMatrix::<f64, 2, 2>::identity(),
+            discount: 0.5,
+        },
+    );
     let rk4 = Rk4::new(2);
     let (x, u) = (vector![0.4, -0.3], vector![0.8]);
     let mut d = rk4.create_data::<2, 1>();
@@ -241,6 +260,9 @@ impl HybridSystem<2, 2> for LeastSquares {
     fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
         SVector::from([x[0], -x[1]])
     }
+}
+
+impl OptimalControlProblem<2, 2> for LeastSquares {
     fn running_cost<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 2>) -> S {
         let mut r = [S::zero(); 3];
         self.cost_residuals(x, u, &mut r);
@@ -321,7 +343,7 @@ fn the_residual_gauss_newton_step_hessian_matches_an_independent_assembly() {
 }
 
 /// The bouncing ball with one wrong entry in its analytic flow Jacobian.
-struct WrongJacobian(hybrid_core::systems::BouncingBall);
+struct WrongJacobian(Ball);
 
 impl HybridSystem<2, 1> for WrongJacobian {
     fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> SVector<S, 2> {
@@ -333,6 +355,9 @@ impl HybridSystem<2, 1> for WrongJacobian {
     fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
         self.0.reset(x)
     }
+}
+
+impl OptimalControlProblem<2, 1> for WrongJacobian {
     fn running_cost<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> S {
         self.0.running_cost(x, u)
     }
@@ -359,5 +384,35 @@ fn a_wrong_derivative_is_reported_by_its_check_and_entry() {
     let text = message.downcast_ref::<String>().expect("a message");
     assert!(text.contains("flow f_x") && text.contains("entry (1, 0)"), "{text}");
     // the correct ball passes
-    check_system(&hybrid_core::systems::BouncingBall::default(), &rk4, &at).assert_ok(1e-6);
+    check_system(&Ball::default(), &rk4, &at).assert_ok(1e-6);
+}
+
+/// One system, two tasks: the bouncing ball with its own task and with a
+/// quadratic one. The dynamics are the ball's in both, the costs each
+/// task's, and both problems pass the derivative checker.
+#[test]
+fn one_system_serves_two_tasks() {
+    let ball = BouncingBall { restitution: 0.7, ..Default::default() };
+    let own = Problem::new(ball, BallTask { control_weight: 2.0, impact_weight: 0.4, discount: 0.3 });
+    let q = SMatrix::<f64, 2, 2>::new(3.0, 0.5, 0.5, 1.0);
+    let quadratic = Problem::new(
+        ball,
+        QuadraticCost { q, r: SMatrix::<f64, 1, 1>::new(0.2), p: SMatrix::<f64, 2, 2>::zeros(), discount: 0.9 },
+    );
+    let (x, u): (SVector<f64, 2>, SVector<f64, 1>) = (vector![0.4, -1.5], vector![0.8]);
+    // the ball: ydot = v, vdot = u - g; the reset reverses v with restitution 0.7
+    for f in [own.flow(&x, &u), quadratic.flow(&x, &u)] {
+        assert_eq!(f, vector![-1.5, 0.8 - 9.81]);
+    }
+    assert!((quadratic.reset(&x) - vector![0.4, 1.05]).amax() < 1e-15);
+    assert!((own.running_cost::<f64>(&x, &u) - 2.0 * 0.64).abs() < 1e-15);
+    assert!((own.impact_cost::<f64>(&x) - 0.4 * 2.25).abs() < 1e-15);
+    // x^T Q x + r u^2 = 3 (0.16) + 2 (0.5)(0.4)(-1.5) + 2.25 + 0.2 (0.64)
+    assert!((quadratic.running_cost::<f64>(&x, &u) - (0.48 - 0.6 + 2.25 + 0.128)).abs() < 1e-14);
+    assert_eq!((own.discount_rate(), quadratic.discount_rate()), (0.3, 0.9));
+    assert_eq!((own.num_impact_constraints(), quadratic.num_impact_constraints()), (1, 0));
+    let rk4 = Rk4::new(2);
+    let at = CheckPoint { x, u, dt: 0.02, flow_weights: vector![0.3, -0.8], cost_weight: 1.0, path_weights: vec![] };
+    check_system(&own, &rk4, &at).assert_ok(1e-6);
+    check_system(&quadratic, &rk4, &at).assert_ok(1e-6);
 }

@@ -159,27 +159,62 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LinearFeedback<NX, NU>
     }
 }
 
-/// A constant external force on the model over `[start, start + duration)`.
+/// A constant external force `F` on the model over `[start, start + duration)`
+/// (`F` is the model's [`SimulationModel::Force`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
-pub struct Push {
+pub struct Push<F> {
     /// Start time \[s\].
     pub start: f64,
     /// Duration \[s\].
     pub duration: f64,
-    /// Force (model-defined, for the biped the hip force (F_h, F_v) \[N\]).
-    pub force: [f64; 2],
+    /// The force.
+    pub force: F,
 }
 
-impl Push {
-    /// A horizontal push of `impulse` [N s] spread over `duration` \[s\].
-    pub fn horizontal(start: f64, duration: f64, impulse: f64) -> Self {
-        Self { start, duration, force: [impulse / duration, 0.0] }
+impl<F: std::ops::Div<f64, Output = F>> Push<F> {
+    /// A push of `impulse` (a force times seconds) spread evenly over `duration` \[s\].
+    pub fn impulse(start: f64, duration: f64, impulse: F) -> Self {
+        Self { start, duration, force: impulse / duration }
     }
 }
 
-/// One event of a run.
+/// Where a run starts: its initial state, reached `time_since_event`
+/// seconds after the last event (the policy's context and a sampled
+/// policy's sample times count from that event).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Start<const NX: usize> {
+    /// The initial state.
+    pub state: SVector<f64, NX>,
+    /// Time since the last event \[s\] (0: the run starts at an event).
+    pub time_since_event: f64,
+}
+
+/// When a run ends: after `duration` seconds, or, [`Outcome::Completed`],
+/// right after the `max_events`-th event (its post-event state is the final
+/// state and the policy is not asked for a control there).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Until {
+    /// Longest duration \[s\].
+    pub duration: f64,
+    /// Number of events after which the run ends.
+    pub max_events: usize,
+}
+
+impl Until {
+    /// After `duration` seconds, whatever the events.
+    pub fn time(duration: f64) -> Self {
+        Self { duration, max_events: usize::MAX }
+    }
+
+    /// Right after the next event (one step of a walker), or after `duration` seconds.
+    pub fn next_event(duration: f64) -> Self {
+        Self { duration, max_events: 1 }
+    }
+}
+
+/// One event of a run of a model whose reference frame is a `Frame`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct EventRecord<const NX: usize> {
+pub struct EventRecord<const NX: usize, Frame> {
     /// Time of the event \[s\].
     pub time: f64,
     /// State before the event.
@@ -190,8 +225,8 @@ pub struct EventRecord<const NX: usize> {
     pub impulse: Vec<f64>,
     /// Named admissibility violations (empty: admissible).
     pub violations: Vec<&'static str>,
-    /// World position of the reference point (stance ankle) after the event.
-    pub stance_position: [f64; 2],
+    /// The model's reference frame after the event ([`SimulationModel::next_frame`]).
+    pub frame: Frame,
 }
 
 /// How a run ended.
@@ -231,9 +266,9 @@ impl Outcome {
     }
 }
 
-/// The result of a run.
+/// The result of a run of a model whose reference frame is a `Frame`.
 #[derive(Debug, Clone)]
-pub struct Run<const NX: usize, const NU: usize> {
+pub struct Run<const NX: usize, const NU: usize, Frame> {
     /// Sample times (step starts, and the final time).
     pub times: Vec<f64>,
     /// States at the sample times.
@@ -244,10 +279,10 @@ pub struct Run<const NX: usize, const NU: usize> {
     pub outputs: Vec<f64>,
     /// Names of the outputs.
     pub output_names: &'static [&'static str],
-    /// World position of the stance ankle at the samples.
-    pub stance_positions: Vec<[f64; 2]>,
+    /// The model's reference frame at the samples ([`SimulationModel::Frame`]).
+    pub frames: Vec<Frame>,
     /// Events.
-    pub events: Vec<EventRecord<NX>>,
+    pub events: Vec<EventRecord<NX, Frame>>,
     /// How the run ended.
     pub outcome: Outcome,
     /// Final time \[s\].
@@ -265,7 +300,7 @@ pub struct Run<const NX: usize, const NU: usize> {
     pub saturated_time: f64,
 }
 
-impl<const NX: usize, const NU: usize> Run<NX, NU> {
+impl<const NX: usize, const NU: usize, Frame> Run<NX, NU, Frame> {
     /// The column of one named output over the samples.
     pub fn output(&self, name: &str) -> Option<Vec<f64>> {
         let n = self.output_names.len();
@@ -309,12 +344,12 @@ impl<'a, Sys> Simulator<'a, Sys> {
     }
 }
 
-struct State<const NX: usize> {
+struct State<const NX: usize, Frame> {
     x: SVector<f64, NX>,
     t: f64,
     last_event: f64,
     events: usize,
-    stance: [f64; 2],
+    frame: Frame,
 }
 
 impl<Sys> Simulator<'_, Sys> {
@@ -325,35 +360,31 @@ impl<Sys> Simulator<'_, Sys> {
         policy: &mut P,
         x0: &SVector<f64, NX>,
         duration: f64,
-        pushes: &[Push],
-    ) -> Run<NX, NU>
+        pushes: &[Push<Sys::Force>],
+    ) -> Run<NX, NU, Sys::Frame>
     where
         Sys: SimulationModel<NX, NU>,
         P: Policy<NX, NU> + ?Sized,
     {
-        self.run_from(policy, x0, 0.0, duration, pushes, usize::MAX)
+        self.run_from(policy, Start { state: *x0, time_since_event: 0.0 }, Until::time(duration), pushes)
     }
 
-    /// [`Simulator::run`] from a state reached `time_since_event` seconds
-    /// after the last event (the policy's context and a sampled policy's
-    /// sample times count from that event), that also ends,
-    /// [`Outcome::Completed`], right after the `max_events`-th event (its
-    /// post-event state is the final state and the policy is not asked for a
-    /// control there): `(0, usize::MAX)` is [`Simulator::run`], `(0, 1)` one
-    /// step of a walker, `(tau, 1)` the rest of a step.
+    /// [`Simulator::run`] from a state `start` part way through a step, to
+    /// `until`: `Until::next_event` with `time_since_event` 0 is one step of
+    /// a walker, with `tau` the rest of a step.
     pub fn run_from<P, const NX: usize, const NU: usize>(
         &self,
         policy: &mut P,
-        x0: &SVector<f64, NX>,
-        time_since_event: f64,
-        duration: f64,
-        pushes: &[Push],
-        max_events: usize,
-    ) -> Run<NX, NU>
+        start: Start<NX>,
+        until: Until,
+        pushes: &[Push<Sys::Force>],
+    ) -> Run<NX, NU, Sys::Frame>
     where
         Sys: SimulationModel<NX, NU>,
         P: Policy<NX, NU> + ?Sized,
     {
+        let (x0, time_since_event) = (&start.state, start.time_since_event);
+        let Until { duration, max_events } = until;
         let dt = self.settings.dt;
         let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
         let names = self.sys.output_names();
@@ -365,7 +396,7 @@ impl<Sys> Simulator<'_, Sys> {
             controls: Vec::with_capacity(cap),
             outputs: Vec::with_capacity(cap * nout),
             output_names: names,
-            stance_positions: Vec::with_capacity(cap),
+            frames: Vec::with_capacity(cap),
             events: Vec::new(),
             outcome: Outcome::Completed,
             final_time: 0.0,
@@ -375,7 +406,7 @@ impl<Sys> Simulator<'_, Sys> {
             peak_commanded_control: 0.0,
             saturated_time: 0.0,
         };
-        let mut st = State { x: *x0, t: 0.0, last_event: -time_since_event, events: 0, stance: [0.0, 0.0] };
+        let mut st = State { x: *x0, t: 0.0, last_event: -time_since_event, events: 0, frame: Sys::Frame::default() };
         let mut outbuf = vec![0.0; nout];
         if let Some(reason) = self.sys.failure(&st.x) {
             run.outcome = Outcome::Failed { time: 0.0, reason: reason.to_string() };
@@ -388,12 +419,13 @@ impl<Sys> Simulator<'_, Sys> {
         let mut u = SVector::<f64, NU>::zeros();
         let mut saturated = false;
         // the policy's command, through the model's actuator limits
-        let command = |policy: &mut P, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext, run: &mut Run<NX, NU>| {
-            let uc = policy.control(t, x, ctx);
-            let ua = self.sys.saturate(&uc);
-            run.peak_commanded_control = run.peak_commanded_control.max(uc.amax());
-            (ua, ua != uc)
-        };
+        let command =
+            |policy: &mut P, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext, run: &mut Run<NX, NU, Sys::Frame>| {
+                let uc = policy.control(t, x, ctx);
+                let ua = self.sys.saturate(&uc);
+                run.peak_commanded_control = run.peak_commanded_control.max(uc.amax());
+                (ua, ua != uc)
+            };
         // the guard at the current state, carried from step to step
         let mut g0 = self.sys.guard(&st.x);
         // the state is on the surface as an event left it (or as the run
@@ -415,7 +447,7 @@ impl<Sys> Simulator<'_, Sys> {
                 run.states.push(st.x);
                 run.controls.push(u);
                 run.outputs.extend_from_slice(&outbuf);
-                run.stance_positions.push(st.stance);
+                run.frames.push(st.frame);
             }
             // integrate [t0, t1] piecewise between push boundaries and events
             while st.t < t1 - 1e-15 {
@@ -467,7 +499,7 @@ impl<Sys> Simulator<'_, Sys> {
                     run.charge(&u, saturated, s);
                     let report = self.sys.event_report(&xm);
                     let xp = self.sys.reset(&xm);
-                    st.stance = [st.stance[0] + report.frame_shift[0], st.stance[1] + report.frame_shift[1]];
+                    st.frame = self.sys.next_frame(&st.frame, &xm);
                     st.t += s;
                     st.last_event = st.t;
                     st.events += 1;
@@ -477,7 +509,7 @@ impl<Sys> Simulator<'_, Sys> {
                         x_plus: std::array::from_fn(|i| xp[i]),
                         impulse: report.impulse,
                         violations: report.violations,
-                        stance_position: st.stance,
+                        frame: st.frame,
                     });
                     st.x = xp;
                     (g0, failure) = self.sys.guard_and_failure(&st.x);
@@ -516,10 +548,10 @@ impl<Sys> Simulator<'_, Sys> {
 
     fn finish<const NX: usize, const NU: usize>(
         &self,
-        mut run: Run<NX, NU>,
-        st: State<NX>,
+        mut run: Run<NX, NU, Sys::Frame>,
+        st: State<NX, Sys::Frame>,
         outcome: Outcome,
-    ) -> Run<NX, NU>
+    ) -> Run<NX, NU, Sys::Frame>
     where
         Sys: SimulationModel<NX, NU>,
     {
@@ -533,13 +565,13 @@ impl<Sys> Simulator<'_, Sys> {
         &self,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
-        force: &[f64; 2],
+        force: &Sys::Force,
         h: f64,
     ) -> SVector<f64, NX>
     where
         Sys: SimulationModel<NX, NU>,
     {
-        if force[0] == 0.0 && force[1] == 0.0 {
+        if *force == Sys::Force::default() {
             return self.rk4.step_state(self.sys, x, u, h);
         }
         let f = |y: &SVector<f64, NX>| self.sys.forced_flow(y, u, force);
@@ -562,7 +594,7 @@ impl<Sys> Simulator<'_, Sys> {
         &self,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
-        force: &[f64; 2],
+        force: &Sys::Force,
         h: f64,
         (g_start, g_end): (f64, f64),
     ) -> f64
@@ -606,7 +638,7 @@ impl<Sys> Simulator<'_, Sys> {
         &self,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
-        force: &[f64; 2],
+        force: &Sys::Force,
         h: f64,
     ) -> f64
     where
@@ -632,18 +664,17 @@ impl<Sys> Simulator<'_, Sys> {
     }
 }
 
-fn push_force(pushes: &[Push], t: f64) -> [f64; 2] {
-    let mut f = [0.0, 0.0];
+fn push_force<F: Copy + Default + std::ops::Add<Output = F>>(pushes: &[Push<F>], t: f64) -> F {
+    let mut f = F::default();
     for p in pushes {
         if t >= p.start - 1e-12 && t < p.start + p.duration - 1e-12 {
-            f[0] += p.force[0];
-            f[1] += p.force[1];
+            f = f + p.force;
         }
     }
     f
 }
 
-fn next_boundary(pushes: &[Push], t: f64, t1: f64) -> f64 {
+fn next_boundary<F>(pushes: &[Push<F>], t: f64, t1: f64) -> f64 {
     let mut tb = t1;
     for p in pushes {
         for b in [p.start, p.start + p.duration] {

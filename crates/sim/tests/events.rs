@@ -4,7 +4,7 @@ use biped5::Biped;
 use hybrid_core::systems::BouncingBall;
 use hybrid_core::{HybridSystem, Scalar, SimulationModel};
 use nalgebra::{SVector, vector};
-use sim::{OpenLoop, Push, SimSettings, Simulator, ZeroControl};
+use sim::{OpenLoop, Push, SimSettings, Simulator, Until, ZeroControl};
 
 fn bounce_times(y0: f64, ball: &BouncingBall, n: usize) -> Vec<f64> {
     let t1 = (2.0 * y0 / ball.gravity).sqrt();
@@ -41,7 +41,8 @@ fn run_from_ends_right_after_the_requested_event() {
     let full = sim.run(&mut ZeroControl, &vector![1.0, 0.0], 2.5, &[]);
     let expected = bounce_times(1.0, &ball, 3);
     for n in 1..=3 {
-        let run = sim.run_from(&mut ZeroControl, &vector![1.0, 0.0], 0.0, 2.5, &[], n);
+        let run =
+            sim.run_from(&mut ZeroControl, start(vector![1.0, 0.0], 0.0), Until { duration: 2.5, max_events: n }, &[]);
         assert!(run.outcome.survived());
         assert_eq!(run.events.len(), n);
         assert!(
@@ -53,7 +54,7 @@ fn run_from_ends_right_after_the_requested_event() {
         assert_eq!(run.final_state, SVector::from(full.events[n - 1].x_plus));
     }
     // with fewer events than asked for it is the plain run
-    let short = sim.run_from(&mut ZeroControl, &vector![1.0, 0.0], 0.0, 0.3, &[], 1);
+    let short = sim.run_from(&mut ZeroControl, start(vector![1.0, 0.0], 0.0), Until::next_event(0.3), &[]);
     assert!(short.events.is_empty() && (short.final_time - 0.3).abs() < 1e-12);
 }
 
@@ -76,14 +77,14 @@ fn run_from_counts_time_and_samples_from_the_earlier_event() {
     let sim = Simulator::new(&ball, SimSettings { max_time_without_event: 2.0, ..Default::default() }).unwrap();
     let mut log = SampleLog(Vec::new());
     // from 5 m the first bounce is 1.01 s away
-    let run = sim.run_from(&mut log, &vector![5.0, 0.0], 0.3, 0.9, &[], 1);
+    let run = sim.run_from(&mut log, start(vector![5.0, 0.0], 0.3), Until::next_event(0.9), &[]);
     assert!(run.events.is_empty());
     for (got, want) in log.0.iter().zip([0.3, 0.5, 0.75, 1.0]) {
         assert!((got - want).abs() < 1e-12, "{:?}", log.0);
     }
     assert_eq!(log.0.len(), 4, "{:?}", log.0);
     // the time without an event counts from the earlier event too
-    let run = sim.run_from(&mut SampleLog(Vec::new()), &vector![50.0, 0.0], 1.5, 1.0, &[], 1);
+    let run = sim.run_from(&mut SampleLog(Vec::new()), start(vector![50.0, 0.0], 1.5), Until::next_event(1.0), &[]);
     assert!(!run.outcome.survived());
     assert!((run.final_time - 0.5).abs() < 1e-3 + 1e-9, "{:?}", run.outcome);
 }
@@ -132,8 +133,13 @@ impl HybridSystem<4, 1> for Puck {
         *x
     }
 }
+
 impl SimulationModel<4, 1> for Puck {
-    fn forced_flow(&self, x: &SVector<f64, 4>, u: &SVector<f64, 1>, f: &[f64; 2]) -> SVector<f64, 4> {
+    /// A force in the plane \[N\].
+    type Force = nalgebra::Vector2<f64>;
+    type Frame = ();
+
+    fn forced_flow(&self, x: &SVector<f64, 4>, u: &SVector<f64, 1>, f: &nalgebra::Vector2<f64>) -> SVector<f64, 4> {
         let mut d = self.flow(x, u);
         d[2] += f[0] / 2.0; // mass 2 kg
         d[3] += f[1] / 2.0;
@@ -146,7 +152,7 @@ fn a_push_changes_linear_momentum_by_its_impulse() {
     let sim =
         Simulator::new(&Puck, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
     // start and end off the 1 ms grid
-    let push = Push { start: 0.10037, duration: 0.01003, force: [3000.0, -500.0] };
+    let push = Push { start: 0.10037, duration: 0.01003, force: nalgebra::vector![3000.0, -500.0] };
     let run = sim.run(&mut ZeroControl, &SVector::zeros(), 0.3, &[push]);
     let p = [2.0 * run.final_state[2], 2.0 * run.final_state[3]];
     let j = [3000.0 * 0.01003, -500.0 * 0.01003];
@@ -164,7 +170,7 @@ fn a_hip_push_changes_the_angular_momentum_about_the_ankle_by_its_moment() {
     let sim =
         Simulator::new(&robot, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
     let x0 = SVector::<f64, 10>::from([-0.1, 0.3, -0.2, 0.3, -0.5, 0.5, 0.0, 0.0, 0.0, 0.0]);
-    let push = Push::horizontal(0.02, 0.01, 30.0);
+    let push = Push::impulse(0.02, 0.01, biped5::HipForce::new(30.0, 0.0));
     let run = sim.run(&mut ZeroControl, &x0, 0.04, &[push]);
     let lz = |x: &SVector<f64, 10>| {
         let q: [f64; 5] = std::array::from_fn(|i| x[i]);
@@ -242,7 +248,7 @@ fn inadmissible_impacts_are_recorded_with_their_names() {
     assert_eq!(run.contact_violations().len(), expected.len());
     // the stance ankle moved to the old swing foot
     let p2 = robot.kinematics(&xm).swing_foot.pos;
-    assert!((e.stance_position[0] - p2[0]).abs() < 1e-12);
+    assert!((e.frame[0] - p2[0]).abs() < 1e-12);
 }
 
 #[test]
@@ -273,7 +279,10 @@ impl HybridSystem<2, 1> for CountingBall {
     }
 }
 
-impl SimulationModel<2, 1> for CountingBall {}
+impl SimulationModel<2, 1> for CountingBall {
+    type Force = hybrid_core::NoForce;
+    type Frame = ();
+}
 
 #[test]
 fn event_location_closes_its_bracket_in_a_few_guard_evaluations() {
@@ -319,12 +328,15 @@ impl HybridSystem<2, 1> for LateGuard {
 }
 
 impl SimulationModel<2, 1> for LateGuard {
+    type Force = hybrid_core::NoForce;
+    type Frame = ();
+
     fn penetration(&self) -> hybrid_core::Penetration {
         self.penetration
     }
 }
 
-fn late_guard_run(penetration: hybrid_core::Penetration) -> sim::Run<2, 1> {
+fn late_guard_run(penetration: hybrid_core::Penetration) -> sim::Run<2, 1, ()> {
     let sys = LateGuard { penetration };
     let sim =
         Simulator::new(&sys, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() }).unwrap();
@@ -380,4 +392,8 @@ fn a_ball_started_below_the_ground_is_a_penetration_and_one_bouncing_on_it_is_no
     for (e, t) in run.events.iter().zip(expected) {
         assert!((e.time - t).abs() < 1e-9, "bounce at {} s, expected {t} s", e.time);
     }
+}
+
+fn start(state: SVector<f64, 2>, time_since_event: f64) -> sim::Start<2> {
+    sim::Start { state, time_since_event }
 }
