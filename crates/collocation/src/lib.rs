@@ -35,15 +35,8 @@ pub use sqp::{Convexification, IterationRecord, QpDirectSolver, SqpSettings, Sqp
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Error {
     /// A setting is outside its range.
-    #[error("invalid setting `{name}` = {value}: {reason}")]
-    InvalidSetting {
-        /// Name of the setting.
-        name: &'static str,
-        /// Its value.
-        value: f64,
-        /// What is allowed.
-        reason: &'static str,
-    },
+    #[error("invalid setting {0}")]
+    InvalidSetting(#[from] hybrid_core::InvalidSetting),
     /// A vector has the wrong length.
     #[error("{what}: expected length {expected}, got {got}")]
     Dimension {

@@ -47,6 +47,7 @@ use std::time::Instant;
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus as QpStatus, SupportedConeT};
+use hybrid_core::{InvalidSetting, settings};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
@@ -205,16 +206,8 @@ impl Default for SqpSettings {
 impl SqpSettings {
     /// Checks the ranges.
     pub fn validate(&self) -> Result<(), Error> {
-        let pos = |name: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(Error::InvalidSetting { name, value: v, reason: "must be a positive number" })
-            }
-        };
-        if self.max_iterations == 0 {
-            return Err(Error::InvalidSetting { name: "max_iterations", value: 0.0, reason: "must be >= 1" });
-        }
+        let pos = settings::positive;
+        settings::at_least_one("max_iterations", self.max_iterations)?;
         pos("tol_primal", self.tol_primal)?;
         pos("tol_stationarity", self.tol_stationarity)?;
         pos("tol_complementarity", self.tol_complementarity)?;
@@ -223,31 +216,29 @@ impl SqpSettings {
         pos("qp_tolerance", self.qp_tolerance)?;
         pos("step_box", self.step_box)?;
         if !(self.armijo > 0.0 && self.armijo < 0.5) {
-            return Err(Error::InvalidSetting { name: "armijo", value: self.armijo, reason: "must be in (0, 0.5)" });
+            return Err(InvalidSetting { name: "armijo", value: self.armijo, reason: "must be in (0, 0.5)" }.into());
         }
         if !(self.backtrack > 0.0 && self.backtrack < 1.0) {
-            return Err(Error::InvalidSetting {
-                name: "backtrack",
-                value: self.backtrack,
-                reason: "must be in (0, 1)",
-            });
+            return Err(InvalidSetting { name: "backtrack", value: self.backtrack, reason: "must be in (0, 1)" }.into());
         }
         if !(self.hessian_floor >= 0.0 && self.regularization >= 0.0 && self.gradient_scaling >= 0.0) {
-            return Err(Error::InvalidSetting {
+            return Err(InvalidSetting {
                 name: "hessian_floor",
                 value: self.hessian_floor,
                 reason: "hessian_floor, regularization and gradient_scaling must be >= 0",
-            });
+            }
+            .into());
         }
         if !(self.time_limit > 0.0) {
-            return Err(Error::InvalidSetting { name: "time_limit", value: self.time_limit, reason: "must be > 0 s" });
+            return Err(InvalidSetting { name: "time_limit", value: self.time_limit, reason: "must be > 0 s" }.into());
         }
         if !(self.acceptable_factor >= 1.0 && self.acceptable_factor.is_finite()) {
-            return Err(Error::InvalidSetting {
+            return Err(InvalidSetting {
                 name: "acceptable_factor",
                 value: self.acceptable_factor,
                 reason: "must be a finite factor >= 1",
-            });
+            }
+            .into());
         }
         Ok(())
     }

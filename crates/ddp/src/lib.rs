@@ -66,6 +66,7 @@ mod solver;
 pub use floquet::{floquet_multipliers, monodromy};
 pub use solver::solve_periodic;
 
+use hybrid_core::{InvalidSetting, settings};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -73,15 +74,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Error {
     /// A setting is out of range.
-    #[error("invalid DDP setting `{name}` = {value}: {reason}")]
-    InvalidSetting {
-        /// Name.
-        name: &'static str,
-        /// Value.
-        value: f64,
-        /// What is allowed.
-        reason: &'static str,
-    },
+    #[error("invalid DDP setting {0}")]
+    InvalidSetting(#[from] InvalidSetting),
     /// Inconsistent problem data.
     #[error("invalid DDP problem: {0}")]
     Problem(String),
@@ -296,23 +290,8 @@ impl Default for DdpSettings {
 impl DdpSettings {
     /// Checks ranges, naming the setting.
     pub fn validate(&self) -> Result<(), Error> {
-        let pos = |name: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(Error::InvalidSetting { name, value: v, reason: "must be a positive number" })
-            }
-        };
-        let nonneg = |name: &'static str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(Error::InvalidSetting { name, value: v, reason: "must be a non-negative number" })
-            }
-        };
-        if self.max_sweeps == 0 {
-            return Err(Error::InvalidSetting { name: "max_sweeps", value: 0.0, reason: "must be >= 1" });
-        }
+        let (pos, nonneg) = (settings::positive, settings::non_negative);
+        settings::at_least_one("max_sweeps", self.max_sweeps)?;
         pos("tolerance", self.tolerance)?;
         nonneg("reuse_hessian_below", self.reuse_hessian_below)?;
         pos("sweep_tolerance", self.sweep_tolerance)?;
@@ -323,21 +302,20 @@ impl DdpSettings {
         pos("regularization_max", self.regularization_max)?;
         pos("converged_regularization_max", self.converged_regularization_max)?;
         if !(self.regularization_factor > 1.0) {
-            return Err(Error::InvalidSetting {
+            return Err(InvalidSetting {
                 name: "regularization_factor",
                 value: self.regularization_factor,
                 reason: "must be > 1",
-            });
+            }
+            .into());
         }
         if !(self.min_step > 0.0 && self.min_step <= 1.0) {
-            return Err(Error::InvalidSetting { name: "min_step", value: self.min_step, reason: "must be in (0, 1]" });
+            return Err(InvalidSetting { name: "min_step", value: self.min_step, reason: "must be in (0, 1]" }.into());
         }
         if !(self.acceptance > 0.0 && self.acceptance < 1.0) {
-            return Err(Error::InvalidSetting {
-                name: "acceptance",
-                value: self.acceptance,
-                reason: "must be in (0, 1)",
-            });
+            return Err(
+                InvalidSetting { name: "acceptance", value: self.acceptance, reason: "must be in (0, 1)" }.into()
+            );
         }
         let p = &self.penalties;
         for (n, v) in [

@@ -46,6 +46,7 @@ pub mod numdiff;
 mod policy;
 mod rk4;
 mod scalar;
+pub mod settings;
 mod simulation;
 mod system;
 pub mod systems;
@@ -54,6 +55,7 @@ pub use ad::HessianBlocks;
 pub use policy::{Policy, PolicyContext};
 pub use rk4::{Rk4, StepData, StepHessian, StepSecondDerivatives};
 pub use scalar::{NotPositiveDefinite, Scalar, ldl_factor, ldl_solve, spd_solve};
+pub use settings::InvalidSetting;
 pub use simulation::{EventReport, NoForce, Penetration, SimulationModel};
 pub use system::{
     CostResidualRows, HybridSystem, MAX_COST_RESIDUALS, OptimalControlProblem, Problem, StageFirstOrder, StageWeights,

@@ -49,21 +49,14 @@
 use nalgebra::SVector;
 use serde::Serialize;
 
-use hybrid_core::{Penetration, Rk4, SimulationModel};
+use hybrid_core::{InvalidSetting, Penetration, Rk4, SimulationModel};
 
 /// Errors of this crate (misuse only: a fall is an [`Outcome`], not an error).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Error {
     /// A setting is outside its allowed range.
-    #[error("invalid simulator setting `{name}` = {value}: {reason}")]
-    InvalidSetting {
-        /// Name of the setting.
-        name: &'static str,
-        /// Its value.
-        value: f64,
-        /// What is allowed.
-        reason: &'static str,
-    },
+    #[error("invalid simulator setting {0}")]
+    InvalidSetting(#[from] hybrid_core::InvalidSetting),
 }
 
 /// Simulator settings.
@@ -93,21 +86,23 @@ impl SimSettings {
     /// Checks the ranges.
     pub fn validate(&self) -> Result<(), Error> {
         if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.1) {
-            return Err(Error::InvalidSetting { name: "dt", value: self.dt, reason: "must be in (0, 0.1] s" });
+            return Err(InvalidSetting { name: "dt", value: self.dt, reason: "must be in (0, 0.1] s" }.into());
         }
         if !(self.event_tolerance > 0.0 && self.event_tolerance < self.dt) {
-            return Err(Error::InvalidSetting {
+            return Err(InvalidSetting {
                 name: "event_tolerance",
                 value: self.event_tolerance,
                 reason: "must be in (0, dt) s",
-            });
+            }
+            .into());
         }
         if !(self.max_time_without_event > 0.0) {
-            return Err(Error::InvalidSetting {
+            return Err(InvalidSetting {
                 name: "max_time_without_event",
                 value: self.max_time_without_event,
                 reason: "must be > 0 s (may be infinite)",
-            });
+            }
+            .into());
         }
         Ok(())
     }
