@@ -16,7 +16,7 @@
 //! second-order dual pass. [`crate::Biped`]'s derivative hooks are built on
 //! this; the tests check them against num-dual and finite differences.
 
-use hybrid_core::{ldl_factor, ldl_solve};
+use hybrid_core::linalg::{ldl_factor, ldl_solve};
 
 use crate::model::{Chain, NQ};
 

@@ -9,7 +9,8 @@
 use nalgebra::SVector;
 use serde::Serialize;
 
-use hybrid_core::{Scalar, ldl_factor, ldl_solve};
+use hybrid_core::Scalar;
+use hybrid_core::linalg::{ldl_factor, ldl_solve};
 
 use crate::Biped;
 use crate::model::{self, NQ};

@@ -25,7 +25,8 @@
 
 use nalgebra::SVector;
 
-use hybrid_core::{Scalar, spd_solve};
+use hybrid_core::Scalar;
+use hybrid_core::linalg::spd_solve;
 
 use crate::params::BipedParams;
 

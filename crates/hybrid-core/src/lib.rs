@@ -21,6 +21,7 @@
 //!   derivatives `w . F_zz` (what DDP's eqs. 17-19 and an SQP Lagrangian need);
 //! * [`events`]: exact derivatives of the guard, the reset map and the impact cost;
 //! * [`ad`]: the automatic-differentiation passes behind the defaults;
+//! * [`linalg`]: small dense LDL^T solvers for every scalar;
 //! * [`numdiff`]: the finite-difference checker every model's tests call;
 //! * [`SimulationModel`]: optional hooks (external forces, failure detection,
 //!   event reports, recorded outputs) for the `sim` crate;
@@ -42,6 +43,7 @@
 
 pub mod ad;
 pub mod events;
+pub mod linalg;
 pub mod numdiff;
 mod policy;
 mod rk4;
@@ -54,7 +56,7 @@ pub mod systems;
 pub use ad::HessianBlocks;
 pub use policy::{Policy, PolicyContext};
 pub use rk4::{Rk4, StepData, StepHessian, StepSecondDerivatives};
-pub use scalar::{NotPositiveDefinite, Scalar, ldl_factor, ldl_solve, spd_solve};
+pub use scalar::Scalar;
 pub use settings::InvalidSetting;
 pub use simulation::{EventReport, NoForce, Penetration, SimulationModel};
 pub use system::{
