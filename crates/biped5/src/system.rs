@@ -542,7 +542,7 @@ impl SimulationModel<10, 5> for Biped {
         self.guard_and_failure(x).1
     }
 
-    /// The swing-foot height ([`OptimalControlProblem::guard`]) and [`Self::failure`]
+    /// The swing-foot height ([`HybridSystem::guard`]) and [`Self::failure`]
     /// from one evaluation of the sines and cosines.
     fn guard_and_failure(&self, x: &SVector<f64, 10>) -> (f64, Option<&'static str>) {
         let ch = self.chain();

@@ -67,7 +67,7 @@ pub trait OptimalControlProblem<const NX: usize, const NU: usize>: HybridSystem<
 
     /// The flow and the running cost at one point together (an RK4 step with
     /// its cost quadrature needs both at every stage). Default:
-    /// [`Self::flow`] and [`Self::running_cost`]; override it when the two
+    /// [`HybridSystem::flow`] and [`Self::running_cost`]; override it when the two
     /// share work (the biped's share the accelerations: its cost contains the
     /// ground force).
     fn flow_and_running_cost<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> (SVector<S, NX>, S) {
