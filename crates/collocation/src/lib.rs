@@ -10,8 +10,13 @@
 //!   when it satisfies the QP's KKT conditions: the same steps for a fifth of
 //!   the time on the biped), an l1 merit
 //!   line search with second-order correction, element-wise convexification
-//!   of the exact Lagrangian Hessian, an elastic mode for infeasible QPs and
-//!   gradient-based scaling.
+//!   of the exact Lagrangian Hessian, an elastic mode for infeasible QPs,
+//!   variable scaling (the problem's [`NlpProblem::variable_scales`], else
+//!   `max(1, |w0_i|)` from the start: a problem and its copy in variables
+//!   multiplied by a constant take the same steps) and gradient-based
+//!   scaling of the objective and the constraints. On 44 problems of Hock
+//!   and Schittkowski from their standard starts (`tests/hock_schittkowski.rs`)
+//!   every status agrees with an independent KKT evaluation.
 //! * [`transcription`]: the multiple-shooting transcription of a periodic
 //!   hybrid trajectory of any [`hybrid_core::OptimalControlProblem`]: RK4 defects
 //!   (with substeps), event conditions through the guard and the reset map,

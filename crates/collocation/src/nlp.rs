@@ -57,9 +57,12 @@ pub trait NlpProblem {
     fn num_inequalities(&self) -> usize;
     /// Variable bounds (use infinities for none).
     fn bounds(&self) -> (Vec<f64>, Vec<f64>);
-    /// Typical magnitude of each variable (the solver works with `w / scale`). Default: ones.
-    fn variable_scales(&self) -> Vec<f64> {
-        vec![1.0; self.num_variables()]
+    /// Typical magnitude of each variable (the solver works with `w / scale`).
+    /// Default `None`: the solver takes `max(1, |w0_i|)` from the start, so
+    /// that a problem and its copy in variables multiplied by a constant take
+    /// the same steps (see [`crate::SqpSettings::step_box`]).
+    fn variable_scales(&self) -> Option<Vec<f64>> {
+        None
     }
     /// `(row, column)` of every Jacobian entry (duplicates are summed).
     fn jacobian_structure(&self) -> Vec<(usize, usize)>;

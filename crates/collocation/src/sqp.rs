@@ -95,7 +95,8 @@ pub struct SqpSettings {
     pub qp_tolerance: f64,
     /// Wall-clock limit \[s\]. Default infinity.
     pub time_limit: f64,
-    /// Initial and largest step box `|d|_inf` of the QP (scaled variables):
+    /// Initial and largest step box `|d|_inf` of the QP, in the scaled
+    /// variables `w / scale` ([`crate::NlpProblem::variable_scales`]):
     /// after a backtracked step the box shrinks to the accepted step, after a
     /// full step that reached half of it the box doubles. Default 10.
     pub step_box: f64,
@@ -678,7 +679,8 @@ struct Sqp<'a, P: NlpProblem> {
 impl<'a, P: NlpProblem> Sqp<'a, P> {
     /// The solver state of `problem` after checking its sizes and structure
     /// against a start of `n0` variables.
-    fn new(problem: &'a mut P, n0: usize, settings: &'a SqpSettings) -> Result<Self, Error> {
+    fn new(problem: &'a mut P, w0: &[f64], settings: &'a SqpSettings) -> Result<Self, Error> {
+        let n0 = w0.len();
         let n = problem.num_variables();
         let m_e = problem.num_equalities();
         let m_i = problem.num_inequalities();
@@ -695,7 +697,9 @@ impl<'a, P: NlpProblem> Sqp<'a, P> {
                 return Err(Error::InvertedBounds { index: i, lo: lo[i], hi: hi[i] });
             }
         }
-        let scale = problem.variable_scales();
+        let scale = problem
+            .variable_scales()
+            .unwrap_or_else(|| w0.iter().map(|v| if v.is_finite() { v.abs().max(1.0) } else { 1.0 }).collect());
         if scale.len() != n || scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(Error::Dimension { what: "positive finite variable scales", expected: n, got: scale.len() });
         }
@@ -1077,7 +1081,7 @@ pub fn solve<P: NlpProblem>(
 ) -> Result<SqpSolution, Error> {
     settings.validate()?;
     let t0 = Instant::now();
-    let mut sqp = Sqp::new(problem, w0.len(), settings)?;
+    let mut sqp = Sqp::new(problem, w0, settings)?;
     let (n, m) = (sqp.lay.n, sqp.lay.m_e + sqp.lay.m_i);
     let wh: Vec<f64> = (0..n).map(|i| (w0[i] / sqp.scale[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
     let mut ev = Evaluation::new(n, m, sqp.jac.len());

@@ -467,7 +467,7 @@ impl<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> NlpPr
         }
         (lo, hi)
     }
-    fn variable_scales(&self) -> Vec<f64> {
+    fn variable_scales(&self) -> Option<Vec<f64>> {
         let mut s = vec![1.0; self.n];
         for p in 0..self.num_phases() {
             let np = self.set.intervals[p];
@@ -481,7 +481,7 @@ impl<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize> NlpPr
             }
             s[self.ti(p)] = 0.5 * (self.set.duration_bounds[p].0 + self.set.duration_bounds[p].1);
         }
-        s
+        Some(s)
     }
 
     fn jacobian_structure(&self) -> Vec<(usize, usize)> {

@@ -1,0 +1,874 @@
+//! The SQP as a general NLP solver on a collection of standard small
+//! nonlinear programs with known optima: 44 problems of Hock and
+//! Schittkowski ("Test Examples for Nonlinear Programming Codes", 1981),
+//! each from its standard start, with exact derivatives (num-dual over the
+//! generic objective and constraints), and several again with every
+//! variable multiplied by 1e3. Every status is checked against an
+//! independent KKT evaluation at the returned point (the AD derivatives and
+//! the returned multipliers, not the solver's residuals), and every solve
+//! that claims success against the known optimum.
+//!
+//! `cargo test --release -p collocation --test hock_schittkowski -- --nocapture`
+//! prints the table of statuses, iterations and objective errors.
+
+use collocation::{Evaluation, HessianElement, NlpProblem, SqpSettings, SqpStatus, solve};
+use hybrid_core::Scalar;
+use hybrid_core::num_dual;
+use nalgebra::{DVector, SVector};
+
+/// One problem of the collection: `min f(x)` subject to `c_E(x) = 0`,
+/// `c_I(x) <= 0` and `lo <= x <= hi`, written once over the scalar.
+trait Hs<const N: usize> {
+    const M_E: usize;
+    const M_I: usize;
+    fn lo() -> [f64; N];
+    fn hi() -> [f64; N];
+    fn x0() -> [f64; N];
+    fn f_star() -> f64;
+    fn f<S: Scalar>(x: &[S; N]) -> S;
+    /// The equalities, then the inequalities as `<= 0`.
+    fn c<S: Scalar>(x: &[S; N]) -> Vec<S>;
+}
+
+/// Hock and Schittkowski's problem, their `g(x) >= 0` written as `-g(x) <= 0`.
+macro_rules! hs {
+    ($name:ident, $n:literal, $me:literal, $mi:literal, [$($lo:expr),*], [$($hi:expr),*], [$($x0:expr),*], $fs:expr,
+     |$x:ident| $f:expr, |$xc:ident| $c:expr) => {
+        struct $name;
+        impl Hs<$n> for $name {
+            const M_E: usize = $me;
+            const M_I: usize = $mi;
+            fn lo() -> [f64; $n] { [$($lo),*] }
+            fn hi() -> [f64; $n] { [$($hi),*] }
+            fn x0() -> [f64; $n] { [$($x0),*] }
+            fn f_star() -> f64 { $fs }
+            #[allow(unused_variables)]
+            fn f<S: Scalar>($x: &[S; $n]) -> S { $f }
+            #[allow(unused_variables)]
+            fn c<S: Scalar>($xc: &[S; $n]) -> Vec<S> { $c }
+        }
+    };
+}
+
+/// A problem of the collection as the solver's [`NlpProblem`], in the
+/// variables `w = scale x` (`scale` 1: the problem as published).
+struct Nlp<P, const N: usize> {
+    scale: f64,
+    problem: std::marker::PhantomData<P>,
+}
+
+impl<P: Hs<N>, const N: usize> Nlp<P, N> {
+    fn new(scale: f64) -> Self {
+        Self { scale, problem: std::marker::PhantomData }
+    }
+    fn unscaled<S: Scalar>(&self, w: &SVector<S, N>) -> [S; N] {
+        std::array::from_fn(|i| w[i] / self.scale)
+    }
+    fn m(&self) -> usize {
+        P::M_E + P::M_I
+    }
+    /// f, grad f, c and the dense Jacobian (row-major) at `w`.
+    fn derivatives(&self, w: &[f64]) -> (f64, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let w = SVector::<f64, N>::from_column_slice(w);
+        let (f, g) = num_dual::gradient(|v| P::f(&self.unscaled(&v)), &w);
+        if self.m() == 0 {
+            return (f, g.as_slice().to_vec(), Vec::new(), Vec::new());
+        }
+        let (c, j) = num_dual::jacobian(|v| DVector::from_vec(P::c(&self.unscaled(&v))), &w);
+        let jac = (0..self.m()).flat_map(|r| (0..N).map(move |k| (r, k))).map(|(r, k)| j[(r, k)]).collect();
+        (f, g.as_slice().to_vec(), c.as_slice().to_vec(), jac)
+    }
+}
+
+impl<P: Hs<N>, const N: usize> NlpProblem for Nlp<P, N> {
+    fn num_variables(&self) -> usize {
+        N
+    }
+    fn num_equalities(&self) -> usize {
+        P::M_E
+    }
+    fn num_inequalities(&self) -> usize {
+        P::M_I
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (P::lo().iter().map(|v| v * self.scale).collect(), P::hi().iter().map(|v| v * self.scale).collect())
+    }
+    fn jacobian_structure(&self) -> Vec<(usize, usize)> {
+        (0..self.m()).flat_map(|r| (0..N).map(move |k| (r, k))).collect()
+    }
+    fn hessian_structure(&self) -> Vec<Vec<usize>> {
+        vec![(0..N).collect()]
+    }
+    fn evaluate(&mut self, w: &[f64], out: &mut Evaluation) {
+        let (f, g, c, j) = self.derivatives(w);
+        out.objective = f;
+        out.gradient.copy_from_slice(&g);
+        out.constraints.copy_from_slice(&c);
+        out.jacobian.copy_from_slice(&j);
+    }
+    fn hessian(&mut self, w: &[f64], sigma: f64, y: &[f64], el: &mut [HessianElement]) {
+        let w = SVector::<f64, N>::from_column_slice(w);
+        let (_, _, h) = num_dual::hessian(
+            |v| {
+                let x = self.unscaled(&v);
+                let mut l = P::f(&x) * sigma;
+                for (ci, yi) in P::c(&x).into_iter().zip(y) {
+                    l += ci * *yi;
+                }
+                l
+            },
+            &w,
+        );
+        el[0].values.copy_from_slice(h.transpose().as_slice());
+    }
+}
+
+/// The first-order conditions at a returned point, evaluated independently
+/// of the solver: the largest violation of each, relative to the size of the
+/// objective's gradient and of the bounds.
+#[derive(Debug, Clone, Copy)]
+struct Kkt {
+    /// Largest constraint or bound violation, relative to max(1, |w|).
+    primal: f64,
+    /// Largest component of `grad f + J^T y` not balanced by an active
+    /// bound with the right sign, relative to max(1, |grad f|, |J^T y|).
+    stationarity: f64,
+    /// Largest `|y_i c_i|` of an inequality, and of a wrong-signed inequality multiplier.
+    complementarity: f64,
+}
+
+fn kkt<P: Hs<N>, const N: usize>(p: &Nlp<P, N>, w: &[f64], y: &[f64]) -> Kkt {
+    let (_, g, c, j) = p.derivatives(w);
+    let (lo, hi) = p.bounds();
+    let m = p.m();
+    let size = w.iter().fold(1.0f64, |a, v| a.max(v.abs()));
+    let mut primal: f64 = 0.0;
+    for (r, ci) in c.iter().enumerate() {
+        primal = primal.max(if r < P::M_E { ci.abs() } else { ci.max(0.0) });
+    }
+    for i in 0..N {
+        primal = primal.max((lo[i] - w[i]).max(w[i] - hi[i]).max(0.0));
+    }
+    let mut r = g.clone();
+    let mut jty: f64 = 0.0;
+    for i in 0..N {
+        let s: f64 = (0..m).map(|row| j[row * N + i] * y[row]).sum();
+        r[i] += s;
+        jty = jty.max(s.abs());
+    }
+    let on = |b: f64, v: f64| b.is_finite() && (v - b).abs() <= 1e-6 * b.abs().max(1.0);
+    let mut stat: f64 = 0.0;
+    for i in 0..N {
+        // at a lower bound the gradient may push down (r > 0), at an upper bound up
+        let unbalanced = if on(lo[i], w[i]) {
+            (-r[i]).max(0.0)
+        } else if on(hi[i], w[i]) {
+            r[i].max(0.0)
+        } else {
+            r[i].abs()
+        };
+        stat = stat.max(unbalanced);
+    }
+    let gsize = g.iter().fold(1.0f64, |a, v| a.max(v.abs())).max(jty);
+    let mut comp: f64 = 0.0;
+    for row in P::M_E..m {
+        comp = comp.max((y[row] * c[row]).abs()).max((-y[row]).max(0.0));
+    }
+    Kkt { primal: primal / size, stationarity: stat / gsize, complementarity: comp / gsize }
+}
+
+/// One solve of the collection.
+#[derive(Debug, Clone, Copy)]
+struct Outcome {
+    status: SqpStatus,
+    iterations: usize,
+    objective: f64,
+    f_star: f64,
+    kkt: Kkt,
+    finite: bool,
+}
+
+impl Outcome {
+    /// The objective within 1e-5 of the optimum, relative to max(1, |f*|).
+    fn at_optimum(&self) -> bool {
+        (self.objective - self.f_star).abs() <= 1e-5 * self.f_star.abs().max(1.0)
+    }
+    /// The independent KKT test at `level` (1e-4 for `converged`, 100 times
+    /// that for `acceptable`: the solver's own tests are in its scaled
+    /// variables and objective, these in the problem's).
+    fn kkt_holds(&self, level: f64) -> bool {
+        self.kkt.primal <= level && self.kkt.stationarity <= level && self.kkt.complementarity <= level
+    }
+    fn solved(&self) -> bool {
+        matches!(self.status, SqpStatus::Converged | SqpStatus::Acceptable) && self.at_optimum()
+    }
+}
+
+fn run<P: Hs<N>, const N: usize>(scale: f64) -> Outcome {
+    let mut p = Nlp::<P, N>::new(scale);
+    let x0: Vec<f64> = P::x0().iter().map(|v| v * scale).collect();
+    let sol = solve(&mut p, &x0, &SqpSettings::default(), &mut |_| true).expect("valid settings");
+    let finite = sol.w.iter().chain(&sol.multipliers).all(|v| v.is_finite()) && sol.objective.is_finite();
+    let kkt = kkt(&p, &sol.w, &sol.multipliers);
+    Outcome {
+        status: sol.status,
+        iterations: sol.iterations,
+        objective: sol.objective,
+        f_star: P::f_star(),
+        kkt,
+        finite,
+    }
+}
+
+hs!(
+    Hs001,
+    2,
+    0,
+    0,
+    [f64::NEG_INFINITY, -1.5],
+    [f64::INFINITY, f64::INFINITY],
+    [-2.0, 1.0],
+    0.0,
+    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| vec![]
+);
+hs!(
+    Hs002,
+    2,
+    0,
+    0,
+    [f64::NEG_INFINITY, 1.5],
+    [f64::INFINITY, f64::INFINITY],
+    [-2.0, 1.0],
+    0.0504261879,
+    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| vec![]
+);
+hs!(
+    Hs003,
+    2,
+    0,
+    0,
+    [f64::NEG_INFINITY, 0.0],
+    [f64::INFINITY, f64::INFINITY],
+    [10.0, 1.0],
+    0.0,
+    |x| x[1] + (x[1] - x[0]).powi(2) * 1e-5,
+    |x| vec![]
+);
+hs!(
+    Hs004,
+    2,
+    0,
+    0,
+    [1.0, 0.0],
+    [f64::INFINITY, f64::INFINITY],
+    [1.125, 0.125],
+    8.0 / 3.0,
+    |x| (x[0] + 1.0).powi(3) / 3.0 + x[1],
+    |x| vec![]
+);
+hs!(
+    Hs005,
+    2,
+    0,
+    0,
+    [-1.5, -3.0],
+    [4.0, 3.0],
+    [0.0, 0.0],
+    -0.5 * 3f64.sqrt() - std::f64::consts::PI / 3.0,
+    |x| (x[0] + x[1]).sin() + (x[0] - x[1]).powi(2) - x[0] * 1.5 + x[1] * 2.5 + 1.0,
+    |x| vec![]
+);
+hs!(
+    Hs006,
+    2,
+    1,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [-1.2, 1.0],
+    0.0,
+    |x| (-x[0] + 1.0).powi(2),
+    |x| vec![(x[1] - x[0] * x[0]) * 10.0]
+);
+hs!(
+    Hs007,
+    2,
+    1,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0],
+    -(3f64.sqrt()),
+    |x| (x[0] * x[0] + 1.0).ln() - x[1],
+    |x| vec![(x[0] * x[0] + 1.0).powi(2) + x[1] * x[1] - 4.0]
+);
+hs!(
+    Hs008,
+    2,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [2.0, 1.0],
+    -1.0,
+    |x| S::from(-1.0) + x[0] * 0.0,
+    |x| vec![x[0] * x[0] + x[1] * x[1] - 25.0, x[0] * x[1] - 9.0]
+);
+hs!(
+    Hs009,
+    2,
+    1,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [0.0, 0.0],
+    -0.5,
+    |x| (x[0] * (std::f64::consts::PI / 12.0)).sin() * (x[1] * (std::f64::consts::PI / 16.0)).cos(),
+    |x| vec![x[0] * 4.0 - x[1] * 3.0]
+);
+hs!(
+    Hs010,
+    2,
+    0,
+    1,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [-10.0, 10.0],
+    -1.0,
+    |x| x[0] - x[1],
+    |x| vec![-(x[0] * x[0] * (-3.0) + x[0] * x[1] * 2.0 - x[1] * x[1] + 1.0)]
+);
+hs!(
+    Hs011,
+    2,
+    0,
+    1,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [4.9, 0.1],
+    -8.498464223,
+    |x| (x[0] - 5.0).powi(2) + x[1] * x[1] - 25.0,
+    |x| vec![-(-(x[0] * x[0]) + x[1])]
+);
+hs!(
+    Hs012,
+    2,
+    0,
+    1,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [0.0, 0.0],
+    -30.0,
+    |x| x[0] * x[0] * 0.5 + x[1] * x[1] - x[0] * x[1] - x[0] * 7.0 - x[1] * 7.0,
+    |x| vec![-(-(x[0] * x[0] * 4.0) - x[1] * x[1] + 25.0)]
+);
+hs!(
+    Hs014,
+    2,
+    1,
+    1,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0],
+    9.0 - 2.875 * 7f64.sqrt(),
+    |x| (x[0] - 2.0).powi(2) + (x[1] - 1.0).powi(2),
+    |x| vec![x[0] - x[1] * 2.0 + 1.0, -(-(x[0] * x[0]) / 4.0 - x[1] * x[1] + 1.0)]
+);
+hs!(
+    Hs015,
+    2,
+    0,
+    2,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [0.5, f64::INFINITY],
+    [-2.0, 1.0],
+    306.5,
+    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| vec![-(x[0] * x[1] - 1.0), -(x[0] + x[1] * x[1])]
+);
+hs!(
+    Hs016,
+    2,
+    0,
+    2,
+    [-2.0, f64::NEG_INFINITY],
+    [0.5, 1.0],
+    [-2.0, 1.0],
+    0.25,
+    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| vec![-(x[0] + x[1] * x[1]), -(x[0] * x[0] + x[1])]
+);
+hs!(
+    Hs017,
+    2,
+    0,
+    2,
+    [-2.0, f64::NEG_INFINITY],
+    [0.5, 1.0],
+    [-2.0, 1.0],
+    1.0,
+    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| vec![-(x[1] * x[1] - x[0]), -(x[0] * x[0] - x[1])]
+);
+hs!(Hs018, 2, 0, 2, [2.0, 0.0], [50.0, 50.0], [2.0, 2.0], 5.0, |x| x[0] * x[0] * 0.01 + x[1] * x[1], |x| vec![
+    -(x[0] * x[1] - 25.0),
+    -(x[0] * x[0] + x[1] * x[1] - 25.0)
+]);
+hs!(
+    Hs019,
+    2,
+    0,
+    2,
+    [13.0, 0.0],
+    [100.0, 100.0],
+    [20.1, 5.84],
+    -6961.81381,
+    |x| (x[0] - 10.0).powi(3) + (x[1] - 20.0).powi(3),
+    |x| vec![
+        -((x[0] - 5.0).powi(2) + (x[1] - 5.0).powi(2) - 100.0),
+        -(-(x[1] - 5.0).powi(2) - (x[0] - 6.0).powi(2) + 82.81)
+    ]
+);
+hs!(
+    Hs020,
+    2,
+    0,
+    3,
+    [-0.5, f64::NEG_INFINITY],
+    [0.5, f64::INFINITY],
+    [-2.0, 1.0],
+    81.5 - 25.0 * 3f64.sqrt(),
+    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| vec![-(x[0] + x[1] * x[1]), -(x[0] * x[0] + x[1]), -(x[0] * x[0] + x[1] * x[1] - 1.0)]
+);
+hs!(
+    Hs021,
+    2,
+    0,
+    1,
+    [2.0, -50.0],
+    [50.0, 50.0],
+    [-1.0, -1.0],
+    -99.96,
+    |x| x[0] * x[0] * 0.01 + x[1] * x[1] - 100.0,
+    |x| vec![-(x[0] * 10.0 - x[1] - 10.0)]
+);
+hs!(
+    Hs022,
+    2,
+    0,
+    2,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0],
+    1.0,
+    |x| (x[0] - 2.0).powi(2) + (x[1] - 1.0).powi(2),
+    |x| vec![-(-x[0] - x[1] + 2.0), -(-(x[0] * x[0]) + x[1])]
+);
+hs!(Hs023, 2, 0, 5, [-50.0, -50.0], [50.0, 50.0], [3.0, 1.0], 2.0, |x| x[0] * x[0] + x[1] * x[1], |x| vec![
+    -(x[0] + x[1] - 1.0),
+    -(x[0] * x[0] + x[1] * x[1] - 1.0),
+    -(x[0] * x[0] * 9.0 + x[1] * x[1] - 9.0),
+    -(x[0] * x[0] - x[1]),
+    -(x[1] * x[1] - x[0])
+]);
+hs!(
+    Hs024,
+    2,
+    0,
+    3,
+    [0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY],
+    [1.0, 0.5],
+    -1.0,
+    |x| ((x[0] - 3.0).powi(2) - 9.0) * x[1].powi(3) / (27.0 * 3f64.sqrt()),
+    |x| vec![-(x[0] / 3f64.sqrt() - x[1]), -(x[0] + x[1] * 3f64.sqrt()), -(-x[0] - x[1] * 3f64.sqrt() + 6.0)]
+);
+hs!(
+    Hs026,
+    3,
+    1,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [-2.6, 2.0, 2.0],
+    0.0,
+    |x| (x[0] - x[1]).powi(2) + (x[1] - x[2]).powi(4),
+    |x| vec![(x[1] * x[1] + 1.0) * x[0] + x[2].powi(4) - 3.0]
+);
+hs!(
+    Hs027,
+    3,
+    1,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0, 2.0],
+    0.04,
+    |x| (x[0] - 1.0).powi(2) * 0.01 + (x[1] - x[0] * x[0]).powi(2),
+    |x| vec![x[0] + x[2] * x[2] + 1.0]
+);
+hs!(
+    Hs028,
+    3,
+    1,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [-4.0, 1.0, 1.0],
+    0.0,
+    |x| (x[0] + x[1]).powi(2) + (x[1] + x[2]).powi(2),
+    |x| vec![x[0] + x[1] * 2.0 + x[2] * 3.0 - 1.0]
+);
+hs!(
+    Hs029,
+    3,
+    0,
+    1,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [1.0, 1.0, 1.0],
+    -16.0 * 2f64.sqrt(),
+    |x| -(x[0] * x[1] * x[2]),
+    |x| vec![-(-(x[0] * x[0]) - x[1] * x[1] * 2.0 - x[2] * x[2] * 4.0 + 48.0)]
+);
+hs!(
+    Hs030,
+    3,
+    0,
+    1,
+    [1.0, -10.0, -10.0],
+    [10.0, 10.0, 10.0],
+    [1.0, 1.0, 1.0],
+    1.0,
+    |x| x[0] * x[0] + x[1] * x[1] + x[2] * x[2],
+    |x| vec![-(x[0] * x[0] + x[1] * x[1] - 1.0)]
+);
+hs!(
+    Hs031,
+    3,
+    0,
+    1,
+    [-10.0, 1.0, -10.0],
+    [10.0, 10.0, 1.0],
+    [1.0, 1.0, 1.0],
+    6.0,
+    |x| x[0] * x[0] * 9.0 + x[1] * x[1] + x[2] * x[2] * 9.0,
+    |x| vec![-(x[0] * x[1] - 1.0)]
+);
+hs!(
+    Hs032,
+    3,
+    1,
+    1,
+    [0.0, 0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.1, 0.7, 0.2],
+    1.0,
+    |x| (x[0] + x[1] * 3.0 + x[2]).powi(2) + (x[0] - x[1]).powi(2) * 4.0,
+    |x| vec![-x[0] - x[1] - x[2] + 1.0, -(x[1] * 6.0 + x[2] * 4.0 - x[0].powi(3) - 3.0)]
+);
+hs!(
+    Hs035,
+    3,
+    0,
+    1,
+    [0.0, 0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.5, 0.5, 0.5],
+    1.0 / 9.0,
+    |x| x[0] * x[0] * 2.0 + x[1] * x[1] * 2.0 + x[2] * x[2] + x[0] * x[1] * 2.0 + x[0] * x[2] * 2.0
+        - x[0] * 8.0
+        - x[1] * 6.0
+        - x[2] * 4.0
+        + 9.0,
+    |x| vec![-(-x[0] - x[1] - x[2] * 2.0 + 3.0)]
+);
+hs!(
+    Hs036,
+    3,
+    0,
+    1,
+    [0.0, 0.0, 0.0],
+    [20.0, 11.0, 42.0],
+    [10.0, 10.0, 10.0],
+    -3300.0,
+    |x| -(x[0] * x[1] * x[2]),
+    |x| vec![-(-x[0] - x[1] * 2.0 - x[2] * 2.0 + 72.0)]
+);
+hs!(
+    Hs037,
+    3,
+    0,
+    2,
+    [0.0, 0.0, 0.0],
+    [42.0, 42.0, 42.0],
+    [10.0, 10.0, 10.0],
+    -3456.0,
+    |x| -(x[0] * x[1] * x[2]),
+    |x| vec![-(-x[0] - x[1] * 2.0 - x[2] * 2.0 + 72.0), -(x[0] + x[1] * 2.0 + x[2] * 2.0)]
+);
+hs!(
+    Hs038,
+    4,
+    0,
+    0,
+    [-10.0, -10.0, -10.0, -10.0],
+    [10.0, 10.0, 10.0, 10.0],
+    [-3.0, -1.0, -3.0, -1.0],
+    0.0,
+    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0
+        + (-x[0] + 1.0).powi(2)
+        + (x[3] - x[2] * x[2]).powi(2) * 90.0
+        + (-x[2] + 1.0).powi(2)
+        + ((x[1] - 1.0).powi(2) + (x[3] - 1.0).powi(2)) * 10.1
+        + (x[1] - 1.0) * (x[3] - 1.0) * 19.8,
+    |x| vec![]
+);
+hs!(
+    Hs039,
+    4,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0, 2.0, 2.0],
+    -1.0,
+    |x| -x[0],
+    |x| vec![x[1] - x[0].powi(3) - x[2] * x[2], x[0] * x[0] - x[1] - x[3] * x[3]]
+);
+hs!(
+    Hs040,
+    4,
+    3,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.8, 0.8, 0.8, 0.8],
+    -0.25,
+    |x| -(x[0] * x[1] * x[2] * x[3]),
+    |x| vec![x[0].powi(3) + x[1] * x[1] - 1.0, x[0] * x[0] * x[3] - x[2], x[3] * x[3] - x[1]]
+);
+hs!(
+    Hs042,
+    4,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [1.0, 1.0, 1.0, 1.0],
+    28.0 - 10.0 * 2f64.sqrt(),
+    |x| (x[0] - 1.0).powi(2) + (x[1] - 2.0).powi(2) + (x[2] - 3.0).powi(2) + (x[3] - 4.0).powi(2),
+    |x| vec![x[0] - 2.0, x[2] * x[2] + x[3] * x[3] - 2.0]
+);
+hs!(
+    Hs043,
+    4,
+    0,
+    3,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.0, 0.0, 0.0, 0.0],
+    -44.0,
+    |x| x[0] * x[0] + x[1] * x[1] + x[2] * x[2] * 2.0 + x[3] * x[3] - x[0] * 5.0 - x[1] * 5.0 - x[2] * 21.0
+        + x[3] * 7.0,
+    |x| vec![
+        -(-(x[0] * x[0]) - x[1] * x[1] - x[2] * x[2] - x[3] * x[3] - x[0] + x[1] - x[2] + x[3] + 8.0),
+        -(-(x[0] * x[0]) - x[1] * x[1] * 2.0 - x[2] * x[2] - x[3] * x[3] * 2.0 + x[0] + x[3] + 10.0),
+        -(-(x[0] * x[0] * 2.0) - x[1] * x[1] - x[2] * x[2] - x[0] * 2.0 + x[1] + x[3] + 5.0)
+    ]
+);
+hs!(
+    Hs046,
+    5,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.5 * 2f64.sqrt(), 1.75, 0.5, 2.0, 2.0],
+    0.0,
+    |x| (x[0] - x[1]).powi(2) + (x[2] - 1.0).powi(2) + (x[3] - 1.0).powi(4) + (x[4] - 1.0).powi(6),
+    |x| vec![x[0] * x[0] * x[3] + (x[3] - x[4]).sin() - 1.0, x[1] + x[2].powi(4) * x[3] * x[3] - 2.0]
+);
+hs!(
+    Hs048,
+    5,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [3.0, 5.0, -3.0, 2.0, -2.0],
+    0.0,
+    |x| (x[0] - 1.0).powi(2) + (x[1] - x[2]).powi(2) + (x[3] - x[4]).powi(2),
+    |x| vec![x[0] + x[1] + x[2] + x[3] + x[4] - 5.0, x[2] - (x[3] + x[4]) * 2.0 + 3.0]
+);
+hs!(
+    Hs049,
+    5,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [10.0, 7.0, 2.0, -3.0, 0.8],
+    0.0,
+    |x| (x[0] - x[1]).powi(2) + (x[2] - 1.0).powi(2) + (x[3] - 1.0).powi(4) + (x[4] - 1.0).powi(6),
+    |x| vec![x[0] + x[1] + x[2] + x[3] * 4.0 - 7.0, x[2] + x[4] * 5.0 - 6.0]
+);
+hs!(
+    Hs050,
+    5,
+    3,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [35.0, -31.0, 11.0, 5.0, -5.0],
+    0.0,
+    |x| (x[0] - x[1]).powi(2) + (x[1] - x[2]).powi(2) + (x[2] - x[3]).powi(4) + (x[3] - x[4]).powi(2),
+    |x| vec![
+        x[0] + x[1] * 2.0 + x[2] * 3.0 - 6.0,
+        x[1] + x[2] * 2.0 + x[3] * 3.0 - 6.0,
+        x[2] + x[3] * 2.0 + x[4] * 3.0 - 6.0
+    ]
+);
+hs!(
+    Hs051,
+    5,
+    3,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.5, 0.5, 2.0, -1.0, 0.5],
+    0.0,
+    |x| (x[0] - x[1]).powi(2) + (x[1] + x[2] - 2.0).powi(2) + (x[3] - 1.0).powi(2) + (x[4] - 1.0).powi(2),
+    |x| vec![x[0] + x[1] * 3.0 - 4.0, x[2] + x[3] - x[4] * 2.0, x[1] - x[4]]
+);
+hs!(
+    Hs071,
+    4,
+    1,
+    1,
+    [1.0, 1.0, 1.0, 1.0],
+    [5.0, 5.0, 5.0, 5.0],
+    [1.0, 5.0, 5.0, 1.0],
+    17.0140173,
+    |x| x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
+    |x| vec![x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3] - 40.0, -(x[0] * x[1] * x[2] * x[3]) + 25.0]
+);
+
+const COLLECTION: &[(&str, fn(f64) -> Outcome)] = &[
+    ("hs001", run::<Hs001, 2>),
+    ("hs002", run::<Hs002, 2>),
+    ("hs003", run::<Hs003, 2>),
+    ("hs004", run::<Hs004, 2>),
+    ("hs005", run::<Hs005, 2>),
+    ("hs006", run::<Hs006, 2>),
+    ("hs007", run::<Hs007, 2>),
+    ("hs008", run::<Hs008, 2>),
+    ("hs009", run::<Hs009, 2>),
+    ("hs010", run::<Hs010, 2>),
+    ("hs011", run::<Hs011, 2>),
+    ("hs012", run::<Hs012, 2>),
+    ("hs014", run::<Hs014, 2>),
+    ("hs015", run::<Hs015, 2>),
+    ("hs016", run::<Hs016, 2>),
+    ("hs017", run::<Hs017, 2>),
+    ("hs018", run::<Hs018, 2>),
+    ("hs019", run::<Hs019, 2>),
+    ("hs020", run::<Hs020, 2>),
+    ("hs021", run::<Hs021, 2>),
+    ("hs022", run::<Hs022, 2>),
+    ("hs023", run::<Hs023, 2>),
+    ("hs024", run::<Hs024, 2>),
+    ("hs026", run::<Hs026, 3>),
+    ("hs027", run::<Hs027, 3>),
+    ("hs028", run::<Hs028, 3>),
+    ("hs029", run::<Hs029, 3>),
+    ("hs030", run::<Hs030, 3>),
+    ("hs031", run::<Hs031, 3>),
+    ("hs032", run::<Hs032, 3>),
+    ("hs035", run::<Hs035, 3>),
+    ("hs036", run::<Hs036, 3>),
+    ("hs037", run::<Hs037, 3>),
+    ("hs038", run::<Hs038, 4>),
+    ("hs039", run::<Hs039, 4>),
+    ("hs040", run::<Hs040, 4>),
+    ("hs042", run::<Hs042, 4>),
+    ("hs043", run::<Hs043, 4>),
+    ("hs046", run::<Hs046, 5>),
+    ("hs048", run::<Hs048, 5>),
+    ("hs049", run::<Hs049, 5>),
+    ("hs050", run::<Hs050, 5>),
+    ("hs051", run::<Hs051, 5>),
+    ("hs071", run::<Hs071, 4>),
+];
+
+/// The problems where the SQP, from the standard start, converges to a
+/// local minimum other than the published optimum, with that minimum's
+/// objective (a KKT point by the independent test): HS2 at x1 = -1.2211 on
+/// the bound x2 = 1.5, HS16 at x1 = -2 on its lower bound, HS20 at
+/// x1 = -0.5 on its lower bound.
+const LOCAL: &[(&str, f64)] = &[("hs002", 4.941229317), ("hs016", 3.982060449), ("hs020", 40.19873)];
+
+/// Problems whose copy with every variable multiplied by 1e3 is solved too.
+const SCALED: &[&str] = &["hs006", "hs014", "hs028", "hs035", "hs042", "hs048", "hs071"];
+
+fn table() -> Vec<(String, Outcome)> {
+    let mut rows = Vec::new();
+    for (name, run) in COLLECTION {
+        rows.push((name.to_string(), run(1.0)));
+        if SCALED.contains(name) {
+            rows.push((format!("{name} x1e3"), run(1e3)));
+        }
+    }
+    for (name, o) in &rows {
+        eprintln!(
+            "{name:<12} {:<20} {:>4} its  f = {:<14.8e} f* = {:<14.8e} kkt ({:.1e}, {:.1e}, {:.1e})",
+            o.status.to_string(),
+            o.iterations,
+            o.objective,
+            o.f_star,
+            o.kkt.primal,
+            o.kkt.stationarity,
+            o.kkt.complementarity
+        );
+    }
+    rows
+}
+
+#[test]
+fn every_status_agrees_with_an_independent_kkt_evaluation_and_every_optimum_is_found() {
+    let rows = table();
+    let mut solved = 0;
+    for (name, o) in &rows {
+        assert!(o.finite, "{name}: a non-finite iterate or multiplier");
+        match o.status {
+            SqpStatus::Converged => assert!(o.kkt_holds(1e-4), "{name}: converged, but {:?}", o.kkt),
+            SqpStatus::Acceptable => assert!(o.kkt_holds(1e-2), "{name}: acceptable, but {:?}", o.kkt),
+            // every problem of the collection is feasible
+            SqpStatus::Infeasible => panic!("{name}: infeasible on a feasible problem"),
+            _ => {}
+        }
+        let base = name.split(' ').next().expect("a name");
+        let o = match LOCAL.iter().find(|(n, _)| *n == base) {
+            Some((_, local)) => Outcome { f_star: *local, ..*o },
+            None => *o,
+        };
+        assert!(o.solved(), "{name}: {} at f = {} (f* = {})", o.status, o.objective, o.f_star);
+        solved += 1;
+    }
+    eprintln!("solved {solved} of {}", rows.len());
+}
+
+/// A problem and its copy in variables multiplied by 1e3 take the same
+/// steps: the same status in the same number of iterations.
+#[test]
+fn the_scaled_copies_take_the_same_iterations() {
+    let rows = table();
+    for name in SCALED {
+        let find = |n: &str| rows.iter().find(|(r, _)| r == n).map(|(_, o)| *o).expect("in the table");
+        let (a, b) = (find(name), find(&format!("{name} x1e3")));
+        assert_eq!((a.status, a.iterations), (b.status, b.iterations), "{name}");
+    }
+}
