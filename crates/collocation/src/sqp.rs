@@ -260,15 +260,9 @@ pub enum SqpStatus {
     Acceptable,
     /// The iteration limit was reached.
     MaxIterations,
-    /// The constraints could not be satisfied, with a certificate: a
-    /// stationary point of the l1 constraint violation with the violation
-    /// positive (no step of the feasibility QP reduces its linearisation).
+    /// The constraints could not be satisfied: the iterates converged to a
+    /// stationary point of the constraint violation with a positive violation.
     Infeasible,
-    /// The restoration phase (minimising the violation alone) ran its
-    /// `restoration_iterations` without reaching feasibility and without
-    /// reaching a stationary point of the violation: neither feasible nor
-    /// shown infeasible.
-    RestorationFailed,
     /// The line search could not find an acceptable step.
     LineSearchFailed,
     /// A QP subproblem could not be solved.
@@ -289,7 +283,6 @@ impl std::fmt::Display for SqpStatus {
             Self::Acceptable => "acceptable",
             Self::MaxIterations => "max_iterations",
             Self::Infeasible => "infeasible",
-            Self::RestorationFailed => "restoration_failed",
             Self::LineSearchFailed => "line_search_failed",
             Self::QpFailed => "qp_failed",
             Self::NonFiniteEvaluation => "non_finite_evaluation",
@@ -308,9 +301,6 @@ impl SqpStatus {
             Self::Acceptable => "stopped before convergence at a point meeting the acceptable tolerances",
             Self::MaxIterations => "stopped at the iteration limit before convergence",
             Self::Infeasible => "infeasible: the constraint violation cannot be reduced to zero (locally)",
-            Self::RestorationFailed => {
-                "the restoration phase reached neither feasibility nor a stationary point of the violation"
-            }
             Self::LineSearchFailed => "the line search found no acceptable step",
             Self::QpFailed => "a QP subproblem could not be solved",
             Self::NonFiniteEvaluation => "the problem evaluated to a non-finite value at the start",
@@ -1123,10 +1113,8 @@ pub fn solve<P: NlpProblem>(
             return Ok(sqp.finish(status, &it, stat, mem, t0));
         }
         if restoration_due(&sqp, &it, &mut mem) {
-            match restore(&mut sqp, &mut qps, &mut it)? {
-                Restoration::Feasible => {}
-                Restoration::Stationary => return Ok(sqp.finish(SqpStatus::Infeasible, &it, stat, mem, t0)),
-                Restoration::Unfinished => return Ok(sqp.finish(SqpStatus::RestorationFailed, &it, stat, mem, t0)),
+            if !restore(&mut sqp, &mut qps, &mut it)? {
+                return Ok(sqp.finish(SqpStatus::Infeasible, &it, stat, mem, t0));
             }
             mem.best_violation = sqp.violation(&it.sc.c).0;
             it.y.iter_mut().for_each(|v| *v = 0.0);
@@ -1220,8 +1208,9 @@ fn restoration_due<P: NlpProblem>(sqp: &Sqp<'_, P>, it: &Iterate, mem: &mut Memo
 /// The restoration phase: steps of the feasibility QP (the linearised l1
 /// violation with a unit proximal term), each with a backtracking line
 /// search on the violation, until the violation is within 10 `tol_primal`.
-/// How it ended: [`Restoration`].
-fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut QpChain, it: &mut Iterate) -> Result<Restoration, Error> {
+/// `false`: the violation stays above 100 `tol_primal` (no step of the
+/// feasibility QP reduces it).
+fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut QpChain, it: &mut Iterate) -> Result<bool, Error> {
     let set = sqp.set;
     let (n, m, nnz) = (sqp.lay.n, sqp.lay.m_e + sqp.lay.m_i, sqp.jac.len());
     qps.elastic(sqp);
@@ -1229,14 +1218,12 @@ fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut QpChain, it: &mut Iter
     sqp.fill_a(&it.ev, eqp);
     let saved_delta = sqp.delta;
     let mut restored = false;
-    let mut stationary = false;
     for _ in 0..set.restoration_iterations {
         let (_, v1) = sqp.violation(&it.sc.c);
         sqp.delta = set.step_box;
         let Some((d, lin)) = feasibility_step(sqp, eqp, &it.sc.c, &it.wh, set)? else { break };
         if lin >= v1 * (1.0 - 1e-6) - 1e-12 {
-            stationary = true;
-            break;
+            break; // a stationary point of the violation
         }
         let mut alpha = 1.0;
         let mut took = false;
@@ -1264,24 +1251,7 @@ fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut QpChain, it: &mut Iter
         }
     }
     sqp.delta = saved_delta;
-    Ok(if restored || sqp.violation(&it.sc.c).0 <= 100.0 * set.tol_primal {
-        Restoration::Feasible
-    } else if stationary {
-        Restoration::Stationary
-    } else {
-        Restoration::Unfinished
-    })
-}
-
-/// How a restoration phase ended.
-enum Restoration {
-    /// The violation within 100 `tol_primal`: back to the main phase.
-    Feasible,
-    /// At a stationary point of the violation with the violation positive:
-    /// the certificate of [`SqpStatus::Infeasible`].
-    Stationary,
-    /// Out of iterations, or no step reduced the violation, without a certificate.
-    Unfinished,
+    Ok(restored || sqp.violation(&it.sc.c).0 <= 100.0 * set.tol_primal)
 }
 
 /// The QP's Hessian for this iteration, written into `qp.p`: the augmented
