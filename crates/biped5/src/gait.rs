@@ -61,13 +61,7 @@ impl GaitBounds {
                 });
             }
         }
-        let pos = |name: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(Error::InvalidParameter { name, value: v, reason: "must be a positive number" })
-            }
-        };
+        let pos = hybrid_core::settings::positive;
         pos("velocity_limit", self.velocity_limit)?;
         pos("torque_limit", self.torque_limit)?;
         pos("period_min", self.period_min)?;

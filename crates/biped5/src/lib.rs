@@ -50,6 +50,7 @@ mod model;
 pub mod params;
 mod system;
 
+use hybrid_core::settings::require;
 use nalgebra::{SMatrix, SVector};
 
 pub use gait::{GaitBounds, GaitGuess};
@@ -77,6 +78,12 @@ pub enum Error {
         /// What is allowed.
         reason: &'static str,
     },
+}
+
+impl From<hybrid_core::InvalidSetting> for Error {
+    fn from(e: hybrid_core::InvalidSetting) -> Self {
+        Self::InvalidParameter { name: e.name, value: e.value, reason: e.reason }
+    }
 }
 
 /// The five-link biped on a ground line of slope `slope` (radians, uphill
@@ -148,26 +155,14 @@ impl Biped {
     pub fn new(params: BipedParams, contact: ContactParams, slope: f64) -> Result<Self, Error> {
         params.validate()?;
         contact.validate()?;
-        if !(slope.is_finite() && slope.abs() < 1.2) {
-            return Err(Error::InvalidParameter {
-                name: "slope",
-                value: slope,
-                reason: "must be an angle in (-1.2, 1.2) rad",
-            });
-        }
+        require("slope", slope, slope.is_finite() && slope.abs() < 1.2, "must be an angle in (-1.2, 1.2) rad")?;
         let torque_limit = GaitBounds::default().torque_limit;
         Ok(Self { chain: Chain::new(&params), params, contact, torque_limit, slope, tan_slope: slope.tan() })
     }
 
     /// The same robot whose actuators saturate at `|u_i| <= limit` \[N m\].
     pub fn with_torque_limit(mut self, limit: f64) -> Result<Self, Error> {
-        if !(limit.is_finite() && limit > 0.0) {
-            return Err(Error::InvalidParameter {
-                name: "torque_limit",
-                value: limit,
-                reason: "must be a positive number of N m",
-            });
-        }
+        require("torque_limit", limit, limit.is_finite() && limit > 0.0, "must be a positive number of N m")?;
         self.torque_limit = limit;
         Ok(self)
     }

@@ -97,7 +97,7 @@ impl From<RawParams> for BipedParams {
 }
 
 fn check(name: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), Error> {
-    if value.is_finite() && ok { Ok(()) } else { Err(Error::InvalidParameter { name, value, reason }) }
+    hybrid_core::settings::require(name, value, value.is_finite() && ok, reason).map_err(Error::from)
 }
 
 impl BipedParams {

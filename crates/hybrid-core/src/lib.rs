@@ -71,14 +71,7 @@ pub use num_dual;
 /// Errors of this crate's constructors and settings.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Error {
-    /// A parameter is outside its allowed range.
-    #[error("invalid parameter `{name}` = {value}: {reason}")]
-    InvalidParameter {
-        /// The parameter's name.
-        name: &'static str,
-        /// Its value.
-        value: f64,
-        /// What is allowed.
-        reason: &'static str,
-    },
+    /// A parameter or setting is outside its allowed range.
+    #[error("invalid parameter {0}")]
+    InvalidSetting(#[from] InvalidSetting),
 }

@@ -544,20 +544,28 @@ struct Posed<'a, Sys, T> {
     task: &'a T,
 }
 
-impl<Sys: HybridSystem<NX, NU>, T: Sync, const NX: usize, const NU: usize> HybridSystem<NX, NU> for Posed<'_, Sys, T> {
-    fn flow<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> SVector<S, NX> {
-        self.sys.flow(x, u)
-    }
-    fn guard<S: Scalar>(&self, x: &SVector<S, NX>) -> S {
-        self.sys.guard(x)
-    }
-    fn reset<S: Scalar>(&self, x: &SVector<S, NX>) -> SVector<S, NX> {
-        self.sys.reset(x)
-    }
-    fn guard_enabled(&self, x: &SVector<f64, NX>) -> bool {
-        self.sys.guard_enabled(x)
-    }
+/// The [`HybridSystem`] of a type that holds a system in `$sys`: its flow,
+/// guard, reset and guard test.
+macro_rules! forward_system {
+    ($ty:ty, $sys:ident) => {
+        impl<Sys: HybridSystem<NX, NU>, T: Sync, const NX: usize, const NU: usize> HybridSystem<NX, NU> for $ty {
+            fn flow<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> SVector<S, NX> {
+                self.$sys.flow(x, u)
+            }
+            fn guard<S: Scalar>(&self, x: &SVector<S, NX>) -> S {
+                self.$sys.guard(x)
+            }
+            fn reset<S: Scalar>(&self, x: &SVector<S, NX>) -> SVector<S, NX> {
+                self.$sys.reset(x)
+            }
+            fn guard_enabled(&self, x: &SVector<f64, NX>) -> bool {
+                self.$sys.guard_enabled(x)
+            }
+        }
+    };
 }
+
+forward_system!(Posed<'_, Sys, T>, sys);
 
 macro_rules! forward_task_values {
     ($sys:ident, $task:ident) => {
@@ -625,20 +633,7 @@ impl<Sys, T> Problem<Sys, T> {
     }
 }
 
-impl<Sys: HybridSystem<NX, NU>, T: Sync, const NX: usize, const NU: usize> HybridSystem<NX, NU> for Problem<Sys, T> {
-    fn flow<S: Scalar>(&self, x: &SVector<S, NX>, u: &SVector<S, NU>) -> SVector<S, NX> {
-        self.system.flow(x, u)
-    }
-    fn guard<S: Scalar>(&self, x: &SVector<S, NX>) -> S {
-        self.system.guard(x)
-    }
-    fn reset<S: Scalar>(&self, x: &SVector<S, NX>) -> SVector<S, NX> {
-        self.system.reset(x)
-    }
-    fn guard_enabled(&self, x: &SVector<f64, NX>) -> bool {
-        self.system.guard_enabled(x)
-    }
-}
+forward_system!(Problem<Sys, T>, system);
 
 impl<Sys: HybridSystem<NX, NU>, T: Task<Sys, NX, NU>, const NX: usize, const NU: usize> OptimalControlProblem<NX, NU>
     for Problem<Sys, T>
