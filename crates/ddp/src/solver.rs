@@ -499,11 +499,11 @@ pub fn solve_periodic<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const
 /// `full` (which started at iteration `offset`): the full one if it
 /// converged, else the Gauss-Newton one with a note; the joint history.
 fn join_phases<const NX: usize, const NU: usize>(
-    gn: DdpSolution<NX, NU>,
+    mut gn: DdpSolution<NX, NU>,
     full: DdpSolution<NX, NU>,
     offset: usize,
 ) -> DdpSolution<NX, NU> {
-    let mut history = gn.history.clone();
+    let mut history = std::mem::take(&mut gn.history);
     history.extend(full.history.iter().copied());
     let profile = gn.profile.add(&full.profile);
     let full_status = full.status;
