@@ -177,6 +177,11 @@ fn kkt<P: Hs<N>, const N: usize>(p: &Nlp<P, N>, w: &[f64], y: &[f64]) -> Kkt {
     Kkt { primal: primal / size, stationarity: stat / gsize, complementarity: comp / gsize }
 }
 
+/// Rosenbrock's function, the objective of HS1, 2, 15-17 and 20.
+fn rosenbrock<S: Scalar>(x1: S, x2: S) -> S {
+    (x2 - x1 * x1).powi(2) * 100.0 + (-x1 + 1.0).powi(2)
+}
+
 /// One solve of the collection.
 #[derive(Debug, Clone, Copy)]
 struct Outcome {
@@ -229,7 +234,7 @@ hs!(
     [f64::INFINITY, f64::INFINITY],
     [-2.0, 1.0],
     0.0,
-    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| rosenbrock(x[0], x[1]),
     |x| vec![]
 );
 hs!(
@@ -241,7 +246,7 @@ hs!(
     [f64::INFINITY, f64::INFINITY],
     [-2.0, 1.0],
     0.0504261879,
-    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| rosenbrock(x[0], x[1]),
     |x| vec![]
 );
 hs!(
@@ -385,33 +390,17 @@ hs!(
     [0.5, f64::INFINITY],
     [-2.0, 1.0],
     306.5,
-    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| rosenbrock(x[0], x[1]),
     |x| vec![-(x[0] * x[1] - 1.0), -(x[0] + x[1] * x[1])]
 );
-hs!(
-    Hs016,
-    2,
-    0,
-    2,
-    [-2.0, f64::NEG_INFINITY],
-    [0.5, 1.0],
-    [-2.0, 1.0],
-    0.25,
-    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
-    |x| vec![-(x[0] + x[1] * x[1]), -(x[0] * x[0] + x[1])]
-);
-hs!(
-    Hs017,
-    2,
-    0,
-    2,
-    [-2.0, f64::NEG_INFINITY],
-    [0.5, 1.0],
-    [-2.0, 1.0],
-    1.0,
-    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
-    |x| vec![-(x[1] * x[1] - x[0]), -(x[0] * x[0] - x[1])]
-);
+hs!(Hs016, 2, 0, 2, [-2.0, f64::NEG_INFINITY], [0.5, 1.0], [-2.0, 1.0], 0.25, |x| rosenbrock(x[0], x[1]), |x| vec![
+    -(x[0] + x[1] * x[1]),
+    -(x[0] * x[0] + x[1])
+]);
+hs!(Hs017, 2, 0, 2, [-2.0, f64::NEG_INFINITY], [0.5, 1.0], [-2.0, 1.0], 1.0, |x| rosenbrock(x[0], x[1]), |x| vec![
+    -(x[1] * x[1] - x[0]),
+    -(x[0] * x[0] - x[1])
+]);
 hs!(Hs018, 2, 0, 2, [2.0, 0.0], [50.0, 50.0], [2.0, 2.0], 5.0, |x| x[0] * x[0] * 0.01 + x[1] * x[1], |x| vec![
     -(x[0] * x[1] - 25.0),
     -(x[0] * x[0] + x[1] * x[1] - 25.0)
@@ -440,7 +429,7 @@ hs!(
     [0.5, f64::INFINITY],
     [-2.0, 1.0],
     81.5 - 25.0 * 3f64.sqrt(),
-    |x| (x[1] - x[0] * x[0]).powi(2) * 100.0 + (-x[0] + 1.0).powi(2),
+    |x| rosenbrock(x[0], x[1]),
     |x| vec![-(x[0] + x[1] * x[1]), -(x[0] * x[0] + x[1]), -(x[0] * x[0] + x[1] * x[1] - 1.0)]
 );
 hs!(
