@@ -148,7 +148,8 @@ impl ActiveSet {
     /// multipliers, to `max(1, |b_r|)` in row `r`). A working set that
     /// gives no solution is corrected as in a primal-dual active-set method
     /// (rows of `W` with a negative multiplier leave, violated rows outside
-    /// enter) for at most `MAX_ROUNDS` equality-constrained solves.
+    /// enter) for at most `MAX_ROUNDS` equality-constrained solves. The
+    /// solution comes as `(d, z, s)` with the slacks `s = b - A d`.
     pub(crate) fn solve(
         &mut self,
         p: &PatternMatrix,
@@ -156,7 +157,7 @@ impl ActiveSet {
         q: &[f64],
         b: &[f64],
         tol: f64,
-    ) -> Option<(Vec<f64>, Vec<f64>)> {
+    ) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
         let mut w = self.working.take()?;
         let mut result = None;
         for _ in 0..MAX_ROUNDS {
@@ -165,7 +166,8 @@ impl ActiveSet {
                     let (d, z) = self.sol.split_at(self.nx);
                     let mut z = z.to_vec();
                     z[self.m_eq..].iter_mut().for_each(|v| *v = v.max(0.0));
-                    result = Some((d.to_vec(), z));
+                    let s = b.iter().zip(&self.ad).map(|(b, ad)| b - ad).collect();
+                    result = Some((d.to_vec(), z, s));
                     break;
                 }
                 Some(false) => {}
@@ -339,17 +341,21 @@ mod tests {
         assert!(act.solve(&p, &a, &q, &b, 1e-9).is_none(), "no working set before a first solution");
         // clarabel's view of "nothing active": multipliers below the slacks
         act.set_working(&[0.0; 3], &[1.0; 3]);
-        let (d, z) = act.solve(&p, &a, &q, &b, 1e-9).expect("two corrections reach the optimum");
+        let (d, z, s) = act.solve(&p, &a, &q, &b, 1e-9).expect("two corrections reach the optimum");
         for (x, e) in d.iter().zip([0.5, 0.7]) {
             assert!((x - e).abs() < 1e-12, "d = {d:?}");
         }
         for (x, e) in z.iter().zip([0.2, 0.0, 0.3]) {
             assert!((x - e).abs() < 1e-12, "z = {z:?}");
         }
+        // slacks b - A d at d = (0.5, 0.7): 0, 2 - 0.7, 0
+        for (x, e) in s.iter().zip([0.0, 1.3, 0.0]) {
+            assert!((x - e).abs() < 1e-12, "s = {s:?}");
+        }
         assert_eq!(act.working.as_deref(), Some(&[true, false, true][..]));
         // the right working set solves a changed right-hand side at once: d0 <= 0.4 moves the optimum to (0.4, 0.8)
         let b2 = [0.4, 2.0, 1.2];
-        let (d, _) = act.solve(&p, &a, &q, &b2, 1e-9).expect("same working set");
+        let (d, _, _) = act.solve(&p, &a, &q, &b2, 1e-9).expect("same working set");
         assert!((d[0] - 0.4).abs() < 1e-12 && (d[1] - 0.8).abs() < 1e-12, "d = {d:?}");
     }
 

@@ -29,6 +29,7 @@
 
 mod active_set;
 pub mod nlp;
+mod qp;
 mod sparse;
 pub mod sqp;
 pub mod transcription;

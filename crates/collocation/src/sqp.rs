@@ -19,11 +19,12 @@
 //!      step and converges quadratically; a step it cannot take whole sends
 //!      the method back to the global model;
 //! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0`, bounds and a
-//!    step box: first by the active-set shortcut (the equality-constrained QP
-//!    on the last QP's active set, one sparse LDL^T factorisation, corrected
-//!    a few times as in a primal-dual active-set method and kept only if it
-//!    satisfies the QP's KKT conditions, so it is the QP's solution), else
-//!    with clarabel; the QP's pattern is fixed, so the symbolic factorisations
+//!    step box, by the QP backend chain ([`crate::qp`]): first the active-set
+//!    shortcut (the equality-constrained QP on the last QP's active set, one
+//!    sparse LDL^T factorisation, corrected a few times as in a primal-dual
+//!    active-set method and kept only if it satisfies the QP's KKT
+//!    conditions, so it is the QP's solution), else clarabel; the QP's
+//!    pattern is fixed, so the symbolic factorisations
 //!    (the shortcut's and clarabel's) are made once and only values are
 //!    updated (`update_data`); an infeasible QP is replaced by its elastic (l1)
 //!    relaxation, and a stalled elastic step triggers a feasibility test that
@@ -45,15 +46,14 @@
 
 use std::time::Instant;
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus as QpStatus, SupportedConeT};
+use clarabel::solver::{SolverStatus as QpStatus, SupportedConeT};
 use hybrid_core::{InvalidSetting, settings};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::active_set::ActiveSet;
 use crate::nlp::{Evaluation, HessianElement, NlpProblem};
+use crate::qp::{Backend, BackendChain, QpData, QpSolution};
 use crate::sparse::PatternMatrix;
 use faer::Side;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
@@ -143,7 +143,7 @@ pub enum QpDirectSolver {
 
 impl QpDirectSolver {
     /// The name clarabel's settings take.
-    fn clarabel_name(self) -> &'static str {
+    pub(crate) fn clarabel_name(self) -> &'static str {
         match self {
             Self::Faer => "faer",
             Self::Qdldl => "qdldl",
@@ -392,9 +392,9 @@ pub struct Profile {
 }
 
 impl Profile {
-    fn count_qp(&mut self, shortcut: bool) {
+    fn count_qp(&mut self, backend: Backend) {
         self.qp_solves += 1;
-        self.qp_shortcuts += usize::from(shortcut);
+        self.qp_shortcuts += usize::from(backend == Backend::ActiveSetShortcut);
     }
 }
 
@@ -411,74 +411,14 @@ struct Qp {
     q: Vec<f64>,
     b: Vec<f64>,
     cones: Vec<SupportedConeT<f64>>,
-    solver: Option<DefaultSolver<f64>>,
-    /// The active-set shortcut on this pattern (made on first use).
-    active: Option<ActiveSet>,
-}
-
-/// A QP solution: status, primal, multipliers, clarabel iterations (0 when
-/// the active-set shortcut solved it) and whether the shortcut solved it.
-struct QpResult {
-    status: QpStatus,
-    x: Vec<f64>,
-    z: Vec<f64>,
-    iterations: u32,
-    shortcut: bool,
+    backends: BackendChain,
 }
 
 impl Qp {
-    /// Solves the QP with its current data: by the active-set shortcut of the
-    /// last solution's working set when that gives the QP's solution, else by clarabel.
-    fn solve(&mut self, settings: &SqpSettings) -> Result<QpResult, Error> {
-        if settings.active_set_shortcut {
-            let (p, a, cones) = (&self.p, &self.a, &self.cones);
-            let act = self.active.get_or_insert_with(|| {
-                let m_eq = match cones.first() {
-                    Some(SupportedConeT::ZeroConeT(k)) => *k,
-                    _ => 0,
-                };
-                ActiveSet::new(p, a, m_eq)
-            });
-            if let Some((x, z)) = act.solve(&self.p, &self.a, &self.q, &self.b, 10.0 * settings.qp_tolerance) {
-                return Ok(QpResult { status: QpStatus::Solved, x, z, iterations: 0, shortcut: true });
-            }
-        }
-        let upd = match self.solver.as_mut() {
-            Some(s) => s.update_data(&self.p.nzval, &self.q, &self.a.nzval, &self.b).is_ok(),
-            None => false,
-        };
-        if !upd {
-            let qs = DefaultSettings::<f64> {
-                verbose: false,
-                presolve_enable: false,
-                input_sparse_dropzeros: false,
-                direct_solve_method: settings.qp_direct_solver.clarabel_name().into(),
-                max_iter: settings.qp_max_iterations,
-                tol_feas: settings.qp_tolerance,
-                tol_gap_abs: settings.qp_tolerance,
-                tol_gap_rel: settings.qp_tolerance,
-                ..Default::default()
-            };
-            let p: CscMatrix<f64> = self.p.to_clarabel();
-            let a: CscMatrix<f64> = self.a.to_clarabel();
-            let s = DefaultSolver::new(&p, &self.q, &a, &self.b, &self.cones, qs)
-                .map_err(|e| Error::Qp(format!("clarabel refused the QP: {e}")))?;
-            self.solver = Some(s);
-        }
-        // made just above when absent
-        let s = self.solver.as_mut().expect("solver exists");
-        s.solve();
-        let sol = &s.solution;
-        if let (true, Some(act)) = (matches!(sol.status, QpStatus::Solved), self.active.as_mut()) {
-            act.set_working(&sol.z, &sol.s);
-        }
-        Ok(QpResult {
-            status: sol.status,
-            x: sol.x.clone(),
-            z: sol.z.clone(),
-            iterations: sol.iterations,
-            shortcut: false,
-        })
+    /// Solves the QP with its current data by the backend chain.
+    fn solve(&mut self, settings: &SqpSettings) -> Result<QpSolution, Error> {
+        let data = QpData { p: &self.p, a: &self.a, q: &self.q, b: &self.b, cones: &self.cones };
+        self.backends.solve(data, settings)
     }
 }
 
@@ -492,7 +432,7 @@ struct Layout {
 
 /// Builds the (standard or elastic) QP pattern. The standard QP's P also
 /// holds the pattern of `J_E^T J_E` (for the augmented convexification).
-fn build_qp(lay: &Layout, jac: &[(usize, usize)], elements: &[Vec<usize>], elastic: bool) -> Qp {
+fn build_qp(lay: &Layout, jac: &[(usize, usize)], elements: &[Vec<usize>], elastic: bool, shortcut: bool) -> Qp {
     let n = lay.n;
     let m = lay.m_e + lay.m_i;
     let nx = if elastic { n + 2 * lay.m_e + lay.m_i } else { n };
@@ -592,7 +532,8 @@ fn build_qp(lay: &Layout, jac: &[(usize, usize)], elements: &[Vec<usize>], elast
     if nn > 0 {
         cones.push(SupportedConeT::NonnegativeConeT(nn));
     }
-    Qp { emap, jtj, llt: None, q: vec![0.0; nx], b: vec![0.0; row], p, a, cones, solver: None, active: None }
+    let backends = BackendChain::new(shortcut);
+    Qp { emap, jtj, llt: None, q: vec![0.0; nx], b: vec![0.0; row], p, a, cones, backends }
 }
 
 impl Qp {
@@ -998,17 +939,18 @@ impl Memory {
     }
 }
 
-/// The two QPs of the backend chain: the regular QP (solved by the
-/// active-set shortcut when the last working set gives its solution, else by
-/// clarabel) and the elastic (l1) QP, always feasible, made on first use.
-struct QpChain {
+/// The two QPs of an iteration, each solved by its own backend chain
+/// ([`crate::qp::BackendChain`]): the regular QP and its elastic (l1)
+/// relaxation, always feasible, made on first use.
+struct Subproblems {
     regular: Qp,
     elastic: Option<Qp>,
 }
 
-impl QpChain {
+impl Subproblems {
     fn elastic<P: NlpProblem>(&mut self, sqp: &Sqp<'_, P>) -> &mut Qp {
-        self.elastic.get_or_insert_with(|| build_qp(&sqp.lay, &sqp.jac, &sqp.element_vars, true))
+        self.elastic
+            .get_or_insert_with(|| build_qp(&sqp.lay, &sqp.jac, &sqp.element_vars, true, sqp.set.active_set_shortcut))
     }
 }
 
@@ -1106,7 +1048,10 @@ pub fn solve<P: NlpProblem>(
     let sc = sqp.scaled(&ev);
     let (nu_, nl_) = (sqp.lay.upper.len(), sqp.lay.lower.len());
     let mut it = Iterate { wh, ev, sc, y: vec![0.0; m], z_up: vec![0.0; nu_], z_lo: vec![0.0; nl_] };
-    let mut qps = QpChain { regular: build_qp(&sqp.lay, &sqp.jac, &sqp.element_vars, false), elastic: None };
+    let mut qps = Subproblems {
+        regular: build_qp(&sqp.lay, &sqp.jac, &sqp.element_vars, false, sqp.set.active_set_shortcut),
+        elastic: None,
+    };
     for iter in 0..=settings.max_iterations {
         let (stat, status) = stopping_criteria(&sqp, &it, &mut mem, iter, t0, observer);
         if let Some(status) = status {
@@ -1210,7 +1155,7 @@ fn restoration_due<P: NlpProblem>(sqp: &Sqp<'_, P>, it: &Iterate, mem: &mut Memo
 /// search on the violation, until the violation is within 10 `tol_primal`.
 /// `false`: the violation stays above 100 `tol_primal` (no step of the
 /// feasibility QP reduces it).
-fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut QpChain, it: &mut Iterate) -> Result<bool, Error> {
+fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut Subproblems, it: &mut Iterate) -> Result<bool, Error> {
     let set = sqp.set;
     let (n, m, nnz) = (sqp.lay.n, sqp.lay.m_e + sqp.lay.m_i, sqp.jac.len());
     qps.elastic(sqp);
@@ -1358,7 +1303,7 @@ fn set_q<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, it: &Iterate, cvx: &Conve
 /// regularisation), else the elastic QP. `None`: even the elastic QP failed.
 fn compute_direction<P: NlpProblem>(
     sqp: &mut Sqp<'_, P>,
-    qps: &mut QpChain,
+    qps: &mut Subproblems,
     it: &Iterate,
     mem: &mut Memory,
     cvx: &mut Convexified,
@@ -1371,8 +1316,8 @@ fn compute_direction<P: NlpProblem>(
     for _attempt in 0..4 {
         fill_b(sqp, &it.sc.c, &it.wh, &mut qp.b, None);
         set_q(sqp, qp, it, cvx, mem.model.rho());
-        let QpResult { status: st, x, z, iterations, shortcut } = qp.solve(set)?;
-        mem.profile.count_qp(shortcut);
+        let QpSolution { status: st, x, z, iterations, backend, .. } = qp.solve(set)?;
+        mem.profile.count_qp(backend);
         match st {
             QpStatus::Solved | QpStatus::AlmostSolved => {
                 solved = Some((x, z, iterations, false));
@@ -1391,7 +1336,7 @@ fn compute_direction<P: NlpProblem>(
                 // after a numerical failure rebuild it once for the current data, then
                 // fall back to the projected Hessian with more regularisation
                 if !rebuilt {
-                    qp.solver = None;
+                    qp.backends.reset();
                     rebuilt = true;
                     continue;
                 }
@@ -1399,7 +1344,7 @@ fn compute_direction<P: NlpProblem>(
                 let pe = cvx.projected.get_or_insert_with(|| sqp.projected_elements());
                 qp.fill_p(pe, &sqp.element_vars, n, cvx.reg, 0.0, None);
                 mem.model = HessianModel::Projected;
-                qp.solver = None;
+                qp.backends.reset();
             }
         }
     }
@@ -1417,8 +1362,8 @@ fn compute_direction<P: NlpProblem>(
         for k in 0..(2 * sqp.lay.m_e + sqp.lay.m_i) {
             eqp.b[m + nb + k] = 0.0;
         }
-        let QpResult { status: st, x, z, iterations, shortcut } = eqp.solve(set)?;
-        mem.profile.count_qp(shortcut);
+        let QpSolution { status: st, x, z, iterations, backend, .. } = eqp.solve(set)?;
+        mem.profile.count_qp(backend);
         if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
             mem.profile.qp += tq.elapsed().as_secs_f64();
             return Ok(None);
@@ -1439,7 +1384,7 @@ fn compute_direction<P: NlpProblem>(
 /// direction, with a second-order correction of a rejected full step.
 fn try_step<P: NlpProblem>(
     sqp: &mut Sqp<'_, P>,
-    qps: &mut QpChain,
+    qps: &mut Subproblems,
     it: &Iterate,
     mem: &mut Memory,
     cvx: &Convexified,
@@ -1498,9 +1443,9 @@ fn try_step<P: NlpProblem>(
                 set_q(sqp, qp, it, cvx, mem.model.rho());
                 let tq = Instant::now();
                 let soc = qp.solve(set)?;
-                mem.profile.count_qp(soc.shortcut);
+                mem.profile.count_qp(soc.backend);
                 mem.profile.qp += tq.elapsed().as_secs_f64();
-                if matches!(soc.status, QpStatus::Solved | QpStatus::AlmostSolved) {
+                if soc.solved() {
                     let ws: Vec<f64> = (0..n).map(|i| (it.wh[i] + soc.x[i]).clamp(sqp.lo[i], sqp.hi[i])).collect();
                     let mut ev_s = Evaluation::new(n, m, nnz);
                     let te = Instant::now();
@@ -1613,7 +1558,7 @@ fn feasibility_step<P: NlpProblem>(
     for k in 0..(2 * sqp.lay.m_e + sqp.lay.m_i) {
         eqp.b[m + nb + k] = 0.0;
     }
-    let QpResult { status: st, x, .. } = eqp.solve(settings)?;
+    let QpSolution { status: st, x, .. } = eqp.solve(settings)?;
     if !matches!(st, QpStatus::Solved | QpStatus::AlmostSolved) {
         return Ok(None);
     }

@@ -1,0 +1,286 @@
+//! The QP subproblem of an SQP iteration and the backends that solve it.
+//!
+//! A QP is held in clarabel's standard form
+//!
+//! ```text
+//! min 1/2 d'P d + q'd   s.t.   A d + s = b,   s in K
+//! ```
+//!
+//! with `K` the zero cone of the equality rows followed by the non-negative
+//! cone of the inequality and bound rows, and `P` its upper triangle.
+//!
+//! A [`QpBackend`] solves such a QP or declines it. A [`BackendChain`] tries
+//! its backends in order: the first answer is the chain's, and every other
+//! backend observes it (the active-set shortcut learns its working set from
+//! clarabel's solutions). The SQP's chain is the [`ActiveSetShortcut`]
+//! (declines unless the last working set gives the QP's KKT point, so it
+//! changes what a step costs, never which step is taken) followed by
+//! [`Clarabel`] (answers every QP, with its status). Elastic mode is not a
+//! third backend of the same QP: it is a relaxed QP, with slack columns and
+//! an l1 penalty on them, built and solved by a chain of its own when the
+//! regular QP has no solution (`sqp::compute_direction`).
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus as QpStatus, SupportedConeT};
+
+use crate::Error;
+use crate::active_set::ActiveSet;
+use crate::sparse::PatternMatrix;
+use crate::sqp::SqpSettings;
+
+/// The data of one QP, borrowed from the SQP's pattern matrices.
+#[derive(Clone, Copy)]
+pub(crate) struct QpData<'a> {
+    pub p: &'a PatternMatrix,
+    pub a: &'a PatternMatrix,
+    pub q: &'a Vec<f64>,
+    pub b: &'a Vec<f64>,
+    pub cones: &'a [SupportedConeT<f64>],
+}
+
+impl QpData<'_> {
+    /// The number of equality rows (the zero cone, which comes first).
+    fn equality_rows(&self) -> usize {
+        match self.cones.first() {
+            Some(SupportedConeT::ZeroConeT(k)) => *k,
+            _ => 0,
+        }
+    }
+}
+
+/// Which backend answered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Backend {
+    ActiveSetShortcut,
+    Clarabel,
+}
+
+/// A backend's answer: its status, the primal `x`, the multipliers `z`, the
+/// slacks `s = b - A x`, and clarabel's iterations (0 for the shortcut).
+pub(crate) struct QpSolution {
+    pub status: QpStatus,
+    pub x: Vec<f64>,
+    pub z: Vec<f64>,
+    pub s: Vec<f64>,
+    pub iterations: u32,
+    pub backend: Backend,
+}
+
+impl QpSolution {
+    pub(crate) fn solved(&self) -> bool {
+        matches!(self.status, QpStatus::Solved | QpStatus::AlmostSolved)
+    }
+}
+
+/// A solver of the QPs of one pattern (the pattern is fixed across calls;
+/// the values change).
+pub(crate) trait QpBackend {
+    /// Solves the QP, or declines it (`None`): the next backend is asked.
+    fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<Option<QpSolution>, Error>;
+
+    /// A solution another backend of the chain found for the same QP.
+    fn observe(&mut self, _solution: &QpSolution) {}
+
+    /// Forgets what was built for earlier data (clarabel's equilibration,
+    /// which a numerical failure can show to be wrong for the current data).
+    fn reset(&mut self) {}
+}
+
+/// The active-set shortcut ([`crate::active_set`]) as a backend: it answers
+/// only when the working set of the last solution on this pattern, after at
+/// most a few corrections, gives the QP's KKT point to `10 qp_tolerance`.
+#[derive(Default)]
+pub(crate) struct ActiveSetShortcut {
+    /// Made on first use (it needs the pattern).
+    active: Option<ActiveSet>,
+}
+
+impl QpBackend for ActiveSetShortcut {
+    fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<Option<QpSolution>, Error> {
+        let act = self.active.get_or_insert_with(|| ActiveSet::new(qp.p, qp.a, qp.equality_rows()));
+        Ok(act.solve(qp.p, qp.a, qp.q, qp.b, 10.0 * settings.qp_tolerance).map(|(x, z, s)| QpSolution {
+            status: QpStatus::Solved,
+            x,
+            z,
+            s,
+            iterations: 0,
+            backend: Backend::ActiveSetShortcut,
+        }))
+    }
+
+    fn observe(&mut self, solution: &QpSolution) {
+        if let (QpStatus::Solved, Some(act)) = (solution.status, self.active.as_mut()) {
+            act.set_working(&solution.z, &solution.s);
+        }
+    }
+}
+
+/// clarabel's interior-point method, set up on the first QP and updated in
+/// place (same pattern) after that; it answers every QP with its status.
+#[derive(Default)]
+pub(crate) struct Clarabel {
+    solver: Option<DefaultSolver<f64>>,
+}
+
+impl QpBackend for Clarabel {
+    fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<Option<QpSolution>, Error> {
+        let updated = match self.solver.as_mut() {
+            Some(s) => s.update_data(&qp.p.nzval, qp.q, &qp.a.nzval, qp.b).is_ok(),
+            None => false,
+        };
+        let solver = match self.solver.as_mut() {
+            Some(s) if updated => s,
+            _ => {
+                let qs = DefaultSettings::<f64> {
+                    verbose: false,
+                    presolve_enable: false,
+                    input_sparse_dropzeros: false,
+                    direct_solve_method: settings.qp_direct_solver.clarabel_name().into(),
+                    max_iter: settings.qp_max_iterations,
+                    tol_feas: settings.qp_tolerance,
+                    tol_gap_abs: settings.qp_tolerance,
+                    tol_gap_rel: settings.qp_tolerance,
+                    ..Default::default()
+                };
+                let p: CscMatrix<f64> = qp.p.to_clarabel();
+                let a: CscMatrix<f64> = qp.a.to_clarabel();
+                let s = DefaultSolver::new(&p, qp.q, &a, qp.b, qp.cones, qs)
+                    .map_err(|e| Error::Qp(format!("clarabel refused the QP: {e}")))?;
+                self.solver.insert(s)
+            }
+        };
+        solver.solve();
+        let sol = &solver.solution;
+        Ok(Some(QpSolution {
+            status: sol.status,
+            x: sol.x.clone(),
+            z: sol.z.clone(),
+            s: sol.s.clone(),
+            iterations: sol.iterations,
+            backend: Backend::Clarabel,
+        }))
+    }
+
+    fn reset(&mut self) {
+        self.solver = None;
+    }
+}
+
+/// Backends tried in order on the QPs of one pattern.
+pub(crate) struct BackendChain {
+    links: Vec<Box<dyn QpBackend>>,
+}
+
+impl BackendChain {
+    /// The SQP's chain: the active-set shortcut (when `shortcut`), then clarabel.
+    pub(crate) fn new(shortcut: bool) -> Self {
+        let mut links: Vec<Box<dyn QpBackend>> = Vec::with_capacity(2);
+        if shortcut {
+            links.push(Box::<ActiveSetShortcut>::default());
+        }
+        links.push(Box::<Clarabel>::default());
+        Self { links }
+    }
+
+    /// The first answer of the chain; every other backend observes it.
+    /// `Err` if no backend answers (a chain without a backend that answers
+    /// every QP) or a backend refuses the data.
+    pub(crate) fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<QpSolution, Error> {
+        for k in 0..self.links.len() {
+            if let Some(solution) = self.links[k].solve(qp, settings)? {
+                for (j, other) in self.links.iter_mut().enumerate() {
+                    if j != k {
+                        other.observe(&solution);
+                    }
+                }
+                return Ok(solution);
+            }
+        }
+        Err(Error::Qp("every QP backend declined the QP".into()))
+    }
+
+    pub(crate) fn reset(&mut self) {
+        self.links.iter_mut().for_each(|b| b.reset());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `min 1/2 |d|^2 - d0 - d1` under `d0 <= 0.5`, `d1 <= 2`, `d0 + d1 <= 1.2`:
+    /// by hand, `d = (0.5, 0.7)` with multipliers `z = (0.2, 0, 0.3)`.
+    fn small_qp() -> (PatternMatrix, PatternMatrix, Vec<f64>, Vec<f64>, Vec<SupportedConeT<f64>>) {
+        let mut p = PatternMatrix::new(2, 2, &[(0, 0), (1, 1)]);
+        p.add(0, 1.0);
+        p.add(1, 1.0);
+        let mut a = PatternMatrix::new(3, 2, &[(0, 0), (1, 1), (2, 0), (2, 1)]);
+        for k in 0..4 {
+            a.add(k, 1.0);
+        }
+        (p, a, vec![-1.0, -1.0], vec![0.5, 2.0, 1.2], vec![SupportedConeT::NonnegativeConeT(3)])
+    }
+
+    fn assert_optimum(sol: &QpSolution) {
+        assert!(sol.solved(), "{:?}", sol.status);
+        for (x, e) in sol.x.iter().zip([0.5, 0.7]) {
+            assert!((x - e).abs() < 1e-7, "x = {:?}", sol.x);
+        }
+        for (z, e) in sol.z.iter().zip([0.2, 0.0, 0.3]) {
+            assert!((z - e).abs() < 1e-7, "z = {:?}", sol.z);
+        }
+        for (s, e) in sol.s.iter().zip([0.0, 1.3, 0.0]) {
+            assert!((s - e).abs() < 1e-7, "s = {:?}", sol.s);
+        }
+    }
+
+    #[test]
+    fn the_shortcut_answers_once_it_has_observed_clarabel() {
+        let (p, a, q, b, cones) = small_qp();
+        let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
+        let set = SqpSettings::default();
+        let mut chain = BackendChain::new(true);
+        let first = chain.solve(qp, &set).unwrap();
+        assert_eq!(first.backend, Backend::Clarabel, "no working set yet: the shortcut declines");
+        assert!(first.iterations > 0);
+        assert_optimum(&first);
+        let second = chain.solve(qp, &set).unwrap();
+        assert_eq!(second.backend, Backend::ActiveSetShortcut, "clarabel's active set solves the same QP");
+        assert_eq!(second.iterations, 0);
+        assert_optimum(&second);
+        // a reset forgets clarabel's set-up, not the shortcut's working set
+        chain.reset();
+        assert_eq!(chain.solve(qp, &set).unwrap().backend, Backend::ActiveSetShortcut);
+    }
+
+    #[test]
+    fn without_the_shortcut_clarabel_answers_every_qp() {
+        let (p, a, q, b, cones) = small_qp();
+        let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
+        let mut chain = BackendChain::new(false);
+        for _ in 0..2 {
+            let sol = chain.solve(qp, &SqpSettings::default()).unwrap();
+            assert_eq!(sol.backend, Backend::Clarabel);
+            assert_optimum(&sol);
+        }
+    }
+
+    #[test]
+    fn an_infeasible_qp_is_answered_with_its_status() {
+        // d0 <= 0.5 and -d0 <= -0.6: no feasible point
+        let mut p = PatternMatrix::new(1, 1, &[(0, 0)]);
+        p.add(0, 1.0);
+        let mut a = PatternMatrix::new(2, 1, &[(0, 0), (1, 0)]);
+        a.add(0, 1.0);
+        a.add(1, -1.0);
+        let (q, b, cones) = (vec![0.0], vec![0.5, -0.6], vec![SupportedConeT::NonnegativeConeT(2)]);
+        let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
+        let sol = BackendChain::new(true).solve(qp, &SqpSettings::default()).unwrap();
+        assert_eq!(sol.backend, Backend::Clarabel);
+        assert!(
+            matches!(sol.status, QpStatus::PrimalInfeasible | QpStatus::AlmostPrimalInfeasible),
+            "{:?}",
+            sol.status
+        );
+    }
+}
