@@ -19,7 +19,7 @@
 //!      step and converges quadratically; a step it cannot take whole sends
 //!      the method back to the global model;
 //! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0`, bounds and a
-//!    step box, by the QP backend chain ([`crate::qp`]): first the active-set
+//!    step box, by the QP backend chain (`qp::BackendChain`): first the active-set
 //!    shortcut (the equality-constrained QP on the last QP's active set, one
 //!    sparse LDL^T factorisation, corrected a few times as in a primal-dual
 //!    active-set method and kept only if it satisfies the QP's KKT
@@ -36,13 +36,40 @@
 //!    backtracked step's length and doubles after full steps (a simple trust
 //!    region on top of the line search).
 //!
-//! Scaling: variables are divided by the problem's typical magnitudes;
-//! objective and constraint rows are multiplied by `min(1, g_max / |grad|_inf)`
-//! at the starting point (as IPOPT does). Convergence is declared on the
-//! scaled problem when the constraint violation is at most `tol_primal`
-//! (absolute, scaled rows), the stationarity `|grad L|_inf / max(1, |grad f|_inf)`
-//! at most `tol_stationarity`, and the complementarity at most
-//! `tol_complementarity`.
+//! # Scaling and the convergence tests, exactly
+//!
+//! Write `D` for the variable scales ([`NlpProblem::variable_scales`], else
+//! `D_i = max(1, |w0_i|)`), `w~ = w / D` for the scaled variables, and
+//! `g_max` for `gradient_scaling`. At the start `w0`, as IPOPT does, the
+//! objective is multiplied by `s_f = min(1, g_max / |D grad f(w0)|_inf)` and
+//! constraint row `r` by `s_r = min(1, g_max / |D grad c_r(w0)|_inf)`
+//! (`g_max = 0`: all 1). In the scaled problem `f~ = s_f f`, `c~_r = s_r c_r`,
+//! `g~ = s_f D grad f`, `J~ = diag(s_r) J D`; `y` are the multipliers of
+//! `c~`, `z_up` and `z_lo` those of the bounds on `w~`. At every iterate:
+//!
+//! - the violation `V = max(max_{r in E} |c~_r|, max_{r in I} max(0, c~_r))`
+//!   (the iterates stay within the bounds);
+//! - the stationarity `S = |g~ + J~^T y + z_up - z_lo|_inf / max(floor,
+//!   |g~|_inf)` with `floor = min(s_f, s_f |D grad f(w0)|_inf)`: 1 in the
+//!   user's objective units, so that neither multiplying the objective by a
+//!   constant nor its gradient scaling makes the test absolute in other
+//!   units; and the start's whole scaled gradient when that is smaller, so
+//!   that a start on a plateau (a gradient of 1e-8 everywhere around it) is
+//!   not taken for a stationary point. A start with a zero gradient keeps
+//!   `floor = 1`;
+//! - the complementarity `C = max(max_{r in I} |y_r c~_r|, max_i |z_i|
+//!   (distance of w~_i to its bound))`.
+//!
+//! [`SqpStatus::Converged`]: `V <= tol_primal`, `S <= tol_stationarity` and
+//! `C <= tol_complementarity` at an iterate. [`SqpStatus::Acceptable`]: the
+//! run stopped (the line search found no step, or the iteration or time
+//! limit came) at an iterate meeting the three with every tolerance
+//! multiplied by `acceptable_factor`. [`SqpStatus::Infeasible`]: either the
+//! feasibility QP (the linearised l1 violation with a unit proximal term)
+//! finds no step that lowers the linearised violation of a point with `V >
+//! tol_primal` (a first-order stationary point of the violation), or the
+//! restoration phase ends without bringing `V` below `100 tol_primal` (no
+//! such certificate: see `restoration_iterations`).
 
 use std::time::Instant;
 
@@ -104,8 +131,9 @@ pub struct SqpSettings {
     /// 1 % fall of the constraint violation. Default 25.
     pub restoration_after: usize,
     /// Iterations of one restoration phase (minimising the l1 violation
-    /// alone). If it ends at a stationary point of the violation with the
-    /// violation positive, the problem is reported infeasible. Default 50.
+    /// alone). A phase that ends with the violation above `100 tol_primal`,
+    /// at a stationary point of the violation or not, ends the solve
+    /// [`SqpStatus::Infeasible`]. Default 50.
     pub restoration_iterations: usize,
     /// How the QP Hessian is made convex. Default `Augmented`.
     pub convexification: Convexification,
@@ -260,8 +288,10 @@ pub enum SqpStatus {
     Acceptable,
     /// The iteration limit was reached.
     MaxIterations,
-    /// The constraints could not be satisfied: the iterates converged to a
-    /// stationary point of the constraint violation with a positive violation.
+    /// The constraints could not be satisfied: a stationary point of the
+    /// linearised constraint violation with the violation positive, or a
+    /// restoration phase that ended without feasibility (the module docs
+    /// give both tests).
     Infeasible,
     /// The line search could not find an acceptable step.
     LineSearchFailed,
@@ -609,6 +639,8 @@ struct Sqp<'a, P: NlpProblem> {
     lo: Vec<f64>,
     hi: Vec<f64>,
     sigma_f: f64,
+    /// The floor of the stationarity test's reference (see the module docs).
+    stationarity_floor: f64,
     sigma_c: Vec<f64>,
     elements: Vec<HessianElement>,
     /// The variables of each Hessian element.
@@ -669,6 +701,7 @@ impl<'a, P: NlpProblem> Sqp<'a, P> {
             lo,
             hi,
             sigma_f: 1.0,
+            stationarity_floor: 1.0,
             sigma_c: vec![1.0; m],
             elements,
             element_vars,
@@ -680,12 +713,19 @@ impl<'a, P: NlpProblem> Sqp<'a, P> {
     /// constraint row scaled so that its largest gradient entry (in the
     /// scaled variables) is at most `gradient_scaling`.
     fn scale_by_gradients(&mut self, ev: &Evaluation) {
-        if self.set.gradient_scaling <= 0.0 {
+        let gi = ev.gradient.iter().zip(&self.scale).fold(0.0f64, |a, (g, s)| a.max((g * s).abs()));
+        let gmax = self.set.gradient_scaling;
+        if gmax > 0.0 && gi > gmax {
+            self.sigma_f = gmax / gi;
+        }
+        // 1 in the user's objective units, or the objective's whole gradient
+        // at the start when that is smaller (a plateau is not judged absolutely)
+        if gi > 0.0 {
+            self.stationarity_floor = self.sigma_f.min(self.sigma_f * gi);
+        }
+        if gmax <= 0.0 {
             return;
         }
-        let gmax = self.set.gradient_scaling;
-        let gi = ev.gradient.iter().zip(&self.scale).fold(0.0f64, |a, (g, s)| a.max((g * s).abs()));
-        self.sigma_f = if gi > gmax { gmax / gi } else { 1.0 };
         let mut rmax = vec![0.0f64; self.sigma_c.len()];
         for (k, &(r, c)) in self.jac.iter().enumerate() {
             rmax[r] = rmax[r].max((ev.jacobian[k] * self.scale[c]).abs());
@@ -764,7 +804,7 @@ impl<'a, P: NlpProblem> Sqp<'a, P> {
             r[i] -= z_lo[k];
         }
         let gnorm = sc.g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        let stat = r.iter().fold(0.0f64, |a, v| a.max(v.abs())) / gnorm.max(1.0);
+        let stat = r.iter().fold(0.0f64, |a, v| a.max(v.abs())) / gnorm.max(self.stationarity_floor);
         let mut comp = 0.0f64;
         for i in self.lay.m_e..y.len() {
             comp = comp.max((y[i] * sc.c[i]).abs());

@@ -51,15 +51,20 @@ macro_rules! hs {
 }
 
 /// A problem of the collection as the solver's [`NlpProblem`], in the
-/// variables `w = scale x` (`scale` 1: the problem as published).
+/// variables `w = scale x` with the objective `weight f` (both 1: the
+/// problem as published).
 struct Nlp<P, const N: usize> {
     scale: f64,
+    weight: f64,
     problem: std::marker::PhantomData<P>,
 }
 
 impl<P: Hs<N>, const N: usize> Nlp<P, N> {
-    fn new(scale: f64) -> Self {
-        Self { scale, problem: std::marker::PhantomData }
+    fn new(Copy { scale, weight }: Copy) -> Self {
+        Self { scale, weight, problem: std::marker::PhantomData }
+    }
+    fn f<S: Scalar>(&self, x: &[S; N]) -> S {
+        P::f(x) * self.weight
     }
     fn unscaled<S: Scalar>(&self, w: &SVector<S, N>) -> [S; N] {
         std::array::from_fn(|i| w[i] / self.scale)
@@ -70,7 +75,7 @@ impl<P: Hs<N>, const N: usize> Nlp<P, N> {
     /// f, grad f, c and the dense Jacobian (row-major) at `w`.
     fn derivatives(&self, w: &[f64]) -> (f64, Vec<f64>, Vec<f64>, Vec<f64>) {
         let w = SVector::<f64, N>::from_column_slice(w);
-        let (f, g) = num_dual::gradient(|v| P::f(&self.unscaled(&v)), &w);
+        let (f, g) = num_dual::gradient(|v| self.f(&self.unscaled(&v)), &w);
         if self.m() == 0 {
             return (f, g.as_slice().to_vec(), Vec::new(), Vec::new());
         }
@@ -111,7 +116,7 @@ impl<P: Hs<N>, const N: usize> NlpProblem for Nlp<P, N> {
         let (_, _, h) = num_dual::hessian(
             |v| {
                 let x = self.unscaled(&v);
-                let mut l = P::f(&x) * sigma;
+                let mut l = self.f(&x) * sigma;
                 for (ci, yi) in P::c(&x).into_iter().zip(y) {
                     l += ci * *yi;
                 }
@@ -189,14 +194,17 @@ struct Outcome {
     iterations: usize,
     objective: f64,
     f_star: f64,
+    /// The objective's weight (1 as published).
+    weight: f64,
     kkt: Kkt,
     finite: bool,
 }
 
 impl Outcome {
-    /// The objective within 1e-5 of the optimum, relative to max(1, |f*|).
+    /// The objective within 1e-5 of the optimum, relative to
+    /// max(1, |f*|) in the published objective's units.
     fn at_optimum(&self) -> bool {
-        (self.objective - self.f_star).abs() <= 1e-5 * self.f_star.abs().max(1.0)
+        (self.objective - self.f_star).abs() <= 1e-5 * self.f_star.abs().max(self.weight)
     }
     /// The independent KKT test at `level` (1e-4 for `converged`, 100 times
     /// that for `acceptable`: the solver's own tests are in its scaled
@@ -209,17 +217,27 @@ impl Outcome {
     }
 }
 
-fn run<P: Hs<N>, const N: usize>(scale: f64) -> Outcome {
-    let mut p = Nlp::<P, N>::new(scale);
-    let x0: Vec<f64> = P::x0().iter().map(|v| v * scale).collect();
-    let sol = solve(&mut p, &x0, &SqpSettings::default(), &mut |_| true).expect("valid settings");
+/// A copy of a problem: variables multiplied by `scale`, objective by `weight`.
+#[derive(Clone, Copy)]
+struct Copy {
+    scale: f64,
+    weight: f64,
+}
+
+const PUBLISHED: Copy = Copy { scale: 1.0, weight: 1.0 };
+
+fn run<P: Hs<N>, const N: usize>(copy: Copy, settings: &SqpSettings) -> Outcome {
+    let mut p = Nlp::<P, N>::new(copy);
+    let x0: Vec<f64> = P::x0().iter().map(|v| v * copy.scale).collect();
+    let sol = solve(&mut p, &x0, settings, &mut |_| true).expect("valid settings");
     let finite = sol.w.iter().chain(&sol.multipliers).all(|v| v.is_finite()) && sol.objective.is_finite();
     let kkt = kkt(&p, &sol.w, &sol.multipliers);
     Outcome {
         status: sol.status,
         iterations: sol.iterations,
         objective: sol.objective,
-        f_star: P::f_star(),
+        f_star: P::f_star() * copy.weight,
+        weight: copy.weight,
         kkt,
         finite,
     }
@@ -474,6 +492,27 @@ hs!(
     -1.0,
     |x| ((x[0] - 3.0).powi(2) - 9.0) * x[1].powi(3) / (27.0 * 3f64.sqrt()),
     |x| vec![-(x[0] / 3f64.sqrt() - x[1]), -(x[0] + x[1] * 3f64.sqrt()), -(-x[0] - x[1] * 3f64.sqrt() + 6.0)]
+);
+// the Gulf research and development problem: a plateau at the start, x1 on its upper bound
+hs!(
+    Hs025,
+    3,
+    0,
+    0,
+    [0.1, 0.0, 0.0],
+    [100.0, 25.6, 5.0],
+    [100.0, 12.5, 3.0],
+    0.0,
+    |x| {
+        let mut f = x[0] * 0.0;
+        for i in 1..=99 {
+            let u = 25.0 + (-50.0 * (0.01 * i as f64).ln()).powf(2.0 / 3.0);
+            let r = ((x[1] * -1.0 + u).powd(x[2]) / x[0] * -1.0).exp() - 0.01 * i as f64;
+            f += r * r;
+        }
+        f
+    },
+    |x| vec![]
 );
 hs!(
     Hs026,
@@ -746,7 +785,7 @@ hs!(
     |x| vec![x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3] - 40.0, -(x[0] * x[1] * x[2] * x[3]) + 25.0]
 );
 
-const COLLECTION: &[(&str, fn(f64) -> Outcome)] = &[
+const COLLECTION: &[(&str, fn(Copy, &SqpSettings) -> Outcome)] = &[
     ("hs001", run::<Hs001, 2>),
     ("hs002", run::<Hs002, 2>),
     ("hs003", run::<Hs003, 2>),
@@ -770,6 +809,7 @@ const COLLECTION: &[(&str, fn(f64) -> Outcome)] = &[
     ("hs022", run::<Hs022, 2>),
     ("hs023", run::<Hs023, 2>),
     ("hs024", run::<Hs024, 2>),
+    ("hs025", run::<Hs025, 3>),
     ("hs026", run::<Hs026, 3>),
     ("hs027", run::<Hs027, 3>),
     ("hs028", run::<Hs028, 3>),
@@ -800,15 +840,22 @@ const COLLECTION: &[(&str, fn(f64) -> Outcome)] = &[
 /// x1 = -0.5 on its lower bound.
 const LOCAL: &[(&str, f64)] = &[("hs002", 4.941229317), ("hs016", 3.982060449), ("hs020", 40.19873)];
 
-/// Problems whose copy with every variable multiplied by 1e3 is solved too.
+/// Problems whose copies are solved too: every variable multiplied by 1e3
+/// (`x1e3`), the objective multiplied by 1e8 (`f1e8`) and by 1e-6 (`f1e-6`).
 const SCALED: &[&str] = &["hs006", "hs014", "hs028", "hs035", "hs042", "hs048", "hs071"];
 
 fn table() -> Vec<(String, Outcome)> {
+    table_with(&SqpSettings::default())
+}
+
+fn table_with(settings: &SqpSettings) -> Vec<(String, Outcome)> {
     let mut rows = Vec::new();
     for (name, run) in COLLECTION {
-        rows.push((name.to_string(), run(1.0)));
+        rows.push((name.to_string(), run(PUBLISHED, settings)));
         if SCALED.contains(name) {
-            rows.push((format!("{name} x1e3"), run(1e3)));
+            rows.push((format!("{name} x1e3"), run(Copy { scale: 1e3, weight: 1.0 }, settings)));
+            rows.push((format!("{name} f1e8"), run(Copy { scale: 1.0, weight: 1e8 }, settings)));
+            rows.push((format!("{name} f1e-6"), run(Copy { scale: 1.0, weight: 1e-6 }, settings)));
         }
     }
     for (name, o) in &rows {
@@ -860,4 +907,44 @@ fn the_scaled_copies_take_the_same_iterations() {
         let (a, b) = (find(name), find(&format!("{name} x1e3")));
         assert_eq!((a.status, a.iterations), (b.status, b.iterations), "{name}");
     }
+}
+
+/// One problem under other settings, by name.
+fn one(name: &str, copy: Copy, settings: &SqpSettings) -> Outcome {
+    let (_, run) = COLLECTION.iter().find(|(n, _)| *n == name).expect("in the collection");
+    run(copy, settings)
+}
+
+/// The Maratos effect: near a solution on a curved constraint the full SQP
+/// step raises the l1 merit function, so without the second-order
+/// correction the line search cuts every step short and the fast local
+/// convergence is lost (HS6: `x2 = 10 (1 - x1^2)`; HS27: `x1 + x3^2 = -1`).
+#[test]
+fn the_second_order_correction_overcomes_the_maratos_effect() {
+    let without = SqpSettings { second_order_correction: false, ..Default::default() };
+    for name in ["hs006", "hs027"] {
+        let with = one(name, PUBLISHED, &SqpSettings::default());
+        let plain = one(name, PUBLISHED, &without);
+        assert_eq!(with.status, SqpStatus::Converged, "{name}");
+        assert!(with.iterations <= 20, "{name}: {} iterations", with.iterations);
+        // measured: 2 against 40 (HS6), 18 against 200 ending acceptable (HS27)
+        assert!(plain.iterations >= 2 * with.iterations, "{name}: {} against {}", plain.iterations, with.iterations);
+    }
+    assert_ne!(one("hs027", PUBLISHED, &without).status, SqpStatus::Converged);
+}
+
+/// The objective multiplied by 1e8: its gradient (about 1e9) would make
+/// every QP's linear term dwarf its curvature and the stationarity test
+/// absolute in units 1e8 times smaller; gradient scaling brings it back to
+/// `gradient_scaling` (IPOPT's rule), and the floor of the stationarity
+/// reference keeps the test in the user's units.
+#[test]
+fn gradient_scaling_makes_an_objective_weighted_by_1e8_converge() {
+    let heavy = Copy { scale: 1.0, weight: 1e8 };
+    let scaled = one("hs035", heavy, &SqpSettings::default());
+    assert_eq!(scaled.status, SqpStatus::Converged);
+    assert!(scaled.at_optimum(), "f = {} against {}", scaled.objective, scaled.f_star);
+    // measured without: acceptable after the 200-iteration limit
+    let unscaled = one("hs035", heavy, &SqpSettings { gradient_scaling: 0.0, ..Default::default() });
+    assert_ne!(unscaled.status, SqpStatus::Converged, "in {} iterations", unscaled.iterations);
 }

@@ -250,3 +250,29 @@ fn the_value_choices_rate_the_deviation_by_each_gaits_value_model() {
     let nan = StartValue { value: f64::NAN, ..gentle };
     assert!(lib.gait_choice(GaitChoice::CostToGo, vec![nan]).is_err());
 }
+
+#[test]
+fn the_phase_window_takes_the_nearest_model_of_the_current_phase() {
+    // two models whose states lie 0.1 apart but half a period apart in phase
+    // (an orbit passing near itself): the state 0.09 along e_0 is nearest to
+    // the late model, but 0.02 s after the impact the window of 0.1 s admits
+    // only the early one
+    let model = |x0: f64, phase: f64, u: f64| LocalModel::<10, 5> {
+        x: SVector::from_fn(|i, _| if i == 0 { x0 } else { 0.0 }),
+        u: SVector::repeat(u),
+        phase,
+        ..Default::default()
+    };
+    let u = SVector::<f64, 5>::repeat;
+    let models = vec![model(0.0, 0.0, 1.0), model(0.1, 0.5, 2.0)];
+    let x = SVector::<f64, 10>::from_fn(|i, _| if i == 0 { 0.09 } else { 0.0 });
+    let window = Selection::PhaseWindow { window: 0.1 };
+    let mut phased = LocalModelController::with_options(models.clone(), Metric::Euclidean, window).unwrap();
+    let mut nearest = LocalModelController::new(models).unwrap();
+    assert_eq!(nearest.control_at(&x, 0.02), u(2.0), "eq. (30) ignores the phase");
+    assert_eq!(phased.control_at(&x, 0.02), u(1.0), "the early model is the only one in the window");
+    assert_eq!(phased.control_at(&x, 0.45), u(2.0), "the late model is the only one in the window");
+    // no model within the window: the nearest of all
+    assert_eq!(phased.control_at(&SVector::<f64, 10>::zeros(), 0.25), u(1.0));
+    assert_eq!(phased.control_at(&x, 0.25), u(2.0));
+}
