@@ -68,16 +68,27 @@ fn gait_converges_at_every_speed_and_satisfies_its_constraints() {
     }
 }
 
+/// A hip and knee torque limit of 1 N m (against the robot's 300) still
+/// admits a periodic gait: started from the default guess (violation 2.9),
+/// the restoration phase reaches feasibility and the SQP keeps it. Stopping
+/// that restoration after 50 iterations (violation 2e-3 then, still falling
+/// by about 1% per iteration) is no evidence of infeasibility, so the status
+/// says so instead of `infeasible`.
 #[test]
-fn an_infeasible_torque_limit_is_reported_as_infeasible() {
+fn a_one_newton_metre_torque_limit_is_feasible_and_an_unfinished_restoration_says_so() {
     let mut cfg = experiments::config::Config::default();
     cfg.bounds.torque_limit = 1.0;
     let robot = pipeline::robot(&cfg, 0.5, 0.0).expect("valid config");
     let guess = pipeline::initial_guess(&robot, &cfg);
     let (_, sol, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid problem");
-    assert_eq!(sol.status, SqpStatus::Infeasible, "{:?}", sol.history.last());
-    assert!(sol.max_violation > 1e-3, "an infeasible result keeps a clear violation: {}", sol.max_violation);
-    assert!(sol.status.describe().contains("infeasib"), "{}", sol.status.describe());
+    let last = sol.history.last().expect("a record");
+    assert!(!matches!(sol.status, SqpStatus::Infeasible | SqpStatus::RestorationFailed), "{last:?}");
+    assert!(sol.max_violation < 1e-6, "a feasible gait: {}", sol.max_violation);
+    cfg.collocation.solver.restoration_iterations = 50;
+    let (_, short, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid problem");
+    assert_eq!(short.status, SqpStatus::RestorationFailed, "{:?}", short.history.last());
+    assert!(short.max_violation > 1e-4, "stopped short of feasibility: {}", short.max_violation);
+    assert!(short.status.describe().contains("neither feasibility nor"), "{}", short.status.describe());
 }
 
 /// The active-set shortcut of the QP subproblems changes

@@ -131,9 +131,10 @@ pub struct SqpSettings {
     /// 1 % fall of the constraint violation. Default 25.
     pub restoration_after: usize,
     /// Iterations of one restoration phase (minimising the l1 violation
-    /// alone). A phase that ends with the violation above `100 tol_primal`,
-    /// at a stationary point of the violation or not, ends the solve
-    /// [`SqpStatus::Infeasible`]. Default 50.
+    /// alone). A phase that ends at a stationary point of the violation with
+    /// the violation above `100 tol_primal` ends the solve
+    /// [`SqpStatus::Infeasible`]; one that runs out first ends it
+    /// [`SqpStatus::RestorationFailed`]. Default 500.
     pub restoration_iterations: usize,
     /// How the QP Hessian is made convex. Default `Augmented`.
     pub convexification: Convexification,
@@ -225,7 +226,7 @@ impl Default for SqpSettings {
             max_augmentation: 1e4,
             step_box: 10.0,
             restoration_after: 25,
-            restoration_iterations: 50,
+            restoration_iterations: 500,
             active_set_shortcut: true,
             acceptable_factor: 100.0,
         }
@@ -288,11 +289,15 @@ pub enum SqpStatus {
     Acceptable,
     /// The iteration limit was reached.
     MaxIterations,
-    /// The constraints could not be satisfied: a stationary point of the
-    /// linearised constraint violation with the violation positive, or a
-    /// restoration phase that ended without feasibility (the module docs
-    /// give both tests).
+    /// The constraints could not be satisfied, with a certificate: a
+    /// stationary point of the l1 constraint violation with the violation
+    /// positive (no step of the feasibility QP reduces its linearisation).
     Infeasible,
+    /// The restoration phase (minimising the violation alone) ran its
+    /// `restoration_iterations`, or found no step that lowers the violation,
+    /// without reaching feasibility or a stationary point of the violation:
+    /// neither feasible nor shown infeasible.
+    RestorationFailed,
     /// The line search could not find an acceptable step.
     LineSearchFailed,
     /// A QP subproblem could not be solved.
@@ -313,6 +318,7 @@ impl std::fmt::Display for SqpStatus {
             Self::Acceptable => "acceptable",
             Self::MaxIterations => "max_iterations",
             Self::Infeasible => "infeasible",
+            Self::RestorationFailed => "restoration_failed",
             Self::LineSearchFailed => "line_search_failed",
             Self::QpFailed => "qp_failed",
             Self::NonFiniteEvaluation => "non_finite_evaluation",
@@ -331,6 +337,9 @@ impl SqpStatus {
             Self::Acceptable => "stopped before convergence at a point meeting the acceptable tolerances",
             Self::MaxIterations => "stopped at the iteration limit before convergence",
             Self::Infeasible => "infeasible: the constraint violation cannot be reduced to zero (locally)",
+            Self::RestorationFailed => {
+                "the restoration phase reached neither feasibility nor a stationary point of the violation"
+            }
             Self::LineSearchFailed => "the line search found no acceptable step",
             Self::QpFailed => "a QP subproblem could not be solved",
             Self::NonFiniteEvaluation => "the problem evaluated to a non-finite value at the start",
@@ -1098,8 +1107,10 @@ pub fn solve<P: NlpProblem>(
             return Ok(sqp.finish(status, &it, stat, mem, t0));
         }
         if restoration_due(&sqp, &it, &mut mem) {
-            if !restore(&mut sqp, &mut qps, &mut it)? {
-                return Ok(sqp.finish(SqpStatus::Infeasible, &it, stat, mem, t0));
+            match restore(&mut sqp, &mut qps, &mut it)? {
+                Restoration::Feasible => {}
+                Restoration::Stationary => return Ok(sqp.finish(SqpStatus::Infeasible, &it, stat, mem, t0)),
+                Restoration::Unfinished => return Ok(sqp.finish(SqpStatus::RestorationFailed, &it, stat, mem, t0)),
             }
             mem.best_violation = sqp.violation(&it.sc.c).0;
             it.y.iter_mut().for_each(|v| *v = 0.0);
@@ -1191,11 +1202,15 @@ fn restoration_due<P: NlpProblem>(sqp: &Sqp<'_, P>, it: &Iterate, mem: &mut Memo
 }
 
 /// The restoration phase: steps of the feasibility QP (the linearised l1
-/// violation with a unit proximal term), each with a backtracking line
-/// search on the violation, until the violation is within 10 `tol_primal`.
-/// `false`: the violation stays above 100 `tol_primal` (no step of the
-/// feasibility QP reduces it).
-fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut Subproblems, it: &mut Iterate) -> Result<bool, Error> {
+/// violation with a proximal term `mu/2 |d|^2` in the scaled variables),
+/// each with a backtracking line search on the violation, until the
+/// violation is within 10 `tol_primal`. The proximal weight adapts as a
+/// Levenberg-Marquardt parameter: from 1, divided by 10 after a full step
+/// that achieved at least half the predicted fall of the violation,
+/// multiplied by 10 after a backtracked one (within 1e-8 and 1e8), so that
+/// rows of any scale get steps of their own size. How it ended:
+/// [`Restoration`].
+fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut Subproblems, it: &mut Iterate) -> Result<Restoration, Error> {
     let set = sqp.set;
     let (n, m, nnz) = (sqp.lay.n, sqp.lay.m_e + sqp.lay.m_i, sqp.jac.len());
     qps.elastic(sqp);
@@ -1203,12 +1218,23 @@ fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut Subproblems, it: &mut 
     sqp.fill_a(&it.ev, eqp);
     let saved_delta = sqp.delta;
     let mut restored = false;
+    let mut stationary = false;
+    let mut proximal = 1.0;
     for _ in 0..set.restoration_iterations {
         let (_, v1) = sqp.violation(&it.sc.c);
         sqp.delta = set.step_box;
-        let Some((d, lin)) = feasibility_step(sqp, eqp, &it.sc.c, &it.wh, set)? else { break };
+        let Some((d, lin)) = feasibility_step(sqp, eqp, &it.sc.c, &it.wh, proximal, set)? else { break };
         if lin >= v1 * (1.0 - 1e-6) - 1e-12 {
-            break; // a stationary point of the violation
+            // d = 0 minimises the linearised violation plus the proximal
+            // term, whose gradient vanishes there: a first-order stationary
+            // point of the violation (checked again with a weight of at most
+            // 1, so that a large weight cannot hide a small fall)
+            if proximal > 1.0 {
+                proximal = 1.0;
+                continue;
+            }
+            stationary = true;
+            break;
         }
         let mut alpha = 1.0;
         let mut took = false;
@@ -1219,6 +1245,14 @@ fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut Subproblems, it: &mut 
                 let st = sqp.scaled(&ev_t);
                 let (_, v1t) = sqp.violation(&st.c);
                 if v1t <= v1 - 1e-4 * alpha * (v1 - lin) {
+                    let ratio = (v1 - v1t) / (v1 - lin);
+                    proximal = if alpha < 1.0 {
+                        (10.0 * proximal).min(1e8)
+                    } else if ratio >= 0.5 {
+                        (0.1 * proximal).max(1e-8)
+                    } else {
+                        proximal
+                    };
                     (it.wh, it.ev, it.sc) = (wt, ev_t, st);
                     sqp.fill_a(&it.ev, eqp);
                     took = true;
@@ -1236,7 +1270,24 @@ fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut Subproblems, it: &mut 
         }
     }
     sqp.delta = saved_delta;
-    Ok(restored || sqp.violation(&it.sc.c).0 <= 100.0 * set.tol_primal)
+    Ok(if restored || sqp.violation(&it.sc.c).0 <= 100.0 * set.tol_primal {
+        Restoration::Feasible
+    } else if stationary {
+        Restoration::Stationary
+    } else {
+        Restoration::Unfinished
+    })
+}
+
+/// How a restoration phase ended.
+enum Restoration {
+    /// The violation within 100 `tol_primal`: back to the main phase.
+    Feasible,
+    /// At a stationary point of the violation with the violation positive:
+    /// the certificate of [`SqpStatus::Infeasible`].
+    Stationary,
+    /// Out of iterations, or no step reduced the violation, without a certificate.
+    Unfinished,
 }
 
 /// The QP's Hessian for this iteration, written into `qp.p`: the augmented
@@ -1570,7 +1621,7 @@ fn feasibility_stalled<P: NlpProblem>(
     v1: f64,
     settings: &SqpSettings,
 ) -> Result<bool, Error> {
-    Ok(match feasibility_step(sqp, eqp, c, wh, settings)? {
+    Ok(match feasibility_step(sqp, eqp, c, wh, 1.0, settings)? {
         Some((_, lin)) => v1 > settings.tol_primal && lin >= v1 * (1.0 - 1e-6) - 1e-12,
         None => false,
     })
@@ -1583,12 +1634,13 @@ fn feasibility_step<P: NlpProblem>(
     eqp: &mut Qp,
     c: &[f64],
     wh: &[f64],
+    proximal: f64,
     settings: &SqpSettings,
 ) -> Result<Option<(Vec<f64>, f64)>, Error> {
     let n = sqp.lay.n;
     eqp.p.clear();
     for i in 0..n {
-        eqp.p.add(i, 1.0);
+        eqp.p.add(i, proximal);
     }
     eqp.q.iter_mut().for_each(|v| *v = 1.0);
     eqp.q[..n].iter_mut().for_each(|v| *v = 0.0);

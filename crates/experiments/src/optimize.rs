@@ -109,11 +109,9 @@ pub fn optimize_gait_from(
             rep.line(&format!("  active constraints ({}): {}", active.len(), active.join("; ")));
         }
     }
-    if sqp.status == collocation::SqpStatus::Infeasible {
+    if matches!(sqp.status, collocation::SqpStatus::Infeasible | collocation::SqpStatus::RestorationFailed) {
         if v {
-            rep.line(
-                "stage 2 skipped: the periodic gait problem is infeasible (see stage 1), there is no gait to refine",
-            );
+            rep.line(&format!("stage 2 skipped: stage 1 found no feasible gait to refine ({})", sqp.status.describe()));
         }
         let mut g = pipeline::gait_file_without_ddp(&robot, cfg, &traj, &sqp);
         record_stage_one(&mut g, stage_one.as_ref());
@@ -274,6 +272,8 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
             g.collocation.status,
             if g.collocation.status == collocation::SqpStatus::Infeasible {
                 "the bounds admit no periodic gait"
+            } else if g.collocation.status == collocation::SqpStatus::RestorationFailed {
+                "stopped short of feasibility, not shown infeasible (raise collocation.solver.restoration_iterations)"
             } else {
                 "see the table above"
             }
