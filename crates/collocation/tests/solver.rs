@@ -263,7 +263,10 @@ fn equality_constrained_qp() {
     assert!(sol.iterations <= 3, "a QP takes one SQP step, took {}", sol.iterations);
 }
 
-/// x1^2 + x2^2 <= 1 and x1 + x2 >= 3 have no common point.
+/// x1^2 + x2^2 <= 1 and x1 + x2 >= 3 have no common point. The l1
+/// violation `max(0, |x|^2 - 1) + max(0, 3 - x1 - x2)` is least, by hand,
+/// at `x1 = x2 = 1/sqrt 2` (the point of the disc nearest the half-plane),
+/// where it is `3 - sqrt 2`: the certificate of infeasibility is that point.
 #[test]
 fn an_infeasible_problem_is_reported_infeasible() {
     let mut p = Dense {
@@ -283,7 +286,9 @@ fn an_infeasible_problem_is_reported_infeasible() {
     };
     let sol = solve(&mut p, &[0.3, -0.2], &SqpSettings::default(), &mut quiet()).unwrap();
     assert_eq!(sol.status, SqpStatus::Infeasible, "{:?}", sol.history.last());
-    assert!(sol.max_violation > 0.1);
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    assert!((sol.w[0] - h).abs() < 1e-3 && (sol.w[1] - h).abs() < 1e-3, "{:?}", sol.w);
+    assert!((sol.max_violation - (3.0 - 2f64.sqrt())).abs() < 1e-3, "{}", sol.max_violation);
 }
 
 #[test]
