@@ -113,3 +113,21 @@ fn the_active_set_shortcut_leaves_the_gait_unchanged() {
         .fold(0.0f64, |m, (a, b)| m.max((a - b).amax()));
     assert!(worst < 1e-7, "the gaits differ by {worst:e}");
 }
+
+/// The gait NLP at 0.5 m/s has at least two local optima: the
+/// inverse-dynamics guess alone converges to the one with the swing knee
+/// flexing twice (J = 7.196186, T = 0.6598 s), the multi-start to the one
+/// with a single flexion (J = 7.178630, T = 0.6336 s), which an independent
+/// interior-point solver also reaches on the same NLP.
+#[test]
+fn the_multi_start_keeps_the_better_of_the_two_optima() {
+    let best = collocation_gait(0.5);
+    let mut cfg = experiments::config::Config::default();
+    cfg.collocation.multi_start = false;
+    let single = collocation_gait_with(cfg, 0.5);
+    for g in [&best, &single] {
+        assert_eq!(g.sqp.status, SqpStatus::Converged);
+    }
+    assert!(best.sqp.objective <= 7.178630 * (1.0 + 1e-6), "J = {}", best.sqp.objective);
+    assert!((single.sqp.objective - 7.196186).abs() < 1e-5, "J = {}", single.sqp.objective);
+}

@@ -110,9 +110,21 @@ pub struct SqpSettings {
     pub hessian_floor: f64,
     /// Diagonal regularisation of the QP Hessian (scaled). Default 1e-9.
     pub regularization: f64,
-    /// Gradient-based scaling target `g_max` (0 disables row scaling). Default 100.
+    /// Gradient-based scaling target `g_max` of the objective and of each
+    /// constraint row at the start (module docs; 0 disables it). Default
+    /// 100. Measured without it: the biped's gait unchanged (the same
+    /// optimum in the same 181 iterations; its rows are below 100); on the
+    /// Hock-Schittkowski collection HS35 with its objective x1e8 ends
+    /// `acceptable` after 200 iterations instead of `converged` in 1 (test
+    /// `gradient_scaling_makes_an_objective_weighted_by_1e8_converge`).
     pub gradient_scaling: f64,
-    /// Try a second-order correction when the full step is rejected. Default true.
+    /// Try a second-order correction when the full step is rejected (the
+    /// Maratos effect). Default true. Measured without it: the biped's
+    /// raised-swing-foot start ends `acceptable` after 200 iterations at
+    /// J = 7.178644 and stage 1 returns the worse optimum 7.196186; HS6
+    /// takes 40 iterations instead of 2 and HS27 ends `acceptable` after 200
+    /// instead of `converged` in 18 (test
+    /// `the_second_order_correction_overcomes_the_maratos_effect`).
     pub second_order_correction: bool,
     /// clarabel's direct solver of the QP's KKT system. Default `faer`.
     pub qp_direct_solver: QpDirectSolver,

@@ -30,7 +30,9 @@ pub struct CollocationConfig {
     /// Solve from several structured starts in parallel and keep the best
     /// converged optimum (`cargo xtask optimize` and the library's starts
     /// from the default guess), default true; false: the inverse-dynamics
-    /// guess alone.
+    /// guess alone, which at 0.5 m/s converges in 46 iterations (0.12 s
+    /// against 0.73 s for the four starts) to the worse optimum J =
+    /// 7.196186 (the swing knee flexing twice) instead of 7.178630.
     pub multi_start: bool,
     /// Speed offsets [m/s] of the continuation starts of the multi-start:
     /// the gait at `v + dv` from its default guess, then at `v` from that.
