@@ -1,9 +1,9 @@
 //! The SQP as a general NLP solver on a collection of standard small
-//! nonlinear programs with known optima: 44 problems of Hock and
-//! Schittkowski ("Test Examples for Nonlinear Programming Codes", 1981),
-//! each from its standard start, with exact derivatives (num-dual over the
-//! generic objective and constraints), and several again with every
-//! variable multiplied by 1e3. Every status is checked against an
+//! nonlinear programs with known optima: 66 problems of Hock and
+//! Schittkowski ("Test Examples for Nonlinear Programming Codes", 1981;
+//! `hs/mod.rs`), each from its standard start, with exact derivatives
+//! (num-dual over the generic objective and constraints), and three copies
+//! of 7 of them (variables x1e3, objective x1e8 and x1e-6). Every status is checked against an
 //! independent KKT evaluation at the returned point (the AD derivatives and
 //! the returned multipliers, not the solver's residuals), and every solve
 //! that claims success against the known optimum.
@@ -119,6 +119,14 @@ fn run<P: Hs<N>, const N: usize>(copy: Copy, settings: &SqpSettings) -> Outcome 
 
 const COLLECTION: &[(&str, fn(Copy, &SqpSettings) -> Outcome)] = collection!(run);
 
+/// Problems whose optimum is not a KKT point, with the reason: no status
+/// may claim convergence there, and the returned point must be feasible
+/// and near the optimum.
+const NOT_KKT: &[(&str, &str)] = &[(
+    "hs013",
+    "at the optimum (1, 0) the gradients of (1 - x1)^3 - x2 >= 0 and x2 >= 0 are (0, -1) and (0, 1), which cannot balance grad f = (-2, 0)",
+)];
+
 fn table() -> Vec<(String, Outcome)> {
     table_with(&SqpSettings::default())
 }
@@ -162,6 +170,13 @@ fn every_status_agrees_with_an_independent_kkt_evaluation_and_every_optimum_is_f
             _ => {}
         }
         let base = name.split(' ').next().expect("a name");
+        if let Some((_, why)) = NOT_KKT.iter().find(|(n, _)| *n == base) {
+            // no multipliers exist at the optimum: converged would be false
+            assert_ne!(o.status, SqpStatus::Converged, "{name}: {why}");
+            let near = (o.objective - o.f_star).abs() <= 1e-3 * o.f_star.abs().max(o.weight);
+            assert!(near && o.kkt.primal <= 1e-6, "{name}: {} at f = {} ({:?})", o.status, o.objective, o.kkt);
+            continue;
+        }
         let o = match LOCAL.iter().find(|(n, _)| *n == base) {
             Some((_, local)) => Outcome { f_star: *local, ..*o },
             None => *o,

@@ -135,12 +135,17 @@ pub struct EvaluationConfig {
     pub sweep_push_resolution: f64,
     /// Resolution of the slope bisection \[degrees\], default 0.5.
     pub sweep_slope_resolution: f64,
-    /// Sample the `paper-euclidean` controller (the nearest-model rule of
-    /// eq. 30) at the DDP grid step from each impact (held in between), the
+    /// Sample the nearest-model controllers of eq. (30) (`paper-euclidean`,
+    /// `proposed-scaled`, `proposed-phase`) at the DDP grid step from each
+    /// impact (held in between), the
     /// rate its local models were computed for; false evaluates it at every
     /// simulator step. Default true. The default controller,
     /// `phase-interpolated`, is a function of the state alone and always
-    /// runs at every simulator step.
+    /// runs at every simulator step. Measured with false (`evaluate
+    /// compare`): `paper-euclidean` falls in normal walking (torque cost
+    /// 78583 against 4635, every limit 0) and the scaled-metric single gait
+    /// keeps none of the 170 basin runs (62 sampled); the library rules,
+    /// sampled on their own gaits' grids, are unchanged.
     pub sample_at_ddp_grid: bool,
     /// Model selection of the `paper-euclidean` controller. Default `nearest`.
     pub selection: ModelSelection,
@@ -220,11 +225,19 @@ pub struct LibraryConfig {
     pub gait_choice: GaitChoice,
     /// Hysteresis of `library-lookahead`: keep the last step's gait unless
     /// another's predicted score is lower by more than this factor squared.
-    /// Default 1.
+    /// Default 1 (none). Measured with 2 (`evaluate compare` on the default
+    /// library): the backward push with feasible contact falls from 51.6 to
+    /// 39.4 N s, the downhill limit rises from 24.8 to 28.1 degrees; the
+    /// other limits and the basin (156 of 170) are unchanged.
     pub lookahead_margin: f64,
     /// `library-lookahead` prefers predicted steps whose contact stays
     /// feasible (`evaluate::contact_failure` with `evaluation.contact_grace`).
-    /// Default true.
+    /// Default true. Measured without it (`evaluate compare` on the default
+    /// library): the backward push with feasible contact falls from 51.6 to
+    /// 39.4 N s and the downhill slope with feasible contact from 4.9 to 3.9
+    /// degrees, while the plain backward limit moves from 94.2 to 93.8 N s
+    /// and the downhill one from 24.8 to 27.4 degrees; the forward and
+    /// uphill limits and the basin (156 of 170) are unchanged.
     pub lookahead_contact: bool,
     /// `library-lookahead` decides again within a step when the state has
     /// left the chosen gait's prediction by more than this (scaled metric);

@@ -1,4 +1,4 @@
-//! 45 problems of Hock and Schittkowski ("Test Examples for Nonlinear
+//! 66 problems of Hock and Schittkowski ("Test Examples for Nonlinear
 //! Programming Codes", 1981), written once over a generic scalar so that
 //! num-dual gives their exact derivatives, with their standard starts and
 //! published optima; shared by the collection's test and the
@@ -677,6 +677,298 @@ hs!(
     |x| vec![x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3] - 40.0, -(x[0] * x[1] * x[2] * x[3]) + 25.0]
 );
 
+hs!(
+    Hs013,
+    2,
+    0,
+    1,
+    [0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY],
+    [-2.0, -2.0],
+    1.0,
+    |x| (x[0] - 2.0).powi(2) + x[1] * x[1],
+    |x| vec![-((-x[0] + 1.0).powi(3) - x[1])]
+);
+hs!(
+    Hs033,
+    3,
+    0,
+    2,
+    [0.0, 0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY, 5.0],
+    [0.0, 0.0, 3.0],
+    2f64.sqrt() - 6.0,
+    |x| (x[0] - 1.0) * (x[0] - 2.0) * (x[0] - 3.0) + x[2],
+    |x| vec![-(x[2] * x[2] - x[0] * x[0] - x[1] * x[1]), -(x[0] * x[0] + x[1] * x[1] + x[2] * x[2] - 4.0)]
+);
+hs!(Hs034, 3, 0, 2, [0.0, 0.0, 0.0], [100.0, 100.0, 10.0], [0.0, 1.05, 2.9], -(10f64.ln().ln()), |x| -x[0], |x| vec![
+    -(x[1] - x[0].exp()),
+    -(x[2] - x[1].exp())
+]);
+hs!(
+    Hs041,
+    4,
+    1,
+    0,
+    [0.0, 0.0, 0.0, 0.0],
+    [1.0, 1.0, 1.0, 2.0],
+    [2.0, 2.0, 2.0, 2.0],
+    52.0 / 27.0,
+    |x| -(x[0] * x[1] * x[2]) + 2.0,
+    |x| vec![x[0] + x[1] * 2.0 + x[2] * 2.0 - x[3]]
+);
+hs!(
+    Hs044,
+    4,
+    0,
+    6,
+    [0.0, 0.0, 0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.0, 0.0, 0.0, 0.0],
+    -15.0,
+    |x| x[0] - x[1] - x[2] - x[0] * x[2] + x[0] * x[3] + x[1] * x[2] - x[1] * x[3],
+    |x| vec![
+        -(-x[0] - x[1] * 2.0 + 8.0),
+        -(-x[0] * 4.0 - x[1] + 12.0),
+        -(-x[0] * 3.0 - x[1] * 4.0 + 12.0),
+        -(-x[2] * 2.0 - x[3] + 8.0),
+        -(-x[2] - x[3] * 2.0 + 8.0),
+        -(-x[2] - x[3] + 5.0)
+    ]
+);
+hs!(
+    Hs045,
+    5,
+    0,
+    0,
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1.0, 2.0, 3.0, 4.0, 5.0],
+    [2.0, 2.0, 2.0, 2.0, 2.0],
+    1.0,
+    |x| -(x[0] * x[1] * x[2] * x[3] * x[4]) / 120.0 + 2.0,
+    |x| vec![]
+);
+hs!(
+    Hs047,
+    5,
+    3,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.0, 2f64.sqrt(), -1.0, 2.0 - 2f64.sqrt(), 0.5],
+    0.0,
+    |x| (x[0] - x[1]).powi(2) + (x[1] - x[2]).powi(3) + (x[2] - x[3]).powi(4) + (x[3] - x[4]).powi(4),
+    |x| vec![x[0] + x[1] * x[1] + x[2].powi(3) - 3.0, x[1] - x[2] * x[2] + x[3] - 1.0, x[0] * x[4] - 1.0]
+);
+hs!(
+    Hs052,
+    5,
+    3,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0, 2.0, 2.0, 2.0],
+    1859.0 / 349.0,
+    |x| (x[0] * 4.0 - x[1]).powi(2) + (x[1] + x[2] - 2.0).powi(2) + (x[3] - 1.0).powi(2) + (x[4] - 1.0).powi(2),
+    |x| vec![x[0] + x[1] * 3.0, x[2] + x[3] - x[4] * 2.0, x[1] - x[4]]
+);
+hs!(
+    Hs053,
+    5,
+    3,
+    0,
+    [-10.0, -10.0, -10.0, -10.0, -10.0],
+    [10.0, 10.0, 10.0, 10.0, 10.0],
+    [2.0, 2.0, 2.0, 2.0, 2.0],
+    176.0 / 43.0,
+    |x| (x[0] - x[1]).powi(2) + (x[1] + x[2] - 2.0).powi(2) + (x[3] - 1.0).powi(2) + (x[4] - 1.0).powi(2),
+    |x| vec![x[0] + x[1] * 3.0, x[2] + x[3] - x[4] * 2.0, x[1] - x[4]]
+);
+hs!(
+    Hs060,
+    3,
+    1,
+    0,
+    [-10.0, -10.0, -10.0],
+    [10.0, 10.0, 10.0],
+    [2.0, 2.0, 2.0],
+    0.0325682002513,
+    |x| (x[0] - 1.0).powi(2) + (x[0] - x[1]).powi(2) + (x[1] - x[2]).powi(4),
+    |x| vec![x[0] * (x[1] * x[1] + 1.0) + x[2].powi(4) - 4.0 - 3.0 * 2f64.sqrt()]
+);
+hs!(
+    Hs061,
+    3,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.0, 0.0, 0.0],
+    -143.646142201,
+    |x| x[0] * x[0] * 4.0 + x[1] * x[1] * 2.0 + x[2] * x[2] * 2.0 - x[0] * 33.0 + x[1] * 16.0 - x[2] * 24.0,
+    |x| vec![x[0] * 3.0 - x[1] * x[1] * 2.0 - 7.0, x[0] * 4.0 - x[2] * x[2] - 11.0]
+);
+hs!(
+    Hs063,
+    3,
+    2,
+    0,
+    [0.0, 0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0, 2.0],
+    961.715172127,
+    |x| -(x[0] * x[0]) - x[1] * x[1] * 2.0 - x[2] * x[2] - x[0] * x[1] - x[0] * x[2] + 1000.0,
+    |x| vec![x[0] * 8.0 + x[1] * 14.0 + x[2] * 7.0 - 56.0, x[0] * x[0] + x[1] * x[1] + x[2] * x[2] - 25.0]
+);
+hs!(
+    Hs064,
+    3,
+    0,
+    1,
+    [1e-5, 1e-5, 1e-5],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [1.0, 1.0, 1.0],
+    6299.84242821,
+    |x| x[0] * 5.0
+        + x[0].recip() * 50000.0
+        + x[1] * 20.0
+        + x[1].recip() * 72000.0
+        + x[2] * 10.0
+        + x[2].recip() * 144000.0,
+    |x| vec![-(-x[0].recip() * 4.0 - x[1].recip() * 32.0 - x[2].recip() * 120.0 + 1.0)]
+);
+hs!(
+    Hs065,
+    3,
+    0,
+    1,
+    [-4.5, -4.5, -5.0],
+    [4.5, 4.5, 5.0],
+    [-5.0, 5.0, 0.0],
+    0.953528856757,
+    |x| (x[0] - x[1]).powi(2) + (x[0] + x[1] - 10.0).powi(2) / 9.0 + (x[2] - 5.0).powi(2),
+    |x| vec![-(-(x[0] * x[0]) - x[1] * x[1] - x[2] * x[2] + 48.0)]
+);
+hs!(
+    Hs066,
+    3,
+    0,
+    2,
+    [0.0, 0.0, 0.0],
+    [100.0, 100.0, 10.0],
+    [0.0, 1.05, 2.9],
+    0.518163274159,
+    |x| x[2] * 0.2 - x[0] * 0.8,
+    |x| vec![-(x[1] - x[0].exp()), -(x[2] - x[1].exp())]
+);
+hs!(
+    Hs076,
+    4,
+    0,
+    3,
+    [0.0, 0.0, 0.0, 0.0],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [0.5, 0.5, 0.5, 0.5],
+    -4.68181818182,
+    |x| x[0] * x[0] + x[1] * x[1] * 0.5 + x[2] * x[2] + x[3] * x[3] * 0.5 - x[0] * x[2] + x[2] * x[3]
+        - x[0]
+        - x[1] * 3.0
+        + x[2]
+        - x[3],
+    |x| vec![
+        -(-x[0] - x[1] * 2.0 - x[2] - x[3] + 5.0),
+        -(-x[0] * 3.0 - x[1] - x[2] * 2.0 + x[3] + 4.0),
+        -(x[1] + x[2] * 4.0 - 1.5)
+    ]
+);
+hs!(
+    Hs077,
+    5,
+    2,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0, 2.0, 2.0, 2.0],
+    0.24150513,
+    |x| (x[0] - 1.0).powi(2)
+        + (x[0] - x[1]).powi(2)
+        + (x[2] - 1.0).powi(2)
+        + (x[3] - 1.0).powi(4)
+        + (x[4] - 1.0).powi(6),
+    |x| vec![
+        x[0] * x[0] * x[3] + (x[3] - x[4]).sin() - 2.0 * 2f64.sqrt(),
+        x[1] + x[2].powi(4) * x[3] * x[3] - 8.0 - 2f64.sqrt()
+    ]
+);
+hs!(
+    Hs078,
+    5,
+    3,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [-2.0, 1.5, 2.0, -1.0, -1.0],
+    -2.91970041,
+    |x| x[0] * x[1] * x[2] * x[3] * x[4],
+    |x| vec![
+        x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3] + x[4] * x[4] - 10.0,
+        x[1] * x[2] - x[3] * x[4] * 5.0,
+        x[0].powi(3) + x[1].powi(3) + 1.0
+    ]
+);
+hs!(
+    Hs079,
+    5,
+    3,
+    0,
+    [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY],
+    [f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY],
+    [2.0, 2.0, 2.0, 2.0, 2.0],
+    0.0787768209,
+    |x| (x[0] - 1.0).powi(2)
+        + (x[0] - x[1]).powi(2)
+        + (x[1] - x[2]).powi(2)
+        + (x[2] - x[3]).powi(4)
+        + (x[3] - x[4]).powi(4),
+    |x| vec![
+        x[0] + x[1] * x[1] + x[2].powi(3) - 2.0 - 3.0 * 2f64.sqrt(),
+        x[1] - x[2] * x[2] + x[3] + 2.0 - 2.0 * 2f64.sqrt(),
+        x[0] * x[4] - 2.0
+    ]
+);
+hs!(
+    Hs080,
+    5,
+    3,
+    0,
+    [-2.3, -2.3, -3.2, -3.2, -3.2],
+    [2.3, 2.3, 3.2, 3.2, 3.2],
+    [-2.0, 2.0, 2.0, -1.0, -1.0],
+    0.0539498478,
+    |x| (x[0] * x[1] * x[2] * x[3] * x[4]).exp(),
+    |x| vec![
+        x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3] + x[4] * x[4] - 10.0,
+        x[1] * x[2] - x[3] * x[4] * 5.0,
+        x[0].powi(3) + x[1].powi(3) + 1.0
+    ]
+);
+hs!(
+    Hs081,
+    5,
+    3,
+    0,
+    [-2.3, -2.3, -3.2, -3.2, -3.2],
+    [2.3, 2.3, 3.2, 3.2, 3.2],
+    [-2.0, 2.0, 2.0, -1.0, -1.0],
+    0.0539498478,
+    |x| (x[0] * x[1] * x[2] * x[3] * x[4]).exp() - (x[0].powi(3) + x[1].powi(3) + 1.0).powi(2) * 0.5,
+    |x| vec![
+        x[0] * x[0] + x[1] * x[1] + x[2] * x[2] + x[3] * x[3] + x[4] * x[4] - 10.0,
+        x[1] * x[2] - x[3] * x[4] * 5.0,
+        x[0].powi(3) + x[1].powi(3) + 1.0
+    ]
+);
+
 /// The collection as a list of `(name, $run::<Problem, N>)`, for any
 /// function generic over the problem.
 #[macro_export]
@@ -695,6 +987,7 @@ macro_rules! collection {
             ("hs010", $run::<$crate::hs::Hs010, 2>),
             ("hs011", $run::<$crate::hs::Hs011, 2>),
             ("hs012", $run::<$crate::hs::Hs012, 2>),
+            ("hs013", $run::<$crate::hs::Hs013, 2>),
             ("hs014", $run::<$crate::hs::Hs014, 2>),
             ("hs015", $run::<$crate::hs::Hs015, 2>),
             ("hs016", $run::<$crate::hs::Hs016, 2>),
@@ -714,20 +1007,40 @@ macro_rules! collection {
             ("hs030", $run::<$crate::hs::Hs030, 3>),
             ("hs031", $run::<$crate::hs::Hs031, 3>),
             ("hs032", $run::<$crate::hs::Hs032, 3>),
+            ("hs033", $run::<$crate::hs::Hs033, 3>),
+            ("hs034", $run::<$crate::hs::Hs034, 3>),
             ("hs035", $run::<$crate::hs::Hs035, 3>),
             ("hs036", $run::<$crate::hs::Hs036, 3>),
             ("hs037", $run::<$crate::hs::Hs037, 3>),
             ("hs038", $run::<$crate::hs::Hs038, 4>),
             ("hs039", $run::<$crate::hs::Hs039, 4>),
             ("hs040", $run::<$crate::hs::Hs040, 4>),
+            ("hs041", $run::<$crate::hs::Hs041, 4>),
             ("hs042", $run::<$crate::hs::Hs042, 4>),
             ("hs043", $run::<$crate::hs::Hs043, 4>),
+            ("hs044", $run::<$crate::hs::Hs044, 4>),
+            ("hs045", $run::<$crate::hs::Hs045, 5>),
             ("hs046", $run::<$crate::hs::Hs046, 5>),
+            ("hs047", $run::<$crate::hs::Hs047, 5>),
             ("hs048", $run::<$crate::hs::Hs048, 5>),
             ("hs049", $run::<$crate::hs::Hs049, 5>),
             ("hs050", $run::<$crate::hs::Hs050, 5>),
             ("hs051", $run::<$crate::hs::Hs051, 5>),
+            ("hs052", $run::<$crate::hs::Hs052, 5>),
+            ("hs053", $run::<$crate::hs::Hs053, 5>),
+            ("hs060", $run::<$crate::hs::Hs060, 3>),
+            ("hs061", $run::<$crate::hs::Hs061, 3>),
+            ("hs063", $run::<$crate::hs::Hs063, 3>),
+            ("hs064", $run::<$crate::hs::Hs064, 3>),
+            ("hs065", $run::<$crate::hs::Hs065, 3>),
+            ("hs066", $run::<$crate::hs::Hs066, 3>),
             ("hs071", $run::<$crate::hs::Hs071, 4>),
+            ("hs076", $run::<$crate::hs::Hs076, 4>),
+            ("hs077", $run::<$crate::hs::Hs077, 5>),
+            ("hs078", $run::<$crate::hs::Hs078, 5>),
+            ("hs079", $run::<$crate::hs::Hs079, 5>),
+            ("hs080", $run::<$crate::hs::Hs080, 5>),
+            ("hs081", $run::<$crate::hs::Hs081, 5>),
         ]
     };
 }
