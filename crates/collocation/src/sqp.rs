@@ -39,7 +39,7 @@
 //! # Scaling and the convergence tests, exactly
 //!
 //! Write `D` for the variable scales ([`NlpProblem::variable_scales`], else
-//! `D_i = max(1, |w0_i|)`), `w~ = w / D` for the scaled variables, and
+//! `D_i = max(1, |P(w0)_i|)` with `P` the projection onto the bounds), `w~ = w / D` for the scaled variables, and
 //! `g_max` for `gradient_scaling`. At the start `w0`, as IPOPT does, the
 //! objective is multiplied by `s_f = min(1, g_max / |D grad f(w0)|_inf)` and
 //! constraint row `r` by `s_r = min(1, g_max / |D grad c_r(w0)|_inf)`
@@ -134,10 +134,12 @@ pub struct SqpSettings {
     pub qp_tolerance: f64,
     /// Wall-clock limit \[s\]. Default infinity.
     pub time_limit: f64,
-    /// Initial and largest step box `|d|_inf` of the QP, in the scaled
-    /// variables `w / scale` ([`crate::NlpProblem::variable_scales`]):
-    /// after a backtracked step the box shrinks to the accepted step, after a
-    /// full step that reached half of it the box doubles. Default 10.
+    /// Initial step box `|d|_inf` of the QP, in the scaled variables
+    /// `w / scale` ([`crate::NlpProblem::variable_scales`]): after a
+    /// backtracked step the box shrinks to the accepted step, after a full
+    /// step that reached half of it the box doubles (without bound but
+    /// 1e8: a trust region that grows with success); the exact-Hessian
+    /// phase and an infeasible QP start again from this. Default 10.
     pub step_box: f64,
     /// Enter feasibility restoration after this many iterations without a
     /// 1 % fall of the constraint violation. Default 25.
@@ -691,9 +693,13 @@ impl<'a, P: NlpProblem> Sqp<'a, P> {
                 return Err(Error::InvertedBounds { index: i, lo: lo[i], hi: hi[i] });
             }
         }
-        let scale = problem
-            .variable_scales()
-            .unwrap_or_else(|| w0.iter().map(|v| if v.is_finite() { v.abs().max(1.0) } else { 1.0 }).collect());
+        // the start projected onto the bounds: a start outside them is
+        // moved there before the first iteration
+        let typical = |i: usize| {
+            let v = w0[i].clamp(lo[i], hi[i]);
+            if v.is_finite() { v.abs().max(1.0) } else { 1.0 }
+        };
+        let scale = problem.variable_scales().unwrap_or_else(|| (0..n).map(typical).collect());
         if scale.len() != n || scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(Error::Dimension { what: "positive finite variable scales", expected: n, got: scale.len() });
         }
@@ -1026,6 +1032,10 @@ struct Convexified {
     /// Variables whose bound is active now.
     aug_diag: Vec<bool>,
 }
+
+/// The step box grows by doubling after full steps that reach half of it,
+/// up to this (scaled variables): a trust region that grows with success.
+const MAX_STEP_BOX: f64 = 1e8;
 
 /// A multiplier counts as positive above this.
 const ACTIVE_MULTIPLIER: f64 = 1e-9;
@@ -1614,7 +1624,7 @@ fn accept_step<P: NlpProblem>(
     } else if alpha < 1.0 && !soc {
         sqp.delta = (alpha * dmax).max(1e-8);
     } else if dmax > 0.5 * sqp.delta {
-        sqp.delta = (2.0 * sqp.delta).min(set.step_box);
+        sqp.delta = (2.0 * sqp.delta).min(MAX_STEP_BOX);
     }
     (it.wh, it.ev, it.sc) = (wh, ev, sc);
     mem.last =

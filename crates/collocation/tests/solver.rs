@@ -337,3 +337,45 @@ fn the_active_set_shortcut_changes_the_cost_not_the_steps() {
     }
     assert!(shortcuts > 0, "the shortcut solved no QP");
 }
+
+/// `min (x - 2e5)^2` over `x >= 1e5` from `x = 0`: the start is moved to
+/// the bound, so the variable's typical magnitude is taken there (1e5), not
+/// at the start (which would give 1 and a step box of 10 against a distance
+/// of 1e5).
+#[test]
+fn a_start_outside_the_bounds_is_scaled_where_the_bounds_put_it() {
+    let mut p = Dense {
+        n: 1,
+        m_e: 0,
+        m_i: 0,
+        lo: vec![1e5],
+        hi: vec![f64::INFINITY],
+        f: |x| ((x[0] - 2e5).powi(2), vec![2.0 * (x[0] - 2e5)], vec![2.0]),
+        c: |_| (vec![], vec![], vec![]),
+    };
+    let sol = solve(&mut p, &[0.0], &SqpSettings::default(), &mut quiet()).unwrap();
+    assert_eq!(sol.status, SqpStatus::Converged, "{:?}", sol.history.last());
+    assert!((sol.w[0] - 2e5).abs() < 1e-6 * 2e5, "x = {}", sol.w[0]);
+    assert!(sol.iterations <= 3, "{} iterations", sol.iterations);
+}
+
+/// `min (x - 1e5)^2` from `x = 0` (scale 1): the step box starts at 10 and
+/// doubles after every full step that reaches half of it, so the distance
+/// 1e5 is covered after k steps with `10 (2^k - 1) >= 1e5`, k = 14; a box
+/// capped at 10 would need 1e4 iterations.
+#[test]
+fn the_step_box_grows_with_success() {
+    let mut p = Dense {
+        n: 1,
+        m_e: 0,
+        m_i: 0,
+        lo: vec![f64::NEG_INFINITY],
+        hi: vec![f64::INFINITY],
+        f: |x| ((x[0] - 1e5).powi(2), vec![2.0 * (x[0] - 1e5)], vec![2.0]),
+        c: |_| (vec![], vec![], vec![]),
+    };
+    let sol = solve(&mut p, &[0.0], &SqpSettings::default(), &mut quiet()).unwrap();
+    assert_eq!(sol.status, SqpStatus::Converged, "{:?}", sol.history.last());
+    assert!((sol.w[0] - 1e5).abs() < 1e-6 * 1e5, "x = {}", sol.w[0]);
+    assert!((14..=16).contains(&sol.iterations), "{} iterations", sol.iterations);
+}
