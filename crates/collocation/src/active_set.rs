@@ -318,12 +318,12 @@ fn exact_residual(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// `min 1/2 |d|^2 - d0 - d1` under `d0 <= 0.5`, `d1 <= 2`, `d0 + d1 <= 1.2`:
     /// the optimum is `d = (0.5, 0.7)` with multipliers `z = (0.2, 0, 0.3)`.
-    fn small_qp() -> (PatternMatrix, PatternMatrix, Vec<f64>, Vec<f64>) {
+    pub(crate) fn small_qp() -> (PatternMatrix, PatternMatrix, Vec<f64>, Vec<f64>) {
         let mut p = PatternMatrix::new(2, 2, &[(0, 0), (1, 1)]);
         p.add(0, 1.0);
         p.add(1, 1.0);

@@ -208,17 +208,11 @@ impl BackendChain {
 mod tests {
     use super::*;
 
-    /// `min 1/2 |d|^2 - d0 - d1` under `d0 <= 0.5`, `d1 <= 2`, `d0 + d1 <= 1.2`:
-    /// by hand, `d = (0.5, 0.7)` with multipliers `z = (0.2, 0, 0.3)`.
+    /// The QP of the active-set tests (optimum by hand `d = (0.5, 0.7)`,
+    /// `z = (0.2, 0, 0.3)`) with its cones.
     fn small_qp() -> (PatternMatrix, PatternMatrix, Vec<f64>, Vec<f64>, Vec<SupportedConeT<f64>>) {
-        let mut p = PatternMatrix::new(2, 2, &[(0, 0), (1, 1)]);
-        p.add(0, 1.0);
-        p.add(1, 1.0);
-        let mut a = PatternMatrix::new(3, 2, &[(0, 0), (1, 1), (2, 0), (2, 1)]);
-        for k in 0..4 {
-            a.add(k, 1.0);
-        }
-        (p, a, vec![-1.0, -1.0], vec![0.5, 2.0, 1.2], vec![SupportedConeT::NonnegativeConeT(3)])
+        let (p, a, q, b) = crate::active_set::tests::small_qp();
+        (p, a, q, b, vec![SupportedConeT::NonnegativeConeT(3)])
     }
 
     fn assert_optimum(sol: &QpSolution) {
