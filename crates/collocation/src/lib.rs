@@ -12,11 +12,16 @@
 //!   line search with second-order correction, element-wise convexification
 //!   of the exact Lagrangian Hessian, an elastic mode for infeasible QPs,
 //!   variable scaling (the problem's [`NlpProblem::variable_scales`], else
-//!   `max(1, |w0_i|)` from the start: a problem and its copy in variables
-//!   multiplied by a constant take the same steps) and gradient-based
-//!   scaling of the objective and the constraints. On 44 problems of Hock
-//!   and Schittkowski from their standard starts (`tests/hock_schittkowski.rs`)
-//!   every status agrees with an independent KKT evaluation.
+//!   `max(1, |w0_i|)` from the start projected onto the bounds: a problem
+//!   and its copy in variables multiplied by a constant take the same
+//!   steps), a step box that grows with success, gradient-based scaling of
+//!   the objective and the constraints, and a restoration phase. The exact
+//!   tests behind every status are in the module docs of [`sqp`] ("Scaling
+//!   and the convergence tests, exactly"). On 66 problems of Hock and
+//!   Schittkowski and 21 scaled copies, from their standard starts
+//!   (`tests/hock_schittkowski.rs`), every status agrees with an
+//!   independent KKT evaluation; `examples/hs_server.rs` serves the same
+//!   problems to IPOPT (`scripts/ipopt_hock_schittkowski.py`).
 //! * [`transcription`]: the multiple-shooting transcription of a periodic
 //!   hybrid trajectory of any [`hybrid_core::OptimalControlProblem`]: RK4 defects
 //!   (with substeps), event conditions through the guard and the reset map,
