@@ -400,6 +400,16 @@ fn starts(
     Ok(v)
 }
 
+/// The structured starts of stage one at the task's speed, labelled as in
+/// `gait.json`'s `local_optima` (those without a speed continuation).
+pub fn stage_one_starts(
+    robot: &WalkingProblem,
+    cfg: &Config,
+) -> crate::Result<Vec<(String, PeriodicTrajectory<NX, NU>)>> {
+    let speed = robot.task.cost().desired_speed;
+    Ok(starts(robot, cfg, speed)?.into_iter().filter(|s| s.2.is_none()).map(|(l, g, _)| (l, g)).collect())
+}
+
 fn rank(s: &SqpSolution) -> (u8, f64) {
     if s.status == SqpStatus::Converged {
         (0, s.objective)
