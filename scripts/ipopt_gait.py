@@ -17,83 +17,35 @@ import json
 import os
 import re
 import statistics
-import subprocess
 import sys
 import tempfile
 
 import numpy as np
 import cyipopt
 
+from nlp_client import PipedNlp, Server, floats, ints
+
 INF = 2e19
 
 
-class Server:
-    def __init__(self, speed):
-        self.p = subprocess.Popen(
-            ["cargo", "run", "--release", "--quiet", "-p", "experiments", "--example", "gait_nlp_server", "--",
-             str(speed)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+class Gait(PipedNlp):
+    """The gait NLP: sparse structures as the server gives them."""
 
-    def ask(self, line, lines=1):
-        self.p.stdin.write(line + "\n")
-        out = [self.p.stdout.readline().strip() for _ in range(lines)]
-        for o in out:
-            if o.startswith("error"):
-                raise RuntimeError(o)
-        return out
-
-
-def floats(line):
-    return np.array([float(w) for w in line.split()]) if line else np.zeros(0)
-
-
-def ints(line):
-    return np.array([int(w) for w in line.split()], dtype=int) if line else np.zeros(0, dtype=int)
-
-
-class Gait:
     def __init__(self, s):
-        self.s = s
-        n, m_e, m_i, nj, nh = (int(w) for w in s.ask("info")[0].split())
-        self.n, self.m_e, self.m = n, m_e, m_e + m_i
-        self.nj = nj
-        jr, jc = s.ask("jacobian_structure", 2)
-        self.jac = (ints(jr), ints(jc))
-        hr, hc = s.ask("hessian_structure", 2)
-        self.hes = (ints(hr), ints(hc))
-        self._x, self._v = None, None
-        self.iterations = 0
-
-    def _eval(self, x):
-        if self._x is None or not np.array_equal(x, self._x):
-            self._x = np.array(x)
-            self._v = floats(self.s.ask("eval " + " ".join(repr(float(v)) for v in x))[0])
-        return self._v
-
-    def objective(self, x):
-        return self._eval(x)[0]
-
-    def gradient(self, x):
-        return self._eval(x)[1:1 + self.n]
-
-    def constraints(self, x):
-        return self._eval(x)[1 + self.n:1 + self.n + self.m]
+        n, m_e, m_i, _, _ = (int(w) for w in s.ask("info")[0].split())
+        super().__init__(s, n, m_e + m_i)
+        self.m_e = m_e
+        self.jac = tuple(ints(line) for line in s.ask("jacobian_structure", 2))
+        self.hes = tuple(ints(line) for line in s.ask("hessian_structure", 2))
 
     def jacobianstructure(self):
         return self.jac
-
-    def jacobian(self, x):
-        return self._eval(x)[1 + self.n + self.m:]
 
     def hessianstructure(self):
         return self.hes
 
     def hessian(self, x, lagrange, obj_factor):
-        words = [repr(float(obj_factor))] + [repr(float(v)) for v in lagrange] + [repr(float(v)) for v in x]
-        return floats(self.s.ask("hess " + " ".join(words))[0])
-
-    def intermediate(self, alg_mod, iter_count, *args):
-        self.iterations = iter_count
-        return True
+        return self.hessian_reply(x, lagrange, obj_factor)
 
 
 def ipopt_once(s, start):
@@ -125,7 +77,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json")
     a = ap.parse_args()
-    s = Server(a.speed)
+    s = Server("experiments", "gait_nlp_server", a.speed)
     runs = []
     for _ in range(a.repeat):
         status, its, f, sec = s.ask(f"sqp {a.start}")[0].split()

@@ -16,83 +16,38 @@ the collection lists, within 1e-5 relative to max(weight, |f*|).
 import argparse
 import json
 import statistics
-import subprocess
 import sys
 
 import numpy as np
 import cyipopt
 
+from nlp_client import PipedNlp, Server, floats
+
 INF = 2e19
 
 
-class Server:
-    def __init__(self):
-        self.p = subprocess.Popen(
-            ["cargo", "run", "--release", "--quiet", "-p", "collocation", "--example", "hs_server"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+class Hs(PipedNlp):
+    """One problem of the collection: a dense Jacobian and Hessian."""
 
-    def ask(self, line, lines=1):
-        self.p.stdin.write(line + "\n")
-        out = [self.p.stdout.readline().strip() for _ in range(lines)]
-        for o in out:
-            if o.startswith("error"):
-                raise RuntimeError(o)
-        return out
-
-
-def floats(line):
-    return np.array([float(w) for w in line.split()]) if line else np.zeros(0)
-
-
-class Hs:
-    """One problem of the collection as a cyipopt problem."""
-
-    def __init__(self, server, n, m_e, m_i):
-        self.s, self.n, self.m_e, self.m = server, n, m_e, m_e + m_i
-        self.iterations = 0
-        self._x, self._v = None, None
-
-    def _eval(self, x):
-        if self._x is None or not np.array_equal(x, self._x):
-            self._x = np.array(x)
-            self._v = floats(self.s.ask("eval " + " ".join(repr(float(v)) for v in x))[0])
-        return self._v
-
-    def objective(self, x):
-        return self._eval(x)[0]
-
-    def gradient(self, x):
-        return self._eval(x)[1:1 + self.n]
-
-    def constraints(self, x):
-        v = self._eval(x)
-        return v[1 + self.n:1 + self.n + self.m]
+    def __init__(self, server, n, m):
+        super().__init__(server, n, m)
 
     def jacobianstructure(self):
         return (np.repeat(np.arange(self.m), self.n), np.tile(np.arange(self.n), self.m))
-
-    def jacobian(self, x):
-        return self._eval(x)[1 + self.n + self.m:]
 
     def hessianstructure(self):
         return np.tril_indices(self.n)
 
     def hessian(self, x, lagrange, obj_factor):
-        words = [repr(float(obj_factor))] + [repr(float(v)) for v in lagrange] + [repr(float(v)) for v in x]
-        h = floats(self.s.ask("hess " + " ".join(words))[0]).reshape(self.n, self.n)
-        r, c = np.tril_indices(self.n)
-        return h[r, c]
-
-    def intermediate(self, alg_mod, iter_count, *args):
-        self.iterations = iter_count
-        return True
+        h = self.hessian_reply(x, lagrange, obj_factor).reshape(self.n, self.n)
+        return h[np.tril_indices(self.n)]
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", help="write the table as JSON here")
     args = ap.parse_args()
-    s = Server()
+    s = Server("collocation", "hs_server")
     local = {w.split(":")[0]: float(w.split(":")[1]) for w in s.ask("locals")[0].split()}
     rows = []
     for word in s.ask("list")[0].split():
@@ -110,8 +65,8 @@ def main():
         status, its, f = s.ask("sqp")[0].split()
         sqp = {"status": status, "iterations": int(its), "objective": float(f)}
         sqp["solved"] = status in ("converged", "acceptable") and at_optimum(sqp["objective"])
-        hs = Hs(s, n, m_e, m_i)
         m = m_e + m_i
+        hs = Hs(s, n, m)
         nlp = cyipopt.Problem(n=n, m=m, problem_obj=hs, lb=lo, ub=hi,
                               cl=np.concatenate([np.zeros(m_e), -INF * np.ones(m_i)]), cu=np.zeros(m))
         nlp.add_option("print_level", 0)
