@@ -23,7 +23,7 @@ import tempfile
 import numpy as np
 import cyipopt
 
-from nlp_client import PipedNlp, Server, floats, ints
+from nlp_client import PipedNlp, Server, floats, ints, write_json
 
 INF = 2e19
 
@@ -95,9 +95,7 @@ def main():
     }
     print(json.dumps(summary, indent=1))
     if a.json:
-        with open(a.json + ".tmp", "w") as fh:
-            json.dump({"schema_version": 1, "summary": summary, "runs": runs}, fh, indent=1)
-        os.replace(a.json + ".tmp", a.json)
+        write_json(a.json, {"summary": summary, "runs": runs})
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import sys
 import numpy as np
 import cyipopt
 
-from nlp_client import PipedNlp, Server, floats
+from nlp_client import PipedNlp, Server, floats, write_json
 
 INF = 2e19
 
@@ -93,10 +93,7 @@ def main():
     }
     print(json.dumps(summary, indent=1))
     if args.json:
-        with open(args.json + ".tmp", "w") as fh:
-            json.dump({"schema_version": 1, "summary": summary, "rows": rows}, fh, indent=1)
-        import os
-        os.replace(args.json + ".tmp", args.json)
+        write_json(args.json, {"summary": summary, "rows": rows})
 
 
 if __name__ == "__main__":
