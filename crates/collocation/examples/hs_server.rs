@@ -32,6 +32,7 @@ use hs::{Copy, Hs, LOCAL, Nlp, SCALED};
 /// The current problem, behind the one interface the requests need.
 trait Served {
     fn header(&self) -> Vec<String>;
+    fn num_variables(&self) -> usize;
     fn eval(&mut self, x: &[f64]) -> Vec<f64>;
     fn hess(&mut self, sigma: f64, y: &[f64], x: &[f64]) -> Vec<f64>;
     fn sqp(&mut self) -> String;
@@ -60,6 +61,10 @@ impl<P: Hs<N>, const N: usize> Served for Instance<P, N> {
             words(&hi),
             words(&x0),
         ]
+    }
+
+    fn num_variables(&self) -> usize {
+        N
     }
 
     fn eval(&mut self, x: &[f64]) -> Vec<f64> {
@@ -119,7 +124,7 @@ fn reply(current: &mut Option<Box<dyn Served>>, line: &str) -> Result<Vec<String
         "hess" => {
             let p = current.as_mut().ok_or(open_one)?;
             let v = numbers(args)?;
-            let n: usize = p.header()[0].split(' ').next().and_then(|w| w.parse().ok()).ok_or("bad header")?;
+            let n = p.num_variables();
             let m = v.len().checked_sub(1 + n).ok_or("hess SIGMA Y... X...")?;
             Ok(vec![words(&p.hess(v[0], &v[1..1 + m], &v[1 + m..]))])
         }
