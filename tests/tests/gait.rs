@@ -91,21 +91,30 @@ fn a_one_newton_metre_torque_limit_is_feasible_and_an_unfinished_restoration_say
     assert!(short.status.describe().contains("neither feasibility nor"), "{}", short.status.describe());
 }
 
-/// The active-set shortcut of the QP subproblems changes
-/// what the gait costs to compute, not the gait: the same SQP iterations, the
-/// same J and the same trajectory as with clarabel solving every QP.
+/// The active-set shortcut of the QP subproblems changes what the gait
+/// costs to compute, not the gait: the same J and the same trajectory as
+/// with clarabel solving every QP. Its QP solutions are exact KKT points of
+/// the working set, clarabel's meet its tolerance, which the augmented
+/// Hessian (rho up to 1e4) amplifies, so the paths differ (measured from
+/// the inverse-dynamics guess: converged in 14 iterations with the shortcut,
+/// in 17 without).
 #[test]
 fn the_active_set_shortcut_leaves_the_gait_unchanged() {
-    let with = collocation_gait(0.5);
     let mut cfg = experiments::config::Config::default();
+    cfg.collocation.multi_start = false;
+    let with = collocation_gait_with(cfg.clone(), 0.5);
     cfg.collocation.solver.active_set_shortcut = false;
     let Gait { trajectory: traj, sqp, .. } = collocation_gait_with(cfg, 0.5);
-    assert_eq!(sqp.status, SqpStatus::Converged);
-    assert_eq!(with.sqp.iterations, sqp.iterations);
+    assert_eq!((with.sqp.status, sqp.status), (SqpStatus::Converged, SqpStatus::Converged));
     assert_eq!(sqp.profile.qp_shortcuts, 0);
     let p = with.sqp.profile;
     assert!(2 * p.qp_shortcuts > p.qp_solves, "the shortcut solved only {} of {} QPs", p.qp_shortcuts, p.qp_solves);
-    assert!((with.sqp.objective - sqp.objective).abs() < 1e-9 * sqp.objective);
+    assert!(
+        (with.sqp.objective - sqp.objective).abs() < 1e-9 * sqp.objective,
+        "{} against {}",
+        with.sqp.objective,
+        sqp.objective
+    );
     let worst = with.trajectory.phases[0]
         .states
         .iter()
@@ -114,20 +123,27 @@ fn the_active_set_shortcut_leaves_the_gait_unchanged() {
     assert!(worst < 1e-7, "the gaits differ by {worst:e}");
 }
 
-/// The gait NLP at 0.5 m/s has at least two local optima: the
-/// inverse-dynamics guess alone converges to the one with the swing knee
-/// flexing twice (J = 7.196186, T = 0.6598 s), the multi-start to the one
-/// with a single flexion (J = 7.178630, T = 0.6336 s), which an independent
-/// interior-point solver also reaches on the same NLP.
+/// The gait NLP at 0.5 m/s has at least two local optima: one with the
+/// swing knee flexing once (J = 7.178630, T = 0.6336 s), the better, which
+/// the inverse-dynamics guess alone reaches as an independent interior-point
+/// solver does from it, and one with two flexions (J = 7.196186, T = 0.6598
+/// s), which the start with 15% longer steps reaches. The multi-start lists
+/// both and keeps the better.
 #[test]
 fn the_multi_start_keeps_the_better_of_the_two_optima() {
-    let best = collocation_gait(0.5);
-    let mut cfg = experiments::config::Config::default();
+    let cfg = experiments::config::Config::default();
+    let robot = pipeline::robot(&cfg, 0.5, 0.0).expect("default config is valid");
+    let one = pipeline::multi_start_collocation(&robot, &cfg).expect("valid problem");
+    assert_eq!(one.sqp.status, SqpStatus::Converged);
+    assert!(one.sqp.objective <= 7.178630 * (1.0 + 1e-6), "J = {}", one.sqp.objective);
+    let optima = &one.record.optima;
+    assert!(optima.windows(2).all(|w| w[0].cost <= w[1].cost), "best first: {optima:?}");
+    let twice = optima.iter().find(|o| (o.cost - 7.196186).abs() < 1e-5).expect("the optimum with two flexions");
+    assert_eq!(twice.status, SqpStatus::Converged);
+    assert!((twice.period - 0.6598).abs() < 1e-3, "T = {}", twice.period);
+    let mut cfg = cfg;
     cfg.collocation.multi_start = false;
     let single = collocation_gait_with(cfg, 0.5);
-    for g in [&best, &single] {
-        assert_eq!(g.sqp.status, SqpStatus::Converged);
-    }
-    assert!(best.sqp.objective <= 7.178630 * (1.0 + 1e-6), "J = {}", best.sqp.objective);
-    assert!((single.sqp.objective - 7.196186).abs() < 1e-5, "J = {}", single.sqp.objective);
+    assert_eq!(single.sqp.status, SqpStatus::Converged);
+    assert!((single.sqp.objective - one.sqp.objective).abs() < 1e-6, "J = {}", single.sqp.objective);
 }

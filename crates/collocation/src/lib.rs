@@ -7,10 +7,11 @@
 //!   subproblems solved by clarabel (its faer sparse LDL backend), each
 //!   first tried by an active-set shortcut (the equality-constrained QP on
 //!   the last QP's active set, one faer sparse LDL^T factorisation, kept only
-//!   when it satisfies the QP's KKT conditions: the same steps for a fifth of
-//!   the time on the biped), an l1 merit
-//!   line search with second-order correction, element-wise convexification
-//!   of the exact Lagrangian Hessian, an elastic mode for infeasible QPs,
+//!   when it satisfies the QP's KKT conditions: stage 1 of the biped in 0.17
+//!   s instead of 2.3 s), the exact Lagrangian Hessian with an inertia
+//!   correction (augmented on the active constraints, then shifted), a
+//!   filter line search (Wächter and Biegler's, IPOPT's) with second-order
+//!   correction, an elastic mode for infeasible QPs,
 //!   variable scaling (the problem's [`NlpProblem::variable_scales`], else
 //!   `max(1, |w0_i|)` from the start projected onto the bounds: a problem
 //!   and its copy in variables multiplied by a constant take the same
@@ -33,6 +34,7 @@
 //! collocation --example bouncing_ball_orbit` (`examples/bouncing_ball_orbit.rs`).
 
 mod active_set;
+mod filter;
 pub mod nlp;
 mod qp;
 mod sparse;
@@ -40,7 +42,9 @@ pub mod sqp;
 pub mod transcription;
 
 pub use nlp::{Evaluation, HessianElement, NlpProblem};
-pub use sqp::{Convexification, IterationRecord, QpDirectSolver, SqpSettings, SqpSolution, SqpStatus, solve};
+pub use sqp::{
+    Convexification, IterationRecord, LineSearch, QpDirectSolver, SqpSettings, SqpSolution, SqpStatus, solve,
+};
 
 /// Errors for misuse (a solver that does not converge returns a status).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -115,54 +115,43 @@ impl QpBackend for ActiveSetShortcut {
     }
 }
 
-/// clarabel's interior-point method, set up on the first QP and updated in
-/// place (same pattern) after that; it answers every QP with its status.
+/// clarabel's interior-point method, set up anew for every QP it answers
+/// (with its status). Its `update_data` keeps the equilibration of the QP it
+/// was set up on, and the SQP's QP Hessians change by orders of magnitude
+/// between iterations (the augmentation `rho` runs from 0 to 1e4): measured
+/// on the biped's gait from the inverse-dynamics guess with clarabel
+/// alone, updated in place the SQP stalls at `acceptable` after 45
+/// iterations (0.98 s), set up anew it converges in 17 (0.39 s).
 #[derive(Default)]
-pub(crate) struct Clarabel {
-    solver: Option<DefaultSolver<f64>>,
-}
+pub(crate) struct Clarabel;
 
 impl QpBackend for Clarabel {
     fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<Option<QpSolution>, Error> {
-        let updated = match self.solver.as_mut() {
-            Some(s) => s.update_data(&qp.p.nzval, qp.q, &qp.a.nzval, qp.b).is_ok(),
-            None => false,
+        let qs = DefaultSettings::<f64> {
+            verbose: false,
+            presolve_enable: false,
+            input_sparse_dropzeros: false,
+            direct_solve_method: settings.qp_direct_solver.clarabel_name().into(),
+            max_iter: settings.qp_max_iterations,
+            tol_feas: settings.qp_tolerance,
+            tol_gap_abs: settings.qp_tolerance,
+            tol_gap_rel: settings.qp_tolerance,
+            ..Default::default()
         };
-        let solver = match self.solver.as_mut() {
-            Some(s) if updated => s,
-            _ => {
-                let qs = DefaultSettings::<f64> {
-                    verbose: false,
-                    presolve_enable: false,
-                    input_sparse_dropzeros: false,
-                    direct_solve_method: settings.qp_direct_solver.clarabel_name().into(),
-                    max_iter: settings.qp_max_iterations,
-                    tol_feas: settings.qp_tolerance,
-                    tol_gap_abs: settings.qp_tolerance,
-                    tol_gap_rel: settings.qp_tolerance,
-                    ..Default::default()
-                };
-                let p: CscMatrix<f64> = qp.p.to_clarabel();
-                let a: CscMatrix<f64> = qp.a.to_clarabel();
-                let s = DefaultSolver::new(&p, qp.q, &a, qp.b, qp.cones, qs)
-                    .map_err(|e| Error::Qp(format!("clarabel refused the QP: {e}")))?;
-                self.solver.insert(s)
-            }
-        };
+        let p: CscMatrix<f64> = qp.p.to_clarabel();
+        let a: CscMatrix<f64> = qp.a.to_clarabel();
+        let mut solver = DefaultSolver::new(&p, qp.q, &a, qp.b, qp.cones, qs)
+            .map_err(|e| Error::Qp(format!("clarabel refused the QP: {e}")))?;
         solver.solve();
-        let sol = &solver.solution;
+        let sol = solver.solution;
         Ok(Some(QpSolution {
             status: sol.status,
-            x: sol.x.clone(),
-            z: sol.z.clone(),
-            s: sol.s.clone(),
+            x: sol.x,
+            z: sol.z,
+            s: sol.s,
             iterations: sol.iterations,
             backend: Backend::Clarabel,
         }))
-    }
-
-    fn reset(&mut self) {
-        self.solver = None;
     }
 }
 

@@ -3,38 +3,41 @@
 //! Each iteration
 //! 1. evaluates the problem and checks the KKT conditions (on the scaled
 //!    problem, see below);
-//! 2. builds a convex model of the Lagrangian Hessian from its elements, in
-//!    one of two ways:
-//!    * globally, every element is replaced by its absolute-value
-//!      modification (negative eigenvalues mirrored, tiny ones floored at
-//!      `hessian_floor` times the element's largest), which keeps the QP
-//!      convex and sparse and keeps the size of the curvature in every
-//!      direction;
-//!    * locally (once full steps are taken with a violation below 1e-6 and a
-//!      stationarity below 1e-4), the *exact* Hessian plus `rho A_S^T A_S`
-//!      over the equalities and the currently active inequalities, with the
-//!      smallest `rho` for which faer's sparse Cholesky of the QP Hessian
-//!      succeeds ([`Convexification::Augmented`]): on the QP's active
-//!      constraints the added term vanishes, so this is the exact-Hessian SQP
-//!      step and converges quadratically; a step it cannot take whole sends
-//!      the method back to the global model;
+//! 2. builds a convex model of the Lagrangian Hessian from its elements
+//!    ([`Convexification`]): by default the *exact* Hessian plus `rho A_S^T
+//!    A_S` over the equalities and the currently active inequalities, with
+//!    the smallest `rho` for which faer's sparse Cholesky of the QP Hessian
+//!    succeeds, and where no `rho <= max_augmentation` does, shifted by the
+//!    smallest `delta I` of an IPOPT-like ladder (an inertia correction): on
+//!    the QP's active constraints the added term vanishes, so where the
+//!    reduced Hessian is positive definite this is the exact-Hessian SQP
+//!    step, which converges quadratically. Where no shift up to 1e12 works,
+//!    and far from the solution under [`Convexification::Augmented`], every
+//!    element is replaced by its absolute-value modification (negative
+//!    eigenvalues mirrored, tiny ones floored at `hessian_floor` times the
+//!    element's largest), which keeps the QP convex and sparse;
 //! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0`, bounds and a
 //!    step box, by the QP backend chain (`qp::BackendChain`): first the active-set
 //!    shortcut (the equality-constrained QP on the last QP's active set, one
 //!    sparse LDL^T factorisation, corrected a few times as in a primal-dual
 //!    active-set method and kept only if it satisfies the QP's KKT
-//!    conditions, so it is the QP's solution), else clarabel; the QP's
-//!    pattern is fixed, so the symbolic factorisations
-//!    (the shortcut's and clarabel's) are made once and only values are
-//!    updated (`update_data`); an infeasible QP is replaced by its elastic (l1)
+//!    conditions, so it is the QP's solution), else clarabel, set up for the
+//!    QP at hand; the QP's pattern is fixed, so the shortcut's symbolic
+//!    factorisation is made once and only values are updated; an infeasible
+//!    QP is replaced by its elastic (l1)
 //!    relaxation, and a stalled elastic step triggers a feasibility test that
 //!    reports a locally infeasible problem;
-//! 4. takes a backtracking line search on the l1 merit function
-//!    `f + nu (|c_E|_1 + |max(0, c_I)|_1)` with an Armijo test, trying a
-//!    second-order correction (the QP with shifted constraints) when the full
-//!    step is rejected (the Maratos effect). The step box shrinks to a
-//!    backtracked step's length and doubles after full steps (a simple trust
-//!    region on top of the line search).
+//! 4. takes a backtracking line search ([`LineSearch`]): by default
+//!    Wächter and Biegler's filter (`crate::filter`: a trial point is taken
+//!    when it lowers the violation or the objective enough and no earlier
+//!    point dominates it; a search that finds none away from feasibility
+//!    starts the restoration phase), or the l1 merit function `f + nu
+//!    (|c_E|_1 + |max(0, c_I)|_1)` with an Armijo test (always for the
+//!    elastic QP's steps), trying a second-order correction (the QP with
+//!    shifted constraints) when the full step is rejected (the Maratos
+//!    effect). The step box doubles after full steps that reach half of it
+//!    (a simple trust region on top of the line search); except under
+//!    [`Convexification::Exact`] it shrinks to a backtracked step's length.
 //!
 //! # Scaling and the convergence tests, exactly
 //!
@@ -79,6 +82,7 @@ use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
+use crate::filter::{Filter, Verdict};
 use crate::nlp::{Evaluation, HessianElement, NlpProblem};
 use crate::qp::{Backend, BackendChain, QpData, QpSolution};
 use crate::sparse::PatternMatrix;
@@ -113,18 +117,19 @@ pub struct SqpSettings {
     /// Gradient-based scaling target `g_max` of the objective and of each
     /// constraint row at the start (module docs; 0 disables it). Default
     /// 100. Measured without it: the biped's gait unchanged (the same
-    /// optimum in the same 181 iterations; its rows are below 100); on the
+    /// optimum in the same 10 iterations; its rows are below 100); on the
     /// Hock-Schittkowski collection HS35 with its objective x1e8 ends
     /// `acceptable` after 200 iterations instead of `converged` in 1 (test
     /// `gradient_scaling_makes_an_objective_weighted_by_1e8_converge`).
     pub gradient_scaling: f64,
     /// Try a second-order correction when the full step is rejected (the
-    /// Maratos effect). Default true. Measured without it: the biped's
-    /// raised-swing-foot start ends `acceptable` after 200 iterations at
-    /// J = 7.178644 and stage 1 returns the worse optimum 7.196186; HS6
-    /// takes 40 iterations instead of 2 and HS27 ends `acceptable` after 200
-    /// instead of `converged` in 18 (test
-    /// `the_second_order_correction_overcomes_the_maratos_effect`).
+    /// Maratos effect). Default true. Measured without it: under the
+    /// default filter and exact Hessian, the biped's gait the same (J =
+    /// 7.178630 in 10 iterations), HS6 and HS27 the same (2 and 26
+    /// iterations); with the l1 merit function and the `Augmented` model,
+    /// HS6 takes 40 iterations instead of 2 and HS27 ends `acceptable` after
+    /// 200 instead of `converged` in 18 (test
+    /// `the_second_order_correction_overcomes_the_maratos_effect_of_the_merit_function`).
     pub second_order_correction: bool,
     /// clarabel's direct solver of the QP's KKT system. Default `faer`.
     pub qp_direct_solver: QpDirectSolver,
@@ -135,11 +140,12 @@ pub struct SqpSettings {
     /// Wall-clock limit \[s\]. Default infinity.
     pub time_limit: f64,
     /// Initial step box `|d|_inf` of the QP, in the scaled variables
-    /// `w / scale` ([`crate::NlpProblem::variable_scales`]): after a
-    /// backtracked step the box shrinks to the accepted step, after a full
+    /// `w / scale` ([`crate::NlpProblem::variable_scales`]): after a full
     /// step that reached half of it the box doubles (without bound but
-    /// 1e8: a trust region that grows with success); the exact-Hessian
-    /// phase and an infeasible QP start again from this. Default 10.
+    /// 1e8: a trust region that grows with success); except under
+    /// [`Convexification::Exact`], after a backtracked step it shrinks to
+    /// the accepted step and the exact-Hessian phase starts again from this;
+    /// an infeasible QP does too. Default 10.
     pub step_box: f64,
     /// Enter feasibility restoration after this many iterations without a
     /// 1 % fall of the constraint violation. Default 25.
@@ -150,16 +156,21 @@ pub struct SqpSettings {
     /// [`SqpStatus::Infeasible`]; one that runs out first ends it
     /// [`SqpStatus::RestorationFailed`]. Default 500.
     pub restoration_iterations: usize,
-    /// How the QP Hessian is made convex. Default `Augmented`.
+    /// How the QP Hessian is made convex. Default `Exact`.
     pub convexification: Convexification,
+    /// How the line search accepts a trial point. Default `Filter`.
+    pub line_search: LineSearch,
     /// Largest augmentation weight before falling back to element-wise
     /// shift (scaled problem). Default 1e4.
     pub max_augmentation: f64,
     /// Try each QP first on the working set of the last QP's solution: one
     /// sparse KKT factorisation, kept only when the result satisfies the QP's
-    /// KKT conditions (to `10 qp_tolerance`), so the steps are those of
-    /// clarabel; it only makes them cheaper (step 3 of the module docs).
-    /// Default true.
+    /// KKT conditions (to `10 qp_tolerance`), so each step is the QP's
+    /// solution, as clarabel's is to its tolerance (step 3 of the module
+    /// docs). Default true. Measured without it on the biped's gait: the
+    /// same optimum, stage 1 in 2.3 s against 0.17 s; clarabel's tolerance,
+    /// amplified by the augmented Hessian, leaves two of the four starts
+    /// `acceptable` (test `the_active_set_shortcut_leaves_the_gait_unchanged`).
     pub active_set_shortcut: bool,
     /// The acceptable level, a factor on the three tolerances: a solve that
     /// stops without converging (the line search, the iteration or the time
@@ -179,8 +190,9 @@ pub enum QpDirectSolver {
     /// faer's supernodal LDL^T (the default).
     Faer,
     /// QDLDL, clarabel's own simplicial LDL^T: on the biped's gait the same
-    /// optimum and iteration count as faer (181), stage 1 in 0.80 s against
-    /// 0.73 s (one run each).
+    /// optimum as faer, in 8 iterations against 10 (clarabel answers the
+    /// first QPs of each start, and its answers differ below its
+    /// tolerance), stage 1 in 0.16 s against 0.17 s (one run each).
     Qdldl,
 }
 
@@ -199,22 +211,57 @@ impl QpDirectSolver {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Convexification {
-    /// Near the solution keep the exact Lagrangian Hessian `H` and add `rho A_S^T A_S` with the
-    /// smallest `rho` (a factor-10 ladder) for which a sparse Cholesky
+    /// The exact Lagrangian Hessian from the first iteration, made positive
+    /// definite as `Augmented` does near the solution (`rho A_S^T A_S`, then
+    /// the shift `delta I`; the element-wise projection only where no shift
+    /// up to 1e12 works), the inertia correction of IPOPT. With the filter
+    /// line search, on the biped's gait at 0.5 m/s the multi-start's best
+    /// optimum (J = 7.178630) comes from three of its four starts in 10
+    /// iterations (`cargo xtask optimize`).
+    Exact,
+    /// The element-wise projection far from the solution (until a full step
+    /// ends with a violation below 1e-6 and a stationarity below 1e-4, and
+    /// after any backtracked step); near it keep the exact Lagrangian
+    /// Hessian `H` and add `rho A_S^T A_S` with the smallest `rho` (a factor-10 ladder) for which a sparse Cholesky
     /// factorisation (faer) of the QP Hessian succeeds. On the QP's equality
     /// constraints `rho |J_E d + c_E|^2 = 0`, so the QP's solution is that of
     /// the exact-Hessian QP whenever the reduced Hessian is positive definite:
     /// this keeps SQP's fast local convergence. Where no `rho <= max_augmentation`
     /// works (the reduced Hessian is indefinite), the Hessian is shifted by
-    /// `delta I` with the smallest `delta` of an IPOPT-like ladder.
+    /// `delta I` with the smallest `delta` of an IPOPT-like ladder. On the
+    /// biped's gait the same optimum in 110 iterations against 10 for
+    /// `Exact`: the element-wise model's steps converge linearly until the
+    /// switch.
     Augmented,
     /// Only the global model: every element replaced by its absolute-value
     /// modification (eigenvalues mirrored and floored). On the biped's gait
-    /// at 0.5 m/s it reaches the same optimum (J = 7.1786298104 against
-    /// 7.1786298098) in 173 iterations against 181 (`cargo xtask optimize
-    /// --config` with `convexification = "elementwise"`); it converges
-    /// linearly near a solution.
+    /// at 0.5 m/s it reaches the same optimum (J = 7.178630) in 173
+    /// iterations against 10 for `Exact` (`cargo xtask optimize --config`
+    /// with `convexification = "elementwise"`); it converges linearly near
+    /// a solution.
     Elementwise,
+}
+
+/// How the line search accepts a trial point (step 4 of the module docs).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LineSearch {
+    /// Wächter and Biegler's filter (IPOPT's line search): a trial point is
+    /// taken when it lowers the violation or the objective enough and no
+    /// earlier point dominates it; near feasibility a descent step needs the
+    /// Armijo decrease of the objective. A line search that finds no such
+    /// point away from feasibility starts the restoration phase.
+    Filter,
+    /// The l1 merit function `f + nu (|c_E|_1 + |max(0, c_I)|_1)` with an
+    /// Armijo test, `nu` above the largest multiplier. Measured against the
+    /// filter (both with `convexification = "exact"`): on the biped's gait
+    /// at 0.5 m/s the exact-Hessian steps along the curved defect
+    /// constraints raise the violation by a second-order amount that `nu`
+    /// (about 150) weighs above the objective's fall, so the steps are cut:
+    /// the same optimum in 43 iterations against 10, stage 1 in 0.58 s
+    /// against 0.17 s.
+    L1Merit,
 }
 
 impl Default for SqpSettings {
@@ -236,7 +283,8 @@ impl Default for SqpSettings {
             qp_max_iterations: 200,
             qp_tolerance: 1e-10,
             time_limit: f64::INFINITY,
-            convexification: Convexification::Augmented,
+            convexification: Convexification::Exact,
+            line_search: LineSearch::Filter,
             max_augmentation: 1e4,
             step_box: 10.0,
             restoration_after: 25,
@@ -991,6 +1039,11 @@ struct Memory {
     last: LastStep,
     history: Vec<IterationRecord>,
     profile: Profile,
+    /// The filter of [`LineSearch::Filter`].
+    filter: Filter,
+    /// The filter's line search found no step away from feasibility: the
+    /// next iteration restores.
+    restore_now: bool,
 }
 
 impl Memory {
@@ -1075,6 +1128,9 @@ enum Next {
     RaisePenalty(u32),
     /// The solve ends.
     End(SqpStatus),
+    /// The filter's line search found no step from an infeasible point:
+    /// restore feasibility first.
+    Restore,
 }
 
 /// Solves the problem from `w0`. `observer` sees every iteration and may
@@ -1103,12 +1159,14 @@ pub fn solve<P: NlpProblem>(
         model: HessianModel::Augmented { rho: 0.0 },
         shift: 0.0,
         last_shift: 0.0,
-        try_augmented: false,
+        try_augmented: settings.convexification == Convexification::Exact,
         best_violation: f64::INFINITY,
         stalled: 0,
         last: LastStep::default(),
         history: Vec::new(),
         profile: Profile::default(),
+        filter: Filter::new(0.0),
+        restore_now: false,
     };
     if !sqp.evaluate(&wh, &mut ev) {
         let sc = Scaled { f: f64::NAN, g: Vec::new(), c: Vec::new() };
@@ -1117,6 +1175,7 @@ pub fn solve<P: NlpProblem>(
     }
     sqp.scale_by_gradients(&ev);
     let sc = sqp.scaled(&ev);
+    mem.filter = Filter::new(sqp.violation(&sc.c).1);
     let (nu_, nl_) = (sqp.lay.upper.len(), sqp.lay.lower.len());
     let mut it = Iterate { wh, ev, sc, y: vec![0.0; m], z_up: vec![0.0; nu_], z_lo: vec![0.0; nl_] };
     let mut qps = Subproblems {
@@ -1128,13 +1187,14 @@ pub fn solve<P: NlpProblem>(
         if let Some(status) = status {
             return Ok(sqp.finish(status, &it, stat, mem, t0));
         }
-        if restoration_due(&sqp, &it, &mut mem) {
+        if std::mem::take(&mut mem.restore_now) || restoration_due(&sqp, &it, &mut mem) {
             match restore(&mut sqp, &mut qps, &mut it)? {
                 Restoration::Feasible => {}
                 Restoration::Stationary => return Ok(sqp.finish(SqpStatus::Infeasible, &it, stat, mem, t0)),
                 Restoration::Unfinished => return Ok(sqp.finish(SqpStatus::RestorationFailed, &it, stat, mem, t0)),
             }
             mem.best_violation = sqp.violation(&it.sc.c).0;
+            mem.filter.clear();
             it.y.iter_mut().for_each(|v| *v = 0.0);
             continue;
         }
@@ -1153,6 +1213,7 @@ pub fn solve<P: NlpProblem>(
                 mem.last = LastStep { qp_iterations, elastic: true, ..LastStep::default() };
             }
             Next::End(status) => return Ok(sqp.finish(status, &it, stat, mem, t0)),
+            Next::Restore => mem.restore_now = true,
         }
     }
     unreachable!("the loop returns at max_iterations")
@@ -1337,7 +1398,7 @@ fn convexify<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qp: &mut Qp, it: &Iterate, mem
     let mut cvx = Convexified { exact, projected: None, reg: set.regularization, aug_rows, aug_diag };
     mem.shift = 0.0;
     mem.model = match set.convexification {
-        Convexification::Augmented if mem.try_augmented => augmented_model(sqp, qp, &cvx, mem),
+        Convexification::Exact | Convexification::Augmented if mem.try_augmented => augmented_model(sqp, qp, &cvx, mem),
         _ => HessianModel::Projected,
     };
     if mem.model == HessianModel::Projected {
@@ -1411,9 +1472,9 @@ fn set_q<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, it: &Iterate, cvx: &Conve
 }
 
 /// The direction from the QP chain: the regular QP (up to four attempts:
-/// without the step box when that made it infeasible, with clarabel rebuilt
-/// once after a numerical failure, then with the projected Hessian and more
-/// regularisation), else the elastic QP. `None`: even the elastic QP failed.
+/// without the step box when that made it infeasible, with the projected
+/// Hessian and more regularisation after a numerical failure), else the
+/// elastic QP. `None`: even the elastic QP failed.
 fn compute_direction<P: NlpProblem>(
     sqp: &mut Sqp<'_, P>,
     qps: &mut Subproblems,
@@ -1424,7 +1485,6 @@ fn compute_direction<P: NlpProblem>(
     let (set, n, m) = (sqp.set, sqp.lay.n, it.y.len());
     let mut solved = None;
     let tq = Instant::now();
-    let mut rebuilt = false;
     let qp = &mut qps.regular;
     for _attempt in 0..4 {
         fill_b(sqp, &it.sc.c, &it.wh, &mut qp.b, None);
@@ -1445,14 +1505,7 @@ fn compute_direction<P: NlpProblem>(
                 break;
             }
             _ => {
-                // clarabel keeps the equilibration of the first QP across data updates:
-                // after a numerical failure rebuild it once for the current data, then
-                // fall back to the projected Hessian with more regularisation
-                if !rebuilt {
-                    qp.backends.reset();
-                    rebuilt = true;
-                    continue;
-                }
+                // a numerical failure: the projected Hessian with more regularisation
                 cvx.reg = (cvx.reg * 100.0).max(1e-8);
                 let pe = cvx.projected.get_or_insert_with(|| sqp.projected_elements());
                 qp.fill_p(pe, &sqp.element_vars, n, cvx.reg, 0.0, None);
@@ -1545,7 +1598,7 @@ fn try_step<P: NlpProblem>(
         mem.profile.evaluation += te.elapsed().as_secs_f64();
         if ok {
             let st = sqp.scaled(&ev_t);
-            if sqp.merit(&st, mem.nu) <= phi0 + set.armijo * alpha * dd {
+            if accepts(sqp, mem, &dir, (v1, it.sc.f, phi0), &st, (gd, dd), alpha) {
                 let trial = Trial { wh: wt, ev: ev_t, sc: st, alpha, second_order_correction: false };
                 return Ok(Next::Take(trial, dir));
             }
@@ -1566,7 +1619,7 @@ fn try_step<P: NlpProblem>(
                     mem.profile.evaluation += te.elapsed().as_secs_f64();
                     if ok {
                         let ss = sqp.scaled(&ev_s);
-                        if sqp.merit(&ss, mem.nu) <= phi0 + set.armijo * dd {
+                        if accepts(sqp, mem, &dir, (v1, it.sc.f, phi0), &ss, (gd, dd), 1.0) {
                             let trial = Trial { wh: ws, ev: ev_s, sc: ss, alpha, second_order_correction: true };
                             return Ok(Next::Take(trial, dir));
                         }
@@ -1587,7 +1640,39 @@ fn try_step<P: NlpProblem>(
             return Ok(Next::RaisePenalty(dir.qp_iterations));
         }
     }
+    if set.line_search == LineSearch::Filter && viol0 > set.tol_primal {
+        return Ok(Next::Restore);
+    }
     Ok(Next::End(SqpStatus::LineSearchFailed))
+}
+
+/// Whether the line search takes the trial point `st` at step length
+/// `alpha`: by the filter (augmented after a violation step), or by the
+/// Armijo test on the l1 merit function (always for an elastic direction,
+/// whose penalty the elastic QP itself weighs). `current` holds the l1
+/// violation, the scaled objective and the merit at the current point,
+/// `slopes` the objective's slope `g'd` and the merit's model slope.
+fn accepts<P: NlpProblem>(
+    sqp: &Sqp<'_, P>,
+    mem: &mut Memory,
+    dir: &Direction,
+    current: (f64, f64, f64),
+    st: &Scaled,
+    slopes: (f64, f64),
+    alpha: f64,
+) -> bool {
+    let (set, (theta, phi, merit0), (gd, dd)) = (sqp.set, current, slopes);
+    if set.line_search == LineSearch::L1Merit || dir.elastic {
+        return sqp.merit(st, mem.nu) <= merit0 + set.armijo * alpha * dd;
+    }
+    match mem.filter.judge((theta, phi), (sqp.violation(&st.c).1, st.f), gd, alpha, set.armijo) {
+        Verdict::Rejected => false,
+        Verdict::ObjectiveStep => true,
+        Verdict::ViolationStep => {
+            mem.filter.augment(theta, phi);
+            true
+        }
+    }
 }
 
 /// Moves to the accepted point: the multipliers move by the step length
@@ -1616,13 +1701,18 @@ fn accept_step<P: NlpProblem>(
         *z += a_mult * (z_qp - *z);
     }
     let was_augmented = matches!(mem.model, HessianModel::Augmented { .. });
-    mem.try_augmented =
-        if was_augmented { alpha == 1.0 } else { alpha == 1.0 && sqp.violation(&sc.c).0 < 1e-6 && stat < 1e-4 };
+    mem.try_augmented = match set.convexification {
+        Convexification::Exact => true,
+        _ if was_augmented => alpha == 1.0,
+        _ => alpha == 1.0 && sqp.violation(&sc.c).0 < 1e-6 && stat < 1e-4,
+    };
     let dmax = dir.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    if was_augmented {
+    if was_augmented && set.convexification == Convexification::Augmented {
         sqp.delta = set.step_box;
     } else if alpha < 1.0 && !soc {
-        sqp.delta = (alpha * dmax).max(1e-8);
+        if set.convexification != Convexification::Exact {
+            sqp.delta = (alpha * dmax).max(1e-8);
+        }
     } else if dmax > 0.5 * sqp.delta {
         sqp.delta = (2.0 * sqp.delta).min(MAX_STEP_BOX);
     }

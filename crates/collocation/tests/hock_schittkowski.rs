@@ -13,7 +13,7 @@
 
 mod hs;
 
-use collocation::{NlpProblem, SqpSettings, SqpStatus, solve};
+use collocation::{Convexification, LineSearch, NlpProblem, SqpSettings, SqpStatus, solve};
 use hs::{Copy, Hs, LOCAL, Nlp, PUBLISHED, SCALED};
 
 /// The first-order conditions at a returned point, evaluated independently
@@ -173,7 +173,10 @@ fn every_status_agrees_with_an_independent_kkt_evaluation_and_every_optimum_is_f
         if let Some((_, why)) = NOT_KKT.iter().find(|(n, _)| *n == base) {
             // no multipliers exist at the optimum: converged would be false
             assert_ne!(o.status, SqpStatus::Converged, "{name}: {why}");
-            let near = (o.objective - o.f_star).abs() <= 1e-3 * o.f_star.abs().max(o.weight);
+            // at the cusp a violation v of (1 - x1)^3 - x2 >= 0 lets x1 reach
+            // 1 + v^(1/3), so f as low as about f* - 2 v^(1/3), but no lower
+            let floor = o.f_star - (2.0 * o.kkt.primal.cbrt() + 1e-6) * o.weight;
+            let near = o.objective >= floor && o.objective <= o.f_star + 1e-3 * o.f_star.abs().max(o.weight);
             assert!(near && o.kkt.primal <= 1e-6, "{name}: {} at f = {} ({:?})", o.status, o.objective, o.kkt);
             continue;
         }
@@ -209,16 +212,31 @@ fn one(name: &str, copy: Copy, settings: &SqpSettings) -> Outcome {
 /// step raises the l1 merit function, so without the second-order
 /// correction the line search cuts every step short and the fast local
 /// convergence is lost (HS6: `x2 = 10 (1 - x1^2)`; HS27: `x1 + x3^2 = -1`).
+/// The filter does not weigh the second-order rise of the violation against
+/// the objective's fall, so with it the full steps are taken either way.
 #[test]
-fn the_second_order_correction_overcomes_the_maratos_effect() {
-    let without = SqpSettings { second_order_correction: false, ..Default::default() };
+fn the_second_order_correction_overcomes_the_maratos_effect_of_the_merit_function() {
+    let merit = SqpSettings {
+        line_search: LineSearch::L1Merit,
+        convexification: Convexification::Augmented,
+        ..Default::default()
+    };
+    let without = SqpSettings { second_order_correction: false, ..merit.clone() };
     for name in ["hs006", "hs027"] {
-        let with = one(name, PUBLISHED, &SqpSettings::default());
+        let with = one(name, PUBLISHED, &merit);
         let plain = one(name, PUBLISHED, &without);
         assert_eq!(with.status, SqpStatus::Converged, "{name}");
         assert!(with.iterations <= 20, "{name}: {} iterations", with.iterations);
         // measured: 2 against 40 (HS6), 18 against 200 ending acceptable (HS27)
         assert!(plain.iterations >= 2 * with.iterations, "{name}: {} against {}", plain.iterations, with.iterations);
+        let filter = SqpSettings::default();
+        let (a, b) = (
+            one(name, PUBLISHED, &filter),
+            one(name, PUBLISHED, &SqpSettings { second_order_correction: false, ..filter.clone() }),
+        );
+        // measured: 2 and 2 (HS6), 26 and 26 (HS27)
+        assert_eq!((a.status, b.status), (SqpStatus::Converged, SqpStatus::Converged), "{name}");
+        assert!(2 * b.iterations <= 3 * a.iterations, "{name}: the filter {} against {}", b.iterations, a.iterations);
     }
     assert_ne!(one("hs027", PUBLISHED, &without).status, SqpStatus::Converged);
 }

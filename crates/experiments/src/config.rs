@@ -28,11 +28,15 @@ pub struct CollocationConfig {
     /// Evaluate the intervals in parallel, default false (the problem is small).
     pub parallel: bool,
     /// Solve from several structured starts in parallel and keep the best
-    /// converged optimum (`cargo xtask optimize` and the library's starts
-    /// from the default guess), default true; false: the inverse-dynamics
-    /// guess alone, which at 0.5 m/s converges in 46 iterations (0.12 s
-    /// against 0.73 s for the four starts) to the worse optimum J =
-    /// 7.196186 (the swing knee flexing twice) instead of 7.178630.
+    /// converged optimum (`cargo xtask optimize`, and every library point,
+    /// where the neighbour's gait joins them), default true; false: the
+    /// inverse-dynamics guess alone (or the neighbour's gait alone), which
+    /// at 0.5 m/s converges in 14 iterations (0.07 s against 0.16 s for the
+    /// four starts) to the same optimum J = 7.178630; the multi-start also
+    /// finds the other one (J = 7.196186, the swing knee flexing twice), and
+    /// in the library keeps the better where the neighbour's gait alone
+    /// reaches the worse (17 of the 35 gaits of the default grid, up to
+    /// 26% lower J).
     pub multi_start: bool,
     /// Speed offsets [m/s] of the continuation starts of the multi-start:
     /// the gait at `v + dv` from its default guess, then at `v` from that.
@@ -93,7 +97,8 @@ pub enum ModelSelection {
 #[serde(rename_all = "snake_case")]
 pub enum Continuation {
     /// Rings outward from the desired speed on flat ground, each point from
-    /// its nearest solved neighbour first.
+    /// its nearest solved neighbour (with `collocation.multi_start`, that
+    /// gait and the structured starts, the best kept).
     Always,
     /// Every point from the default guess, all at once, then from its
     /// nearest solved neighbour where that fails: faster, but it keeps other

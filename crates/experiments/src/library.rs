@@ -104,12 +104,19 @@ fn rejection(g: &GaitFile) -> Option<String> {
 }
 
 /// Solves one grid point from each start in turn until a gait is kept
-/// (`None`: the default guess).
+/// (`None`: the default guess). With `collocation.multi_start` a neighbour
+/// joins the multi-start's structured starts, which are the default guess,
+/// so the first start alone is solved: the best of the neighbour and the
+/// structured starts is kept.
 fn solve_point(cfg: &Config, speed: f64, slope: f64, starts: &[Option<&GaitFile>]) -> (Option<GaitFile>, Vec<String>) {
     let mut why = Vec::new();
+    let starts = if cfg.collocation.multi_start { &starts[..starts.len().min(1)] } else { starts };
     for start in starts {
         let (name, guess) = match start {
-            Some(n) => (format!("the neighbour ({} m/s, {} deg)", n.speed, n.slope_degrees), Some(trajectory_of(n))),
+            Some(n) => {
+                let name = format!("the neighbour ({} m/s, {} deg)", n.speed, n.slope_degrees);
+                (name.clone(), Some((name, trajectory_of(n))))
+            }
             None => ("the default guess".to_string(), None),
         };
         match optimize::optimize_gait_from(cfg, speed, slope, guess, &Quiet) {

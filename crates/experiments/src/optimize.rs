@@ -18,23 +18,26 @@ pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, rep: &dyn Reporte
     optimize_gait_from(cfg, speed, slope_deg, None, rep)
 }
 
-/// [`optimize_gait`] from a given collocation guess (`None`: the default
-/// inverse-dynamics guess), e.g. a neighbouring gait for continuation.
+/// [`optimize_gait`] with one more collocation start, `guess` (its label
+/// and trajectory, e.g. a neighbouring gait for continuation): with
+/// `collocation.multi_start` it joins the structured starts and the best is
+/// kept, without it the SQP runs from `guess` alone. `None`: the structured
+/// starts only.
 pub fn optimize_gait_from(
     cfg: &Config,
     speed: f64,
     slope_deg: f64,
-    guess: Option<PeriodicTrajectory<NX, NU>>,
+    guess: Option<(String, PeriodicTrajectory<NX, NU>)>,
     rep: &dyn Reporter,
 ) -> crate::Result<GaitFile> {
     let v = rep.wants_lines();
     let robot = pipeline::robot(cfg, speed, slope_deg)?;
     let (traj, sqp, fine_cost, stage_one) = match guess {
-        Some(guess) => {
+        Some((_, guess)) if !cfg.collocation.multi_start => {
             let (t, s, f) = single_start(&robot, cfg, &guess, rep)?;
             (t, s, f, None)
         }
-        None => {
+        given => {
             if v {
                 rep.line(&format!(
                     "stage 1: periodic gait by sparse SQP (N = {}, {} RK4 substeps, v_d = {speed} m/s, slope {slope_deg} deg), {}",
@@ -47,7 +50,7 @@ pub fn optimize_gait_from(
                     }
                 ));
             }
-            let one = pipeline::multi_start_collocation(&robot, cfg)?;
+            let one = pipeline::multi_start_collocation_with(&robot, cfg, given)?;
             if v {
                 rep.line(&format!(
                     "  {:>12} {:>9} {:>9} {:>5} {:>9} {:<26} {:<16} starts",

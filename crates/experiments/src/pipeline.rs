@@ -427,10 +427,25 @@ fn rank(s: &SqpSolution) -> (u8, f64) {
 /// feasible, then the lowest J. With `collocation.multi_start = false`,
 /// the inverse-dynamics guess alone.
 pub fn multi_start_collocation(robot: &WalkingProblem, cfg: &Config) -> crate::Result<StageOne> {
+    multi_start_collocation_with(robot, cfg, None)
+}
+
+/// [`multi_start_collocation`] with one more start, `given` (its label and
+/// guess, e.g. a neighbouring gait of a library), first in the list: the
+/// best of it and the structured starts is kept (a tie goes to `given`).
+/// With `collocation.multi_start = false`, `given` alone.
+pub fn multi_start_collocation_with(
+    robot: &WalkingProblem,
+    cfg: &Config,
+    given: Option<(String, PeriodicTrajectory<NX, NU>)>,
+) -> crate::Result<StageOne> {
     use rayon::prelude::*;
     let t0 = std::time::Instant::now();
     let speed = robot.task.cost().desired_speed;
     let mut list = starts(robot, cfg, speed)?;
+    if let Some((label, guess)) = given {
+        list.insert(0, (label, guess, None));
+    }
     if !cfg.collocation.multi_start {
         list.truncate(1);
     }
