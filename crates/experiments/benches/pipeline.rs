@@ -26,6 +26,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("gait solve N=20 (SQP from the default guess)", |b| {
         b.iter(|| black_box(pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid").1.objective))
     });
+    g.bench_function("stage 1: the multi-start, four starts in parallel, the best kept", |b| {
+        b.iter(|| black_box(pipeline::multi_start_collocation(&robot, &cfg).expect("valid").sqp.objective))
+    });
     let (traj, sqp, _) = pipeline::run_collocation(&robot, &cfg, &guess, &mut |_| true).expect("valid");
     let (xs, us, dt) =
         pipeline::interpolate(&robot, &traj, cfg.ddp.grid).expect("the grid is a multiple of the intervals");
