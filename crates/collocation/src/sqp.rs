@@ -1139,9 +1139,9 @@ enum Next {
 /// Each iteration runs the phases in order: the stopping criteria
 /// ([`SqpStatus`]), the restoration phase when the violation has stalled,
 /// the convexification of the QP's Hessian, the direction from the QP chain
-/// (regular QP, then the elastic QP), the line search on the l1 merit
-/// function with a second-order correction, and the update of the
-/// multipliers and the step box.
+/// (regular QP, then the elastic QP), the line search (the filter or the l1
+/// merit function, [`LineSearch`]) with a second-order correction, and the
+/// update of the multipliers and the step box.
 pub fn solve<P: NlpProblem>(
     problem: &mut P,
     w0: &[f64],
@@ -1546,8 +1546,9 @@ fn compute_direction<P: NlpProblem>(
     Ok(Some(Direction { d: x[..n].to_vec(), y: z[..m].to_vec(), z_up, z_lo, qp_iterations, elastic, linear_violation }))
 }
 
-/// The line search on the l1 merit function `f + nu |c|_1` along the
-/// direction, with a second-order correction of a rejected full step.
+/// The backtracking line search along the direction, each trial judged by
+/// [`accepts`], with a second-order correction of a rejected full step; a
+/// filter search that finds no step from an infeasible point restores.
 fn try_step<P: NlpProblem>(
     sqp: &mut Sqp<'_, P>,
     qps: &mut Subproblems,
