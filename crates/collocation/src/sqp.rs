@@ -222,8 +222,9 @@ pub enum Convexification {
     /// The element-wise projection far from the solution (until a full step
     /// ends with a violation below 1e-6 and a stationarity below 1e-4, and
     /// after any backtracked step); near it keep the exact Lagrangian
-    /// Hessian `H` and add `rho A_S^T A_S` with the smallest `rho` (a factor-10 ladder) for which a sparse Cholesky
-    /// factorisation (faer) of the QP Hessian succeeds. On the QP's equality
+    /// Hessian `H` and add `rho A_S^T A_S` with the smallest `rho` (a
+    /// factor-10 ladder) for which a sparse Cholesky factorisation (faer) of
+    /// the QP Hessian succeeds. On the QP's equality
     /// constraints `rho |J_E d + c_E|^2 = 0`, so the QP's solution is that of
     /// the exact-Hessian QP whenever the reduced Hessian is positive definite:
     /// this keeps SQP's fast local convergence. Where no `rho <= max_augmentation`
