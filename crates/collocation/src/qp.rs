@@ -80,10 +80,6 @@ pub(crate) trait QpBackend {
 
     /// A solution another backend of the chain found for the same QP.
     fn observe(&mut self, _solution: &QpSolution) {}
-
-    /// Forgets what was built for earlier data (clarabel's equilibration,
-    /// which a numerical failure can show to be wrong for the current data).
-    fn reset(&mut self) {}
 }
 
 /// The active-set shortcut ([`crate::active_set`]) as a backend: it answers
@@ -187,10 +183,6 @@ impl BackendChain {
         }
         Err(Error::Qp("every QP backend declined the QP".into()))
     }
-
-    pub(crate) fn reset(&mut self) {
-        self.links.iter_mut().for_each(|b| b.reset());
-    }
 }
 
 #[cfg(test)]
@@ -231,8 +223,7 @@ mod tests {
         assert_eq!(second.backend, Backend::ActiveSetShortcut, "clarabel's active set solves the same QP");
         assert_eq!(second.iterations, 0);
         assert_optimum(&second);
-        // a reset forgets clarabel's set-up, not the shortcut's working set
-        chain.reset();
+        // the working set stays for the next QP on the pattern
         assert_eq!(chain.solve(qp, &set).unwrap().backend, Backend::ActiveSetShortcut);
     }
 

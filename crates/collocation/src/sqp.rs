@@ -1511,7 +1511,6 @@ fn compute_direction<P: NlpProblem>(
                 let pe = cvx.projected.get_or_insert_with(|| sqp.projected_elements());
                 qp.fill_p(pe, &sqp.element_vars, n, cvx.reg, 0.0, None);
                 mem.model = HessianModel::Projected;
-                qp.backends.reset();
             }
         }
     }
