@@ -244,7 +244,8 @@ impl Biped {
     pub fn kinematics(&self, x: &SVector<f64, 10>) -> Kinematics {
         let (th, om) = model::absolute_state(x);
         let ch = &self.chain;
-        let pt = |l: &[f64; 5]| PointState { pos: ch.point(l, &th), vel: ch.point_velocity(l, &th, &om) };
+        let tr = model::Trig::new(&th);
+        let pt = |l: &[f64; 5]| PointState { pos: model::point(l, &tr), vel: model::point_velocity(l, &tr, &om) };
         let com_l: [f64; 5] = std::array::from_fn(|k| ch.b[k] / ch.total_mass);
         Kinematics {
             hip: pt(&ch.hip),
@@ -280,8 +281,9 @@ impl Biped {
     pub fn contact(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>) -> Contact {
         let (th, om) = model::absolute_state(x);
         let tau = model::torques_to_absolute(u.as_slice());
-        let al = self.chain.accel_abs(&th, &om, &tau);
-        let f = self.chain.ground_force(&th, &om, &al);
+        let tr = model::Trig::new(&th);
+        let al = self.chain.accel_trig(&tr, &om, &tau);
+        let f = self.chain.ground_force_trig(&tr, &om, &al);
         let (n, t) = self.ground_frame();
         let normal = f[0] * n[0] + f[1] * n[1];
         let tangential = f[0] * t[0] + f[1] * t[1];

@@ -258,7 +258,8 @@ impl HybridSystem<10, 5> for Biped {
     }
 
     fn guard_enabled(&self, x: &SVector<f64, 10>) -> bool {
-        self.kinematics(x).swing_foot.pos[0] > 0.0
+        let th = model::to_absolute(&x.as_slice()[..5]);
+        self.chain().point(&self.chain().swing_foot, &th)[0] > 0.0
     }
 }
 
@@ -520,7 +521,8 @@ impl SimulationModel<10, 5> for Biped {
 
     /// The new stance ankle: the swing foot at the impact.
     fn next_frame(&self, frame: &[f64; 2], x_minus: &SVector<f64, 10>) -> [f64; 2] {
-        let foot = self.kinematics(x_minus).swing_foot.pos;
+        let th = model::to_absolute(&x_minus.as_slice()[..5]);
+        let foot = self.chain().point(&self.chain().swing_foot, &th);
         [frame[0] + foot[0], frame[1] + foot[1]]
     }
 

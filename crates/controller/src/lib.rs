@@ -28,6 +28,7 @@ use std::num::NonZero;
 use hybrid_core::{Policy, PolicyContext};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{SMatrix, SVector};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim::{SimSettings, Simulator};
 
@@ -514,7 +515,7 @@ impl<P: Policy<NX, NU>, const NX: usize, const NU: usize> Policy<NX, NU> for Sam
     }
 
     fn next_sample(&self, time_since_event: f64) -> Option<f64> {
-        Some(((time_since_event / self.period + 1e-9).floor() + 1.0) * self.period)
+        Some(next_grid_sample(time_since_event, self.period))
     }
 }
 
@@ -605,6 +606,9 @@ impl<const NQ: usize, const NX: usize, const NU: usize> Policy<NX, NU> for PdSer
 #[derive(Debug, Clone)]
 pub struct LibraryController<const NX: usize, const NU: usize> {
     inner: LocalModelController<NX, NU>,
+    /// The models' states by component (`columns[j * n + i]` is component
+    /// `j` of model `i`), for the within-gait nearest search.
+    columns: Vec<f64>,
     gait_of_model: Vec<usize>,
     gait_dt: Vec<f64>,
     gait_start: Vec<usize>,
@@ -688,8 +692,12 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         }
         gait_start.push(models.len());
         let inner = LocalModelController::with_options(models, metric, selection)?;
+        let n = inner.models.len();
+        let columns = (0..NX).flat_map(|j| inner.models.iter().map(move |m| m.x[j])).collect::<Vec<_>>();
+        debug_assert_eq!(columns.len(), NX * n);
         Ok(Self {
             inner,
+            columns,
             gait_of_model,
             gait_dt,
             gait_start,
@@ -779,6 +787,56 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         (0..self.num_gaits()).map(|g| self.start_score(g, x)).fold(f64::INFINITY, f64::min)
     }
 
+    /// The model of gait `g` nearest to `x` in the controller's metric (the
+    /// first of equally near ones), by brute force over the gait's models in
+    /// blocks of [`NEAREST_BLOCK`] that the compiler vectorises; the same
+    /// squared distances as [`LocalModelController::distance2`], bit for bit.
+    pub fn nearest_in_gait(&self, g: usize, x: &SVector<f64, NX>) -> usize {
+        let (start, end) = (self.gait_start[g], self.gait_start[g + 1]);
+        let n = self.inner.models.len();
+        let w = &self.inner.weights;
+        let mut best = (start, f64::INFINITY);
+        let mut first = true;
+        let mut i0 = start;
+        while i0 < end {
+            let len = (end - i0).min(NEAREST_BLOCK);
+            let mut acc = [0.0f64; NEAREST_BLOCK];
+            for j in 0..NX {
+                let col = &self.columns[j * n + i0..j * n + i0 + len];
+                // a short last block is padded with x itself (distance 0, ignored)
+                let mut padded = [x[j]; NEAREST_BLOCK];
+                let block: &[f64; NEAREST_BLOCK] = match col.try_into() {
+                    Ok(b) => b,
+                    Err(_) => {
+                        padded[..len].copy_from_slice(col);
+                        &padded
+                    }
+                };
+                let (xj, wj) = (x[j], w[j]);
+                for k in 0..NEAREST_BLOCK {
+                    let d = (block[k] - xj) * wj;
+                    acc[k] += d * d;
+                }
+            }
+            for (k, d) in acc[..len].iter().enumerate() {
+                if first || d.total_cmp(&best.1).is_lt() {
+                    best = (i0 + k, *d);
+                    first = false;
+                }
+            }
+            i0 += len;
+        }
+        best.0
+    }
+
+    /// A policy that walks gait `g` (nearest model within it, sampled at the
+    /// gait's grid step) whatever the state, as the per-step mode does after
+    /// [`Self::choose_gait`], borrowing the library: the predictions of
+    /// [`LookaheadLibrary`].
+    pub fn walk_gait(&self, g: usize) -> GaitWalker<'_, NX, NU> {
+        GaitWalker { library: self, gait: g.min(self.gait_dt.len() - 1) }
+    }
+
     /// The gait of the model applied last.
     pub fn last_gait(&self) -> usize {
         self.last_gait
@@ -810,18 +868,42 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
                 g
             }
         };
-        let range = self.gait_start[gait]..self.gait_start[gait + 1];
-        let i = range
-            .min_by(|a, b| self.inner.distance2(*a, x).total_cmp(&self.inner.distance2(*b, x)))
-            .unwrap_or(self.gait_start[gait]);
+        let i = self.nearest_in_gait(gait, x);
         self.inner.last_model = i;
         self.last_gait = gait;
         self.inner.control_of(i, x)
     }
 
     fn next_sample(&self, time_since_event: f64) -> Option<f64> {
-        let period = self.gait_dt[self.last_gait];
-        Some(((time_since_event / period + 1e-9).floor() + 1.0) * period)
+        Some(next_grid_sample(time_since_event, self.gait_dt[self.last_gait]))
+    }
+}
+
+/// The first multiple of `period` after `time_since_event` (a sample
+/// exactly on the grid, to 1e-9 of a period, counts as taken).
+fn next_grid_sample(time_since_event: f64, period: f64) -> f64 {
+    ((time_since_event / period + 1e-9).floor() + 1.0) * period
+}
+
+/// Models per block of [`LibraryController::nearest_in_gait`].
+pub const NEAREST_BLOCK: usize = 8;
+
+/// One gait of a [`LibraryController`], walked whatever the state
+/// ([`LibraryController::walk_gait`]).
+#[derive(Debug, Clone, Copy)]
+pub struct GaitWalker<'a, const NX: usize, const NU: usize> {
+    library: &'a LibraryController<NX, NU>,
+    gait: usize,
+}
+
+impl<const NX: usize, const NU: usize> Policy<NX, NU> for GaitWalker<'_, NX, NU> {
+    fn control(&mut self, _t: f64, x: &SVector<f64, NX>, _ctx: &PolicyContext) -> SVector<f64, NU> {
+        let i = self.library.nearest_in_gait(self.gait, x);
+        self.library.inner.control_of(i, x)
+    }
+
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        Some(next_grid_sample(time_since_event, self.library.gait_dt[self.gait]))
     }
 }
 
@@ -851,7 +933,6 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
 #[derive(Clone)]
 pub struct LookaheadLibrary<Sys: hybrid_core::SimulationModel<NX, NU>, const NX: usize, const NU: usize> {
     applied: LibraryController<NX, NU>,
-    model: LibraryController<NX, NU>,
     system: Sys,
     settings: SimSettings,
     decided_at: Option<usize>,
@@ -915,7 +996,6 @@ where
         settings.validate().map_err(|e| Error::Invalid(e.to_string()))?;
         let applied = library.per_step();
         Ok(Self {
-            model: applied.clone(),
             applied,
             system,
             settings: SimSettings { record: false, ..settings },
@@ -990,19 +1070,13 @@ where
     /// `time_since_event` after the impact, with gait `g` (infinity if it
     /// falls), whether it passes the step check, and the predicted states at
     /// the simulator's steps (empty unless recording).
-    pub fn predict(
-        &mut self,
-        g: usize,
-        x: &SVector<f64, NX>,
-        time_since_event: f64,
-    ) -> (f64, bool, Vec<SVector<f64, NX>>) {
+    pub fn predict(&self, g: usize, x: &SVector<f64, NX>, time_since_event: f64) -> (f64, bool, Vec<SVector<f64, NX>>) {
         let Ok(sim) = Simulator::new(&self.system, self.settings) else {
             return (f64::INFINITY, false, Vec::new());
         };
-        self.model.choose_gait(g, 0);
-        let horizon = self.horizon_periods * self.model.gait_period(g);
+        let horizon = self.horizon_periods * self.applied.gait_period(g);
         let start = sim::Start { state: *x, time_since_event };
-        let run = sim.run_from(&mut self.model, start, sim::Until::next_event(horizon), &[]);
+        let run = sim.run_from(&mut self.applied.walk_gait(g), start, sim::Until::next_event(horizon), &[]);
         if run.outcome.survived() && run.events.len() == 1 {
             let passes = self.step_check.as_ref().is_none_or(|c| c(&run));
             (self.applied.nearest_start_score(&run.final_state), passes, run.states)
@@ -1013,7 +1087,7 @@ where
 
     fn choose(&mut self, x: &SVector<f64, NX>, ctx: &PolicyContext) -> Option<usize> {
         let mut predicted: Vec<(f64, bool, Vec<SVector<f64, NX>>)> =
-            (0..self.applied.num_gaits()).map(|g| self.predict(g, x, ctx.time_since_event)).collect();
+            (0..self.applied.num_gaits()).into_par_iter().map(|g| self.predict(g, x, ctx.time_since_event)).collect();
         let any_passes = predicted.iter().any(|p| p.1);
         // a step that fails the check counts as falling when another passes it
         let scores: Vec<f64> =

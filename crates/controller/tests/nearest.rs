@@ -46,6 +46,39 @@ fn kd_tree_nearest_is_the_nearest_model_in_the_metric() {
 }
 
 #[test]
+fn the_within_gait_search_finds_the_first_nearest_model_of_the_gait() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let w = [1.0, 2.0, 0.5, 1.0, 1.0, 0.1, 0.2, 0.3, 0.1, 0.1];
+    // gait sizes below, at and across the search's block of 8, and a gait
+    // whose models repeat (equally near: the first must be taken)
+    let mut gaits: Vec<(f64, Vec<LocalModel<10, 5>>)> =
+        [1, 7, 8, 9, 17, 100].iter().map(|n| (0.01, random_models(&mut rng, *n))).collect();
+    let twice = random_models(&mut rng, 5);
+    gaits.push((0.01, twice.iter().chain(&twice).cloned().collect()));
+    let lib =
+        controller::LibraryController::new(gaits.clone(), Metric::Weighted(w.to_vec()), Selection::Nearest).unwrap();
+    let scale = SVector::<f64, 10>::from(w);
+    let mut offset = 0;
+    for (g, (_, models)) in gaits.iter().enumerate() {
+        for k in 0..300 {
+            // random states, and the gait's own model states (distance 0)
+            let q: SVector<f64, 10> =
+                if k % 3 == 0 { models[k % models.len()].x } else { SVector::from_fn(|_, _| rng.gen_range(-1.5..1.5)) };
+            let d: Vec<f64> = models.iter().map(|m| (m.x - q).component_mul(&scale).norm_squared()).collect();
+            let least = d.iter().copied().fold(f64::INFINITY, f64::min);
+            let first = d.iter().position(|v| *v <= least * (1.0 + 1e-12)).unwrap();
+            let i = lib.nearest_in_gait(g, &q) - offset;
+            assert!(i < models.len(), "gait {g}: model {i} is outside the gait");
+            assert!(d[i] <= least * (1.0 + 1e-12), "gait {g}: model {i} at {} but {least} is the least", d[i]);
+            if k % 3 == 0 || g == gaits.len() - 1 {
+                assert_eq!(i, first, "gait {g}: equally near models, the first is taken");
+            }
+        }
+        offset += models.len();
+    }
+}
+
+#[test]
 fn on_the_nominal_states_the_nominal_torques_come_out() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let models = random_models(&mut rng, 300);
