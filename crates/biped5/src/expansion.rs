@@ -80,8 +80,11 @@ impl Expansion {
             r[k] = tau[k] - h;
         }
         let mut ldl = m;
-        // A o C is a Gram matrix plus a positive diagonal: positive definite.
-        ldl_factor(&mut ldl).expect("the mass matrix of a chain with positive inertias is positive definite");
+        // A o C is a Gram matrix plus a positive diagonal: positive definite
+        // for finite angles; non-finite ones give a NaN expansion
+        if ldl_factor(&mut ldl).is_err() {
+            ldl = [[f64::NAN; NQ]; NQ];
+        }
         let mut alpha = r;
         ldl_solve(&ldl, &mut alpha);
 

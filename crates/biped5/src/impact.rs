@@ -105,8 +105,11 @@ impl Biped {
             }
             me[5 + r][5 + r] = S::from(ch.total_mass);
         }
-        // the floating chain's mass matrix is positive definite (positive masses and inertias)
-        ldl_factor(&mut me).expect("the 7-DoF mass matrix is positive definite");
+        // the floating chain's mass matrix is positive definite (positive
+        // masses and inertias) for finite angles; non-finite ones give NaN
+        if ldl_factor(&mut me).is_err() {
+            me = [[S::from(f64::NAN); 7]; 7];
+        }
         // Y = M_e^{-1} J^T, J = [J_q, I]
         let mut y = [[S::zero(); 7]; 2];
         for r in 0..2 {

@@ -150,7 +150,9 @@ impl Chain {
         self.accel_trig(&Trig::new(th), om, tau)
     }
 
-    /// [`Chain::accel_abs`] from the sines and cosines of the angles.
+    /// [`Chain::accel_abs`] from the sines and cosines of the angles;
+    /// non-finite ones (a state that overflowed) give NaN accelerations,
+    /// which the integrators' callers test for.
     pub fn accel_trig<S: Scalar>(&self, t: &Trig<S>, om: &[S; NQ], tau: &[S; NQ]) -> [S; NQ] {
         let mut m = self.mass_matrix_trig(t);
         let h = self.bias_trig(t, om);
@@ -159,9 +161,12 @@ impl Chain {
             r[k] = tau[k] - h[k];
         }
         // M_theta = A o C is symmetric positive definite for positive masses
-        // and inertias (it is a Gram matrix plus a positive diagonal).
-        spd_solve(&mut m, &mut r).expect("the mass matrix of a chain with positive inertias is positive definite");
-        r
+        // and inertias (it is a Gram matrix plus a positive diagonal) and
+        // finite angles, so the solve fails only on non-finite sines and cosines
+        match spd_solve(&mut m, &mut r) {
+            Ok(()) => r,
+            Err(_) => [S::from(f64::NAN); NQ],
+        }
     }
 
     /// Position of a point with coefficients `l` (step frame, stance ankle at the origin).

@@ -251,3 +251,21 @@ fn the_hip_position_alone_is_the_kinematics_hip() {
         assert_eq!(robot.hip_position(&x), robot.kinematics(&x).hip.pos);
     }
 }
+
+#[test]
+fn a_non_finite_state_gives_nan_not_a_panic() {
+    let b = Biped::default();
+    let u = SVector::<f64, 5>::repeat(1.0);
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        for i in [0, 3, 7] {
+            let mut x = SVector::<f64, 10>::repeat(0.1);
+            x[i] = bad;
+            assert!(b.flow(&x, &u).iter().skip(5).any(|v| v.is_nan()), "flow at x[{i}] = {bad}");
+            if i < 5 {
+                let imp = b.impact(&x);
+                assert!(imp.x_plus.iter().any(|v| v.is_nan()), "impact at x[{i}] = {bad}");
+                assert!(b.contact(&x, &u).normal.is_nan(), "contact at x[{i}] = {bad}");
+            }
+        }
+    }
+}
