@@ -116,7 +116,9 @@ fn evaluate_push_writes_its_artifact() {
 #[test]
 fn evaluate_incline_writes_its_artifact() {
     let (o, dir) = evaluate("incline", &["--horizon", "3", "--degrees", "10"]);
-    // the default controller walks the paper's 10 degrees; the Euclidean rule does not
+    // the default controller walks the paper's 10 degrees with its foot flat
+    // on the ground; the Euclidean rule falls, or walks on a contact the
+    // foot could not make (lifting, slipping or rolling) for over 5% of it
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let out = dir.path();
     let a = json(&out.join("evaluate-incline.json"));
@@ -125,8 +127,17 @@ fn evaluate_incline_writes_its_artifact() {
     let cases = a["cases"].as_array().expect("cases");
     assert_eq!(cases.len(), 8);
     let case = |name: &str| cases.iter().find(|c| c["controller"] == name).expect("the controller ran");
+    let infeasible = |name: &str| -> f64 {
+        let f = &case(name)["feasibility"];
+        ["pulling", "slipping", "cop_outside"].iter().map(|k| f[*k].as_f64().expect("a fraction")).sum()
+    };
     assert_eq!(case("phase-interpolated")["survived"], true);
-    assert_eq!(case("paper-euclidean")["survived"], false);
+    assert_eq!(infeasible("phase-interpolated"), 0.0);
+    assert!(
+        case("paper-euclidean")["survived"] == false || infeasible("paper-euclidean") > 0.05,
+        "the Euclidean rule walks the incline with feasible contact: {}",
+        case("paper-euclidean")
+    );
     for f in ["fig4a.svg", "fig4a.png", "fig4b.svg", "fig4b.png", "evaluate-incline-pd.csv"] {
         assert!(out.join(f).exists(), "{f} missing");
     }

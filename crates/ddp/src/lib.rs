@@ -43,8 +43,9 @@
 //! * quadratic penalties on the constraints (4), (10)-(12): path constraints,
 //!   state and control bounds, node constraints, the guard at the end of the
 //!   period, the impact admissibility constraints and the periodicity
-//!   `H(x_N) = x_0`, and small quadratic penalties on the deviation from the
-//!   starting trajectory.
+//!   `H(x_N) = x_0`, and proximal penalties on the deviation from the
+//!   starting trajectory (off in the iterations by default, on in the pass
+//!   that gives the local models).
 //!
 //! The result holds the local models `(x_bar_k, u_bar_k, K_k, V_x, V_xx)` of
 //! eq. (29) and the Floquet multipliers of the closed loop ([`floquet_multipliers`]).
@@ -100,9 +101,15 @@ pub struct Penalties {
     pub impact: f64,
     /// Periodicity `|H(x_N) - x_0|^2`. Default 1e5.
     pub periodicity: f64,
-    /// Deviation of the states from the starting trajectory. Default 1e-3.
+    /// Deviation of the states from the starting trajectory: a proximal
+    /// term, which pulls each phase's fixed point towards the trajectory the
+    /// phase started from (a phase started anew then goes on from where the
+    /// last one stopped). Default 0: the iterations solve the stated
+    /// problem. In the feedback-model pass, whose start is the solution, it
+    /// adds only `deviation_state * I` to each node's `Q_xx`.
     pub deviation_state: f64,
-    /// Deviation of the controls from the starting trajectory. Default 1e-6.
+    /// Deviation of the controls from the starting trajectory (proximal, as
+    /// [`Self::deviation_state`]). Default 0.
     pub deviation_control: f64,
 }
 
@@ -116,8 +123,8 @@ impl Default for Penalties {
             guard: 1e2,
             impact: 1e4,
             periodicity: 1e5,
-            deviation_state: 1e-3,
-            deviation_control: 1e-6,
+            deviation_state: 0.0,
+            deviation_control: 0.0,
         }
     }
 }
@@ -164,9 +171,12 @@ pub struct DdpSettings {
     pub full_phase_max_iterations: usize,
     /// Penalty weights of the final backward pass that gives the local models
     /// (the feedback law); `None` keeps the solver's. Default: the solver's
-    /// with periodicity and guard weights of 1e2: the periodicity penalty
+    /// with periodicity and guard weights of 1e2 (the periodicity penalty
     /// enters `V_xx` at the wrap, and the iterations' 1e5 would dominate the
-    /// feedback gains.
+    /// feedback gains) and deviation weights of 1e-3 (states) and 1e-6
+    /// (controls), which at the solution regularise each node's `Q_xx` and
+    /// `Q_uu`: without them the biped's controllers survive 138 of 170 pushes
+    /// of the basin figure instead of 163 (RESULTS.md, stage 2).
     pub feedback_penalties: Option<Penalties>,
     /// The Jacobian that pulls the value back through the impact in the
     /// backward pass that gives the local models of the result (the feedback
@@ -263,7 +273,13 @@ impl Default for DdpSettings {
             second_order: true,
             gauss_newton_warmup: true,
             full_phase_max_iterations: 60,
-            feedback_penalties: Some(Penalties { periodicity: 1e2, guard: 1e2, ..Penalties::default() }),
+            feedback_penalties: Some(Penalties {
+                periodicity: 1e2,
+                guard: 1e2,
+                deviation_state: 1e-3,
+                deviation_control: 1e-6,
+                ..Penalties::default()
+            }),
             impact_jacobian: ImpactJacobian::Saltation,
             max_sweeps: 60,
             sweeps_per_iteration: 1,

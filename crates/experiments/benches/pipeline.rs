@@ -66,6 +66,20 @@ fn bench(c: &mut Criterion) {
     g.bench_function("DDP N=100: whole refinement from the collocation gait (default settings)", |b| {
         b.iter(|| black_box(pipeline::run_ddp(&robot, &cfg, &problem, &mut |_| true).expect("valid").iterations))
     });
+    // the same refinement with proximal terms in the iterations
+    // (configs/ddp-proximal.toml): each phase stops nearer its start
+    let mut proximal = cfg.ddp.solver.clone();
+    proximal.penalties.deviation_state = 1e-3;
+    proximal.penalties.deviation_control = 1e-6;
+    let k = ddp::solve_periodic(&robot, &problem, &proximal, &mut |_| true).expect("valid").iterations;
+    g.bench_function(
+        format!("DDP N=100: whole refinement with proximal terms in the iterations ({k} iterations)"),
+        |b| {
+            b.iter(|| {
+                black_box(ddp::solve_periodic(&robot, &problem, &proximal, &mut |_| true).expect("valid").iterations)
+            })
+        },
+    );
     let floquet = ddp::floquet_multipliers(&robot, &d.models, &d.states[d.states.len() - 1], dt);
     let file = pipeline::gait_file(&robot, &cfg, &traj, &sqp, &d, &floquet);
     g.finish();
