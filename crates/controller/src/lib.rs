@@ -692,9 +692,7 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         }
         gait_start.push(models.len());
         let inner = LocalModelController::with_options(models, metric, selection)?;
-        let n = inner.models.len();
-        let columns = (0..NX).flat_map(|j| inner.models.iter().map(move |m| m.x[j])).collect::<Vec<_>>();
-        debug_assert_eq!(columns.len(), NX * n);
+        let columns = (0..NX).flat_map(|j| inner.models.iter().map(move |m| m.x[j])).collect();
         Ok(Self {
             inner,
             columns,
