@@ -941,6 +941,7 @@ pub struct LookaheadLibrary<Sys: hybrid_core::SimulationModel<NX, NU>, const NX:
     /// Every decision, in order.
     pub decisions: Vec<LookaheadDecision>,
     step_check: Option<StepCheck<NX, NU, Sys::Frame>>,
+    step_watch: Option<StepCheck<NX, NU, Sys::Frame>>,
     redecide_threshold: Option<f64>,
     plan: Option<(f64, Vec<SVector<f64, NX>>)>,
     preference: Option<(Vec<usize>, f64)>,
@@ -973,6 +974,7 @@ impl<Sys: hybrid_core::SimulationModel<NX, NU>, const NX: usize, const NU: usize
             .field("margin", &self.margin)
             .field("horizon_periods", &self.horizon_periods)
             .field("step_check", &self.step_check.is_some())
+            .field("step_watch", &self.step_watch.is_some())
             .field("decisions", &self.decisions.len())
             .field("redecide_threshold", &self.redecide_threshold)
             .field("preference", &self.preference)
@@ -1003,6 +1005,7 @@ where
             horizon_periods: 3.0,
             decisions: Vec::new(),
             step_check: None,
+            step_watch: None,
             redecide_threshold: None,
             plan: None,
             preference: None,
@@ -1015,6 +1018,19 @@ where
     pub fn step_check(mut self, check: StepCheck<NX, NU, Sys::Frame>) -> Self {
         self.settings.record = true;
         self.step_check = Some(check);
+        self
+    }
+
+    /// The step check's early form, shown the recorded prediction after
+    /// every sample ([`Simulator::run_watched`]): `false` stops the
+    /// prediction as one that fails the check. It must return `false` only
+    /// for a run that [`Self::step_check`] fails whatever the rest of the
+    /// step (e.g. a contact violation that has already lasted too long).
+    /// A stopped step cannot be chosen while another passes the check, and
+    /// if none passes, the stopped ones are simulated again to the end for
+    /// their scores: the decisions are those of the check alone.
+    pub fn step_watch(mut self, watch: StepCheck<NX, NU, Sys::Frame>) -> Self {
+        self.step_watch = Some(watch);
         self
     }
 
@@ -1069,24 +1085,55 @@ where
     /// falls), whether it passes the step check, and the predicted states at
     /// the simulator's steps (empty unless recording).
     pub fn predict(&self, g: usize, x: &SVector<f64, NX>, time_since_event: f64) -> (f64, bool, Vec<SVector<f64, NX>>) {
+        let (score, passes, states, _) = self.prediction(g, x, time_since_event, false);
+        (score, passes, states)
+    }
+
+    /// [`Self::predict`], and whether the step watch stopped it (`watched`
+    /// and a watch set).
+    fn prediction(
+        &self,
+        g: usize,
+        x: &SVector<f64, NX>,
+        time_since_event: f64,
+        watched: bool,
+    ) -> (f64, bool, Vec<SVector<f64, NX>>, bool) {
         let Ok(sim) = Simulator::new(&self.system, self.settings) else {
-            return (f64::INFINITY, false, Vec::new());
+            return (f64::INFINITY, false, Vec::new(), false);
         };
         let horizon = self.horizon_periods * self.applied.gait_period(g);
         let start = sim::Start { state: *x, time_since_event };
-        let run = sim.run_from(&mut self.applied.walk_gait(g), start, sim::Until::next_event(horizon), &[]);
-        if run.outcome.survived() && run.events.len() == 1 {
+        let until = sim::Until::next_event(horizon);
+        let mut walker = self.applied.walk_gait(g);
+        let run = match self.step_watch.as_ref().filter(|_| watched) {
+            Some(w) => sim.run_watched(&mut walker, start, until, &[], &mut |run| w(run)),
+            None => sim.run_from(&mut walker, start, until, &[]),
+        };
+        if matches!(run.outcome, sim::Outcome::Stopped { .. }) {
+            (f64::INFINITY, false, Vec::new(), true)
+        } else if run.outcome.survived() && run.events.len() == 1 {
             let passes = self.step_check.as_ref().is_none_or(|c| c(&run));
-            (self.applied.nearest_start_score(&run.final_state), passes, run.states)
+            (self.applied.nearest_start_score(&run.final_state), passes, run.states, false)
         } else {
-            (f64::INFINITY, false, Vec::new())
+            (f64::INFINITY, false, Vec::new(), false)
         }
     }
 
     fn choose(&mut self, x: &SVector<f64, NX>, ctx: &PolicyContext) -> Option<usize> {
-        let mut predicted: Vec<(f64, bool, Vec<SVector<f64, NX>>)> =
-            (0..self.applied.num_gaits()).into_par_iter().map(|g| self.predict(g, x, ctx.time_since_event)).collect();
-        let any_passes = predicted.iter().any(|p| p.1);
+        let tse = ctx.time_since_event;
+        let watched: Vec<_> =
+            (0..self.applied.num_gaits()).into_par_iter().map(|g| self.prediction(g, x, tse, true)).collect();
+        let any_passes = watched.iter().any(|p| p.1);
+        // with no step passing, the scores of the stopped ones decide: simulate them to the end
+        let mut predicted: Vec<(f64, bool, Vec<SVector<f64, NX>>)> = watched
+            .into_par_iter()
+            .enumerate()
+            .map(
+                |(g, (score, passes, states, stopped))| {
+                    if stopped && !any_passes { self.predict(g, x, tse) } else { (score, passes, states) }
+                },
+            )
+            .collect();
         // a step that fails the check counts as falling when another passes it
         let scores: Vec<f64> =
             predicted.iter().map(|(s, p, _)| if *p || !any_passes { *s } else { f64::INFINITY }).collect();

@@ -164,3 +164,35 @@ fn a_preferred_gait_is_walked_when_its_step_ends_near_enough_to_the_library() {
     assert!(LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().prefer(vec![2], 1.0).is_err());
     assert!(LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().prefer(vec![0], -1.0).is_err());
 }
+
+#[test]
+fn a_step_watch_stops_failing_predictions_and_leaves_the_decisions_alone() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let ball = BouncingBall::default();
+    let x0 = vector![1.0, 0.0];
+    let v0 = take_off_speed(&ball, 0.0, 1.0);
+    let gaits = || vec![gait(0.0, v0), gait(5.0, 1.0), gait(2.0, 2.0)];
+    // the check: the ball never falls faster than `limit` in the step (it
+    // lands at 4.43, 3.10 and 4.0 m/s under u = 0, 5, 2); the watch sees the
+    // same at the newest sample, where a fast one has already failed
+    for limit in [3.5, 1.0] {
+        let check: controller::StepCheck<2, 1, ()> = Arc::new(move |run| run.states.iter().all(|x| x[1].abs() < limit));
+        let stopped = Arc::new(AtomicUsize::new(0));
+        let counter = stopped.clone();
+        let watch: controller::StepCheck<2, 1, ()> = Arc::new(move |run| {
+            let ok = run.states.last().is_none_or(|x| x[1].abs() < limit);
+            if !ok {
+                counter.fetch_add(1, Ordering::Relaxed);
+            }
+            ok
+        });
+        let mut plain = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().step_check(check.clone());
+        let mut watched =
+            LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().step_check(check).step_watch(watch);
+        assert_eq!(first_control(&mut plain, &x0), first_control(&mut watched, &x0), "limit {limit}");
+        assert_eq!(plain.decisions, watched.decisions, "limit {limit}");
+        // two steps fail at 3.5 (one passes), all three at 1.0 (then simulated again for their scores)
+        assert_eq!(stopped.load(Ordering::Relaxed), if limit > 3.0 { 2 } else { 3 }, "limit {limit}");
+    }
+}

@@ -304,6 +304,8 @@ pub fn lookahead_controller(
     let l = &cfg.library;
     let lc = crate::library::controller(lib, cfg, true, Some(slope_deg))?;
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
+    let names = hybrid_core::SimulationModel::output_names(&robot.system);
+    let contact = ContactTest::new(names, cfg).filter(|_| l.lookahead_contact);
     let la = controller::LookaheadLibrary::new(lc, robot.system, cfg.simulation)
         .and_then(|c| c.switch_margin(l.lookahead_margin))
         .and_then(|c| c.redecide((l.lookahead_redecide > 0.0).then_some(l.lookahead_redecide)))
@@ -318,9 +320,10 @@ pub fn lookahead_controller(
             }
         })
         .map_err(|e| crate::bad_input(e.to_string()))?;
-    Ok(if l.lookahead_contact {
-        let (c, grace) = (cfg.clone(), cfg.evaluation.contact_grace);
-        la.step_check(std::sync::Arc::new(move |run| contact_failure(run, &c, grace).is_none()))
+    Ok(if let Some(test) = contact {
+        let grace = cfg.evaluation.contact_grace;
+        la.step_check(std::sync::Arc::new(move |run| test.first_failure(run, grace).is_none()))
+            .step_watch(std::sync::Arc::new(move |run| !test.failing_now(run, grace)))
     } else {
         la
     })
@@ -366,23 +369,65 @@ pub fn feasibility(run: &BipedRun, cfg: &Config) -> Feasibility {
 /// `grace` seconds without interruption: with a real foot it would have
 /// lifted, slipped or rolled. `None` if never.
 pub fn contact_failure(run: &BipedRun, cfg: &Config, grace: f64) -> Option<f64> {
-    let fnorm = run.output("f_normal")?;
-    let ftan = run.output("f_tangential")?;
-    let cop = run.output("cop")?;
-    let mu = cfg.bounds.friction;
-    let d = cfg.bounds.cop_limit;
-    let mut since: Option<f64> = None;
-    for k in 0..fnorm.len() {
-        let bad = fnorm[k] <= 0.0 || ftan[k].abs() > mu * fnorm[k] || cop[k].abs() > d;
-        let t = run.times[k];
-        match (bad, since) {
-            (true, None) => since = Some(t),
-            (true, Some(t0)) if t - t0 > grace => return Some(t),
-            (false, _) => since = None,
-            _ => {}
-        }
+    ContactTest::new(run.output_names, cfg)?.first_failure(run, grace)
+}
+
+/// The contact test of one sample: the foot pulling (`f_n <= 0`), slipping
+/// (`|f_t| > mu f_n`) or rolling (`|x_cop| >` the foot's half length).
+#[derive(Debug, Clone, Copy)]
+struct ContactTest {
+    columns: [usize; 3],
+    mu: f64,
+    cop_limit: f64,
+}
+
+impl ContactTest {
+    /// The test on runs with the outputs `names`; `None` without the contact outputs.
+    fn new(names: &[&str], cfg: &Config) -> Option<Self> {
+        let col = |name: &str| names.iter().position(|n| *n == name);
+        Some(Self {
+            columns: [col("f_normal")?, col("f_tangential")?, col("cop")?],
+            mu: cfg.bounds.friction,
+            cop_limit: cfg.bounds.cop_limit,
+        })
     }
-    None
+
+    /// Whether the contact at sample `k` is infeasible.
+    fn at(&self, run: &BipedRun, k: usize) -> bool {
+        let row = &run.outputs[k * run.output_names.len()..];
+        let [fnorm, ftan, cop] = self.columns.map(|c| row[c]);
+        fnorm <= 0.0 || ftan.abs() > self.mu * fnorm || cop.abs() > self.cop_limit
+    }
+
+    /// [`contact_failure`].
+    fn first_failure(&self, run: &BipedRun, grace: f64) -> Option<f64> {
+        let mut since: Option<f64> = None;
+        for k in 0..run.times.len() {
+            let t = run.times[k];
+            match (self.at(run, k), since) {
+                (true, None) => since = Some(t),
+                (true, Some(t0)) if t - t0 > grace => return Some(t),
+                (false, _) => since = None,
+                _ => {}
+            }
+        }
+        None
+    }
+
+    /// Whether the last sample of `run` ends a stretch of infeasible contact
+    /// longer than `grace`: the time [`contact_failure`] reports, seen as the
+    /// run is recorded, after which the run fails the test whatever follows.
+    fn failing_now(&self, run: &BipedRun, grace: f64) -> bool {
+        let Some(k) = run.times.len().checked_sub(1) else { return false };
+        if !self.at(run, k) {
+            return false;
+        }
+        let mut j = k;
+        while j > 0 && self.at(run, j - 1) {
+            j -= 1;
+        }
+        run.times[k] - run.times[j] > grace
+    }
 }
 
 /// One simulated case.
@@ -1581,4 +1626,63 @@ pub fn compare(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
         rep.line(&format!("wrote {}/evaluate-compare.json", out.display()));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A recorded run whose samples are `bad` (pulling) or not, every 1 ms.
+    fn run_of(bad: &[bool]) -> BipedRun {
+        let names = hybrid_core::SimulationModel::output_names(&biped5::Biped::default());
+        let fnorm = names.iter().position(|n| *n == "f_normal").expect("the biped's outputs");
+        let outputs = bad
+            .iter()
+            // a bad sample pulls (f_n = -1 N), a good one stands on 500 N
+            .flat_map(|b| {
+                (0..names.len()).map(move |i| match (i == fnorm, *b) {
+                    (true, true) => -1.0,
+                    (true, false) => 500.0,
+                    _ => 0.0,
+                })
+            })
+            .collect();
+        sim::Run {
+            times: (0..bad.len()).map(|k| k as f64 * 1e-3).collect(),
+            states: vec![SVector::zeros(); bad.len()],
+            controls: vec![SVector::zeros(); bad.len()],
+            outputs,
+            output_names: names,
+            frames: vec![[0.0; 2]; bad.len()],
+            events: Vec::new(),
+            outcome: sim::Outcome::Completed,
+            final_time: 0.0,
+            final_state: SVector::zeros(),
+            torque_cost: 0.0,
+            peak_control: 0.0,
+            peak_commanded_control: 0.0,
+            saturated_time: 0.0,
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            cases: 300,
+            failure_persistence: None,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(5),
+            ..ProptestConfig::default()
+        })]
+        /// The step watch fires first at the sample whose time the whole-run
+        /// test reports, and never for a run that passes it.
+        #[test]
+        fn the_contact_watch_fires_where_the_contact_test_fails(bad in proptest::collection::vec(any::<bool>(), 0..80), grace_ms in 0usize..6) {
+            let cfg = Config::default();
+            let grace = grace_ms as f64 * 1e-3 + 5e-4;
+            let full = run_of(&bad);
+            let test = ContactTest::new(full.output_names, &cfg).expect("the biped's outputs");
+            let first = (1..=bad.len()).find(|k| test.failing_now(&run_of(&bad[..*k]), grace)).map(|k| full.times[k - 1]);
+            prop_assert_eq!(first, contact_failure(&full, &cfg, grace));
+        }
+    }
 }

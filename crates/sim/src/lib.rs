@@ -245,6 +245,12 @@ pub enum Outcome {
         /// The model's name for it (`SimulationModel::penetration_reason`).
         reason: String,
     },
+    /// The caller's watch ([`Simulator::run_watched`]) ended the run at the
+    /// sample taken at `time`.
+    Stopped {
+        /// Time of the sample \[s\].
+        time: f64,
+    },
 }
 
 impl Outcome {
@@ -257,6 +263,7 @@ impl Outcome {
         match self {
             Outcome::Completed => None,
             Outcome::Failed { reason, .. } | Outcome::Penetration { reason, .. } => Some(reason),
+            Outcome::Stopped { .. } => Some("stopped by the caller's watch"),
         }
     }
 }
@@ -378,6 +385,41 @@ impl<Sys> Simulator<'_, Sys> {
         Sys: SimulationModel<NX, NU>,
         P: Policy<NX, NU> + ?Sized,
     {
+        self.simulate(policy, start, until, pushes, None)
+    }
+
+    /// [`Simulator::run_from`] that shows the run to `watch` after every
+    /// recorded sample (with [`SimSettings::record`]; without it `watch` is
+    /// never called) and ends it with [`Outcome::Stopped`] as soon as
+    /// `watch` returns `false`: a test of the run that need not see the rest
+    /// once it has failed. Until then the run is the same as `run_from`'s.
+    pub fn run_watched<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        start: Start<NX>,
+        until: Until,
+        pushes: &[Push<Sys::Force>],
+        watch: &mut dyn FnMut(&Run<NX, NU, Sys::Frame>) -> bool,
+    ) -> Run<NX, NU, Sys::Frame>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
+    {
+        self.simulate(policy, start, until, pushes, Some(watch))
+    }
+
+    fn simulate<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        start: Start<NX>,
+        until: Until,
+        pushes: &[Push<Sys::Force>],
+        mut watch: Option<&mut dyn FnMut(&Run<NX, NU, Sys::Frame>) -> bool>,
+    ) -> Run<NX, NU, Sys::Frame>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
+    {
         let (x0, time_since_event) = (&start.state, start.time_since_event);
         let Until { duration, max_events } = until;
         let dt = self.settings.dt;
@@ -443,6 +485,11 @@ impl<Sys> Simulator<'_, Sys> {
                 run.controls.push(u);
                 run.outputs.extend_from_slice(&outbuf);
                 run.frames.push(st.frame);
+                if let Some(w) = watch.as_mut() {
+                    if !w(&run) {
+                        return self.finish(run, st, Outcome::Stopped { time: t0 });
+                    }
+                }
             }
             // integrate [t0, t1] piecewise between push boundaries and events
             while st.t < t1 - 1e-15 {

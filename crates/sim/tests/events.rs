@@ -397,3 +397,34 @@ fn a_ball_started_below_the_ground_is_a_penetration_and_one_bouncing_on_it_is_no
 fn start(state: SVector<f64, 2>, time_since_event: f64) -> sim::Start<2> {
     sim::Start { state, time_since_event }
 }
+
+#[test]
+fn a_watched_run_is_the_plain_run_until_its_watch_says_stop() {
+    let ball = BouncingBall::default();
+    let settings = SimSettings { max_time_without_event: f64::INFINITY, record: true, ..Default::default() };
+    let sim = Simulator::new(&ball, settings).unwrap();
+    let x0 = start(vector![1.0, 0.0], 0.0);
+    let full = sim.run_from(&mut ZeroControl, x0, Until::time(2.0), &[]);
+    // stop at the first sample after the first bounce
+    let bounce = full.events[0].time;
+    let mut calls = 0;
+    let run = sim.run_watched(&mut ZeroControl, x0, Until::time(2.0), &[], &mut |r| {
+        calls += 1;
+        *r.times.last().unwrap() < bounce
+    });
+    let k = full.times.iter().position(|t| *t >= bounce).unwrap();
+    assert_eq!(run.outcome, sim::Outcome::Stopped { time: full.times[k] });
+    assert_eq!(calls, k + 1, "the watch sees every recorded sample up to the stop");
+    assert_eq!(run.times, full.times[..=k]);
+    assert_eq!(run.states, full.states[..=k]);
+    assert_eq!(run.final_state, full.states[k]);
+    assert_eq!(run.events, full.events[..1]);
+    assert!(!run.outcome.survived() && run.outcome.reason().is_some());
+    // a watch that never stops changes nothing
+    let same = sim.run_watched(&mut ZeroControl, x0, Until::time(2.0), &[], &mut |_| true);
+    assert_eq!((same.times, same.states, same.outcome), (full.times.clone(), full.states.clone(), full.outcome));
+    // without recording there is nothing to watch
+    let quiet = Simulator::new(&ball, SimSettings { record: false, ..settings }).unwrap();
+    let run = quiet.run_watched(&mut ZeroControl, x0, Until::time(2.0), &[], &mut |_| false);
+    assert!(run.outcome.survived());
+}
