@@ -30,8 +30,14 @@
 //!   plain value iteration takes 8-15. The first iteration sweeps to the fixed
 //!   point; later ones take one sweep each and carry the wrap to the next
 //!   iteration ([`DdpSettings::sweeps_per_iteration`]), so the wrap converges
-//!   with the trajectory (convergence requires both), and the local models of
-//!   the result are swept to the fixed point again;
+//!   with the trajectory (convergence requires both). Once a step changes
+//!   the merit by less than [`DdpSettings::tolerance`] while the wrap still
+//!   moves, the next iteration sweeps to the fixed point, and an iteration
+//!   whose wrap is there and whose model expects less than the tolerance
+//!   stops without a line search (which would measure only round-off). The
+//!   full second-order phase starts its sweeps from the Gauss-Newton phase's
+//!   wrap, the pass that gives the local models from the full phase's: the
+//!   same fixed point in fewer sweeps;
 //! * through the impact, the iterations pull the value back with `H_x`
 //!   (eqs. 25-26: the derivative of the merit they minimise) and the local
 //!   models of the result with [`DdpSettings::impact_jacobian`] (default the

@@ -463,20 +463,22 @@ pub fn solve_periodic<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const
         impact_jacobian: ImpactJacobian::Reset,
         first_iteration: 0,
     };
-    let mut sol = if settings.second_order && settings.gauss_newton_warmup {
-        let gn = run_phase(sys, problem, settings, Phase { second_order: false, ..configured }, observer)?;
+    let (mut sol, wrap) = if settings.second_order && settings.gauss_newton_warmup {
+        let (gn, gn_wrap) =
+            run_phase(sys, problem, settings, Phase { second_order: false, ..configured }, None, observer)?;
         if gn.status == DdpStatus::Converged {
             let start = PeriodicProblem { states: gn.states.clone(), controls: gn.controls.clone(), ..problem.clone() };
             let first_iteration = gn.history.last().map_or(0, |h| h.iteration + 1);
             let full_phase =
                 Phase { max_iterations: settings.full_phase_max_iterations, first_iteration, ..configured };
-            let full = run_phase(sys, &start, settings, full_phase, observer)?;
-            join_phases(gn, full, first_iteration)
+            let (full, full_wrap) = run_phase(sys, &start, settings, full_phase, Some(gn_wrap), observer)?;
+            let wrap = if full.status == DdpStatus::Converged { full_wrap } else { gn_wrap };
+            (join_phases(gn, full, first_iteration), wrap)
         } else {
-            gn
+            (gn, gn_wrap)
         }
     } else {
-        run_phase(sys, problem, settings, configured, observer)?
+        run_phase(sys, problem, settings, configured, None, observer)?
     };
     if settings.feedback_penalties.is_some() || settings.impact_jacobian != ImpactJacobian::Reset {
         let feedback = Phase {
@@ -486,7 +488,7 @@ pub fn solve_periodic<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const
             ..configured
         };
         let at = PeriodicProblem { states: sol.states.clone(), controls: sol.controls.clone(), ..problem.clone() };
-        let m = run_phase(sys, &at, settings, feedback, &mut |_| true)?;
+        let (m, _) = run_phase(sys, &at, settings, feedback, Some(wrap), &mut |_| true)?;
         sol.models = m.models;
         sol.terminal = m.terminal;
     }
@@ -566,6 +568,10 @@ struct PhaseData<const NX: usize, const NU: usize> {
     need_derivatives: bool,
     just_closed: bool,
     rolled_out: bool,
+    /// The next backward pass sweeps to the wrap's fixed point: the last
+    /// step changed the merit by less than the tolerance, and only the wrap
+    /// was still moving.
+    settle_wrap: bool,
 }
 
 impl<const NX: usize, const NU: usize> PhaseData<NX, NU> {
@@ -615,14 +621,20 @@ fn update_regularization<const NX: usize, const NU: usize>(
 }
 
 /// One phase: iterations of backward sweep, initial-state update, line
-/// search and stopping test from the start `problem`.
+/// search and stopping test from the start `problem`. The first sweeps
+/// start from `wrap` (the value model at the period's start that the
+/// previous phase ended with; zero without one) and go on to the wrap's
+/// fixed point, so a warm start changes their number, not where they end.
+/// Returns the solution and the wrap it ended with.
 fn run_phase<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
     sys: &Sys,
     problem: &PeriodicProblem<NX, NU>,
     settings: &DdpSettings,
     phase: Phase,
+    wrap: Option<Wrap<NX>>,
     observer: &mut dyn FnMut(&DdpIteration) -> bool,
-) -> Result<DdpSolution<NX, NU>, Error> {
+) -> Result<(DdpSolution<NX, NU>, Wrap<NX>), Error> {
+    let zero_wrap = Wrap { v: 0.0, vx: SVector::zeros(), vxx: SMatrix::zeros(), dv1: 0.0, dv2: 0.0 };
     let ctx = Ctx::new(sys, problem, settings, phase)?;
     let n = problem.controls.len();
     let t0 = Instant::now();
@@ -642,16 +654,9 @@ fn run_phase<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usiz
     let (xs, us) = (problem.states.clone(), problem.controls.clone());
     let costs: Vec<f64> = (0..n).map(|k| ctx.rk4.step(sys, &xs[k], &us[k], problem.dt).1).collect();
     if costs.iter().any(|c| !c.is_finite()) {
-        return Ok(finish(
-            DdpStatus::NonFinite,
-            xs,
-            us,
-            problem.dt,
-            &nodes,
-            None,
-            Vec::new(),
-            t0,
-            DdpProfile::default(),
+        return Ok((
+            finish(DdpStatus::NonFinite, xs, us, problem.dt, &nodes, None, Vec::new(), t0, DdpProfile::default()),
+            wrap.unwrap_or(zero_wrap),
         ));
     }
     let term = ctx.terminal(&xs[n], &xs[0], &us[n - 1], &us[0], true);
@@ -659,7 +664,7 @@ fn run_phase<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usiz
     let mut data = PhaseData {
         nodes,
         term,
-        wrap: Wrap { v: 0.0, vx: SVector::zeros(), vxx: SMatrix::zeros(), dv1: 0.0, dv2: 0.0 },
+        wrap: wrap.unwrap_or(zero_wrap),
         pending: None,
         mu: settings.regularization_initial,
         mu_delta: 1.0,
@@ -670,13 +675,14 @@ fn run_phase<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usiz
         need_derivatives: true,
         just_closed: false,
         rolled_out: false,
+        settle_wrap: false,
     };
     let status = iterate(&ctx, &mut data, &mut nominal, observer, t0);
     let iterations = data.history.last().map_or(0, |h| h.iteration);
     let Nominal { xs, us, .. } = nominal;
     let mut sol = finish(status, xs, us, problem.dt, &data.nodes, Some(&data.wrap), data.history, t0, data.profile);
     sol.iterations = iterations;
-    Ok(sol)
+    Ok((sol, data.wrap))
 }
 
 /// The iterations of a phase until a stopping criterion; returns the status.
@@ -738,8 +744,12 @@ fn iterate<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>
             }
         }
         data.just_closed = false;
-        let (accepted, first_expected) = try_step(ctx, data, nominal, &start_step, merit0);
         let scale = 1.0 + merit0.abs();
+        if converged_before_step(ctx, data, &start_step, scale, periodicity) {
+            observer(&data.record(rec, t0));
+            return DdpStatus::Converged;
+        }
+        let (accepted, first_expected) = try_step(ctx, data, nominal, &start_step, merit0);
         match accepted {
             Some(step) => {
                 rec.merit_after = step.merit;
@@ -747,6 +757,9 @@ fn iterate<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>
                 rec.epsilon = step.epsilon;
                 let stop = !observer(&data.record(rec, t0));
                 let small = stopping_criteria(ctx, data, merit0, &step, periodicity);
+                data.settle_wrap = data.pending.is_some()
+                    && (merit0 - step.merit) / scale < set.tolerance
+                    && step.expected.abs() / scale < set.tolerance;
                 data.adopt(nominal, step.rollout);
                 update_regularization(data, set, Regularization::Decrease);
                 if stop {
@@ -778,6 +791,7 @@ fn iterate<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>
                     if !observer(&data.record(rec, t0)) {
                         return DdpStatus::Stopped;
                     }
+                    data.settle_wrap = true;
                     data.need_derivatives = false;
                     data.iteration += 1;
                     continue;
@@ -839,11 +853,13 @@ fn backward_sweep<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU:
     let set = ctx.set;
     let tb = Instant::now();
     let mut sweeps = 0;
-    let sweep_cap = if data.iteration == ctx.phase.first_iteration || set.sweeps_per_iteration == 0 {
+    let sweep_cap = if data.iteration == ctx.phase.first_iteration || set.sweeps_per_iteration == 0 || data.settle_wrap
+    {
         set.max_sweeps
     } else {
         set.sweeps_per_iteration.min(set.max_sweeps)
     };
+    data.settle_wrap = false;
     let ok = loop {
         let PhaseData { nodes, term, wrap, mu, .. } = data;
         match sweep_to_fixed_point(ctx, nodes, term, &nominal.xs, wrap, *mu, sweep_cap, &mut sweeps) {
@@ -944,7 +960,7 @@ fn try_step<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize
     let slope = data.wrap.dv1 + start.g0;
     let mut last_curvature = None;
     while eps >= set.min_step {
-        let expected = -(eps * slope + eps * eps * (data.wrap.dv2 + 0.5 * start.h0));
+        let expected = model_decrease(data, start, eps);
         if eps == 1.0 {
             first_expected = expected;
         }
@@ -972,6 +988,32 @@ fn try_step<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize
     }
     data.profile.forward += tf.elapsed().as_secs_f64();
     (accepted, first_expected)
+}
+
+/// The decrease of the merit the quadratic model expects from the step
+/// `epsilon` (eq. 28's `Delta V`, with the start's step of eq. 27).
+fn model_decrease<const NX: usize, const NU: usize>(data: &PhaseData<NX, NU>, start: &StartStep<NX>, eps: f64) -> f64 {
+    -(eps * (data.wrap.dv1 + start.g0) + eps * eps * (data.wrap.dv2 + 0.5 * start.h0))
+}
+
+/// Converged before a step, after at least one step of the phase: the wrap
+/// at its fixed point, the model expecting less than `tolerance` (relative
+/// to the merit `scale`) of the full step, the regularisation at most `converged_regularization_max`
+/// and, with [`InitialState::Close`], the orbit closed. A line search would
+/// measure only round-off; the local models are those of this iteration.
+fn converged_before_step<Sys: OptimalControlProblem<NX, NU>, const NX: usize, const NU: usize>(
+    ctx: &Ctx<'_, Sys, NX, NU>,
+    data: &PhaseData<NX, NU>,
+    start: &StartStep<NX>,
+    scale: f64,
+    periodicity: f64,
+) -> bool {
+    let set = ctx.set;
+    data.iteration > ctx.phase.first_iteration
+        && data.pending.is_none()
+        && model_decrease(data, start, 1.0).abs() / scale < set.tolerance
+        && data.mu <= set.converged_regularization_max
+        && (set.initial_state != InitialState::Close || periodicity <= set.periodicity_tolerance)
 }
 
 /// Converged after an accepted step: the actual and the expected decrease

@@ -427,3 +427,35 @@ fn moving_the_start_lowers_the_periodic_cost_that_a_fixed_start_keeps() {
         assert!(cost < 0.25 * fixed_cost, "{rule:?}: cost {cost} against {fixed_cost} with the start fixed");
     }
 }
+
+#[test]
+fn warm_started_phases_end_at_the_wrap_of_a_cold_pass() {
+    // the full phase starts from the Gauss-Newton phase's wrap and the
+    // feedback-model pass from the full phase's; the models must be those
+    // of a cold pass (zero wrap) at the solution with the feedback weights
+    let (sys, prob) = moving_problem();
+    let feedback = Penalties { periodicity: 3.0, deviation_state: 0.5, deviation_control: 0.2, ..Penalties::none() };
+    let s = DdpSettings {
+        feedback_penalties: Some(feedback),
+        sweep_tolerance: 1e-13,
+        initial_state: InitialState::Fixed,
+        ..exact_settings()
+    };
+    let sol = solve_periodic(&sys, &prob, &s, &mut |_| true).unwrap();
+    assert_eq!(sol.status, DdpStatus::Converged);
+    let at = PeriodicProblem { states: sol.states.clone(), controls: sol.controls.clone(), ..prob.clone() };
+    let cold = DdpSettings { max_iterations: 0, gauss_newton_warmup: false, penalties: feedback, ..s.clone() };
+    let cold = solve_periodic(&sys, &at, &DdpSettings { feedback_penalties: None, ..cold }, &mut |_| true).unwrap();
+    for (a, b) in sol.models.iter().zip(&cold.models) {
+        assert!((a.gain - b.gain).amax() < 1e-9 * b.gain.amax(), "gain {} vs {}", a.gain, b.gain);
+        assert!((a.v_xx - b.v_xx).amax() < 1e-9 * b.v_xx.amax(), "V_xx {} vs {}", a.v_xx, b.v_xx);
+        assert!((a.v_x - b.v_x).amax() < 1e-9 * (1.0 + b.v_x.amax()), "V_x {} vs {}", a.v_x, b.v_x);
+    }
+    // the same weights in the iterations give other models: the test sees the pass
+    let iter_models =
+        solve_periodic(&sys, &at, &DdpSettings { feedback_penalties: None, max_iterations: 0, ..s }, &mut |_| true)
+            .unwrap()
+            .models;
+    let diff = iter_models.iter().zip(&cold.models).map(|(a, b)| (a.v_xx - b.v_xx).amax()).fold(0.0, f64::max);
+    assert!(diff > 1e-6, "the feedback weights change V_xx (difference {diff:e})");
+}
