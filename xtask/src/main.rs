@@ -156,12 +156,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let cfg = experiments::load_config(common.config.as_deref())?;
             let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
             let speed = speed.unwrap_or(cfg.cost.desired_speed);
-            if !(speed.is_finite() && speed > 0.05 && speed < 3.0) {
-                return Err(bad_input(format!("--speed must be in (0.05, 3) m/s, got {speed}")));
-            }
-            if !(slope.is_finite() && slope.abs() < 45.0) {
-                return Err(bad_input(format!("--slope must be in (-45, 45) degrees, got {slope}")));
-            }
+            experiments::optimize::check_target(speed, slope, ["--speed", "--slope"])?;
             let rep = common.output().reporter();
             let g = experiments::optimize::optimize_gait(&cfg, speed, slope, rep.as_ref())?;
             let res = experiments::optimize::write_gait(&g, &cfg, &common.out, rep.as_ref());

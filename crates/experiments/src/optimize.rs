@@ -12,6 +12,19 @@ use crate::evaluate::{self, Controller};
 use crate::pipeline::{self, BipedRun};
 use crate::{Reporter, goal_failed};
 
+/// Refuses a target gait outside the ranges the model and the guesses are
+/// made for: `speed` in (0.05, 3) m/s, `slope_deg` in (-45, 45) degrees;
+/// `names` are the caller's names for the two (flags, arguments).
+pub fn check_target(speed: f64, slope_deg: f64, names: [&str; 2]) -> crate::Result<()> {
+    if !(speed.is_finite() && speed > 0.05 && speed < 3.0) {
+        return Err(crate::bad_input(format!("{} must be in (0.05, 3) m/s, got {speed}", names[0])));
+    }
+    if !(slope_deg.is_finite() && slope_deg.abs() < 45.0) {
+        return Err(crate::bad_input(format!("{} must be in (-45, 45) degrees, got {slope_deg}", names[1])));
+    }
+    Ok(())
+}
+
 /// Runs both stages for `cfg` at `speed` on `slope_deg`, prints progress per
 /// `out`, and returns the gait (not written).
 pub fn optimize_gait(cfg: &Config, speed: f64, slope_deg: f64, rep: &dyn Reporter) -> crate::Result<GaitFile> {

@@ -1,0 +1,611 @@
+//! The Python module `hybrid_ocp._native` (wrapped by the pure-Python
+//! package `hybrid_ocp`): the biped's model vectorised over numpy batches,
+//! the gait optimisation (stage 1 collocation and stage 2 DDP), DDP's local
+//! models, the controllers, the closed-loop simulation, the experiments and
+//! the gait library, over the `experiments` crate's API.
+//!
+//! Long work (`optimize_gait`, `simulate`, `evaluate`, `build_library`)
+//! runs with the interpreter detached, so other Python threads go on.
+//! Errors keep the library's messages: bad input raises `ValueError`, a
+//! missed experiment goal `GoalFailed` (the artifact is written), a file
+//! error `OSError`, anything else `RuntimeError`.
+
+use std::path::{Path, PathBuf};
+
+use biped5::{Biped, HipForce, NU, NX};
+use experiments::artifact::{self, GaitFile};
+use experiments::config::Config;
+use experiments::evaluate::{Controller, Options, Setup};
+use experiments::library::{self, LibraryFile};
+use experiments::{Error, Quiet, pipeline};
+use hybrid_core::HybridSystem;
+use nalgebra::SVector;
+use numpy::ndarray::{Array1, Array2, Array3, ArrayViewD, Axis};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray2, PyArray3, PyArrayLikeDyn};
+use pyo3::exceptions::{PyException, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+pyo3::create_exception!(
+    _native,
+    GoalFailed,
+    PyException,
+    "The run completed and its artifact is written, but the default controller missed the experiment's goal."
+);
+
+/// The library's error as a Python exception with the same message.
+fn to_py(e: Error) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        Error::BadInput(_) | Error::Robot(_) | Error::Hybrid(_) => PyValueError::new_err(msg),
+        Error::GoalFailed(_) => GoalFailed::new_err(msg),
+        Error::Io { .. } => PyOSError::new_err(msg),
+        _ => PyRuntimeError::new_err(msg),
+    }
+}
+
+fn bad(msg: impl Into<String>) -> PyErr {
+    PyValueError::new_err(msg.into())
+}
+
+/// The configuration: the defaults, TOML text, or the path of a TOML file
+/// or of an artifact whose `config` it reuses (as the CLI's `--config`).
+fn config_of(config: Option<&str>) -> PyResult<Config> {
+    match config {
+        None => Ok(Config::default()),
+        Some(text) if text.contains('\n') || text.contains('=') => Config::from_toml(text).map_err(to_py),
+        Some(path) => experiments::load_config(Some(Path::new(path))).map_err(to_py),
+    }
+}
+
+/// The rows of a batch: a `(d,)` array is one row, an `(n, d)` array `n`.
+/// Returns the rows and whether the input was a single one.
+fn rows<const D: usize>(name: &str, a: ArrayViewD<'_, f64>) -> PyResult<(Vec<SVector<f64, D>>, bool)> {
+    let shape = a.shape().to_vec();
+    let (single, a2) = match shape.as_slice() {
+        [d] if *d == D => (true, a.insert_axis(Axis(0))),
+        [_, d] if *d == D => (false, a),
+        _ => return Err(bad(format!("{name} must have shape ({D},) or (n, {D}), got {shape:?}"))),
+    };
+    let a2 = a2.into_dimensionality::<numpy::ndarray::Ix2>().map_err(|e| bad(format!("{name}: {e}")))?;
+    let out: Vec<SVector<f64, D>> = a2.rows().into_iter().map(|r| SVector::from_iterator(r.iter().copied())).collect();
+    if let Some(k) = out.iter().position(|r| !r.iter().all(|v| v.is_finite())) {
+        return Err(bad(format!("{name}: row {k} is not finite ({:?})", out[k].as_slice())));
+    }
+    Ok((out, single))
+}
+
+/// A batch of states with one control each.
+fn states_and_controls(
+    x: &PyArrayLikeDyn<'_, f64, AllowTypeChange>,
+    u: &PyArrayLikeDyn<'_, f64, AllowTypeChange>,
+) -> PyResult<(Vec<SVector<f64, NX>>, Vec<SVector<f64, NU>>, bool)> {
+    let (xs, single) = rows::<NX>("x", x.as_array())?;
+    let (us, _) = rows::<NU>("u", u.as_array())?;
+    if us.len() != xs.len() {
+        return Err(bad(format!("x has {} rows and u {}: give one control per state", xs.len(), us.len())));
+    }
+    Ok((xs, us, single))
+}
+
+/// Rows of `D` numbers as a numpy array, `(D,)` for a single row.
+fn to_array<'py, const D: usize>(py: Python<'py>, rows: &[SVector<f64, D>], single: bool) -> Bound<'py, PyAny> {
+    if single {
+        return Array1::from_iter(rows[0].iter().copied()).into_pyarray(py).into_any();
+    }
+    let flat: Vec<f64> = rows.iter().flat_map(|r| r.iter().copied()).collect();
+    Array2::from_shape_vec((rows.len(), D), flat).expect("n x D values").into_pyarray(py).into_any()
+}
+
+/// Values, one per row, as a numpy array (a float for a single row).
+fn to_values<'py>(py: Python<'py>, v: Vec<f64>, single: bool) -> Bound<'py, PyAny> {
+    if single { pyo3::types::PyFloat::new(py, v[0]).into_any() } else { v.into_pyarray(py).into_any() }
+}
+
+/// Rows of a fixed-size table as an `(n, D)` array.
+fn table<'py, const D: usize>(py: Python<'py>, rows: &[[f64; D]]) -> Bound<'py, PyArray2<f64>> {
+    let flat: Vec<f64> = rows.iter().flatten().copied().collect();
+    Array2::from_shape_vec((rows.len(), D), flat).expect("n x D values").into_pyarray(py)
+}
+
+/// Batches this large are evaluated with the interpreter detached.
+const DETACH_BATCH: usize = 256;
+
+/// The five-link biped of the configuration's `[robot]` and `[bounds]`
+/// sections on a slope: its flow, impact map, guard and ground force,
+/// each on one state (shape `(10,)`) or a batch (shape `(n, 10)`).
+#[pyclass(module = "hybrid_ocp._native", frozen)]
+struct BipedModel {
+    robot: Biped,
+}
+
+#[pymethods]
+impl BipedModel {
+    #[new]
+    #[pyo3(signature = (slope_deg = 0.0, config = None))]
+    fn new(slope_deg: f64, config: Option<&str>) -> PyResult<Self> {
+        if !(slope_deg.is_finite() && slope_deg.abs() < 60.0) {
+            return Err(bad(format!("slope_deg must be a finite angle in (-60, 60) degrees, got {slope_deg}")));
+        }
+        let cfg = config_of(config)?;
+        let robot = pipeline::robot(&cfg, cfg.cost.desired_speed, slope_deg).map_err(to_py)?.system;
+        Ok(Self { robot })
+    }
+
+    /// The ground slope [rad].
+    #[getter]
+    fn slope(&self) -> f64 {
+        self.robot.slope()
+    }
+
+    /// The flow `xdot = f(x, u)` of the single-support phase (eqs. 1-3).
+    fn flow<'py>(
+        &self,
+        py: Python<'py>,
+        x: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        u: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (xs, us, single) = states_and_controls(&x, &u)?;
+        let f = |xs: &[SVector<f64, NX>]| -> Vec<SVector<f64, NX>> {
+            xs.iter().zip(&us).map(|(x, u)| self.robot.flow(x, u)).collect()
+        };
+        let out = if xs.len() >= DETACH_BATCH { py.detach(|| f(&xs)) } else { f(&xs) };
+        Ok(to_array(py, &out, single))
+    }
+
+    /// The impact map `x+ = H(x-)` (relabelling and the plastic impact, eqs. 5-9).
+    fn impact<'py>(
+        &self,
+        py: Python<'py>,
+        x: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (xs, single) = rows::<NX>("x", x.as_array())?;
+        let f = |xs: &[SVector<f64, NX>]| -> Vec<SVector<f64, NX>> { xs.iter().map(|x| self.robot.reset(x)).collect() };
+        let out = if xs.len() >= DETACH_BATCH { py.detach(|| f(&xs)) } else { f(&xs) };
+        Ok(to_array(py, &out, single))
+    }
+
+    /// The guard: the swing foot's height above the ground [m] (the impact
+    /// happens where it falls through zero).
+    fn guard<'py>(&self, py: Python<'py>, x: PyArrayLikeDyn<'py, f64, AllowTypeChange>) -> PyResult<Bound<'py, PyAny>> {
+        let (xs, single) = rows::<NX>("x", x.as_array())?;
+        let g: Vec<f64> = xs.iter().map(|x| self.robot.guard(x)).collect();
+        Ok(to_values(py, g, single))
+    }
+
+    /// The centre of pressure along the ground from the stance ankle [m]
+    /// (NaN where the normal force is not positive).
+    fn cop<'py>(
+        &self,
+        py: Python<'py>,
+        x: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        u: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (xs, us, single) = states_and_controls(&x, &u)?;
+        let c: Vec<f64> = xs.iter().zip(&us).map(|(x, u)| self.robot.contact(x, u).cop).collect();
+        Ok(to_values(py, c, single))
+    }
+
+    /// The ground reaction force on the stance foot, (tangential, normal) [N].
+    fn ground_force<'py>(
+        &self,
+        py: Python<'py>,
+        x: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+        u: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (xs, us, single) = states_and_controls(&x, &u)?;
+        let f: Vec<SVector<f64, 2>> = xs
+            .iter()
+            .zip(&us)
+            .map(|(x, u)| {
+                let c = self.robot.contact(x, u);
+                SVector::<f64, 2>::new(c.tangential, c.normal)
+            })
+            .collect();
+        Ok(to_array(py, &f, single))
+    }
+}
+
+/// A periodic gait: the collocation optimum (stage 1) and its DDP
+/// refinement with the local models `u = u_bar - K (x - x_bar)` (stage 2),
+/// the same content as the CLI's `gait.json`.
+#[pyclass(module = "hybrid_ocp._native", frozen)]
+struct Gait {
+    inner: GaitFile,
+}
+
+#[pymethods]
+impl Gait {
+    /// Reads a `gait.json` written by `cargo xtask optimize` or [`Gait::save`].
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(Self { inner: artifact::read_gait(&path).map_err(to_py)? })
+    }
+
+    /// Writes the gait as `gait.json` (atomically, schema `gait/2`).
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        artifact::write_json(&path, &self.inner).map_err(to_py)
+    }
+
+    /// The gait as the JSON text of `gait.json`.
+    fn to_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.inner).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    }
+
+    /// Desired speed [m/s].
+    #[getter]
+    fn speed(&self) -> f64 {
+        self.inner.speed
+    }
+    /// Ground slope [degrees].
+    #[getter]
+    fn slope_degrees(&self) -> f64 {
+        self.inner.slope_degrees
+    }
+    /// Period T [s].
+    #[getter]
+    fn period(&self) -> f64 {
+        self.inner.period
+    }
+    /// Step length [m].
+    #[getter]
+    fn step_length(&self) -> f64 {
+        self.inner.step_length
+    }
+    /// Mean hip speed over the step [m/s].
+    #[getter]
+    fn mean_speed(&self) -> f64 {
+        self.inner.mean_speed
+    }
+    /// The collocation solver's status (snake case, as in `gait.json`).
+    #[getter]
+    fn collocation_status(&self) -> PyResult<Option<String>> {
+        status_name(&self.inner.collocation.status)
+    }
+    /// The collocation cost J.
+    #[getter]
+    fn collocation_cost(&self) -> f64 {
+        self.inner.collocation.cost
+    }
+    /// The DDP's status (snake case, as in `gait.json`).
+    #[getter]
+    fn ddp_status(&self) -> PyResult<Option<String>> {
+        status_name(&self.inner.ddp.status)
+    }
+    /// The DDP's value V(x0) (None without a DDP result).
+    #[getter]
+    fn value(&self) -> Option<f64> {
+        self.inner.ddp.value
+    }
+    /// The DDP grid step [s].
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.ddp.dt
+    }
+    /// DDP states x_bar, shape (N + 1, 10).
+    #[getter]
+    fn states<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        table(py, &self.inner.ddp.states)
+    }
+    /// DDP controls u_bar, shape (N, 5).
+    #[getter]
+    fn controls<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        table(py, &self.inner.ddp.controls)
+    }
+    /// DDP's feedback gains K, shape (N, 5, 10).
+    #[getter]
+    fn gains<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        let g = &self.inner.ddp.gains;
+        let flat: Vec<f64> = g.iter().flat_map(|k| k.iter().flatten().copied()).collect();
+        Array3::from_shape_vec((g.len(), NU, NX), flat).expect("N x 5 x 10 gains").into_pyarray(py)
+    }
+    /// DDP's value gradients V_x, shape (N, 10).
+    #[getter]
+    fn value_gradients<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        table(py, &self.inner.ddp.value_gradients)
+    }
+    /// DDP's value Hessians V_xx, shape (N, 10, 10).
+    #[getter]
+    fn value_hessians<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        let h = &self.inner.ddp.value_hessians;
+        let flat: Vec<f64> = h.iter().flat_map(|m| m.iter().flatten().copied()).collect();
+        Array3::from_shape_vec((h.len(), NX, NX), flat).expect("N x 10 x 10 Hessians").into_pyarray(py)
+    }
+    /// The resolved configuration (TOML) the gait was made with.
+    #[getter]
+    fn config(&self) -> &str {
+        &self.inner.config
+    }
+
+    fn __repr__(&self) -> String {
+        let value = self.inner.ddp.value.map_or("None".to_string(), |v| format!("{v:.6}"));
+        let status = status_name(&self.inner.ddp.status).ok().flatten().unwrap_or_else(|| "None".into());
+        format!(
+            "Gait(speed={}, slope_degrees={}, period={:.5}, value={value}, ddp_status={status})",
+            self.inner.speed, self.inner.slope_degrees, self.inner.period
+        )
+    }
+}
+
+fn status_name<T: serde::Serialize>(s: &T) -> PyResult<Option<String>> {
+    match serde_json::to_value(s) {
+        Ok(serde_json::Value::String(n)) => Ok(Some(n)),
+        Ok(serde_json::Value::Null) => Ok(None),
+        other => Err(PyRuntimeError::new_err(format!("a status that is not a name: {other:?}"))),
+    }
+}
+
+/// A gait library: one gait per grid point of speeds and slopes, the same
+/// content as the CLI's `library.json`.
+#[pyclass(module = "hybrid_ocp._native", frozen)]
+struct Library {
+    inner: LibraryFile,
+}
+
+#[pymethods]
+impl Library {
+    /// Reads a `library.json` written by `cargo xtask library` or [`Library::save`].
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        Ok(Self { inner: library::read_library(&path).map_err(to_py)? })
+    }
+    /// Writes the library as `library.json` (atomically, schema `library/2`).
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        artifact::write_json(&path, &self.inner).map_err(to_py)
+    }
+    /// The gaits kept.
+    #[getter]
+    fn gaits(&self) -> Vec<Gait> {
+        self.inner.gaits.iter().map(|g| Gait { inner: g.clone() }).collect()
+    }
+    /// The speed grid [m/s].
+    #[getter]
+    fn speeds(&self) -> Vec<f64> {
+        self.inner.speeds.clone()
+    }
+    /// The slope grid [degrees].
+    #[getter]
+    fn slopes(&self) -> Vec<f64> {
+        self.inner.slopes.clone()
+    }
+    /// The grid points left out, as JSON text (point and reason).
+    #[getter]
+    fn failures(&self) -> PyResult<String> {
+        serde_json::to_string(&self.inner.failures).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    }
+    fn __len__(&self) -> usize {
+        self.inner.gaits.len()
+    }
+}
+
+/// The commented default configuration (TOML), as `cargo xtask config --print-default`.
+#[pyfunction]
+fn default_config() -> String {
+    Config::default_commented()
+}
+
+/// Checks a configuration (TOML text or a path) and returns it resolved, as TOML.
+#[pyfunction]
+fn check_config(config: &str) -> PyResult<String> {
+    Ok(config_of(Some(config))?.to_toml())
+}
+
+/// Optimises the periodic gait at `speed` [m/s] on `slope` [degrees]:
+/// stage 1 (the multi-start collocation), then stage 2 (the DDP refinement).
+#[pyfunction]
+#[pyo3(signature = (speed = None, slope = 0.0, config = None))]
+fn optimize_gait(py: Python<'_>, speed: Option<f64>, slope: f64, config: Option<&str>) -> PyResult<Gait> {
+    let cfg = config_of(config)?;
+    let speed = speed.unwrap_or(cfg.cost.desired_speed);
+    experiments::optimize::check_target(speed, slope, ["speed", "slope"]).map_err(to_py)?;
+    let g = py.detach(|| experiments::optimize::optimize_gait(&cfg, speed, slope, &Quiet)).map_err(to_py)?;
+    Ok(Gait { inner: g })
+}
+
+/// Builds the gait library of the configuration's `[library]` grid; with
+/// `out`, writes `library.json` there and resumes from its checkpoints.
+#[pyfunction]
+#[pyo3(signature = (config = None, out = None))]
+fn build_library(py: Python<'_>, config: Option<&str>, out: Option<PathBuf>) -> PyResult<Library> {
+    let cfg = config_of(config)?;
+    let lib = py
+        .detach(|| match &out {
+            Some(dir) => {
+                let _lock = artifact::OutputLock::acquire(dir)?;
+                library::run(&cfg, dir, &Quiet)
+            }
+            None => library::build(&cfg, &Quiet, None),
+        })
+        .map_err(to_py)?;
+    Ok(Library { inner: lib })
+}
+
+/// Every controller by its artifact name.
+const CONTROLLERS: [Controller; 13] = [
+    Controller::PhaseInterpolated,
+    Controller::Proposed,
+    Controller::ProposedScaled,
+    Controller::ProposedPhase,
+    Controller::Pd,
+    Controller::PdFf,
+    Controller::PdReset,
+    Controller::PdResetFf,
+    Controller::Library,
+    Controller::LibraryEuclidean,
+    Controller::LibraryTerrain,
+    Controller::LibraryStep,
+    Controller::LibraryLookahead,
+];
+
+/// The controllers' names, the default first.
+#[pyfunction]
+fn controllers() -> Vec<&'static str> {
+    CONTROLLERS.iter().map(Controller::name).collect()
+}
+
+fn controller_named(name: &str) -> PyResult<Controller> {
+    CONTROLLERS
+        .iter()
+        .copied()
+        .find(|c| c.name() == name)
+        .ok_or_else(|| bad(format!("unknown controller `{name}`; the controllers are {}", controllers().join(", "))))
+}
+
+/// Simulates `controller` on `gait` for `horizon` seconds on `slope`
+/// [degrees] from the gait's start (or `x0`), with `pushes` on the hip, each
+/// `(impulse [N s], start [s], duration [s])` (a negative impulse pushes
+/// backward). Returns the time series as numpy arrays.
+#[pyfunction]
+#[pyo3(signature = (gait, controller = "phase-interpolated", horizon = 10.0, slope = 0.0, pushes = Vec::new(), x0 = None, library = None, config = None))]
+fn simulate<'py>(
+    py: Python<'py>,
+    gait: &Gait,
+    controller: &str,
+    horizon: f64,
+    slope: f64,
+    pushes: Vec<(f64, f64, f64)>,
+    x0: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>>,
+    library: Option<&Library>,
+    config: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let cfg = match config {
+        Some(c) => config_of(Some(c))?,
+        None => Config::from_toml(&gait.inner.config).map_err(to_py)?,
+    };
+    let c = controller_named(controller)?;
+    if !(horizon.is_finite() && horizon > 0.0 && horizon <= 1e4) {
+        return Err(bad(format!("horizon must be a time in (0, 1e4] s, got {horizon}")));
+    }
+    if !(slope.is_finite() && slope.abs() < 60.0) {
+        return Err(bad(format!("slope must be a finite angle in (-60, 60) degrees, got {slope}")));
+    }
+    let mut ps = Vec::with_capacity(pushes.len());
+    for (i, &(impulse, start, duration)) in pushes.iter().enumerate() {
+        if !(impulse.is_finite() && start.is_finite() && start >= 0.0 && duration.is_finite() && duration > 0.0) {
+            return Err(bad(format!(
+                "push {i}: (impulse, start, duration) must be finite with start >= 0 and duration > 0, got {:?}",
+                (impulse, start, duration)
+            )));
+        }
+        ps.push(sim::Push::impulse(start, duration, HipForce::new(impulse, 0.0)));
+    }
+    let start = match x0 {
+        Some(a) => {
+            let (r, single) = rows::<NX>("x0", a.as_array())?;
+            if !single {
+                return Err(bad("x0 must be one state of shape (10,)"));
+            }
+            Some(r[0])
+        }
+        None => None,
+    };
+    let run = py
+        .detach(|| {
+            let setup = match library {
+                Some(l) => Setup::new(&cfg, &gait.inner).with_library(&l.inner),
+                None => Setup::new(&cfg, &gait.inner),
+            };
+            match start {
+                None => setup.simulate(c, slope, &ps, horizon, true),
+                Some(x) => {
+                    let robot = pipeline::robot(&cfg, gait.inner.speed, slope)?;
+                    let settings = sim::SimSettings { record: true, ..cfg.simulation };
+                    let simulator = sim::Simulator::new(&robot, settings)?;
+                    let mut p = setup.policy(c, slope)?;
+                    Ok(simulator.run(p.as_mut(), &x, horizon, &ps))
+                }
+            }
+        })
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("t", run.times.clone().into_pyarray(py))?;
+    d.set_item("x", to_array(py, &run.states, false))?;
+    d.set_item("u", to_array(py, &run.controls, false))?;
+    let n = run.output_names.len();
+    if n > 0 && !run.times.is_empty() {
+        let outputs =
+            Array2::from_shape_vec((run.times.len(), n), run.outputs.clone()).map_err(|e| bad(e.to_string()))?;
+        d.set_item("outputs", outputs.into_pyarray(py))?;
+    }
+    d.set_item("output_names", run.output_names.to_vec())?;
+    d.set_item("impact_times", run.events.iter().map(|e| e.time).collect::<Vec<f64>>())?;
+    d.set_item("survived", run.outcome.survived())?;
+    d.set_item("fall_reason", run.outcome.reason())?;
+    d.set_item("final_time", run.final_time)?;
+    d.set_item("torque_cost", run.torque_cost)?;
+    d.set_item("peak_torque", run.peak_control)?;
+    Ok(d)
+}
+
+/// Runs an experiment (`"push"`, `"incline"`, `"pd"` or `"compare"`, the
+/// last with a library) and returns the JSON text of the artifact the CLI
+/// writes (`evaluate-<experiment>.json`); `out` keeps the artifacts, CSVs
+/// and figures (a temporary directory otherwise).
+#[pyfunction]
+#[pyo3(signature = (experiment, gait, library = None, config = None, out = None, sweep = false, horizon = None, impulse = None, at = None, duration = None, backward = false, degrees = None))]
+fn evaluate(
+    py: Python<'_>,
+    experiment: &str,
+    gait: &Gait,
+    library: Option<&Library>,
+    config: Option<&str>,
+    out: Option<PathBuf>,
+    sweep: bool,
+    horizon: Option<f64>,
+    impulse: Option<f64>,
+    at: Option<f64>,
+    duration: Option<f64>,
+    backward: bool,
+    degrees: Option<f64>,
+) -> PyResult<String> {
+    let cfg = config_of(config)?;
+    let opts = Options { impulse, at, duration, backward, degrees, sweep, horizon };
+    opts.validate().map_err(to_py)?;
+    let run: fn(&Setup<'_>, &Options, &Path, &dyn experiments::Reporter) -> experiments::Result<()> = match experiment {
+        "push" => experiments::evaluate::push,
+        "incline" => experiments::evaluate::incline,
+        "pd" => experiments::evaluate::pd_table,
+        "compare" => experiments::evaluate::compare,
+        other => {
+            return Err(bad(format!("unknown experiment `{other}`; the experiments are push, incline, pd, compare")));
+        }
+    };
+    if experiment == "compare" && library.is_none() {
+        return Err(bad("the `compare` experiment needs a library (build_library() or Library.load(path))"));
+    }
+    let tmp = match out {
+        Some(_) => None,
+        None => Some(tempfile::tempdir().map_err(|e| PyOSError::new_err(format!("a temporary directory: {e}")))?),
+    };
+    let dir = out.unwrap_or_else(|| tmp.as_ref().expect("made above").path().to_path_buf());
+    let file = dir.join(format!("evaluate-{experiment}.json"));
+    let result = py.detach(|| {
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| experiments::bad_input(format!("cannot create {}: {e}", dir.display())))?;
+        let _lock = artifact::OutputLock::acquire(&dir)?;
+        let setup = match library {
+            Some(l) => Setup::new(&cfg, &gait.inner).with_library(&l.inner),
+            None => Setup::new(&cfg, &gait.inner),
+        };
+        run(&setup, &opts, &dir, &Quiet)
+    });
+    // a missed goal still wrote the artifact: the caller gets the error
+    result.map_err(to_py)?;
+    std::fs::read_to_string(&file).map_err(|e| PyOSError::new_err(format!("{}: {e}", file.display())))
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<BipedModel>()?;
+    m.add_class::<Gait>()?;
+    m.add_class::<Library>()?;
+    m.add_function(wrap_pyfunction!(default_config, m)?)?;
+    m.add_function(wrap_pyfunction!(check_config, m)?)?;
+    m.add_function(wrap_pyfunction!(optimize_gait, m)?)?;
+    m.add_function(wrap_pyfunction!(build_library, m)?)?;
+    m.add_function(wrap_pyfunction!(controllers, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate, m)?)?;
+    m.add("GoalFailed", m.py().get_type::<GoalFailed>())?;
+    Ok(())
+}
