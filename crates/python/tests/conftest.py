@@ -1,7 +1,6 @@
 """Shared fixtures: the CLI (``cargo xtask``, built on first use) and one gait of each."""
 
 import json
-import os
 import subprocess
 from pathlib import Path
 
@@ -13,10 +12,8 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 def xtask(*args: str) -> str:
-    """Runs ``cargo xtask ARGS`` at the repository root and returns its stdout
-    (the binary in ``HYBRID_OCP_XTASK`` when set, as in CI)."""
-    cmd = [os.environ["HYBRID_OCP_XTASK"]] if os.environ.get("HYBRID_OCP_XTASK") else ["cargo", "xtask"]
-    r = subprocess.run([*cmd, *args], cwd=ROOT, capture_output=True, text=True)
+    """Runs ``cargo xtask ARGS`` at the repository root and returns its stdout."""
+    r = subprocess.run(["cargo", "xtask", *args], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, f"cargo xtask {' '.join(args)} exited {r.returncode}: {r.stderr}"
     return r.stdout
 
