@@ -144,13 +144,7 @@ impl<'a> Setup<'a> {
     pub fn controllers(&self) -> Vec<Controller> {
         let mut v = Controller::ALL.to_vec();
         if self.library.is_some() {
-            v.extend([
-                Controller::Library,
-                Controller::LibraryEuclidean,
-                Controller::LibraryTerrain,
-                Controller::LibraryStep,
-                Controller::LibraryLookahead,
-            ]);
+            v.extend(Controller::LIBRARY);
         }
         v
     }
@@ -191,6 +185,15 @@ impl Controller {
         Controller::PdFf,
         Controller::PdReset,
         Controller::PdResetFf,
+    ];
+
+    /// The controllers made of a gait library (they need `--library`).
+    pub const LIBRARY: [Controller; 5] = [
+        Controller::Library,
+        Controller::LibraryEuclidean,
+        Controller::LibraryTerrain,
+        Controller::LibraryStep,
+        Controller::LibraryLookahead,
     ];
 
     /// The default controller of every experiment.

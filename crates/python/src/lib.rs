@@ -420,33 +420,19 @@ fn build_library(py: Python<'_>, config: Option<&str>, out: Option<PathBuf>) -> 
     Ok(Library { inner: lib })
 }
 
-/// Every controller by its artifact name.
-const CONTROLLERS: [Controller; 13] = [
-    Controller::PhaseInterpolated,
-    Controller::Proposed,
-    Controller::ProposedScaled,
-    Controller::ProposedPhase,
-    Controller::Pd,
-    Controller::PdFf,
-    Controller::PdReset,
-    Controller::PdResetFf,
-    Controller::Library,
-    Controller::LibraryEuclidean,
-    Controller::LibraryTerrain,
-    Controller::LibraryStep,
-    Controller::LibraryLookahead,
-];
+/// Every controller, the default first.
+fn every_controller() -> impl Iterator<Item = Controller> {
+    Controller::ALL.into_iter().chain(Controller::LIBRARY)
+}
 
 /// The controllers' names, the default first.
 #[pyfunction]
 fn controllers() -> Vec<&'static str> {
-    CONTROLLERS.iter().map(Controller::name).collect()
+    every_controller().map(|c| c.name()).collect()
 }
 
 fn controller_named(name: &str) -> PyResult<Controller> {
-    CONTROLLERS
-        .iter()
-        .copied()
+    every_controller()
         .find(|c| c.name() == name)
         .ok_or_else(|| bad(format!("unknown controller `{name}`; the controllers are {}", controllers().join(", "))))
 }
