@@ -108,6 +108,12 @@ fn table<'py, const D: usize>(py: Python<'py>, rows: &[[f64; D]]) -> Bound<'py, 
     Array2::from_shape_vec((rows.len(), D), flat).expect("n x D values").into_pyarray(py)
 }
 
+/// Row-major `R x C` matrices as an `(n, R, C)` array.
+fn matrices<'py, const R: usize, const C: usize>(py: Python<'py>, m: &[[[f64; C]; R]]) -> Bound<'py, PyArray3<f64>> {
+    let flat: Vec<f64> = m.iter().flat_map(|a| a.iter().flatten().copied()).collect();
+    Array3::from_shape_vec((m.len(), R, C), flat).expect("n x R x C values").into_pyarray(py)
+}
+
 /// Batches this large are evaluated with the interpreter detached.
 const DETACH_BATCH: usize = 256;
 
@@ -295,9 +301,7 @@ impl Gait {
     /// DDP's feedback gains K, shape (N, 5, 10).
     #[getter]
     fn gains<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
-        let g = &self.inner.ddp.gains;
-        let flat: Vec<f64> = g.iter().flat_map(|k| k.iter().flatten().copied()).collect();
-        Array3::from_shape_vec((g.len(), NU, NX), flat).expect("N x 5 x 10 gains").into_pyarray(py)
+        matrices(py, &self.inner.ddp.gains)
     }
     /// DDP's value gradients V_x, shape (N, 10).
     #[getter]
@@ -307,9 +311,7 @@ impl Gait {
     /// DDP's value Hessians V_xx, shape (N, 10, 10).
     #[getter]
     fn value_hessians<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
-        let h = &self.inner.ddp.value_hessians;
-        let flat: Vec<f64> = h.iter().flat_map(|m| m.iter().flatten().copied()).collect();
-        Array3::from_shape_vec((h.len(), NX, NX), flat).expect("N x 10 x 10 Hessians").into_pyarray(py)
+        matrices(py, &self.inner.ddp.value_hessians)
     }
     /// The resolved configuration (TOML) the gait was made with.
     #[getter]
