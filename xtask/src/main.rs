@@ -106,6 +106,16 @@ enum Command {
     },
     /// Optimize a library of gaits over the speeds and slopes of `[library]` in the config.
     Library {
+        /// Solve only the points of shard i of n (e.g. `2/4`), sharing the
+        /// checkpoints of --out with the other shards; then `--merge`.
+        #[arg(long, conflicts_with = "merge")]
+        shard: Option<experiments::library::Shard>,
+        /// With --shard: wait up to this long [s] for the other shards' points it needs.
+        #[arg(long, default_value_t = 0.0, requires = "shard")]
+        wait: f64,
+        /// Write library.json from the shards' checkpoints in --out (every point solved).
+        #[arg(long)]
+        merge: bool,
         #[command(flatten)]
         common: Common,
     },
@@ -173,11 +183,45 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(res?)
         }
-        Command::Library { common } => {
+        Command::Library { shard: Some(shard), wait, common, .. } => {
+            let cfg = experiments::load_config(common.config.as_deref())?;
+            if !(wait.is_finite() && wait >= 0.0) {
+                return Err(bad_input(format!("--wait {wait} must be a number of seconds >= 0")));
+            }
+            let lock = format!("xtask-shard-{}-of-{}", shard.index, shard.count);
+            let _lock = experiments::artifact::OutputLock::acquire_named(&common.out, &lock)?;
+            let rep = common.output().reporter();
+            let checkpoints = experiments::library::Checkpoints::open(&common.out, &cfg)?;
+            let wait = std::time::Duration::from_secs_f64(wait);
+            let r = experiments::library::build_shard(&cfg, shard, &checkpoints, wait, rep.as_ref())?;
+            rep.summary(&serde_json::to_value(&r)?);
+            if rep.wants_lines() {
+                rep.line(&format!(
+                    "shard {}: solved {}, read {} of the other shards; {}",
+                    r.shard,
+                    r.solved,
+                    r.read,
+                    if r.remaining == 0 {
+                        "all its points done".to_string()
+                    } else {
+                        format!(
+                            "{} open, waiting for the other shards' points (m/s, deg) {:?}: run it again, or with --wait",
+                            r.remaining, r.waiting_for
+                        )
+                    }
+                ));
+            }
+            Ok(())
+        }
+        Command::Library { merge, common, .. } => {
             let cfg = experiments::load_config(common.config.as_deref())?;
             let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
             let rep = common.output().reporter();
-            let lib = experiments::library::run(&cfg, &common.out, rep.as_ref())?;
+            let lib = if merge {
+                experiments::library::run_merge(&cfg, &common.out, rep.as_ref())?
+            } else {
+                experiments::library::run(&cfg, &common.out, rep.as_ref())?
+            };
             if common.json {
                 let rows: Vec<serde_json::Value> = lib
                     .gaits

@@ -22,7 +22,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
     std::fs::create_dir_all(dir).io_context(|| format!("creating {}", dir.display()))?;
     let name =
         path.file_name().ok_or_else(|| bad_input(format!("{} has no file name", path.display())))?.to_string_lossy();
-    let tmp: PathBuf = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    // unique per write, so that threads writing the same file do not share a temporary
+    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp: PathBuf = dir.join(format!(".{name}.tmp-{}-{n}", std::process::id()));
     let written = (|| {
         let mut f = std::fs::File::create(&tmp).io_context(|| format!("creating {}", tmp.display()))?;
         f.write_all(bytes).io_context(|| format!("writing {}", tmp.display()))?;
@@ -36,7 +39,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
     if let Ok(d) = std::fs::File::open(dir) {
         let _ = d.sync_all();
     }
+    remove_debris(dir, &name);
     Ok(())
+}
+
+/// Removes the temporaries of `name` in `dir` left by writers whose process
+/// is gone (killed mid-write).
+fn remove_debris(dir: &Path, name: &str) {
+    let prefix = format!(".{name}.tmp-");
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(&prefix)) else { continue };
+        let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
+        if pid.is_some_and(|pid| !process_alive(pid)) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 /// Serialises `value` as pretty JSON and writes it atomically.
@@ -282,8 +301,15 @@ impl OutputLock {
     /// Takes the lock of `dir` (created if absent), or refuses (exit 2)
     /// naming the process that holds it.
     pub fn acquire(dir: &Path) -> crate::Result<Self> {
+        Self::acquire_named(dir, "xtask")
+    }
+
+    /// [`Self::acquire`] of the lock `name` of `dir` (`.{name}.lock`): runs
+    /// that write separate files into one directory, such as the shards of
+    /// a library build, each take their own.
+    pub fn acquire_named(dir: &Path, name: &str) -> crate::Result<Self> {
         std::fs::create_dir_all(dir).io_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join(".xtask.lock");
+        let path = dir.join(format!(".{name}.lock"));
         for _ in 0..3 {
             match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
                 Ok(mut f) => {

@@ -71,7 +71,7 @@ pub struct LibraryFile {
     pub gaits: Vec<GaitFile>,
     /// The grid points left out.
     pub failures: Vec<Failure>,
-    /// Build time \[s\].
+    /// Build time \[s\] (of a merge of shards: the merge's).
     pub seconds: f64,
     /// The resolved configuration (TOML).
     pub config: String,
@@ -209,6 +209,15 @@ impl Checkpoints {
     }
 }
 
+/// The checkpoint of a solve of (`speed`, `slope`) from `starts`.
+fn checkpoint_key(speed: f64, slope: f64, starts: &[Option<&GaitFile>]) -> String {
+    let from: Vec<String> = starts
+        .iter()
+        .map(|s| s.map_or("default".to_string(), |g| format!("{:.6}_{:.6}", g.speed, g.slope_degrees)))
+        .collect();
+    format!("{speed:.6}_{slope:.6}-from-{}", from.join("+"))
+}
+
 /// [`solve_point`] through the checkpoints: a solve already stored for the
 /// same point and starts is read back instead of being run again.
 fn solve_point_checkpointed(
@@ -219,11 +228,7 @@ fn solve_point_checkpointed(
     checkpoints: Option<&Checkpoints>,
 ) -> (Option<GaitFile>, Vec<String>) {
     let Some(cp) = checkpoints else { return solve_point(cfg, speed, slope, starts) };
-    let from: Vec<String> = starts
-        .iter()
-        .map(|s| s.map_or("default".to_string(), |g| format!("{:.6}_{:.6}", g.speed, g.slope_degrees)))
-        .collect();
-    let key = format!("{speed:.6}_{slope:.6}-from-{}", from.join("+"));
+    let key = checkpoint_key(speed, slope, starts);
     if let Some(res) = cp.load(&key) {
         return res;
     }
@@ -232,7 +237,7 @@ fn solve_point_checkpointed(
     res
 }
 
-/// One grid point's slot in [`continuation_outward`].
+/// One grid point's slot in a [`ContinuationPlan`].
 enum Slot<G> {
     Waiting,
     Running,
@@ -240,33 +245,67 @@ enum Slot<G> {
     Failed(Vec<String>),
 }
 
-/// A solve of one grid point from the given starts (a gait `G` or the
-/// default guess), tried in order: the gait or the reasons it failed.
-type SolvePoint<'a, G> = dyn Fn((usize, usize), &[Option<&G>]) -> (Option<G>, Vec<String>) + Sync + 'a;
-
-/// The state of [`continuation_outward`].
-struct Outward<'a, G> {
+/// The schedule of the `"always"` continuation, apart from whoever runs
+/// the solves (rayon in [`build`], the shards of [`build_shard`], a Dask
+/// client from Python): each point is warm-started from its nearest solved
+/// point of the inner rings (`dist`; ties to the inner ring, then to grid
+/// order), the default guess after it, or from the default guess alone
+/// when no inner point was solved. A point is ready once that choice is
+/// settled, i.e. when its nearest inner point that did not fail is solved,
+/// not when its whole ring is done; the starts, and so the gaits, are those
+/// of solving ring by ring.
+pub struct ContinuationPlan<G> {
     /// The points in (ring, grid) order.
     order: Vec<(usize, usize)>,
     /// For each point, the points of the inner rings, nearest first.
     candidates: Vec<Vec<usize>>,
-    slots: std::sync::Mutex<Vec<Slot<G>>>,
-    solve: &'a SolvePoint<'a, G>,
+    slots: Vec<Slot<G>>,
 }
 
-impl<G: Clone + Send + Sync> Outward<'_, G> {
-    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<Slot<G>>> {
-        // a panic in one solve poisons the lock while the other tasks finish;
-        // `rayon::scope` then resumes the panic
-        self.slots.lock().unwrap_or_else(|e| e.into_inner())
+/// A point of a [`ContinuationPlan`] whose start is settled.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReadyPoint<G> {
+    /// Its index in the plan's (ring, grid) order.
+    pub index: usize,
+    /// Its (speed, slope) grid indices.
+    pub point: (usize, usize),
+    /// The solved gait it starts from (then the default guess), `None`: the default guess alone.
+    pub start: Option<G>,
+}
+
+impl<G: Clone> ContinuationPlan<G> {
+    /// The plan over `points`, in rings `ring(p)` around the seed (ring 0).
+    pub fn new(
+        points: &[(usize, usize)],
+        ring: &dyn Fn((usize, usize)) -> usize,
+        dist: &dyn Fn((usize, usize), (usize, usize)) -> f64,
+    ) -> Self {
+        let mut order = points.to_vec();
+        order.sort_by_key(|p| ring(*p));
+        let n = order.len();
+        // the stable sort keeps (ring, grid) order on ties, as the ring-by-ring `nearest` does
+        let candidates: Vec<Vec<usize>> = order
+            .iter()
+            .map(|p| {
+                let mut c: Vec<usize> = (0..n).filter(|&k| ring(order[k]) < ring(*p)).collect();
+                c.sort_by(|&a, &b| dist(order[a], *p).total_cmp(&dist(order[b], *p)));
+                c
+            })
+            .collect();
+        Self { order, candidates, slots: (0..n).map(|_| Slot::Waiting).collect() }
+    }
+
+    /// The points in (ring, grid) order.
+    pub fn points(&self) -> &[(usize, usize)] {
+        &self.order
     }
 
     /// The start of point `k` once settled: `Some(Some(c))` from point `c`,
     /// `Some(None)` from the default guess; `None` while a nearer inner point
     /// that may succeed is not done.
-    fn settled(&self, slots: &[Slot<G>], k: usize) -> Option<Option<usize>> {
+    fn settled(&self, k: usize) -> Option<Option<usize>> {
         for &c in &self.candidates[k] {
-            match slots[c] {
+            match self.slots[c] {
                 Slot::Solved(_) => return Some(Some(c)),
                 Slot::Failed(_) => {}
                 Slot::Waiting | Slot::Running => return None,
@@ -275,122 +314,240 @@ impl<G: Clone + Send + Sync> Outward<'_, G> {
         Some(None)
     }
 
-    /// Marks every waiting point whose start is settled as running; returns them with their start gaits.
-    fn take_ready(&self, slots: &mut [Slot<G>]) -> Vec<(usize, Option<G>)> {
-        let ready: Vec<(usize, Option<usize>)> = (0..slots.len())
-            .filter(|&k| matches!(slots[k], Slot::Waiting))
-            .filter_map(|k| self.settled(slots, k).map(|start| (k, start)))
+    /// Every waiting point whose start is settled, now marked as running.
+    pub fn take_ready(&mut self) -> Vec<ReadyPoint<G>> {
+        let ready: Vec<(usize, Option<usize>)> = (0..self.slots.len())
+            .filter(|&k| matches!(self.slots[k], Slot::Waiting))
+            .filter_map(|k| self.settled(k).map(|start| (k, start)))
             .collect();
         ready
             .into_iter()
             .map(|(k, start)| {
-                slots[k] = Slot::Running;
-                let gait = start.and_then(|c| match &slots[c] {
+                self.slots[k] = Slot::Running;
+                let start = start.and_then(|c| match &self.slots[c] {
                     Slot::Solved(g) => Some(g.as_ref().clone()),
                     _ => None,
                 });
-                (k, gait)
+                ReadyPoint { index: k, point: self.order[k], start }
             })
             .collect()
     }
 
-    /// Solves point `k`, then spawns the points its result settled.
-    fn run<'s>(&'s self, scope: &rayon::Scope<'s>, k: usize, start: Option<G>) {
-        let starts: Vec<Option<&G>> = match &start {
-            Some(g) => vec![Some(g), None],
-            None => vec![None],
+    /// Records the result of point `k` (taken by [`Self::take_ready`]):
+    /// its gait, or the reasons every start failed. `Err` if `k` is not a
+    /// running point of the plan.
+    pub fn complete(&mut self, k: usize, result: Result<G, Vec<String>>) -> crate::Result<()> {
+        match self.slots.get(k) {
+            Some(Slot::Running) => {}
+            _ => return Err(bad_input(format!("point {k} of the continuation is not running"))),
+        }
+        self.slots[k] = match result {
+            Ok(g) => Slot::Solved(Box::new(g)),
+            Err(why) => Slot::Failed(why),
         };
-        let (gait, why) = (self.solve)(self.order[k], &starts);
+        Ok(())
+    }
+
+    /// Whether point `k` has its result.
+    pub fn is_completed(&self, k: usize) -> bool {
+        matches!(self.slots.get(k), Some(Slot::Solved(_) | Slot::Failed(_)))
+    }
+
+    /// Points not yet completed.
+    pub fn remaining(&self) -> usize {
+        self.slots.iter().filter(|s| matches!(s, Slot::Waiting | Slot::Running)).count()
+    }
+
+    /// Every point, in (ring, grid) order, with its gait or the reasons it
+    /// failed; `Err` naming the points not completed.
+    pub fn into_results(self) -> crate::Result<Vec<((usize, usize), Result<G, Vec<String>>)>> {
+        let open: Vec<(usize, usize)> = self
+            .order
+            .iter()
+            .zip(&self.slots)
+            .filter(|(_, s)| matches!(s, Slot::Waiting | Slot::Running))
+            .map(|(p, _)| *p)
+            .collect();
+        if !open.is_empty() {
+            return Err(bad_input(format!("the continuation has {} points not solved: {open:?}", open.len())));
+        }
+        Ok(self
+            .order
+            .into_iter()
+            .zip(self.slots)
+            .map(|(p, slot)| match slot {
+                Slot::Solved(g) => (p, Ok(*g)),
+                Slot::Failed(why) => (p, Err(why)),
+                Slot::Waiting | Slot::Running => unreachable!("checked above"),
+            })
+            .collect())
+    }
+}
+
+/// A solve of one grid point from the given starts (a gait `G` or the
+/// default guess), tried in order: the gait or the reasons it failed.
+type SolvePoint<'a, G> = dyn Fn((usize, usize), &[Option<&G>]) -> (Option<G>, Vec<String>) + Sync + 'a;
+
+/// The starts of a ready point, tried in order.
+fn starts_of<G>(start: &Option<G>) -> Vec<Option<&G>> {
+    match start {
+        Some(g) => vec![Some(g), None],
+        None => vec![None],
+    }
+}
+
+/// A [`ContinuationPlan`] run by rayon tasks.
+struct Outward<'a, G> {
+    plan: std::sync::Mutex<ContinuationPlan<G>>,
+    solve: &'a SolvePoint<'a, G>,
+}
+
+impl<G: Clone + Send + Sync> Outward<'_, G> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, ContinuationPlan<G>> {
+        // a panic in one solve poisons the lock while the other tasks finish;
+        // `rayon::scope` then resumes the panic
+        self.plan.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Solves a ready point, then spawns the points its result settled.
+    fn run<'s>(&'s self, scope: &rayon::Scope<'s>, r: ReadyPoint<G>) {
+        let (gait, why) = (self.solve)(r.point, &starts_of(&r.start));
         let next = {
-            let mut slots = self.lock();
-            slots[k] = match gait {
-                Some(g) => Slot::Solved(Box::new(g)),
-                None => Slot::Failed(why),
-            };
-            self.take_ready(&mut slots)
+            let mut plan = self.lock();
+            plan.complete(r.index, gait.ok_or(why)).expect("a point taken from the plan is running");
+            plan.take_ready()
         };
-        for (j, g) in next {
-            scope.spawn(move |s| self.run(s, j, g));
+        for r in next {
+            scope.spawn(move |s| self.run(s, r));
         }
     }
 }
 
-/// The `"always"` continuation: each point is warm-started from its nearest
-/// solved point of the inner rings (`dist`; ties to the inner ring, then to
-/// grid order), the default guess after it (`solve(p, starts)` tries the
-/// starts in order), or from the default guess alone when no inner point was
-/// solved. Every point starts as soon as that choice is settled, i.e. when
-/// its nearest inner point that did not fail is solved, not when its whole
-/// ring is done: each finished point spawns the points it settled as rayon
-/// tasks (the solves' own parallel loops share the pool). The starts, and so
-/// the gaits, are those of solving ring by ring; only the idle time waiting
-/// for the slowest gait of a ring is gone. Returns every point, in (ring,
-/// grid) order, with its gait or the reasons it failed.
+/// The `"always"` continuation ([`ContinuationPlan`]) run in this process:
+/// each finished point spawns the points it settled as rayon tasks (the
+/// solves' own parallel loops share the pool), so only the idle time
+/// waiting for the slowest gait of a ring is gone. Returns every point, in
+/// (ring, grid) order, with its gait or the reasons it failed.
 fn continuation_outward<G: Clone + Send + Sync>(
     points: &[(usize, usize)],
     ring: &(dyn Fn((usize, usize)) -> usize + Sync),
     dist: &(dyn Fn((usize, usize), (usize, usize)) -> f64 + Sync),
     solve: &SolvePoint<'_, G>,
 ) -> Vec<((usize, usize), Result<G, Vec<String>>)> {
-    let mut order = points.to_vec();
-    order.sort_by_key(|p| ring(*p));
-    let n = order.len();
-    // the stable sort keeps (ring, grid) order on ties, as the ring-by-ring `nearest` does
-    let candidates: Vec<Vec<usize>> = order
-        .iter()
-        .map(|p| {
-            let mut c: Vec<usize> = (0..n).filter(|&k| ring(order[k]) < ring(*p)).collect();
-            c.sort_by(|&a, &b| dist(order[a], *p).total_cmp(&dist(order[b], *p)));
-            c
-        })
-        .collect();
-    let outward =
-        Outward { order, candidates, slots: std::sync::Mutex::new((0..n).map(|_| Slot::Waiting).collect()), solve };
+    let outward = Outward { plan: std::sync::Mutex::new(ContinuationPlan::new(points, ring, dist)), solve };
     rayon::scope(|scope| {
-        let first = outward.take_ready(&mut outward.lock());
-        for (k, g) in first {
+        let first = outward.lock().take_ready();
+        for r in first {
             let o = &outward;
-            scope.spawn(move |s| o.run(s, k, g));
+            scope.spawn(move |s| o.run(s, r));
         }
     });
-    let Outward { order, slots, .. } = outward;
-    // the scope resumes any panic of a task, so the lock is not poisoned here
-    let slots = slots.into_inner().expect("not poisoned: rayon::scope resumed no panic");
-    order
-        .into_iter()
-        .zip(slots)
-        .map(|(p, slot)| match slot {
-            Slot::Solved(g) => (p, Ok(*g)),
-            Slot::Failed(why) => (p, Err(why)),
-            // every point is settled once the inner rings are done, and the
-            // scope waits for every task it spawned
-            Slot::Waiting | Slot::Running => unreachable!("the scope ended with point {p:?} unsolved"),
-        })
-        .collect()
+    // the scope resumes any panic of a task, so the lock is not poisoned here,
+    // and it waits for every task it spawned, so every point is settled
+    let plan = outward.plan.into_inner().expect("not poisoned: rayon::scope resumed no panic");
+    plan.into_results().expect("the scope ended with every point solved")
+}
+
+/// The grid of a library build: `cfg.library.speeds` x `cfg.library.slopes`,
+/// with the seed of the continuation (the point nearest to
+/// `(cost.desired_speed, 0 deg)`) and its distance (units of 0.1 m/s and
+/// 10 degrees).
+pub struct Grid {
+    /// Speeds [m/s].
+    pub speeds: Vec<f64>,
+    /// Slopes \[degrees\].
+    pub slopes: Vec<f64>,
+    /// Every (speed, slope) index pair, in grid order.
+    pub points: Vec<(usize, usize)>,
+    /// The seed of the continuation.
+    pub seed: (usize, usize),
+}
+
+impl Grid {
+    /// The grid of `cfg`, `Err` for an empty grid or a value out of range.
+    pub fn of(cfg: &Config) -> crate::Result<Self> {
+        let (speeds, slopes) = (&cfg.library.speeds, &cfg.library.slopes);
+        if speeds.is_empty() || slopes.is_empty() {
+            return Err(bad_input("config keys `library.speeds` and `library.slopes` must not be empty"));
+        }
+        for (key, vals, lo, hi) in [("library.speeds", speeds, 0.05, 3.0), ("library.slopes", slopes, -45.0, 45.0)] {
+            if let Some(v) = vals.iter().find(|v| !(v.is_finite() && **v > lo && **v < hi)) {
+                return Err(bad_input(format!("config key `{key}`: {v} is outside ({lo}, {hi})")));
+            }
+        }
+        let points: Vec<(usize, usize)> =
+            (0..speeds.len()).flat_map(|i| (0..slopes.len()).map(move |j| (i, j))).collect();
+        let mut grid = Self { speeds: speeds.clone(), slopes: slopes.clone(), points, seed: (0, 0) };
+        let nominal = (cfg.cost.desired_speed, 0.0);
+        grid.seed = *grid
+            .points
+            .iter()
+            .min_by(|a, b| Self::d2(grid.at(**a), nominal).total_cmp(&Self::d2(grid.at(**b), nominal)))
+            .expect("the grid is not empty");
+        Ok(grid)
+    }
+
+    /// Squared distance of two (speed, slope) pairs.
+    fn d2(a: (f64, f64), b: (f64, f64)) -> f64 {
+        ((a.0 - b.0) / 0.1).powi(2) + ((a.1 - b.1) / 10.0).powi(2)
+    }
+
+    /// (speed [m/s], slope \[degrees\]) of a grid point.
+    pub fn at(&self, p: (usize, usize)) -> (f64, f64) {
+        (self.speeds[p.0], self.slopes[p.1])
+    }
+
+    /// Squared distance of two grid points.
+    pub fn dist(&self, a: (usize, usize), b: (usize, usize)) -> f64 {
+        Self::d2(self.at(a), self.at(b))
+    }
+
+    /// Ring of a grid point: Chebyshev distance from the seed in grid steps.
+    pub fn ring(&self, p: (usize, usize)) -> usize {
+        p.0.abs_diff(self.seed.0).max(p.1.abs_diff(self.seed.1))
+    }
+
+    /// The `"always"` continuation over the grid.
+    pub fn plan<G: Clone>(&self) -> ContinuationPlan<G> {
+        ContinuationPlan::new(&self.points, &|p| self.ring(p), &|a, b| self.dist(a, b))
+    }
+
+    /// The library file of the results of every grid point.
+    fn library(
+        &self,
+        cfg: &Config,
+        results: Vec<((usize, usize), Result<GaitFile, Vec<String>>)>,
+        seconds: f64,
+    ) -> LibraryFile {
+        let mut solved = Vec::new();
+        let mut failures = Vec::new();
+        for (p, res) in results {
+            match res {
+                Ok(g) => solved.push((p, g)),
+                Err(why) => failures.push(Failure { speed: self.at(p).0, slope: self.at(p).1, reason: why.join("; ") }),
+            }
+        }
+        solved.sort_by_key(|a| a.0);
+        LibraryFile {
+            schema: LIBRARY_SCHEMA.into(),
+            robot: ROBOT_ID.into(),
+            speeds: self.speeds.clone(),
+            slopes: self.slopes.clone(),
+            gaits: solved.into_iter().map(|(_, g)| g).collect(),
+            failures,
+            seconds,
+            config: cfg.to_toml(),
+            created_unix: artifact::now_unix(),
+        }
+    }
 }
 
 /// Builds the library over `cfg.library.speeds` x `cfg.library.slopes`.
 pub fn build(cfg: &Config, rep: &dyn Reporter, checkpoints: Option<&Checkpoints>) -> crate::Result<LibraryFile> {
     let t0 = Instant::now();
-    let (speeds, slopes) = (&cfg.library.speeds, &cfg.library.slopes);
-    if speeds.is_empty() || slopes.is_empty() {
-        return Err(bad_input("config keys `library.speeds` and `library.slopes` must not be empty"));
-    }
-    for (key, vals, lo, hi) in [("library.speeds", speeds, 0.05, 3.0), ("library.slopes", slopes, -45.0, 45.0)] {
-        if let Some(v) = vals.iter().find(|v| !(v.is_finite() && **v > lo && **v < hi)) {
-            return Err(bad_input(format!("config key `{key}`: {v} is outside ({lo}, {hi})")));
-        }
-    }
-    let points: Vec<(usize, usize)> = (0..speeds.len()).flat_map(|i| (0..slopes.len()).map(move |j| (i, j))).collect();
-    let d2 = |a: (f64, f64), b: (f64, f64)| ((a.0 - b.0) / 0.1).powi(2) + ((a.1 - b.1) / 10.0).powi(2);
-    let at = |p: (usize, usize)| (speeds[p.0], slopes[p.1]);
-    let seed = *points
-        .iter()
-        .min_by(|a, b| {
-            d2(at(**a), (cfg.cost.desired_speed, 0.0)).total_cmp(&d2(at(**b), (cfg.cost.desired_speed, 0.0)))
-        })
-        .expect("the grid is not empty");
-    let ring = |p: (usize, usize)| p.0.abs_diff(seed.0).max(p.1.abs_diff(seed.1));
+    let grid = Grid::of(cfg)?;
+    let (speeds, slopes, points, seed) = (&grid.speeds, &grid.slopes, &grid.points, grid.seed);
+    let at = |p: (usize, usize)| grid.at(p);
     let v = rep.wants_lines();
     if v {
         let how = if cfg.library.continuation == Continuation::Always {
@@ -412,22 +569,20 @@ pub fn build(cfg: &Config, rep: &dyn Reporter, checkpoints: Option<&Checkpoints>
     };
     // index in `solved` of the solved point nearest to `p`
     let nearest = |solved: &[((usize, usize), GaitFile)], p: (usize, usize)| {
-        (0..solved.len()).min_by(|a, b| d2(at(solved[*a].0), at(p)).total_cmp(&d2(at(solved[*b].0), at(p))))
+        (0..solved.len()).min_by(|a, b| grid.dist(solved[*a].0, p).total_cmp(&grid.dist(solved[*b].0, p)))
     };
-    let mut solved: Vec<((usize, usize), GaitFile)> = Vec::new();
-    let mut failures = Vec::new();
     if cfg.library.continuation == Continuation::Always {
-        for (p, res) in continuation_outward(&points, &ring, &|a, b| d2(at(a), at(b)), &|p, starts| {
+        let results = continuation_outward(points, &|p| grid.ring(p), &|a, b| grid.dist(a, b), &|p, starts| {
             let res = solve_point_checkpointed(cfg, at(p).0, at(p).1, starts, checkpoints);
             tick(p);
             res
-        }) {
-            match res {
-                Ok(g) => solved.push((p, g)),
-                Err(why) => failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") }),
-            }
-        }
-    } else {
+        });
+        bar.finish();
+        return Ok(grid.library(cfg, results, t0.elapsed().as_secs_f64()));
+    }
+    let mut solved: Vec<((usize, usize), GaitFile)> = Vec::new();
+    let mut failures: Vec<((usize, usize), Result<GaitFile, Vec<String>>)> = Vec::new();
+    {
         // every point from the default guess, all at once
         let results: Vec<Attempt> = points
             .par_iter()
@@ -479,23 +634,193 @@ pub fn build(cfg: &Config, rep: &dyn Reporter, checkpoints: Option<&Checkpoints>
             }
             pending.retain(|(p, ..)| !solved.iter().any(|(q, _)| q == p));
         }
-        for (p, why, _) in pending {
-            failures.push(Failure { speed: at(p).0, slope: at(p).1, reason: why.join("; ") });
-        }
+        failures.extend(pending.into_iter().map(|(p, why, _)| (p, Err(why))));
     }
     bar.finish();
-    solved.sort_by_key(|a| a.0);
-    Ok(LibraryFile {
-        schema: LIBRARY_SCHEMA.into(),
-        robot: ROBOT_ID.into(),
-        speeds: speeds.clone(),
-        slopes: slopes.clone(),
-        gaits: solved.into_iter().map(|(_, g)| g).collect(),
-        failures,
-        seconds: t0.elapsed().as_secs_f64(),
-        config: cfg.to_toml(),
-        created_unix: artifact::now_unix(),
-    })
+    let results = solved.into_iter().map(|(p, g)| (p, Ok(g))).chain(failures).collect();
+    Ok(grid.library(cfg, results, t0.elapsed().as_secs_f64()))
+}
+
+/// One of `count` shards of a library build (1-based, as in `--shard 2/4`):
+/// the shard owns every `count`-th point of the continuation's (ring, grid)
+/// order, starting at its `index`-th, so that each ring is spread over the
+/// shards.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// 1..=count.
+    pub index: usize,
+    /// Number of shards, >= 1.
+    pub count: usize,
+}
+
+impl Shard {
+    /// Whether the shard owns the point of (ring, grid) order `k`.
+    pub fn owns(&self, k: usize) -> bool {
+        k % self.count == self.index - 1
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = crate::Error;
+
+    /// `"i/n"` with 1 <= i <= n.
+    fn from_str(text: &str) -> crate::Result<Self> {
+        let parsed = text.split_once('/').and_then(|(i, n)| Some((i.trim().parse().ok()?, n.trim().parse().ok()?)));
+        match parsed {
+            Some((index, count)) if index >= 1 && index <= count => Ok(Self { index, count }),
+            _ => Err(bad_input(format!("shard `{text}` must be `i/n` with 1 <= i <= n, e.g. `1/4`"))),
+        }
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+/// What one run of a shard did.
+#[derive(Debug, Clone, Serialize)]
+pub struct ShardReport {
+    /// `"i/n"`.
+    pub shard: String,
+    /// Points of this shard solved (or read back from its own checkpoints).
+    pub solved: usize,
+    /// Points of the other shards read from their checkpoints.
+    pub read: usize,
+    /// Points of this shard still open: they wait for points of other shards.
+    pub remaining: usize,
+    /// (speed, slope) of the other shards' points they wait for.
+    pub waiting_for: Vec<(f64, f64)>,
+}
+
+fn require_always(cfg: &Config, what: &str) -> crate::Result<()> {
+    if cfg.library.continuation == Continuation::Always {
+        Ok(())
+    } else {
+        Err(bad_input(format!(
+            "{what} needs `library.continuation = \"always\"` (its schedule is a fixed graph of starts); \
+             the `\"fallback\"` waves depend on the whole grid's results"
+        )))
+    }
+}
+
+/// One shard of a library build of `cfg` whose shards share `checkpoints`
+/// (the same output directory, e.g. on a cluster's shared file system).
+///
+/// The shard walks the whole continuation: it solves its own points as
+/// their starts are settled, writing each as a checkpoint, and reads the
+/// other shards' points from their checkpoints, waiting up to `wait` for
+/// those it needs. Each point is solved from the start of the
+/// single-process build, so the shards' checkpoints merged ([`merge`]) are
+/// that build's library. A shard that stops with points open (the other
+/// shards are behind) resumes from its checkpoints when run again.
+pub fn build_shard(
+    cfg: &Config,
+    shard: Shard,
+    checkpoints: &Checkpoints,
+    wait: std::time::Duration,
+    rep: &dyn Reporter,
+) -> crate::Result<ShardReport> {
+    require_always(cfg, "a sharded library build")?;
+    let grid = Grid::of(cfg)?;
+    let mut plan = grid.plan::<GaitFile>();
+    let owned: Vec<usize> = (0..grid.points.len()).filter(|k| shard.owns(*k)).collect();
+    if rep.wants_lines() {
+        rep.line(&format!(
+            "library shard {shard}: {} of the {} grid points, continuation outward from v = {} m/s, slope {} deg",
+            owned.len(),
+            grid.points.len(),
+            grid.at(grid.seed).0,
+            grid.at(grid.seed).1
+        ));
+    }
+    let bar = rep.progress("gaits of this shard", owned.len() as u64);
+    let deadline = Instant::now() + wait;
+    let (mut solved, mut read) = (0, 0);
+    let mut foreign: Vec<ReadyPoint<GaitFile>> = Vec::new();
+    let key = |r: &ReadyPoint<GaitFile>| {
+        let (v, s) = grid.at(r.point);
+        checkpoint_key(v, s, &starts_of(&r.start))
+    };
+    loop {
+        let (mine, theirs): (Vec<_>, Vec<_>) = plan.take_ready().into_iter().partition(|r| shard.owns(r.index));
+        foreign.extend(theirs);
+        let results: Vec<(usize, (Option<GaitFile>, Vec<String>))> = mine
+            .par_iter()
+            .map(|r| {
+                let (v, s) = grid.at(r.point);
+                let res = solve_point_checkpointed(cfg, v, s, &starts_of(&r.start), Some(checkpoints));
+                bar.advance(&format!("last: {v} m/s, {s} deg"));
+                (r.index, res)
+            })
+            .collect();
+        let mut progressed = !results.is_empty();
+        for (k, (g, why)) in results {
+            plan.complete(k, g.ok_or(why))?;
+            solved += 1;
+        }
+        let mut open = Vec::new();
+        for r in foreign.drain(..) {
+            match checkpoints.load(&key(&r)) {
+                Some((g, why)) => {
+                    plan.complete(r.index, g.ok_or(why))?;
+                    read += 1;
+                    progressed = true;
+                }
+                None => open.push(r),
+            }
+        }
+        foreign = open;
+        let remaining = owned.iter().filter(|k| !plan.is_completed(**k)).count();
+        if remaining == 0 || (!progressed && Instant::now() >= deadline) {
+            bar.finish();
+            return Ok(ShardReport {
+                shard: shard.to_string(),
+                solved,
+                read,
+                remaining,
+                waiting_for: foreign.iter().map(|r| grid.at(r.point)).collect(),
+            });
+        }
+        if !progressed {
+            std::thread::sleep(std::time::Duration::from_millis(200));
+        }
+    }
+}
+
+/// The library of the shards' checkpoints of a build of `cfg` (every point
+/// solved by some shard, [`build_shard`]): `Err` (exit 2) naming the points
+/// no shard has solved yet. Its `seconds` are the merge's.
+pub fn merge(cfg: &Config, checkpoints: &Checkpoints) -> crate::Result<LibraryFile> {
+    require_always(cfg, "merging a sharded library build")?;
+    let t0 = Instant::now();
+    let grid = Grid::of(cfg)?;
+    let mut plan = grid.plan::<GaitFile>();
+    let mut missing = Vec::new();
+    loop {
+        let ready = plan.take_ready();
+        if ready.is_empty() {
+            break;
+        }
+        for r in ready {
+            let (v, s) = grid.at(r.point);
+            match checkpoints.load(&checkpoint_key(v, s, &starts_of(&r.start))) {
+                Some((g, why)) => plan.complete(r.index, g.ok_or(why))?,
+                None => missing.push((v, s)),
+            }
+        }
+    }
+    if !missing.is_empty() {
+        return Err(bad_input(format!(
+            "{} of the {} grid points are not solved by any shard yet: (m/s, deg) {missing:?}, and {} that start from them; \
+             run the shards (`cargo xtask library --shard i/n`) until each reports no point open",
+            missing.len(),
+            grid.points.len(),
+            plan.remaining() - missing.len()
+        )));
+    }
+    Ok(grid.library(cfg, plan.into_results()?, t0.elapsed().as_secs_f64()))
 }
 
 /// Spectral radius of a gait's closed-loop Floquet multipliers.
@@ -638,6 +963,19 @@ fn start_value(g: &GaitFile) -> crate::Result<StartValue<10>> {
 pub fn run(cfg: &Config, out: &Path, rep: &dyn Reporter) -> crate::Result<LibraryFile> {
     let checkpoints = Checkpoints::open(out, cfg)?;
     let lib = build(cfg, rep, Some(&checkpoints))?;
+    write(lib, checkpoints, out, rep)
+}
+
+/// `cargo xtask library --merge`: [`merge`] of the shards' checkpoints in
+/// `out`, written as [`run`] writes a build.
+pub fn run_merge(cfg: &Config, out: &Path, rep: &dyn Reporter) -> crate::Result<LibraryFile> {
+    let checkpoints = Checkpoints::open(out, cfg)?;
+    let lib = merge(cfg, &checkpoints)?;
+    write(lib, checkpoints, out, rep)
+}
+
+/// Writes `library.json` and its figure, then removes the checkpoints.
+fn write(lib: LibraryFile, checkpoints: Checkpoints, out: &Path, rep: &dyn Reporter) -> crate::Result<LibraryFile> {
     artifact::write_json(&out.join("library.json"), &lib)?;
     let unwritten = checkpoints.unwritten();
     if !unwritten.is_empty() {

@@ -1,7 +1,7 @@
 //! The atomic writer: a reader sees the old file or the new one, a failed
 //! write leaves the old content and no temporary file, a writer killed
 //! mid-write leaves the old file or the new one (never a part), and its
-//! debris is replaced by the next write.
+//! debris is removed by the next write.
 
 use experiments::artifact::write_atomic;
 
@@ -40,11 +40,13 @@ fn a_failed_write_keeps_the_old_target_and_cleans_up() {
 }
 
 #[test]
-fn a_temporary_file_left_by_a_killed_writer_is_replaced_not_appended_to() {
+fn a_temporary_file_left_by_a_killed_writer_is_removed_by_the_next_write() {
     let d = tempfile::tempdir().expect("temporary directory");
     let p = d.path().join("gait.json");
-    // the debris of an earlier writer under the name this process writes to
-    let debris = d.path().join(format!(".gait.json.tmp-{}", std::process::id()));
+    // the debris of an earlier writer, whose process is gone
+    let mut gone = std::process::Command::new("true").spawn().expect("a child process");
+    gone.wait().expect("the child ends");
+    let debris = d.path().join(format!(".gait.json.tmp-{}-0", gone.id()));
     std::fs::write(&debris, b"a partial write of an earlier run, longer than the new content").expect("write");
     write_atomic(&p, b"complete").expect("a write over the debris succeeds");
     assert_eq!(std::fs::read(&p).expect("read"), b"complete");
