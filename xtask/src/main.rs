@@ -113,9 +113,40 @@ enum Command {
         /// With --shard: wait up to this long [s] for the other shards' points it needs.
         #[arg(long, default_value_t = 0.0, requires = "shard")]
         wait: f64,
-        /// Write library.json from the shards' checkpoints in --out (every point solved).
+        #[command(flatten)]
+        common: Common,
+    },
+    /// A basin-of-attraction map: survival of one controller over a grid of
+    /// (push impulse, push start within one period after evaluation.push_at).
+    Basin {
+        /// The controller (`cargo xtask basin --controller list` is refused with the names).
+        #[arg(long, default_value = "phase-interpolated")]
+        controller: String,
+        /// Impulses, evenly from -max-impulse to +max-impulse.
+        #[arg(long, default_value_t = 17)]
+        impulses: usize,
+        /// Largest impulse [N s].
+        #[arg(long, default_value_t = 60.0)]
+        max_impulse: f64,
+        /// Push starts, evenly over one period.
+        #[arg(long, default_value_t = 10)]
+        phases: usize,
+        /// Run only the runs of shard i of n (e.g. `2/4`), into basin-shard-i-of-n.json; then `merge basin`.
         #[arg(long)]
-        merge: bool,
+        shard: Option<experiments::library::Shard>,
+        /// The gait file.
+        #[arg(long, default_value = "results/gait.json")]
+        gait: PathBuf,
+        /// A gait library, for the library controllers.
+        #[arg(long)]
+        library: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Merge the shards in --out: of a library build (its checkpoints) or of a basin map.
+    Merge {
+        /// What to merge.
+        what: Merged,
         #[command(flatten)]
         common: Common,
     },
@@ -143,6 +174,15 @@ enum Experiment {
     Compare,
     /// The speed-change run of the library controller (needs --library).
     Speed,
+}
+
+/// What `merge` assembles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Merged {
+    /// library.json from the checkpoints of `library --shard i/n`.
+    Library,
+    /// basin.json from the files of `basin --shard i/n`.
+    Basin,
 }
 
 /// Push direction.
@@ -213,31 +253,41 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Library { merge, common, .. } => {
+        Command::Basin { controller, impulses, max_impulse, phases, shard, gait, library, common } => {
             let cfg = experiments::load_config(common.config.as_deref())?;
-            let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
-            let rep = common.output().reporter();
-            let lib = if merge {
-                experiments::library::run_merge(&cfg, &common.out, rep.as_ref())?
-            } else {
-                experiments::library::run(&cfg, &common.out, rep.as_ref())?
+            let c = experiments::evaluate::Controller::named(&controller)?;
+            let grid = experiments::basin::BasinGrid::uniform(c, impulses, max_impulse, phases, &cfg)?;
+            let lock = match shard {
+                Some(s) => format!("xtask-basin-{}-of-{}", s.index, s.count),
+                None => "xtask".into(),
             };
-            if common.json {
-                let rows: Vec<serde_json::Value> = lib
-                    .gaits
-                    .iter()
-                    .map(|g| serde_json::json!({"speed": g.speed, "slope": g.slope_degrees, "period": g.period, "step_length": g.step_length, "cost": g.collocation.cost, "ddp_iterations": g.ddp.iterations}))
-                    .collect();
-                println!(
-                    "{}",
-                    serde_json::json!({"library": common.out.join("library.json"), "gaits": rows, "failures": lib.failures, "seconds": lib.seconds})
-                );
+            let _lock = experiments::artifact::OutputLock::acquire_named(&common.out, &lock)?;
+            let g = experiments::artifact::read_gait(&gait)?;
+            let lib = library.as_deref().map(experiments::library::read_library).transpose()?;
+            let setup = match &lib {
+                Some(l) => Setup::new(&cfg, &g).with_library(l),
+                None => Setup::new(&cfg, &g),
+            };
+            let rep = common.output().reporter();
+            let runs = shard.map_or(grid.runs(), |s| grid.runs_of(s).len());
+            if rep.wants_lines() {
+                rep.line(&format!(
+                    "basin map of {}: {impulses} impulses x {phases} push starts, {runs} runs{}",
+                    grid.controller,
+                    shard.map_or(String::new(), |s| format!(" (shard {s})"))
+                ));
             }
-            if lib.gaits.is_empty() {
-                return Err(experiments::goal_failed("no gait of the grid converged; see the failures above").into());
-            }
-            Ok(())
+            let map = experiments::basin::BasinFile::compute(&setup, &grid, shard, rep.as_ref())?;
+            write_basin(&map, shard, &common.out, rep.as_ref())
         }
+        Command::Merge { what: Merged::Basin, common } => {
+            let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
+            let shards = experiments::basin::read_shards(&common.out)?;
+            let map = experiments::basin::merge(&shards)?;
+            write_basin(&map, None, &common.out, common.output().reporter().as_ref())
+        }
+        Command::Library { common, .. } => library(&common, false),
+        Command::Merge { what: Merged::Library, common } => library(&common, true),
         Command::Evaluate {
             which,
             gait,
@@ -313,6 +363,59 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Err(bad_input("`cargo xtask config` needs --print-default or --check FILE"))
         }
     }
+}
+
+/// `library` (a whole build) or `merge library`.
+fn library(common: &Common, merge: bool) -> anyhow::Result<()> {
+    let cfg = experiments::load_config(common.config.as_deref())?;
+    let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
+    let rep = common.output().reporter();
+    let lib = if merge {
+        experiments::library::run_merge(&cfg, &common.out, rep.as_ref())?
+    } else {
+        experiments::library::run(&cfg, &common.out, rep.as_ref())?
+    };
+    if common.json {
+        let rows: Vec<serde_json::Value> = lib
+                .gaits
+                .iter()
+                .map(|g| serde_json::json!({"speed": g.speed, "slope": g.slope_degrees, "period": g.period, "step_length": g.step_length, "cost": g.collocation.cost, "ddp_iterations": g.ddp.iterations}))
+                .collect();
+        println!(
+            "{}",
+            serde_json::json!({"library": common.out.join("library.json"), "gaits": rows, "failures": lib.failures, "seconds": lib.seconds})
+        );
+    }
+    if lib.gaits.is_empty() {
+        return Err(experiments::goal_failed("no gait of the grid converged; see the failures above").into());
+    }
+    Ok(())
+}
+
+/// Writes a basin map (or a shard) and its figure, and reports it.
+fn write_basin(
+    map: &experiments::basin::BasinFile,
+    shard: Option<experiments::library::Shard>,
+    out: &std::path::Path,
+    rep: &dyn experiments::Reporter,
+) -> anyhow::Result<()> {
+    let path = out.join(experiments::basin::BasinFile::file_name(shard));
+    experiments::artifact::write_json(&path, map)?;
+    if shard.is_none() {
+        experiments::basin::figure(&[(map.grid.controller.as_str(), map)], &out.join("basin.svg"))?;
+    }
+    rep.summary(&serde_json::json!({"basin": path, "runs": map.runs.len(), "survived": map.survived_count, "seconds": map.seconds}));
+    if rep.wants_lines() {
+        rep.line(&format!(
+            "{} of {} runs survived ({:.1} s); wrote {}{}",
+            map.survived_count,
+            map.runs.len(),
+            map.seconds,
+            path.display(),
+            if shard.is_none() { ", basin.svg, basin.png" } else { "" }
+        ));
+    }
+    Ok(())
 }
 
 /// Turns any panic into one line on the terminal and its backtrace into a

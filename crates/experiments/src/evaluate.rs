@@ -202,6 +202,15 @@ impl Controller {
     /// The PD variant of the paper's table's PD column.
     pub const PAPER_PD: Controller = Controller::PdFf;
 
+    /// The controller of artifact name `name`, `Err` listing the names.
+    pub fn named(name: &str) -> crate::Result<Self> {
+        let all = || Self::ALL.into_iter().chain(Self::LIBRARY);
+        all().find(|c| c.name() == name).ok_or_else(|| {
+            let names: Vec<&str> = all().map(|c| c.name()).collect();
+            crate::bad_input(format!("unknown controller `{name}`; the controllers are {}", names.join(", ")))
+        })
+    }
+
     /// The name used in artifacts.
     pub fn name(&self) -> &'static str {
         match self {
@@ -1372,9 +1381,9 @@ pub fn library_selection(
     })
 }
 
-/// Survival over a grid of (push impulse, push start within one period after
-/// `at`) for each controller of `list`: one panel per controller, survived
-/// in green, fell in red (the basin figure).
+/// Survival over the grid of (push impulse -60..60 N s by 7.5, push start
+/// within one period after `at`, by tenths) for each controller of `list`
+/// ([`crate::basin`]): one panel per controller (the basin figure).
 fn basin_figure(
     s: &Setup<'_>,
     list: &[(&str, Controller)],
@@ -1382,48 +1391,17 @@ fn basin_figure(
     window: f64,
     path: &Path,
 ) -> crate::Result<Vec<(String, usize, usize)>> {
-    let impulses: Vec<f64> = (-8..=8).map(|k| 7.5 * k as f64).collect();
-    let phases: Vec<f64> = (0..10).map(|k| k as f64 / 10.0).collect();
-    let mut panels = Vec::new();
-    let mut counts = Vec::new();
-    for (name, c) in list {
-        let jobs: Vec<(f64, f64)> = impulses.iter().flat_map(|j| phases.iter().map(move |p| (*j, *p))).collect();
-        let ok: Vec<bool> = jobs
-            .par_iter()
-            .map(|(j, p)| {
-                let start = at + p * s.gait.period;
-                let push = Push::impulse(start, s.cfg.evaluation.push_duration, HipForce::new(*j, 0.0));
-                s.simulate(*c, 0.0, &[push], start + window, false).is_ok_and(|r| r.outcome.survived())
-            })
-            .collect();
-        let pts = |want: bool| -> Vec<(f64, f64)> {
-            jobs.iter().zip(&ok).filter(|(_, o)| **o == want).map(|((j, p), _)| (*p, *j)).collect()
-        };
-        let n_ok = ok.iter().filter(|o| **o).count();
-        counts.push(((*name).to_string(), n_ok, ok.len()));
-        panels.push(Panel {
-            title: format!("{name}: survived {n_ok} of {}", ok.len()),
-            xlabel: "push start after t = 3 s [fraction of the period]".into(),
-            ylabel: "impulse [N s] (+ forward)".into(),
-            series: vec![
-                Series {
-                    label: "survived".into(),
-                    points: pts(true),
-                    color: PALETTE[2],
-                    style: crate::plots::Style::Points,
-                },
-                Series {
-                    label: "fell".into(),
-                    points: pts(false),
-                    color: PALETTE[3],
-                    style: crate::plots::Style::Points,
-                },
-            ],
-            ..Default::default()
-        });
-    }
-    save(&Figure { panels, columns: list.len(), panel_size: (560, 460) }, path)?;
-    Ok(counts)
+    let maps = list
+        .iter()
+        .map(|(_, c)| {
+            let grid =
+                crate::basin::BasinGrid { at, window, ..crate::basin::BasinGrid::uniform(*c, 17, 60.0, 10, s.cfg)? };
+            crate::basin::BasinFile::compute(s, &grid, None, &crate::Quiet)
+        })
+        .collect::<crate::Result<Vec<_>>>()?;
+    let named: Vec<(&str, &crate::basin::BasinFile)> = list.iter().map(|(n, _)| *n).zip(&maps).collect();
+    crate::basin::figure(&named, path)?;
+    Ok(named.iter().map(|(n, m)| ((*n).to_string(), m.survived_count, m.survived.len())).collect())
 }
 
 /// `evaluate compare`: the single-gait controller, the library controller and

@@ -19,6 +19,7 @@
 
 pub mod animation;
 pub mod artifact;
+pub mod basin;
 pub mod config;
 mod error;
 pub mod evaluate;
