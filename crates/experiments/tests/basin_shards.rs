@@ -1,0 +1,55 @@
+//! A basin map run in shards and merged is the map of one process; a merge
+//! refuses shards of different grids, runs missing or run twice.
+
+use experiments::basin::{self, BasinFile, BasinGrid};
+use experiments::evaluate::{Controller, Setup};
+use experiments::library::Shard;
+use experiments::{Quiet, Reporter, config::Config, optimize};
+
+#[test]
+fn shards_merged_equal_the_whole_map_and_bad_merges_are_refused() {
+    let cfg = Config::default();
+    let gait = optimize::optimize_gait(&cfg, 0.5, 0.0, &Quiet).expect("the default gait");
+    let s = Setup::new(&cfg, &gait);
+    // wide enough that some runs fall and others survive
+    let grid = BasinGrid::uniform(Controller::DEFAULT, 5, 120.0, 3, &cfg).expect("grid");
+    let whole = BasinFile::compute(&s, &grid, None, &Quiet).expect("whole map");
+    assert!(whole.survived_count > 0 && whole.survived_count < grid.runs(), "{:?}", whole.survived);
+    let shards: Vec<BasinFile> = (1..=3)
+        .map(|index| BasinFile::compute(&s, &grid, Some(Shard { index, count: 3 }), &Quiet).expect("shard"))
+        .collect();
+    assert_eq!(shards.iter().map(|f| f.runs.len()).sum::<usize>(), 15);
+    let merged = basin::merge(&shards).expect("merge");
+    assert_eq!((merged.survived.clone(), merged.runs.clone()), (whole.survived.clone(), whole.runs.clone()));
+    assert_eq!(merged.shard, None);
+    assert_eq!(merged.survived_count, whole.survived_count);
+
+    let refused = |files: &[BasinFile], want: &str| {
+        let msg = format!("{:#}", basin::merge(files).expect_err(want));
+        assert!(msg.contains(want), "{msg}");
+    };
+    refused(&shards[..2], "5 of the 15 basin runs are in no shard");
+    refused(&[shards[0].clone(), shards[0].clone(), shards[1].clone(), shards[2].clone()], "is in two shards");
+    let mut other = shards[1].clone();
+    other.grid.window += 1.0;
+    refused(&[shards[0].clone(), other, shards[2].clone()], "another grid");
+    refused(&[], "no basin shard");
+}
+
+#[test]
+fn bad_grids_and_runs_are_refused_with_their_reason() {
+    let cfg = Config::default();
+    for (n, m, j) in [(1, 3, 60.0), (4, 0, 60.0), (4, 3, f64::NAN), (4, 3, -1.0)] {
+        assert!(BasinGrid::uniform(Controller::DEFAULT, n, j, m, &cfg).is_err(), "{n} x {m}, {j}");
+    }
+    let grid = BasinGrid::uniform(Controller::DEFAULT, 2, 10.0, 1, &cfg).expect("grid");
+    assert_eq!(grid.impulses, vec![-10.0, 10.0]);
+    assert_eq!(grid.run(1), (10.0, 0.0));
+    let gait = optimize::optimize_gait(&cfg, 0.5, 0.0, &Quiet).expect("the default gait");
+    let s = Setup::new(&cfg, &gait);
+    let err = basin::survival(&s, &grid, &[2], Quiet.progress("", 1).as_ref()).expect_err("run 2 of 2");
+    assert!(format!("{err}").contains("outside the grid's 2 runs"), "{err}");
+    let lib = BasinGrid { controller: "library".into(), ..grid.clone() };
+    let err = basin::survival(&s, &lib, &[0], Quiet.progress("", 1).as_ref()).expect_err("no library");
+    assert!(format!("{err}").contains("need `--library"), "{err}");
+}
