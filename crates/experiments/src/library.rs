@@ -209,6 +209,23 @@ impl Checkpoints {
     }
 }
 
+/// One grid point of a library build solved as the build solves it: from
+/// `start` (then the default guess) or from the default guess alone; the
+/// gait kept, or the reasons every start failed (a [`ContinuationPlan`]
+/// driven elsewhere completes its points with this).
+pub fn solve_point_from(
+    cfg: &Config,
+    speed: f64,
+    slope: f64,
+    start: Option<&GaitFile>,
+) -> (Option<GaitFile>, Vec<String>) {
+    let starts: Vec<Option<&GaitFile>> = match start {
+        Some(g) => vec![Some(g), None],
+        None => vec![None],
+    };
+    solve_point(cfg, speed, slope, &starts)
+}
+
 /// The checkpoint of a solve of (`speed`, `slope`) from `starts`.
 fn checkpoint_key(speed: f64, slope: f64, starts: &[Option<&GaitFile>]) -> String {
     let from: Vec<String> = starts
@@ -513,7 +530,7 @@ impl Grid {
     }
 
     /// The library file of the results of every grid point.
-    fn library(
+    pub fn library(
         &self,
         cfg: &Config,
         results: Vec<((usize, usize), Result<GaitFile, Vec<String>>)>,
@@ -694,7 +711,8 @@ pub struct ShardReport {
     pub waiting_for: Vec<(f64, f64)>,
 }
 
-fn require_always(cfg: &Config, what: &str) -> crate::Result<()> {
+/// `Err` (bad input) unless `cfg` builds with the `"always"` continuation.
+pub fn require_always(cfg: &Config, what: &str) -> crate::Result<()> {
     if cfg.library.continuation == Continuation::Always {
         Ok(())
     } else {

@@ -17,7 +17,7 @@ use experiments::artifact::{self, GaitFile};
 use experiments::config::Config;
 use experiments::evaluate::{Controller, Options, Setup};
 use experiments::library::{self, LibraryFile};
-use experiments::{Error, Quiet, pipeline};
+use experiments::{Error, Quiet, Reporter, basin, pipeline};
 use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use numpy::ndarray::{Array1, Array2, Array3, ArrayViewD, Axis};
@@ -46,6 +46,10 @@ fn to_py(e: Error) -> PyErr {
 
 fn bad(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
+}
+
+fn json_text<T: serde::Serialize>(value: &T) -> PyResult<String> {
+    serde_json::to_string(value).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
 /// The configuration: the defaults, TOML text, or the path of a TOML file
@@ -235,7 +239,20 @@ impl Gait {
 
     /// The gait as the JSON text of `gait.json`.
     fn to_json(&self) -> PyResult<String> {
-        serde_json::to_string(&self.inner).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+        json_text(&self.inner)
+    }
+
+    /// The gait of the JSON text of a `gait.json`.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        let inner: GaitFile = serde_json::from_str(text).map_err(|e| bad(format!("not a gait file: {e}")))?;
+        inner.validate().map_err(|why| bad(format!("not a valid gait: {why}")))?;
+        Ok(Self { inner })
+    }
+
+    /// Pickled as its JSON text (for multiprocessing and Dask workers).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        Ok((slf.get_type().getattr("from_json")?, (slf.get().to_json()?,)))
     }
 
     /// Desired speed [m/s].
@@ -355,6 +372,20 @@ impl Library {
     fn save(&self, path: PathBuf) -> PyResult<()> {
         artifact::write_json(&path, &self.inner).map_err(to_py)
     }
+    /// The library as the JSON text of `library.json`.
+    fn to_json(&self) -> PyResult<String> {
+        json_text(&self.inner)
+    }
+    /// The library of the JSON text of a `library.json`.
+    #[staticmethod]
+    fn from_json(text: &str) -> PyResult<Self> {
+        let inner: LibraryFile = serde_json::from_str(text).map_err(|e| bad(format!("not a library file: {e}")))?;
+        Ok(Self { inner })
+    }
+    /// Pickled as its JSON text (for multiprocessing and Dask workers).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        Ok((slf.get_type().getattr("from_json")?, (slf.get().to_json()?,)))
+    }
     /// The gaits kept.
     #[getter]
     fn gaits(&self) -> Vec<Gait> {
@@ -434,9 +465,7 @@ fn controllers() -> Vec<&'static str> {
 }
 
 fn controller_named(name: &str) -> PyResult<Controller> {
-    every_controller()
-        .find(|c| c.name() == name)
-        .ok_or_else(|| bad(format!("unknown controller `{name}`; the controllers are {}", controllers().join(", "))))
+    Controller::named(name).map_err(to_py)
 }
 
 /// Simulates `controller` on `gait` for `horizon` seconds on `slope`
@@ -582,11 +611,180 @@ fn evaluate(
     std::fs::read_to_string(&file).map_err(|e| PyOSError::new_err(format!("{}: {e}", file.display())))
 }
 
+/// The schedule of a library build's continuation, for a driver that runs
+/// the solves elsewhere (`hybrid_ocp.distributed.build_library` on a Dask
+/// client): take the ready points, solve each with
+/// [`solve_library_point`], complete it with the result, until none
+/// remains; `finish` is then the library of `build_library`.
+#[pyclass(module = "hybrid_ocp._native")]
+struct LibraryPlan {
+    cfg: Config,
+    grid: library::Grid,
+    plan: library::ContinuationPlan<GaitFile>,
+    started: std::time::Instant,
+}
+
+#[pymethods]
+impl LibraryPlan {
+    #[new]
+    #[pyo3(signature = (config = None))]
+    fn new(config: Option<&str>) -> PyResult<Self> {
+        let cfg = config_of(config)?;
+        library::require_always(&cfg, "a library plan").map_err(to_py)?;
+        let grid = library::Grid::of(&cfg).map_err(to_py)?;
+        let plan = grid.plan();
+        Ok(Self { cfg, grid, plan, started: std::time::Instant::now() })
+    }
+
+    /// The resolved configuration (TOML) the points are solved with.
+    #[getter]
+    fn config(&self) -> String {
+        self.cfg.to_toml()
+    }
+
+    /// The points whose start is settled, now running: `(index, speed,
+    /// slope, start)` with `start` the JSON text of the gait to start from
+    /// (then the default guess), `None` for the default guess alone.
+    fn take_ready(&mut self) -> PyResult<Vec<(usize, f64, f64, Option<String>)>> {
+        self.plan
+            .take_ready()
+            .into_iter()
+            .map(|r| {
+                let (v, s) = self.grid.at(r.point);
+                Ok((r.index, v, s, r.start.as_ref().map(json_text).transpose()?))
+            })
+            .collect()
+    }
+
+    /// Records the result of point `index`: the JSON text [`solve_library_point`] returned.
+    fn complete(&mut self, index: usize, result: &str) -> PyResult<()> {
+        let r: PointResult = serde_json::from_str(result).map_err(|e| bad(format!("not a point result: {e}")))?;
+        self.plan.complete(index, r.gait.ok_or(r.why)).map_err(to_py)
+    }
+
+    /// Points not completed yet.
+    #[getter]
+    fn remaining(&self) -> usize {
+        self.plan.remaining()
+    }
+
+    /// Number of grid points.
+    fn __len__(&self) -> usize {
+        self.grid.points.len()
+    }
+
+    /// The library, once every point is completed (`seconds`: since the plan was made).
+    fn finish(&mut self) -> PyResult<Library> {
+        let plan = std::mem::replace(&mut self.plan, self.grid.plan());
+        let results = plan.into_results().map_err(to_py)?;
+        Ok(Library { inner: self.grid.library(&self.cfg, results, self.started.elapsed().as_secs_f64()) })
+    }
+}
+
+/// The result of one grid point, as JSON between the workers and the plan.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct PointResult {
+    gait: Option<GaitFile>,
+    why: Vec<String>,
+}
+
+/// Solves one library grid point from `start` (the JSON text of a gait,
+/// then the default guess) or from the default guess alone, as the
+/// single-process build does; returns the result as JSON text for
+/// [`LibraryPlan::complete`].
+#[pyfunction]
+#[pyo3(signature = (speed, slope, start = None, config = None))]
+fn solve_library_point(
+    py: Python<'_>,
+    speed: f64,
+    slope: f64,
+    start: Option<&str>,
+    config: Option<&str>,
+) -> PyResult<String> {
+    let cfg = config_of(config)?;
+    let start = start.map(Gait::from_json).transpose()?;
+    let (gait, why) = py.detach(|| library::solve_point_from(&cfg, speed, slope, start.as_ref().map(|g| &g.inner)));
+    json_text(&PointResult { gait, why })
+}
+
+/// The grid of a basin map (JSON text): `impulses` evenly over
+/// `[-max_impulse, max_impulse]` N s, `phases` push starts over one period
+/// after `evaluation.push_at`.
+#[pyfunction]
+#[pyo3(signature = (controller = "phase-interpolated", impulses = 17, max_impulse = 60.0, phases = 10, config = None))]
+fn basin_grid(
+    controller: &str,
+    impulses: usize,
+    max_impulse: f64,
+    phases: usize,
+    config: Option<&str>,
+) -> PyResult<String> {
+    let cfg = config_of(config)?;
+    let c = controller_named(controller)?;
+    json_text(&basin::BasinGrid::uniform(c, impulses, max_impulse, phases, &cfg).map_err(to_py)?)
+}
+
+/// Runs `runs` (all by default) of the basin map `grid` (JSON text of
+/// [`basin_grid`]) on `gait`: the JSON text of `basin.json`, or of a shard
+/// of it when `runs` is given.
+#[pyfunction]
+#[pyo3(signature = (grid, gait, runs = None, library = None, config = None))]
+fn basin_map(
+    py: Python<'_>,
+    grid: &str,
+    gait: &Gait,
+    runs: Option<Vec<usize>>,
+    library: Option<&Library>,
+    config: Option<&str>,
+) -> PyResult<String> {
+    let cfg = match config {
+        Some(c) => config_of(Some(c))?,
+        None => Config::from_toml(&gait.inner.config).map_err(to_py)?,
+    };
+    let grid: basin::BasinGrid = serde_json::from_str(grid).map_err(|e| bad(format!("not a basin grid: {e}")))?;
+    let map = py
+        .detach(|| {
+            let setup = match library {
+                Some(l) => Setup::new(&cfg, &gait.inner).with_library(&l.inner),
+                None => Setup::new(&cfg, &gait.inner),
+            };
+            match runs {
+                None => basin::BasinFile::compute(&setup, &grid, None, &Quiet),
+                Some(runs) => {
+                    let t0 = std::time::Instant::now();
+                    let survived = basin::survival(&setup, &grid, &runs, Quiet.progress("", 0).as_ref())?;
+                    let label = format!("{} runs", runs.len());
+                    let seconds = t0.elapsed().as_secs_f64();
+                    Ok(basin::BasinFile::new(&cfg, &gait.inner, grid, Some(label), runs, survived, seconds))
+                }
+            }
+        })
+        .map_err(to_py)?;
+    json_text(&map)
+}
+
+/// The whole map of basin shards (JSON texts of [`basin_map`] with `runs`),
+/// as the CLI's `merge basin`: refused when they differ in grid, gait or
+/// configuration, or miss or repeat a run.
+#[pyfunction]
+fn merge_basin(shards: Vec<String>) -> PyResult<String> {
+    let files = shards
+        .iter()
+        .map(|t| serde_json::from_str(t).map_err(|e| bad(format!("not a basin shard: {e}"))))
+        .collect::<PyResult<Vec<basin::BasinFile>>>()?;
+    json_text(&basin::merge(&files).map_err(to_py)?)
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<BipedModel>()?;
     m.add_class::<Gait>()?;
     m.add_class::<Library>()?;
+    m.add_class::<LibraryPlan>()?;
+    m.add_function(wrap_pyfunction!(solve_library_point, m)?)?;
+    m.add_function(wrap_pyfunction!(basin_grid, m)?)?;
+    m.add_function(wrap_pyfunction!(basin_map, m)?)?;
+    m.add_function(wrap_pyfunction!(merge_basin, m)?)?;
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(check_config, m)?)?;
     m.add_function(wrap_pyfunction!(optimize_gait, m)?)?;

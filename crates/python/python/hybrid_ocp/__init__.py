@@ -26,6 +26,7 @@ __all__ = [
     "Gait",
     "GoalFailed",
     "Library",
+    "basin_map",
     "build_library",
     "check_config",
     "controllers",
@@ -123,3 +124,23 @@ def evaluate(
     (the artifact is written to ``out`` all the same).
     """
     return json.loads(_native.evaluate(experiment, gait, library, _config(config), out, **options))
+
+
+def basin_map(
+    gait: Gait,
+    controller: str = "phase-interpolated",
+    impulses: int = 17,
+    max_impulse: float = 60.0,
+    phases: int = 10,
+    library: Optional[Library] = None,
+    config: Config = None,
+) -> dict:
+    """The basin map of ``controller`` on ``gait``: the dict of ``cargo xtask basin``'s ``basin.json``.
+
+    Survival over ``impulses`` push impulses from ``-max_impulse`` to ``max_impulse`` [N s] times
+    ``phases`` push starts over one period after ``evaluation.push_at``; ``survived[k]`` is run
+    ``k = i * phases + j``. ``hybrid_ocp.distributed.basin_map`` spreads the runs over a Dask client.
+    """
+    text = _config(config)
+    grid = _native.basin_grid(controller, impulses, max_impulse, phases, text or gait.config)
+    return json.loads(_native.basin_map(grid, gait, None, library, text))
