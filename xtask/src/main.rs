@@ -108,7 +108,7 @@ enum Command {
     Library {
         /// Solve only the points of shard i of n (e.g. `2/4`), sharing the
         /// checkpoints of --out with the other shards; then `--merge`.
-        #[arg(long, conflicts_with = "merge")]
+        #[arg(long)]
         shard: Option<experiments::library::Shard>,
         /// With --shard: wait up to this long [s] for the other shards' points it needs.
         #[arg(long, default_value_t = 0.0, requires = "shard")]
@@ -455,5 +455,15 @@ fn main() -> ExitCode {
             ExitCode::from(code)
         }
         Err(_) => ExitCode::from(3),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// clap's own consistency checks of every subcommand's flags (which it
+    /// runs only in debug builds, at the first parse of that subcommand).
+    #[test]
+    fn the_command_line_is_consistent() {
+        <super::Cli as clap::CommandFactory>::command().debug_assert();
     }
 }

@@ -1,6 +1,7 @@
 """Shared fixtures: the CLI (``cargo xtask``, built on first use) and one gait of each."""
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -12,8 +13,10 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 def xtask(*args: str) -> str:
-    """Runs ``cargo xtask ARGS`` at the repository root and returns its stdout."""
-    r = subprocess.run(["cargo", "xtask", *args], cwd=ROOT, capture_output=True, text=True)
+    """Runs ``cargo xtask ARGS`` (or the binary ``$HYBRID_OCP_XTASK``) at the repository root; returns its stdout."""
+    binary = os.environ.get("HYBRID_OCP_XTASK")
+    command = [binary] if binary else ["cargo", "xtask"]
+    r = subprocess.run([*command, *args], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, f"cargo xtask {' '.join(args)} exited {r.returncode}: {r.stderr}"
     return r.stdout
 

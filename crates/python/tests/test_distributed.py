@@ -38,7 +38,7 @@ def without_timings(v):
 def client():
     # two worker processes of one thread each; the Rust side runs one thread per worker
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, env={"RAYON_NUM_THREADS": "1"}
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0", env={"RAYON_NUM_THREADS": "1"}
     ) as cluster, distributed.Client(cluster) as c:
         yield c
 
