@@ -80,7 +80,9 @@ impl<P: Hs<N>, const N: usize> Served for Instance<P, N> {
 
     fn sqp(&mut self) -> String {
         let x0: Vec<f64> = P::x0().iter().map(|v| v * self.copy.scale).collect();
-        match solve(&mut self.nlp, &x0, &SqpSettings::default(), &mut |_| true) {
+        // one solver for all problems (through the trait object), not one compiled per problem
+        let problem: &mut dyn NlpProblem = &mut self.nlp;
+        match solve(problem, &x0, &SqpSettings::default(), &mut |_| true) {
             Ok(s) => format!("{} {} {:e}", s.status, s.iterations, s.objective),
             Err(e) => format!("error {e}"),
         }

@@ -702,7 +702,7 @@ struct Scaled {
 }
 
 /// The SQP solver state for one problem.
-struct Sqp<'a, P: NlpProblem> {
+struct Sqp<'a, P: NlpProblem + ?Sized> {
     prob: &'a mut P,
     set: &'a SqpSettings,
     lay: Layout,
@@ -721,7 +721,7 @@ struct Sqp<'a, P: NlpProblem> {
     delta: f64,
 }
 
-impl<'a, P: NlpProblem> Sqp<'a, P> {
+impl<'a, P: NlpProblem + ?Sized> Sqp<'a, P> {
     /// The solver state of `problem` after checking its sizes and structure
     /// against a start of `n0` variables.
     fn new(problem: &'a mut P, w0: &[f64], settings: &'a SqpSettings) -> Result<Self, Error> {
@@ -1069,7 +1069,7 @@ struct Subproblems {
 }
 
 impl Subproblems {
-    fn elastic<P: NlpProblem>(&mut self, sqp: &Sqp<'_, P>) -> &mut Qp {
+    fn elastic<P: NlpProblem + ?Sized>(&mut self, sqp: &Sqp<'_, P>) -> &mut Qp {
         self.elastic
             .get_or_insert_with(|| build_qp(&sqp.lay, &sqp.jac, &sqp.element_vars, true, sqp.set.active_set_shortcut))
     }
@@ -1143,7 +1143,7 @@ enum Next {
 /// (regular QP, then the elastic QP), the line search (the filter or the l1
 /// merit function, [`LineSearch`]) with a second-order correction, and the
 /// update of the multipliers and the step box.
-pub fn solve<P: NlpProblem>(
+pub fn solve<P: NlpProblem + ?Sized>(
     problem: &mut P,
     w0: &[f64],
     settings: &SqpSettings,
@@ -1224,7 +1224,7 @@ pub fn solve<P: NlpProblem>(
 /// relative stationarity with the status, if any. `Converged`: the scaled
 /// violation, the relative stationarity and the complementarity within their
 /// tolerances.
-fn stopping_criteria<P: NlpProblem>(
+fn stopping_criteria<P: NlpProblem + ?Sized>(
     sqp: &Sqp<'_, P>,
     it: &Iterate,
     mem: &mut Memory,
@@ -1270,7 +1270,7 @@ fn stopping_criteria<P: NlpProblem>(
 
 /// Whether the violation has stopped falling (not by 1% for
 /// `restoration_after` iterations) far from feasibility.
-fn restoration_due<P: NlpProblem>(sqp: &Sqp<'_, P>, it: &Iterate, mem: &mut Memory) -> bool {
+fn restoration_due<P: NlpProblem + ?Sized>(sqp: &Sqp<'_, P>, it: &Iterate, mem: &mut Memory) -> bool {
     let (viol, _) = sqp.violation(&it.sc.c);
     if viol < 0.99 * mem.best_violation {
         mem.best_violation = viol;
@@ -1294,7 +1294,11 @@ fn restoration_due<P: NlpProblem>(sqp: &Sqp<'_, P>, it: &Iterate, mem: &mut Memo
 /// multiplied by 10 after a backtracked one (within 1e-8 and 1e8), so that
 /// rows of any scale get steps of their own size. How it ended:
 /// [`Restoration`].
-fn restore<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qps: &mut Subproblems, it: &mut Iterate) -> Result<Restoration, Error> {
+fn restore<P: NlpProblem + ?Sized>(
+    sqp: &mut Sqp<'_, P>,
+    qps: &mut Subproblems,
+    it: &mut Iterate,
+) -> Result<Restoration, Error> {
     let set = sqp.set;
     let (n, m, nnz) = (sqp.lay.n, sqp.lay.m_e + sqp.lay.m_i, sqp.jac.len());
     qps.elastic(sqp);
@@ -1379,7 +1383,7 @@ enum Restoration {
 /// positive definite (and, where none does, the smallest shift `delta I` of
 /// an IPOPT-like ladder), when `try_augmented`; else each element projected
 /// onto the PSD cone. Also writes the Jacobian into `qp.a`.
-fn convexify<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qp: &mut Qp, it: &Iterate, mem: &mut Memory) -> Convexified {
+fn convexify<P: NlpProblem + ?Sized>(sqp: &mut Sqp<'_, P>, qp: &mut Qp, it: &Iterate, mem: &mut Memory) -> Convexified {
     let (set, n, m_e) = (sqp.set, sqp.lay.n, sqp.lay.m_e);
     let th = Instant::now();
     sqp.exact_hessian(&it.wh, &it.y);
@@ -1412,7 +1416,12 @@ fn convexify<P: NlpProblem>(sqp: &mut Sqp<'_, P>, qp: &mut Qp, it: &Iterate, mem
 
 /// The augmented exact Hessian of [`convexify`], or the projection where no
 /// shift up to 1e12 makes it positive definite.
-fn augmented_model<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, cvx: &Convexified, mem: &mut Memory) -> HessianModel {
+fn augmented_model<P: NlpProblem + ?Sized>(
+    sqp: &Sqp<'_, P>,
+    qp: &mut Qp,
+    cvx: &Convexified,
+    mem: &mut Memory,
+) -> HessianModel {
     let (set, n) = (sqp.set, sqp.lay.n);
     let (vars, augs) = (&sqp.element_vars, Some((&cvx.aug_rows[..], &cvx.aug_diag[..])));
     let previous = mem.model.rho();
@@ -1446,7 +1455,7 @@ fn augmented_model<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, cvx: &Convexifi
 
 /// The QP's linear term: `q = g - rho A_S^T b_S` (b = -c on constraint
 /// rows, the distance to the bound on bound rows) over the augmented rows.
-fn set_q<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, it: &Iterate, cvx: &Convexified, aug: f64) {
+fn set_q<P: NlpProblem + ?Sized>(sqp: &Sqp<'_, P>, qp: &mut Qp, it: &Iterate, cvx: &Convexified, aug: f64) {
     let (n, m) = (sqp.lay.n, it.y.len());
     qp.q.iter_mut().for_each(|v| *v = 0.0);
     qp.q[..n].copy_from_slice(&it.sc.g);
@@ -1476,7 +1485,7 @@ fn set_q<P: NlpProblem>(sqp: &Sqp<'_, P>, qp: &mut Qp, it: &Iterate, cvx: &Conve
 /// without the step box when that made it infeasible, with the projected
 /// Hessian and more regularisation after a numerical failure), else the
 /// elastic QP. `None`: even the elastic QP failed.
-fn compute_direction<P: NlpProblem>(
+fn compute_direction<P: NlpProblem + ?Sized>(
     sqp: &mut Sqp<'_, P>,
     qps: &mut Subproblems,
     it: &Iterate,
@@ -1549,7 +1558,7 @@ fn compute_direction<P: NlpProblem>(
 /// The backtracking line search along the direction, each trial judged by
 /// [`accepts`], with a second-order correction of a rejected full step; a
 /// filter search that finds no step from an infeasible point restores.
-fn try_step<P: NlpProblem>(
+fn try_step<P: NlpProblem + ?Sized>(
     sqp: &mut Sqp<'_, P>,
     qps: &mut Subproblems,
     it: &Iterate,
@@ -1653,7 +1662,7 @@ fn try_step<P: NlpProblem>(
 /// whose penalty the elastic QP itself weighs). `current` holds the l1
 /// violation, the scaled objective and the merit at the current point,
 /// `slopes` the objective's slope `g'd` and the merit's model slope.
-fn accepts<P: NlpProblem>(
+fn accepts<P: NlpProblem + ?Sized>(
     sqp: &Sqp<'_, P>,
     mem: &mut Memory,
     dir: &Direction,
@@ -1680,7 +1689,7 @@ fn accepts<P: NlpProblem>(
 /// (whole after a second-order correction), and the step box follows the
 /// line search (reset under the augmented model, shrunk to a backtracked
 /// step, doubled after a full step that used more than half of it).
-fn accept_step<P: NlpProblem>(
+fn accept_step<P: NlpProblem + ?Sized>(
     sqp: &mut Sqp<'_, P>,
     it: &mut Iterate,
     mem: &mut Memory,
@@ -1726,7 +1735,7 @@ fn accept_step<P: NlpProblem>(
 /// l1 violation alone (objective dropped, a unit proximal term keeps the step
 /// local). If even that cannot reduce the violation, the iterate is a
 /// stationary point of the violation: the problem is locally infeasible.
-fn feasibility_stalled<P: NlpProblem>(
+fn feasibility_stalled<P: NlpProblem + ?Sized>(
     sqp: &Sqp<'_, P>,
     eqp: &mut Qp,
     c: &[f64],
@@ -1742,7 +1751,7 @@ fn feasibility_stalled<P: NlpProblem>(
 
 /// The feasibility QP: minimise the linearised l1 violation plus a unit
 /// proximal term; returns the step and the linearised violation after it.
-fn feasibility_step<P: NlpProblem>(
+fn feasibility_step<P: NlpProblem + ?Sized>(
     sqp: &Sqp<'_, P>,
     eqp: &mut Qp,
     c: &[f64],
@@ -1774,7 +1783,7 @@ fn feasibility_step<P: NlpProblem>(
 /// Right-hand sides: `-c` for the constraint rows (plus `J d` for a
 /// second-order correction, whose constraints are `c(w + d) + J (d_soc - d)`),
 /// distances to the bounds for the bound rows.
-fn fill_b<P: NlpProblem>(sqp: &Sqp<'_, P>, c: &[f64], wh: &[f64], b: &mut [f64], jd: Option<&[f64]>) {
+fn fill_b<P: NlpProblem + ?Sized>(sqp: &Sqp<'_, P>, c: &[f64], wh: &[f64], b: &mut [f64], jd: Option<&[f64]>) {
     let m = c.len();
     for i in 0..m {
         b[i] = -c[i] + jd.map_or(0.0, |jd| jd[i]);

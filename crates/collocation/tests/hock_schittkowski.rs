@@ -103,7 +103,9 @@ impl Outcome {
 fn run<P: Hs<N>, const N: usize>(copy: Copy, settings: &SqpSettings) -> Outcome {
     let mut p = Nlp::<P, N>::new(copy);
     let x0: Vec<f64> = P::x0().iter().map(|v| v * copy.scale).collect();
-    let sol = solve(&mut p, &x0, settings, &mut |_| true).expect("valid settings");
+    // one solver for all 66 problems (through the trait object), not one compiled per problem
+    let problem: &mut dyn NlpProblem = &mut p;
+    let sol = solve(problem, &x0, settings, &mut |_| true).expect("valid settings");
     let finite = sol.w.iter().chain(&sol.multipliers).all(|v| v.is_finite()) && sol.objective.is_finite();
     let kkt = kkt(&p, &sol.w, &sol.multipliers);
     Outcome {
