@@ -48,6 +48,14 @@ fn bad(msg: impl Into<String>) -> PyErr {
     PyValueError::new_err(msg.into())
 }
 
+/// The experiments' setup of a gait and, for the library controllers, a library.
+fn setup_of<'a>(cfg: &'a Config, gait: &'a Gait, library: Option<&'a Library>) -> Setup<'a> {
+    match library {
+        Some(l) => Setup::new(cfg, &gait.inner).with_library(&l.inner),
+        None => Setup::new(cfg, &gait.inner),
+    }
+}
+
 fn json_text<T: serde::Serialize>(value: &T) -> PyResult<String> {
     serde_json::to_string(value).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
@@ -518,10 +526,7 @@ fn simulate<'py>(
     };
     let run = py
         .detach(|| {
-            let setup = match library {
-                Some(l) => Setup::new(&cfg, &gait.inner).with_library(&l.inner),
-                None => Setup::new(&cfg, &gait.inner),
-            };
+            let setup = setup_of(&cfg, gait, library);
             match start {
                 None => setup.simulate(c, slope, &ps, horizon, true),
                 Some(x) => {
@@ -600,10 +605,7 @@ fn evaluate(
         std::fs::create_dir_all(&dir)
             .map_err(|e| experiments::bad_input(format!("cannot create {}: {e}", dir.display())))?;
         let _lock = artifact::OutputLock::acquire(&dir)?;
-        let setup = match library {
-            Some(l) => Setup::new(&cfg, &gait.inner).with_library(&l.inner),
-            None => Setup::new(&cfg, &gait.inner),
-        };
+        let setup = setup_of(&cfg, gait, library);
         run(&setup, &opts, &dir, &Quiet)
     });
     // a missed goal still wrote the artifact: the caller gets the error
@@ -744,10 +746,7 @@ fn basin_map(
     let grid: basin::BasinGrid = serde_json::from_str(grid).map_err(|e| bad(format!("not a basin grid: {e}")))?;
     let map = py
         .detach(|| {
-            let setup = match library {
-                Some(l) => Setup::new(&cfg, &gait.inner).with_library(&l.inner),
-                None => Setup::new(&cfg, &gait.inner),
-            };
+            let setup = setup_of(&cfg, gait, library);
             match runs {
                 None => basin::BasinFile::compute(&setup, &grid, None, &Quiet),
                 Some(runs) => {

@@ -35,3 +35,15 @@ def py_gait() -> ho.Gait:
 
 def read_json(path: Path) -> dict:
     return json.loads(path.read_text())
+
+
+TIMINGS = {"seconds", "profile", "created_unix"}
+
+
+def without_timings(v, also=()):
+    """An artifact's JSON value without its wall times and creation time (and the keys ``also``)."""
+    if isinstance(v, dict):
+        return {k: without_timings(x, also) for k, x in v.items() if k not in TIMINGS and k not in also}
+    if isinstance(v, list):
+        return [without_timings(x, also) for x in v]
+    return v

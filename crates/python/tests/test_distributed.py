@@ -12,6 +12,7 @@ import pytest
 
 import hybrid_ocp as ho
 
+import conftest
 from conftest import read_json, xtask
 
 if os.environ.get("HYBRID_OCP_TEST_DASK") == "1":
@@ -21,17 +22,12 @@ else:
 
 from hybrid_ocp import distributed as hd  # noqa: E402
 
-TIMINGS = {"seconds", "profile", "created_unix", "shard"}
 
 LIBRARY_3X3 = "[library]\nspeeds = [0.45, 0.5, 0.55]\nslopes = [-3.0, 0.0, 3.0]\n"
 
 
 def without_timings(v):
-    if isinstance(v, dict):
-        return {k: without_timings(x) for k, x in v.items() if k not in TIMINGS}
-    if isinstance(v, list):
-        return [without_timings(x) for x in v]
-    return v
+    return conftest.without_timings(v, also=("shard",))
 
 
 @pytest.fixture(scope="module")

@@ -6,22 +6,12 @@ import numpy as np
 import pytest
 
 import hybrid_ocp as ho
-from conftest import read_json, xtask
-
-TIMING = {"seconds", "profile", "created_unix"}
-
-
-def strip(v):
-    if isinstance(v, dict):
-        return {k: strip(x) for k, x in v.items() if k not in TIMING}
-    if isinstance(v, list):
-        return [strip(x) for x in v]
-    return v
+from conftest import read_json, without_timings, xtask
 
 
 def test_the_gait_equals_the_clis_gait_json(cli_gait_dir, py_gait):
-    cli = strip(read_json(cli_gait_dir / "gait.json"))
-    mine = strip(json.loads(py_gait.to_json()))
+    cli = without_timings(read_json(cli_gait_dir / "gait.json"))
+    mine = without_timings(json.loads(py_gait.to_json()))
     assert mine == cli
     assert py_gait.ddp_status == "converged"
     assert py_gait.states.shape == (101, 10)
@@ -43,8 +33,8 @@ def test_gait_files_pass_between_python_and_the_cli(cli_gait_dir, py_gait, tmp_p
 def test_an_experiment_is_the_clis_json(cli_gait_dir, py_gait, tmp_path):
     out = tmp_path / "cli"
     xtask("evaluate", "pd", "--horizon", "2", "--gait", str(cli_gait_dir / "gait.json"), "--out", str(out))
-    cli = strip(read_json(out / "evaluate-pd.json"))
-    mine = strip(ho.evaluate("pd", py_gait, horizon=2.0))
+    cli = without_timings(read_json(out / "evaluate-pd.json"))
+    mine = without_timings(ho.evaluate("pd", py_gait, horizon=2.0))
     assert mine == cli
 
 
@@ -82,7 +72,7 @@ def test_a_library_equals_the_clis_library_json(tmp_path):
     assert len(mine) == len(cli) > 0
     assert (mine.speeds, mine.slopes) == (cli.speeds, cli.slopes)
     for a, b in zip(mine.gaits, cli.gaits):
-        assert strip(json.loads(a.to_json())) == strip(json.loads(b.to_json()))
+        assert without_timings(json.loads(a.to_json())) == without_timings(json.loads(b.to_json()))
     saved = tmp_path / "py" / "library.json"
     saved.parent.mkdir()
     mine.save(saved)
