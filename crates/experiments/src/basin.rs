@@ -302,7 +302,7 @@ pub fn read_shards(dir: &Path) -> crate::Result<Vec<BasinFile>> {
 }
 
 /// The basin figure of maps of one grid: one panel per map, survived in
-/// green, fell in red.
+/// green, fell in orange.
 pub fn figure(maps: &[(&str, &BasinFile)], path: &Path) -> crate::Result<()> {
     let panels = maps
         .iter()
