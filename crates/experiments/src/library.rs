@@ -798,7 +798,11 @@ pub fn build_shard(
                 solved,
                 read,
                 remaining,
-                waiting_for: foreign.iter().map(|r| grid.at(r.point)).collect(),
+                waiting_for: if remaining == 0 {
+                    Vec::new()
+                } else {
+                    foreign.iter().map(|r| grid.at(r.point)).collect()
+                },
             });
         }
         if !progressed {

@@ -50,7 +50,7 @@ fn two_shards_merged_equal_the_single_process_build() {
             .collect();
         runs.into_iter().map(|r| r.join().expect("the shard's thread")).collect()
     });
-    assert!(reports.iter().all(|r| r.remaining == 0), "{reports:?}");
+    assert!(reports.iter().all(|r| r.remaining == 0 && r.waiting_for.is_empty()), "{reports:?}");
     assert_eq!(reports.iter().map(|r| r.solved).sum::<usize>(), 4, "each point solved once: {reports:?}");
     // shard 1 owns the seed, which every point of shard 2 starts from
     assert!(reports[1].read >= 1, "{reports:?}");
