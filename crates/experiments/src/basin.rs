@@ -176,23 +176,27 @@ impl BasinFile {
     /// The runs of `grid` on setup `s`, as the whole map (`shard` `None`)
     /// or a shard, with a progress bar on `rep`.
     pub fn compute(s: &Setup<'_>, grid: &BasinGrid, shard: Option<Shard>, rep: &dyn Reporter) -> crate::Result<Self> {
-        let t0 = Instant::now();
         let runs = match shard {
             Some(sh) => grid.runs_of(sh),
             None => (0..grid.runs()).collect(),
         };
+        Self::of_runs(s, grid, runs, shard.map(|sh| sh.to_string()), rep)
+    }
+
+    /// The runs `runs` of `grid` on setup `s` as a file labelled `shard`
+    /// (`None`: the whole map, `runs` all of them in order).
+    pub fn of_runs(
+        s: &Setup<'_>,
+        grid: &BasinGrid,
+        runs: Vec<usize>,
+        shard: Option<String>,
+        rep: &dyn Reporter,
+    ) -> crate::Result<Self> {
+        let t0 = Instant::now();
         let bar = rep.progress("basin runs", runs.len() as u64);
         let survived = survival(s, grid, &runs, bar.as_ref())?;
         bar.finish();
-        Ok(Self::new(
-            s.cfg,
-            s.gait,
-            grid.clone(),
-            shard.map(|sh| sh.to_string()),
-            runs,
-            survived,
-            t0.elapsed().as_secs_f64(),
-        ))
+        Ok(Self::new(s.cfg, s.gait, grid.clone(), shard, runs, survived, t0.elapsed().as_secs_f64()))
     }
 
     /// A file of the given runs and their survival.

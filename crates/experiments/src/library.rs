@@ -219,11 +219,7 @@ pub fn solve_point_from(
     slope: f64,
     start: Option<&GaitFile>,
 ) -> (Option<GaitFile>, Vec<String>) {
-    let starts: Vec<Option<&GaitFile>> = match start {
-        Some(g) => vec![Some(g), None],
-        None => vec![None],
-    };
-    solve_point(cfg, speed, slope, &starts)
+    solve_point(cfg, speed, slope, &starts_of(start))
 }
 
 /// The checkpoint of a solve of (`speed`, `slope`) from `starts`.
@@ -406,7 +402,7 @@ impl<G: Clone> ContinuationPlan<G> {
 type SolvePoint<'a, G> = dyn Fn((usize, usize), &[Option<&G>]) -> (Option<G>, Vec<String>) + Sync + 'a;
 
 /// The starts of a ready point, tried in order.
-fn starts_of<G>(start: &Option<G>) -> Vec<Option<&G>> {
+fn starts_of<G>(start: Option<&G>) -> Vec<Option<&G>> {
     match start {
         Some(g) => vec![Some(g), None],
         None => vec![None],
@@ -428,7 +424,7 @@ impl<G: Clone + Send + Sync> Outward<'_, G> {
 
     /// Solves a ready point, then spawns the points its result settled.
     fn run<'s>(&'s self, scope: &rayon::Scope<'s>, r: ReadyPoint<G>) {
-        let (gait, why) = (self.solve)(r.point, &starts_of(&r.start));
+        let (gait, why) = (self.solve)(r.point, &starts_of(r.start.as_ref()));
         let next = {
             let mut plan = self.lock();
             plan.complete(r.index, gait.ok_or(why)).expect("a point taken from the plan is running");
@@ -522,6 +518,12 @@ impl Grid {
     /// Ring of a grid point: Chebyshev distance from the seed in grid steps.
     pub fn ring(&self, p: (usize, usize)) -> usize {
         p.0.abs_diff(self.seed.0).max(p.1.abs_diff(self.seed.1))
+    }
+
+    /// The checkpoint of a ready point's solve.
+    fn checkpoint_key(&self, r: &ReadyPoint<GaitFile>) -> String {
+        let (v, s) = self.at(r.point);
+        checkpoint_key(v, s, &starts_of(r.start.as_ref()))
     }
 
     /// The `"always"` continuation over the grid.
@@ -757,10 +759,6 @@ pub fn build_shard(
     let deadline = Instant::now() + wait;
     let (mut solved, mut read) = (0, 0);
     let mut foreign: Vec<ReadyPoint<GaitFile>> = Vec::new();
-    let key = |r: &ReadyPoint<GaitFile>| {
-        let (v, s) = grid.at(r.point);
-        checkpoint_key(v, s, &starts_of(&r.start))
-    };
     loop {
         let (mine, theirs): (Vec<_>, Vec<_>) = plan.take_ready().into_iter().partition(|r| shard.owns(r.index));
         foreign.extend(theirs);
@@ -768,7 +766,7 @@ pub fn build_shard(
             .par_iter()
             .map(|r| {
                 let (v, s) = grid.at(r.point);
-                let res = solve_point_checkpointed(cfg, v, s, &starts_of(&r.start), Some(checkpoints));
+                let res = solve_point_checkpointed(cfg, v, s, &starts_of(r.start.as_ref()), Some(checkpoints));
                 bar.advance(&format!("last: {v} m/s, {s} deg"));
                 (r.index, res)
             })
@@ -780,7 +778,7 @@ pub fn build_shard(
         }
         let mut open = Vec::new();
         for r in foreign.drain(..) {
-            match checkpoints.load(&key(&r)) {
+            match checkpoints.load(&grid.checkpoint_key(&r)) {
                 Some((g, why)) => {
                     plan.complete(r.index, g.ok_or(why))?;
                     read += 1;
@@ -826,10 +824,9 @@ pub fn merge(cfg: &Config, checkpoints: &Checkpoints) -> crate::Result<LibraryFi
             break;
         }
         for r in ready {
-            let (v, s) = grid.at(r.point);
-            match checkpoints.load(&checkpoint_key(v, s, &starts_of(&r.start))) {
+            match checkpoints.load(&grid.checkpoint_key(&r)) {
                 Some((g, why)) => plan.complete(r.index, g.ok_or(why))?,
-                None => missing.push((v, s)),
+                None => missing.push(grid.at(r.point)),
             }
         }
     }

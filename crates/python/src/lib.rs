@@ -17,7 +17,7 @@ use experiments::artifact::{self, GaitFile};
 use experiments::config::Config;
 use experiments::evaluate::{Controller, Options, Setup};
 use experiments::library::{self, LibraryFile};
-use experiments::{Error, Quiet, Reporter, basin, pipeline};
+use experiments::{Error, Quiet, basin, pipeline};
 use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use numpy::ndarray::{Array1, Array2, Array3, ArrayViewD, Axis};
@@ -750,11 +750,8 @@ fn basin_map(
             match runs {
                 None => basin::BasinFile::compute(&setup, &grid, None, &Quiet),
                 Some(runs) => {
-                    let t0 = std::time::Instant::now();
-                    let survived = basin::survival(&setup, &grid, &runs, Quiet.progress("", 0).as_ref())?;
                     let label = format!("{} runs", runs.len());
-                    let seconds = t0.elapsed().as_secs_f64();
-                    Ok(basin::BasinFile::new(&cfg, &gait.inner, grid, Some(label), runs, survived, seconds))
+                    basin::BasinFile::of_runs(&setup, &grid, runs, Some(label), &Quiet)
                 }
             }
         })

@@ -141,6 +141,11 @@ def basin_map(
     ``phases`` push starts over one period after ``evaluation.push_at``; ``survived[k]`` is run
     ``k = i * phases + j``. ``hybrid_ocp.distributed.basin_map`` spreads the runs over a Dask client.
     """
-    text = _config(config)
-    grid = _native.basin_grid(controller, impulses, max_impulse, phases, text or gait.config)
+    text, grid = _basin_grid(gait, controller, impulses, max_impulse, phases, config)
     return json.loads(_native.basin_map(grid, gait, None, library, text))
+
+
+def _basin_grid(gait: Gait, controller: str, impulses: int, max_impulse: float, phases: int, config: Config):
+    """The configuration (the gait's unless given) and the grid (JSON) of a basin map."""
+    text = _config(config) or gait.config
+    return text, _native.basin_grid(controller, impulses, max_impulse, phases, text)

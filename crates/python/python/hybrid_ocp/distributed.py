@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 from typing import Any, Optional
 
-from . import Config, Gait, Library, _config, _native
+from . import Config, Gait, Library, _basin_grid, _config, _native
 
 
 def _as_completed():
@@ -66,8 +66,7 @@ def basin_map(
 
     ``tasks``: how many tasks the runs are split into (default: four per worker thread).
     """
-    text = _config(config) or gait.config
-    grid = _native.basin_grid(controller, impulses, max_impulse, phases, text)
+    text, grid = _basin_grid(gait, controller, impulses, max_impulse, phases, config)
     runs = impulses * phases
     if tasks is None:
         tasks = 4 * max(1, sum(client.nthreads().values()))
