@@ -123,24 +123,33 @@ fn the_active_set_shortcut_leaves_the_gait_unchanged() {
     assert!(worst < 1e-7, "the gaits differ by {worst:e}");
 }
 
-/// The gait NLP at 0.5 m/s has at least two local optima: one with the
-/// swing knee flexing once (J = 7.178630, T = 0.6336 s), the better, which
-/// the inverse-dynamics guess alone reaches as an independent interior-point
-/// solver does from it, and one with two flexions (J = 7.196186, T = 0.6598
-/// s), which the start with 15% longer steps reaches. The multi-start lists
-/// both and keeps the better.
+/// The gait NLP has more than one local optimum. At 0.4 m/s the starts
+/// with shorter and longer steps and the inverse-dynamics guess reach J =
+/// 5.979269 (T = 0.7297 s, the swing knee flexing twice) and the start with
+/// the raised swing foot 6.000545 (T = 0.6962 s, one flexion): the
+/// multi-start lists both, best first, and keeps the better. At 0.5 m/s all
+/// four starts reach J = 7.178630 (T = 0.6336 s), the optimum an independent
+/// interior-point solver reaches from the inverse-dynamics guess, so that
+/// guess alone gives the same gait.
 #[test]
-fn the_multi_start_keeps_the_better_of_the_two_optima() {
+fn the_multi_start_keeps_the_better_of_the_optima_it_reaches() {
     let cfg = experiments::config::Config::default();
+    let robot = pipeline::robot(&cfg, 0.4, 0.0).expect("default config is valid");
+    let two = pipeline::multi_start_collocation(&robot, &cfg).expect("valid problem");
+    assert_eq!(two.sqp.status, SqpStatus::Converged);
+    assert!((two.sqp.objective - 5.979269).abs() < 1e-5, "J = {}", two.sqp.objective);
+    let optima = &two.record.optima;
+    assert!(optima.windows(2).all(|w| w[0].cost <= w[1].cost), "best first: {optima:?}");
+    assert_eq!(optima.iter().map(|o| o.starts.len()).sum::<usize>(), 4, "every start once: {optima:?}");
+    let once = optima.iter().find(|o| (o.cost - 6.000545).abs() < 1e-5).expect("the optimum with one flexion");
+    assert_eq!(once.status, SqpStatus::Converged);
+    assert_eq!(once.starts, vec!["swing foot raised 0.30 m".to_string()]);
+    assert!((once.period - 0.6962).abs() < 1e-3, "T = {}", once.period);
+
     let robot = pipeline::robot(&cfg, 0.5, 0.0).expect("default config is valid");
     let one = pipeline::multi_start_collocation(&robot, &cfg).expect("valid problem");
     assert_eq!(one.sqp.status, SqpStatus::Converged);
     assert!(one.sqp.objective <= 7.178630 * (1.0 + 1e-6), "J = {}", one.sqp.objective);
-    let optima = &one.record.optima;
-    assert!(optima.windows(2).all(|w| w[0].cost <= w[1].cost), "best first: {optima:?}");
-    let twice = optima.iter().find(|o| (o.cost - 7.196186).abs() < 1e-5).expect("the optimum with two flexions");
-    assert_eq!(twice.status, SqpStatus::Converged);
-    assert!((twice.period - 0.6598).abs() < 1e-3, "T = {}", twice.period);
     let mut cfg = cfg;
     cfg.collocation.multi_start = false;
     let single = collocation_gait_with(cfg, 0.5);

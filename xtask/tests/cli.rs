@@ -47,16 +47,15 @@ fn optimize_writes_the_gait_file_with_its_schema_and_figures() {
     assert_eq!(g["ddp"]["states"].as_array().expect("states").len(), n + 1);
     assert_eq!(g["ddp"]["gains"].as_array().expect("gains").len(), n);
     assert!(g["period"].as_f64().expect("period") > 0.3);
-    // the multi-start finds the better of the two known optima at 0.5 m/s
-    // (J = 7.178630, one swing-knee flexion; the inverse-dynamics guess
-    // alone stops at J = 7.196186, two flexions)
+    // the multi-start keeps the best optimum at 0.5 m/s (J = 7.178630, one
+    // swing-knee flexion) and lists every start under the optimum it reached
     let j = g["collocation"]["cost"].as_f64().expect("cost");
     assert!(j <= 7.178630 * (1.0 + 1e-6), "stage 1 stopped at J = {j}");
     let optima = g["collocation"]["local_optima"].as_array().expect("local optima");
-    assert!(optima.len() >= 2, "both known optima are listed: {optima:?}");
     assert_eq!(optima[0]["cost"].as_f64(), Some(j), "the best optimum is the one kept");
     assert_eq!(optima[0]["swing_pattern"], "swing knee flexes once");
-    assert!(optima.iter().any(|o| o["swing_pattern"] == "swing knee flexes twice"), "{optima:?}");
+    let starts: usize = optima.iter().map(|o| o["starts"].as_array().expect("starts").len()).sum();
+    assert_eq!(starts, 4, "{optima:?}");
     for f in ["fig2a", "fig2b", "fig2c", "fig2d"] {
         for ext in ["svg", "png"] {
             let p = dir.join(format!("{f}.{ext}"));

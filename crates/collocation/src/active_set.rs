@@ -3,7 +3,9 @@
 //! From one SQP iteration to the next the QPs mostly keep their active set.
 //! With the working set `W` of the last QP solved on the same pattern (its
 //! equalities and the inequality rows whose multiplier exceeded their slack),
-//! the candidate step solves the equality-constrained QP
+//! or, for the first QP of a pattern, the rows active or violated at the
+//! current iterate (`b_r <= 0`: the step `d = 0` meets them with equality or
+//! not at all), the candidate step solves the equality-constrained QP
 //!
 //! ```text
 //! [ P    A_W^T ] [d]   [ -q  ]
@@ -16,10 +18,13 @@
 //! satisfies the KKT conditions of the convex QP, which are sufficient: it
 //! *is* the QP's solution, found with one sparse LDL^T factorisation instead
 //! of an interior-point solve. If not, `W` is corrected as in a primal-dual
-//! active-set method (rows with a negative multiplier leave, violated rows
-//! enter) a few times; if that does not end at the solution either, the
-//! caller solves the QP with clarabel. So the shortcut never changes which
-//! step the SQP takes (up to the QP tolerance), only what it costs.
+//! active-set method (rows with a negative multiplier leave; of the violated
+//! rows, those violated by at least half the worst violation enter, so that
+//! a far step does not pull in every row it crosses, which for parallel
+//! bounds makes `W` inconsistent) up to `MAX_ROUNDS` times; if that does not
+//! end at the solution either, the caller solves the QP with clarabel. So
+//! the shortcut never changes which step the SQP takes (up to the QP
+//! tolerance), only what it costs.
 //!
 //! The KKT matrix holds every row of the QP so that its pattern is fixed: a
 //! row outside `W` has its `A` entries set to zero and `-1` on the diagonal
@@ -44,7 +49,11 @@ const STATIC_REGULARIZATION: f64 = 1e-9;
 /// Iterative refinement steps at most.
 const MAX_REFINEMENT: usize = 10;
 /// Equality-constrained solves per QP at most (working-set corrections).
-const MAX_ROUNDS: usize = 6;
+/// On the biped's gait at 0.5 m/s the 62 QPs of the four starts of stage 1
+/// take 1 to 7, the first QPs of the starts the most.
+const MAX_ROUNDS: usize = 12;
+/// The share of the worst violation a violated row needs to enter `W`.
+const ENTERING_SHARE: f64 = 0.5;
 
 /// The working-set KKT system of one QP pattern.
 pub(crate) struct ActiveSet {
@@ -65,7 +74,7 @@ pub(crate) struct ActiveSet {
     primal_diag: Vec<usize>,
     dual_diag: Vec<usize>,
     /// The working set: `Some` once a QP on this pattern was solved.
-    pub(crate) working: Option<Vec<bool>>,
+    working: Option<Vec<bool>>,
     sol: Vec<f64>,
     rhs: Vec<f64>,
     res: Vec<f64>,
@@ -147,9 +156,11 @@ impl ActiveSet {
     /// (relative to `max(1, |q|_inf)` in the stationarity rows and the
     /// multipliers, to `max(1, |b_r|)` in row `r`). A working set that
     /// gives no solution is corrected as in a primal-dual active-set method
-    /// (rows of `W` with a negative multiplier leave, violated rows outside
-    /// enter) for at most `MAX_ROUNDS` equality-constrained solves. The
-    /// solution comes as `(d, z, s)` with the slacks `s = b - A d`.
+    /// (rows of `W` with a negative multiplier leave, the most violated rows
+    /// outside enter) for at most `MAX_ROUNDS` equality-constrained solves.
+    /// Without a working set from an earlier QP, `W` starts as the rows with
+    /// `b_r <= 0`. The solution comes as `(d, z, s)` with the slacks
+    /// `s = b - A d`.
     pub(crate) fn solve(
         &mut self,
         p: &PatternMatrix,
@@ -158,7 +169,7 @@ impl ActiveSet {
         b: &[f64],
         tol: f64,
     ) -> Option<(Vec<f64>, Vec<f64>, Vec<f64>)> {
-        let mut w = self.working.take()?;
+        let mut w = self.working.take().unwrap_or_else(|| self.at_the_iterate(b));
         let mut result = None;
         for _ in 0..MAX_ROUNDS {
             match self.solve_on(&mut w, p, a, q, b, tol) {
@@ -176,6 +187,11 @@ impl ActiveSet {
         }
         self.working = Some(w);
         result
+    }
+
+    /// The rows active or violated at `d = 0`, and the equalities.
+    fn at_the_iterate(&self, b: &[f64]) -> Vec<bool> {
+        (0..self.rows).map(|r| r < self.m_eq || b[r] <= 0.0).collect()
     }
 
     /// One equality-constrained solve on `w`: `None` if it cannot be solved
@@ -262,14 +278,16 @@ impl ActiveSet {
         let z = &self.sol[nx..];
         // slacks s = b - A d on the rows outside W (A d is the last residual's),
         // multipliers on the rows inside
+        let violation = |r: usize| (self.ad[r] - b[r]) / b[r].abs().max(1.0);
+        let worst = (self.m_eq..self.rows).filter(|&r| !w[r]).map(violation).fold(0.0, f64::max);
         let mut optimal = true;
         for r in self.m_eq..self.rows {
             if w[r] && z[r] < -tol * qscale {
                 w[r] = false;
                 optimal = false;
-            } else if !w[r] && b[r] - self.ad[r] < -tol * b[r].abs().max(1.0) {
-                w[r] = true;
+            } else if !w[r] && violation(r) > tol {
                 optimal = false;
+                w[r] = violation(r) >= ENTERING_SHARE * worst;
             }
         }
         Some(optimal)
@@ -338,7 +356,6 @@ pub(crate) mod tests {
     fn a_wrong_working_set_is_corrected_to_the_known_optimum() {
         let (p, a, q, b) = small_qp();
         let mut act = ActiveSet::new(&p, &a, 0);
-        assert!(act.solve(&p, &a, &q, &b, 1e-9).is_none(), "no working set before a first solution");
         // clarabel's view of "nothing active": multipliers below the slacks
         act.set_working(&[0.0; 3], &[1.0; 3]);
         let (d, z, s) = act.solve(&p, &a, &q, &b, 1e-9).expect("two corrections reach the optimum");
@@ -357,6 +374,48 @@ pub(crate) mod tests {
         let b2 = [0.4, 2.0, 1.2];
         let (d, _, _) = act.solve(&p, &a, &q, &b2, 1e-9).expect("same working set");
         assert!((d[0] - 0.4).abs() < 1e-12 && (d[1] - 0.8).abs() < 1e-12, "d = {d:?}");
+    }
+
+    #[test]
+    fn the_first_qp_starts_from_the_rows_active_at_the_iterate() {
+        // b = (0.5, 2, 1.2) > 0: nothing active at d = 0, so W starts empty,
+        // the unconstrained step (1, 1) violates rows 0 and 2 by 0.5 and 0.8,
+        // both enter, and the second solve is the optimum (0.5, 0.7)
+        let (p, a, q, b) = small_qp();
+        let mut act = ActiveSet::new(&p, &a, 0);
+        let (d, z, _) = act.solve(&p, &a, &q, &b, 1e-9).expect("two rounds reach the optimum");
+        assert!((d[0] - 0.5).abs() < 1e-12 && (d[1] - 0.7).abs() < 1e-12, "d = {d:?}");
+        assert!((z[0] - 0.2).abs() < 1e-12 && z[1] == 0.0 && (z[2] - 0.3).abs() < 1e-12, "z = {z:?}");
+        assert_eq!(act.working.as_deref(), Some(&[true, false, true][..]));
+        // a row with b_r < 0 (violated at the iterate) is in the first W:
+        // d0 <= -0.1 alone, min 1/2 d0^2 - d0 -> d0 = -0.1 with z = 1.1
+        let mut p1 = PatternMatrix::new(1, 1, &[(0, 0)]);
+        p1.add(0, 1.0);
+        let mut a1 = PatternMatrix::new(1, 1, &[(0, 0)]);
+        a1.add(0, 1.0);
+        let mut act = ActiveSet::new(&p1, &a1, 0);
+        assert_eq!(act.at_the_iterate(&[-0.1]), vec![true]);
+        let (d, z, _) = act.solve(&p1, &a1, &[-1.0], &[-0.1], 1e-9).expect("one round");
+        assert!((d[0] + 0.1).abs() < 1e-12 && (z[0] - 1.1).abs() < 1e-12, "d = {d:?}, z = {z:?}");
+    }
+
+    #[test]
+    fn only_the_most_violated_rows_enter() {
+        // min 1/2 d^2 - 10 d under d <= 1 and d <= 8: the unconstrained d = 10
+        // violates both (by 9 and 2); both in W would ask d = 1 and d = 8 at
+        // once (inconsistent), so only the worst enters, and d = 1 with
+        // z = (9, 0) is the optimum at the second solve
+        let mut p = PatternMatrix::new(1, 1, &[(0, 0)]);
+        p.add(0, 1.0);
+        let mut a = PatternMatrix::new(2, 1, &[(0, 0), (1, 0)]);
+        a.add(0, 1.0);
+        a.add(1, 1.0);
+        let mut act = ActiveSet::new(&p, &a, 0);
+        let (d, z, s) = act.solve(&p, &a, &[-10.0], &[1.0, 8.0], 1e-9).expect("the worst row first");
+        assert!((d[0] - 1.0).abs() < 1e-12, "d = {d:?}");
+        assert!((z[0] - 9.0).abs() < 1e-9 && z[1] == 0.0, "z = {z:?}");
+        assert!(s[0].abs() < 1e-12 && (s[1] - 7.0).abs() < 1e-12, "s = {s:?}");
+        assert_eq!(act.working.as_deref(), Some(&[true, false][..]));
     }
 
     #[test]

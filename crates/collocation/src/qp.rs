@@ -13,7 +13,8 @@
 //! its backends in order: the first answer is the chain's, and every other
 //! backend observes it (the active-set shortcut learns its working set from
 //! clarabel's solutions). The SQP's chain is the [`ActiveSetShortcut`]
-//! (declines unless the last working set gives the QP's KKT point, so it
+//! (declines unless its working set, the last solution's or at a first QP
+//! the rows active at the iterate, gives the QP's KKT point, so it
 //! changes what a step costs, never which step is taken) followed by
 //! [`Clarabel`] (answers every QP, with its status). Elastic mode is not a
 //! third backend of the same QP: it is a relaxed QP, with slack columns and
@@ -83,8 +84,9 @@ pub(crate) trait QpBackend {
 }
 
 /// The active-set shortcut ([`crate::active_set`]) as a backend: it answers
-/// only when the working set of the last solution on this pattern, after at
-/// most a few corrections, gives the QP's KKT point to `10 qp_tolerance`.
+/// only when the working set of the last solution on this pattern (for the
+/// first QP, the rows active at the iterate), after at most a few
+/// corrections, gives the QP's KKT point to `10 qp_tolerance`.
 #[derive(Default)]
 pub(crate) struct ActiveSetShortcut {
     /// Made on first use (it needs the pattern).
@@ -210,21 +212,59 @@ mod tests {
     }
 
     #[test]
-    fn the_shortcut_answers_once_it_has_observed_clarabel() {
+    fn the_shortcut_answers_a_first_qp_from_the_rows_active_at_the_iterate() {
         let (p, a, q, b, cones) = small_qp();
         let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
         let set = SqpSettings::default();
         let mut chain = BackendChain::new(true);
+        for _ in 0..2 {
+            let sol = chain.solve(qp, &set).unwrap();
+            assert_eq!(sol.backend, Backend::ActiveSetShortcut);
+            assert_eq!(sol.iterations, 0);
+            assert_optimum(&sol);
+        }
+    }
+
+    /// `min 1/2 |d|^2 - sum (3^i + 1) d_i` under `d_i <= 1`, `i < 13`: the
+    /// optimum is `d = 1` with `z_i = 3^i`. From an empty working set the
+    /// most violated row enters one per round (row `i` is violated by
+    /// `3^i`, a third of row `i + 1`'s), so the shortcut needs 14 rounds,
+    /// more than it takes.
+    fn a_staircase_qp() -> (PatternMatrix, PatternMatrix, Vec<f64>, Vec<f64>, Vec<SupportedConeT<f64>>) {
+        let n = 13;
+        let diag: Vec<(usize, usize)> = (0..n).map(|i| (i, i)).collect();
+        let mut p = PatternMatrix::new(n, n, &diag);
+        let mut a = PatternMatrix::new(n, n, &diag);
+        for k in 0..n {
+            p.add(k, 1.0);
+            a.add(k, 1.0);
+        }
+        let q = (0..n).map(|i| -(3f64.powi(i as i32) + 1.0)).collect();
+        (p, a, q, vec![1.0; n], vec![SupportedConeT::NonnegativeConeT(n)])
+    }
+
+    #[test]
+    fn a_qp_the_shortcut_cannot_finish_goes_to_clarabel_whose_working_set_it_then_uses() {
+        let (p, a, q, b, cones) = a_staircase_qp();
+        let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
+        let set = SqpSettings::default();
+        let mut chain = BackendChain::new(true);
+        // clarabel's gap tolerance is relative to an objective of about 3^13
+        let check = |sol: &QpSolution, tol: f64| {
+            assert!(sol.solved(), "{:?}", sol.status);
+            for (i, (x, z)) in sol.x.iter().zip(&sol.z).enumerate() {
+                let zi = 3f64.powi(i as i32);
+                assert!((x - 1.0).abs() < tol, "x = {:?}", sol.x);
+                assert!((z - zi).abs() < tol * zi, "z = {:?}", sol.z);
+            }
+        };
         let first = chain.solve(qp, &set).unwrap();
-        assert_eq!(first.backend, Backend::Clarabel, "no working set yet: the shortcut declines");
+        assert_eq!(first.backend, Backend::Clarabel, "14 rounds needed: the shortcut declines");
         assert!(first.iterations > 0);
-        assert_optimum(&first);
+        check(&first, 1e-5);
         let second = chain.solve(qp, &set).unwrap();
         assert_eq!(second.backend, Backend::ActiveSetShortcut, "clarabel's active set solves the same QP");
-        assert_eq!(second.iterations, 0);
-        assert_optimum(&second);
-        // the working set stays for the next QP on the pattern
-        assert_eq!(chain.solve(qp, &set).unwrap().backend, Backend::ActiveSetShortcut);
+        check(&second, 1e-12);
     }
 
     #[test]

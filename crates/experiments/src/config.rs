@@ -31,9 +31,9 @@ pub struct CollocationConfig {
     /// converged optimum (`cargo xtask optimize`, and every library point,
     /// where the neighbour's gait joins them), default true; false: the
     /// inverse-dynamics guess alone (or the neighbour's gait alone), which
-    /// at 0.5 m/s converges in 14 iterations (0.07 s against 0.16 s for the
-    /// four starts) to the same optimum J = 7.178630; the multi-start also
-    /// finds the other one (J = 7.196186, the swing knee flexing twice), and
+    /// at 0.5 m/s converges in 14 iterations to the same optimum J =
+    /// 7.178630 that all four starts reach; at 0.4 m/s the multi-start finds
+    /// two (J = 5.979269 and 6.000545), and
     /// in the library keeps the better where the neighbour's gait alone
     /// reaches the worse (17 of the 35 gaits of the default grid, up to
     /// 26% lower J).

@@ -5,13 +5,18 @@
 //!
 //! Continuation (`library.continuation`):
 //!
-//! * `"always"` (default, the scheme): the point nearest to
-//!   `(cost.desired_speed, 0 deg)` from the default guess, then rings of grid
-//!   points around it (Chebyshev distance in grid steps), each warm-started
-//!   from the collocation solution of its nearest solved point of the inner
-//!   rings (distance in units of 0.1 m/s and 10 degrees), the default guess
-//!   if that start fails. Points run in parallel as soon as their start is
-//!   settled (not ring by ring; the starts are the same).
+//! * `"always"` (default): the point nearest to `(cost.desired_speed, 0
+//!   deg)` from the default guess, then rings of grid points around it
+//!   (grid steps along the axes, `|di| + |dj|`), each warm-started from the
+//!   collocation solution of its nearest solved point of the inner rings
+//!   (distance in units of 0.1 m/s and 10 degrees), the default guess if
+//!   that start fails. With rings along the axes every point is continued
+//!   from a neighbour one step away in speed or in slope, never from a
+//!   diagonal one: on the default grid the diagonal start from (0.5 m/s, 0
+//!   deg) takes (0.4 m/s, -10 deg) to J = 4.987950, its axis neighbour
+//!   (0.5 m/s, -10 deg) to 4.825821 (RESULTS.md). Points run in parallel as
+//!   soon as their start is settled (not ring by ring; the starts are the
+//!   same).
 //! * `"fallback"`: every grid point first from the default guess, all in
 //!   parallel; a point where that fails is then warm-started from its
 //!   nearest solved neighbour, in waves, retried whenever a nearer neighbour
@@ -515,9 +520,9 @@ impl Grid {
         Self::d2(self.at(a), self.at(b))
     }
 
-    /// Ring of a grid point: Chebyshev distance from the seed in grid steps.
+    /// Ring of a grid point: grid steps from the seed along the axes.
     pub fn ring(&self, p: (usize, usize)) -> usize {
-        p.0.abs_diff(self.seed.0).max(p.1.abs_diff(self.seed.1))
+        p.0.abs_diff(self.seed.0) + p.1.abs_diff(self.seed.1)
     }
 
     /// The checkpoint of a ready point's solve.

@@ -9,7 +9,8 @@ use experiments::Quiet;
 use experiments::library::{self, Checkpoints, Shard};
 
 /// The golden comparison's 2 x 2 grid: a seed, two points of ring 1 that
-/// start from it and one of ring 1 on the slope.
+/// start from it (one a speed step, one a slope step away) and the point of
+/// ring 2, which starts from the nearer of them.
 fn config() -> experiments::config::Config {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/golden/library.toml");
     experiments::load_config(Some(&path)).expect("the golden library config")
