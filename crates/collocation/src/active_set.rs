@@ -35,14 +35,7 @@
 //! against the exact system removes; a system the refinement cannot solve to
 //! the tolerance (an inconsistent working set) is handed to clarabel too.
 
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
-use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
-};
-use faer::{Conj, MatMut, Par, Side};
-
-use crate::sparse::PatternMatrix;
+use crate::sparse::{PatternMatrix, PermutedSymmetric};
 
 /// Static regularisation of the KKT diagonal (removed by refinement).
 const STATIC_REGULARIZATION: f64 = 1e-9;
@@ -61,12 +54,10 @@ pub(crate) struct ActiveSet {
     rows: usize,
     /// Equality rows (the first rows of the QP).
     m_eq: usize,
-    /// The KKT matrix (upper triangle) and its symbolic factorisation
-    /// (`None` if faer could not analyse the pattern: the shortcut is off).
+    /// The KKT matrix (upper triangle) and its factorisation (`None` if
+    /// faer could not analyse the pattern: the shortcut is off).
     kkt: PatternMatrix,
-    symbolic: Option<SymbolicCholesky<usize>>,
-    l_values: Vec<f64>,
-    work: MemBuffer,
+    factor: Option<PermutedSymmetric>,
     /// KKT slot of every entry of P, of A (as `A^T` above the diagonal), of
     /// the primal diagonal and of the constraint diagonal.
     p_slot: Vec<usize>,
@@ -107,31 +98,13 @@ impl ActiveSet {
         let a_slot = pat.slots[np..np + na].to_vec();
         let primal_diag = pat.slots[np + na..np + na + nx].to_vec();
         let dual_diag = pat.slots[np + na + nx..].to_vec();
-        let symbolic = factorize_symbolic_cholesky(
-            pat.as_faer().symbolic(),
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
-        )
-        .ok();
-        let (l_values, req) = match &symbolic {
-            Some(sym) => (
-                vec![0.0; sym.len_val()],
-                StackReq::any_of(&[
-                    sym.factorize_numeric_ldlt_scratch::<f64>(Par::Seq, Default::default()),
-                    sym.solve_in_place_scratch::<f64>(1, Par::Seq),
-                ]),
-            ),
-            None => (Vec::new(), StackReq::EMPTY),
-        };
+        let factor = PermutedSymmetric::new(&pat);
         Self {
             nx,
             rows,
             m_eq,
             kkt: pat,
-            symbolic,
-            l_values,
-            work: MemBuffer::new(req),
+            factor,
             p_slot,
             a_slot,
             primal_diag,
@@ -206,7 +179,6 @@ impl ActiveSet {
         b: &[f64],
         tol: f64,
     ) -> Option<bool> {
-        let sym = self.symbolic.as_ref()?;
         let nx = self.nx;
         let values = &mut self.kkt.nzval;
         values.iter_mut().for_each(|v| *v = 0.0);
@@ -226,17 +198,11 @@ impl ActiveSet {
         for (r, &s) in self.dual_diag.iter().enumerate() {
             values[s] = if w[r] { -STATIC_REGULARIZATION } else { -1.0 };
         }
-        let ldlt = sym
-            .factorize_numeric_ldlt(
-                &mut self.l_values,
-                self.kkt.as_faer(),
-                Side::Upper,
-                LdltRegularization::default(),
-                Par::Seq,
-                MemStack::new(&mut self.work),
-                Default::default(),
-            )
-            .ok()?;
+        let factor = self.factor.as_mut()?;
+        factor.set_values(&self.kkt.nzval);
+        if !factor.factorize_ldlt() {
+            return None;
+        }
         self.rhs[..nx].iter_mut().zip(q).for_each(|(r, q)| *r = -q);
         for r in 0..self.rows {
             self.rhs[nx + r] = if w[r] { b[r] } else { 0.0 };
@@ -250,13 +216,7 @@ impl ActiveSet {
         let mut norm = f64::INFINITY;
         for _ in 0..MAX_REFINEMENT {
             self.step.copy_from_slice(&self.res);
-            let dim = self.step.len();
-            ldlt.solve_in_place_with_conj(
-                Conj::No,
-                MatMut::from_column_major_slice_mut(&mut self.step, dim, 1),
-                Par::Seq,
-                MemStack::new(&mut self.work),
-            );
+            factor.solve_ldlt(&mut self.step);
             self.sol.iter_mut().zip(&self.step).for_each(|(x, d)| *x += d);
             if self.sol.iter().any(|v| !v.is_finite()) {
                 return None;

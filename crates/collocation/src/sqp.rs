@@ -85,9 +85,7 @@ use crate::Error;
 use crate::filter::{Filter, Verdict};
 use crate::nlp::{Evaluation, HessianElement, NlpProblem};
 use crate::qp::{Backend, BackendChain, QpData, QpSolution};
-use crate::sparse::PatternMatrix;
-use faer::Side;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use crate::sparse::{PatternMatrix, PermutedSymmetric};
 
 /// Settings of the SQP solver.
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
@@ -506,8 +504,9 @@ struct Qp {
     emap: Vec<Vec<(usize, usize, usize)>>,
     /// `J^T J` products: `(row, A entry 1, A entry 2, P entry)` for each pair in a constraint row.
     jtj: Vec<(usize, usize, usize, usize)>,
-    /// Symbolic Cholesky of P's pattern (made on first use).
-    llt: Option<SymbolicLlt<usize>>,
+    /// The Cholesky factorisation of P's pattern (made on first use; `None`
+    /// inside if faer cannot analyse it).
+    llt: Option<Option<PermutedSymmetric>>,
     p: PatternMatrix,
     a: PatternMatrix,
     q: Vec<f64>,
@@ -680,18 +679,16 @@ impl Qp {
     }
 
     /// Whether P (its upper triangle) is positive definite: a sparse
-    /// Cholesky factorisation by faer, the symbolic part made once.
+    /// Cholesky factorisation by faer, the ordering and symbolic part made once.
     fn p_is_positive_definite(&mut self) -> bool {
-        let pm = self.p.as_faer();
-        if self.llt.is_none() {
-            match SymbolicLlt::try_new(pm.symbolic(), Side::Upper) {
-                Ok(s) => self.llt = Some(s),
-                Err(_) => return false,
+        let p = &self.p;
+        match self.llt.get_or_insert_with(|| PermutedSymmetric::new(p)) {
+            Some(f) => {
+                f.set_values(&self.p.nzval);
+                f.is_positive_definite()
             }
+            None => false,
         }
-        // set just above
-        let sym = self.llt.clone().expect("symbolic factorisation exists");
-        Llt::try_new_with_symbolic(sym, pm, Side::Upper).is_ok()
     }
 }
 
