@@ -18,10 +18,11 @@
 //!    element's largest), which keeps the QP convex and sparse;
 //! 3. solves the QP `min 1/2 d'Bd + g'd  s.t.  c + J d (=, <=) 0`, bounds and a
 //!    step box, by the QP backend chain (`qp::BackendChain`): first the active-set
-//!    shortcut (the equality-constrained QP on the last QP's active set, one
-//!    sparse LDL^T factorisation, corrected a few times as in a primal-dual
-//!    active-set method and kept only if it satisfies the QP's KKT
-//!    conditions, so it is the QP's solution), else clarabel, set up for the
+//!    shortcut (the equality-constrained QP on the last QP's active set, or
+//!    at the first QP on the rows active at the iterate, one sparse LDL^T
+//!    factorisation, corrected a few times as in a primal-dual active-set
+//!    method and kept only if it satisfies the QP's KKT conditions, so it
+//!    is the QP's solution), else clarabel, set up for the
 //!    QP at hand; the QP's pattern is fixed, so the shortcut's symbolic
 //!    factorisation is made once and only values are updated; an infeasible
 //!    QP is replaced by its elastic (l1)
@@ -161,11 +162,12 @@ pub struct SqpSettings {
     /// Largest augmentation weight before falling back to element-wise
     /// shift (scaled problem). Default 1e4.
     pub max_augmentation: f64,
-    /// Try each QP first on the working set of the last QP's solution: one
-    /// sparse KKT factorisation, kept only when the result satisfies the QP's
-    /// KKT conditions (to `10 qp_tolerance`), so each step is the QP's
-    /// solution, as clarabel's is to its tolerance (step 3 of the module
-    /// docs). Default true. Measured without it on the biped's gait: the
+    /// Try each QP first on a working set (the last QP's active set, or at
+    /// a pattern's first QP the rows active at the iterate), corrected a few
+    /// times: one sparse KKT factorisation per try, kept only when the
+    /// result satisfies the QP's KKT conditions (to `10 qp_tolerance`), so
+    /// each step is the QP's solution, as clarabel's is to its tolerance
+    /// (step 3 of the module docs). Default true. Measured without it on the biped's gait: the
     /// same optimum, stage 1 in 2.3 s against 0.17 s; clarabel's tolerance,
     /// amplified by the augmented Hessian, leaves two of the four starts
     /// `acceptable` (test `the_active_set_shortcut_leaves_the_gait_unchanged`).
