@@ -312,6 +312,18 @@ pub(crate) mod tests {
         (p, a, vec![-1.0, -1.0], vec![0.5, 2.0, 1.2])
     }
 
+    /// `P = [1]` and the constraint column `A = rows` of a QP in one variable.
+    pub(crate) fn one_variable(rows: &[f64]) -> (PatternMatrix, PatternMatrix) {
+        let mut p = PatternMatrix::new(1, 1, &[(0, 0)]);
+        p.add(0, 1.0);
+        let entries: Vec<(usize, usize)> = (0..rows.len()).map(|r| (r, 0)).collect();
+        let mut a = PatternMatrix::new(rows.len(), 1, &entries);
+        for (k, v) in rows.iter().enumerate() {
+            a.add(k, *v);
+        }
+        (p, a)
+    }
+
     #[test]
     fn a_wrong_working_set_is_corrected_to_the_known_optimum() {
         let (p, a, q, b) = small_qp();
@@ -349,10 +361,7 @@ pub(crate) mod tests {
         assert_eq!(act.working.as_deref(), Some(&[true, false, true][..]));
         // a row with b_r < 0 (violated at the iterate) is in the first W:
         // d0 <= -0.1 alone, min 1/2 d0^2 - d0 -> d0 = -0.1 with z = 1.1
-        let mut p1 = PatternMatrix::new(1, 1, &[(0, 0)]);
-        p1.add(0, 1.0);
-        let mut a1 = PatternMatrix::new(1, 1, &[(0, 0)]);
-        a1.add(0, 1.0);
+        let (p1, a1) = one_variable(&[1.0]);
         let mut act = ActiveSet::new(&p1, &a1, 0);
         assert_eq!(act.at_the_iterate(&[-0.1]), vec![true]);
         let (d, z, _) = act.solve(&p1, &a1, &[-1.0], &[-0.1], 1e-9).expect("one round");
@@ -365,11 +374,7 @@ pub(crate) mod tests {
         // violates both (by 9 and 2); both in W would ask d = 1 and d = 8 at
         // once (inconsistent), so only the worst enters, and d = 1 with
         // z = (9, 0) is the optimum at the second solve
-        let mut p = PatternMatrix::new(1, 1, &[(0, 0)]);
-        p.add(0, 1.0);
-        let mut a = PatternMatrix::new(2, 1, &[(0, 0), (1, 0)]);
-        a.add(0, 1.0);
-        a.add(1, 1.0);
+        let (p, a) = one_variable(&[1.0, 1.0]);
         let mut act = ActiveSet::new(&p, &a, 0);
         let (d, z, s) = act.solve(&p, &a, &[-10.0], &[1.0, 8.0], 1e-9).expect("the worst row first");
         assert!((d[0] - 1.0).abs() < 1e-12, "d = {d:?}");
@@ -381,11 +386,7 @@ pub(crate) mod tests {
     #[test]
     fn an_inconsistent_working_set_is_handed_back() {
         // d0 <= 0.5 and -d0 <= -0.6 both active: no solution, so no answer
-        let mut p = PatternMatrix::new(1, 1, &[(0, 0)]);
-        p.add(0, 1.0);
-        let mut a = PatternMatrix::new(2, 1, &[(0, 0), (1, 0)]);
-        a.add(0, 1.0);
-        a.add(1, -1.0);
+        let (p, a) = one_variable(&[1.0, -1.0]);
         let mut act = ActiveSet::new(&p, &a, 0);
         act.set_working(&[1.0, 1.0], &[0.0, 0.0]);
         assert!(act.solve(&p, &a, &[0.0], &[0.5, -0.6], 1e-9).is_none());

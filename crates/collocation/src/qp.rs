@@ -282,11 +282,7 @@ mod tests {
     #[test]
     fn an_infeasible_qp_is_answered_with_its_status() {
         // d0 <= 0.5 and -d0 <= -0.6: no feasible point
-        let mut p = PatternMatrix::new(1, 1, &[(0, 0)]);
-        p.add(0, 1.0);
-        let mut a = PatternMatrix::new(2, 1, &[(0, 0), (1, 0)]);
-        a.add(0, 1.0);
-        a.add(1, -1.0);
+        let (p, a) = crate::active_set::tests::one_variable(&[1.0, -1.0]);
         let (q, b, cones) = (vec![0.0], vec![0.5, -0.6], vec![SupportedConeT::NonnegativeConeT(2)]);
         let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
         let sol = BackendChain::new(true).solve(qp, &SqpSettings::default()).unwrap();
