@@ -118,7 +118,7 @@ pub fn survival(s: &Setup<'_>, grid: &BasinGrid, runs: &[usize], progress: &dyn 
             let (j, p) = grid.run(*k);
             let start = grid.at + p * s.gait.period;
             let push = Push::impulse(start, grid.push_duration, HipForce::new(j, 0.0));
-            let survived = s.simulate(c, 0.0, &[push], start + grid.window, false)?.outcome.survived();
+            let survived = s.survives(c, 0.0, &[push], start + grid.window, false)?;
             progress.advance("");
             Ok(survived)
         })

@@ -164,6 +164,14 @@ pub struct EvaluationConfig {
     /// The foot-aware criterion: a run also fails when the contact is
     /// infeasible for longer than this without interruption \[s\]. Default 0.02.
     pub contact_grace: f64,
+    /// The survival tests (the sweeps' bisections, the basin maps) end a
+    /// run once it repeats its step: three successive post-impact states
+    /// agree to this tolerance (max norm) and the two steps' durations to
+    /// this many seconds, after the push. Such a run survives, as its
+    /// periodic rest would. 0 simulates every run to its end. Default 1e-4.
+    /// Measured (`evaluate compare`): every limit and basin is the same with
+    /// 0, 1e-6, 1e-4 and 1e-3.
+    pub periodic_tolerance: f64,
 }
 
 impl Default for EvaluationConfig {
@@ -190,6 +198,7 @@ impl Default for EvaluationConfig {
             blend_k: 3,
             metric_weights: Vec::new(),
             contact_grace: 0.02,
+            periodic_tolerance: 1e-4,
         }
     }
 }
@@ -397,6 +406,7 @@ impl Config {
             )));
         }
         range("evaluation.contact_grace", e.contact_grace, e.contact_grace >= 0.0, ">= 0 s")?;
+        range("evaluation.periodic_tolerance", e.periodic_tolerance, e.periodic_tolerance >= 0.0, ">= 0 (0: off)")?;
         if e.blend_k == 0 {
             return Err(bad_input("config key `evaluation.blend_k` must be >= 1".to_string()));
         }

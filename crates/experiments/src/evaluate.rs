@@ -10,7 +10,7 @@ use controller::{LocalModelController, Metric, PdServo, ReferenceTiming, SampleH
 use nalgebra::SVector;
 use rayon::prelude::*;
 use serde::Serialize;
-use sim::{Policy, Push, SimSettings, Simulator};
+use sim::{Policy, Push, SimSettings, Simulator, Until};
 
 use crate::animation;
 use crate::artifact::{self, GaitFile};
@@ -165,12 +165,40 @@ impl<'a> Setup<'a> {
         duration: f64,
         record: bool,
     ) -> crate::Result<BipedRun> {
+        self.simulate_until(c, slope_deg, pushes, Until::time(duration), record)
+    }
+
+    /// [`Setup::simulate`] to `until`.
+    pub fn simulate_until(
+        &self,
+        c: Controller,
+        slope_deg: f64,
+        pushes: &[BipedPush],
+        until: Until,
+        record: bool,
+    ) -> crate::Result<BipedRun> {
         let robot = pipeline::robot(self.cfg, self.gait.speed, slope_deg)?;
         let settings = SimSettings { record, ..self.cfg.simulation };
         let sim = Simulator::new(&robot, settings)?;
         let mut p = self.policy(c, slope_deg)?;
-        let x0 = SVector::from(self.gait.ddp.states[0]);
-        Ok(sim.run(p.as_mut(), &x0, duration, pushes))
+        let start = sim::Start { state: SVector::from(self.gait.ddp.states[0]), time_since_event: 0.0 };
+        Ok(sim.run_from(p.as_mut(), start, until, pushes))
+    }
+
+    /// Whether `c` survives `duration` on `slope_deg` with `pushes` (with
+    /// `contact` also the foot-aware criterion), ending the run early once
+    /// it repeats its step (`evaluation.periodic_tolerance`).
+    pub fn survives(
+        &self,
+        c: Controller,
+        slope_deg: f64,
+        pushes: &[BipedPush],
+        duration: f64,
+        contact: bool,
+    ) -> crate::Result<bool> {
+        let tol = self.cfg.evaluation.periodic_tolerance;
+        let until = if tol > 0.0 { Until::time(duration).or_periodic(tol) } else { Until::time(duration) };
+        Ok(survived(&self.simulate_until(c, slope_deg, pushes, until, contact)?, self.cfg, contact))
     }
 }
 
@@ -519,12 +547,12 @@ fn survived(r: &BipedRun, cfg: &Config, contact: bool) -> bool {
 /// with `contact` also the foot-aware criterion.
 fn survives_push(s: &Setup<'_>, c: Controller, impulse: f64, at: f64, window: f64, contact: bool) -> bool {
     let push = Push::impulse(at, s.cfg.evaluation.push_duration, HipForce::new(impulse, 0.0));
-    s.simulate(c, 0.0, &[push], at + window, contact).is_ok_and(|r| survived(&r, s.cfg, contact))
+    s.survives(c, 0.0, &[push], at + window, contact).unwrap_or(false)
 }
 
 /// Whether `c` walks a slope of `deg` for `duration`.
 fn survives_slope(s: &Setup<'_>, c: Controller, deg: f64, duration: f64, contact: bool) -> bool {
-    s.simulate(c, deg, &[], duration, contact).is_ok_and(|r| survived(&r, s.cfg, contact))
+    s.survives(c, deg, &[], duration, contact).unwrap_or(false)
 }
 
 /// The largest value in [0, max] up to which `ok` holds, by bisection to

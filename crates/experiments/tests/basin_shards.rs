@@ -53,3 +53,29 @@ fn bad_grids_and_runs_are_refused_with_their_reason() {
     let err = basin::survival(&s, &lib, &[0], Quiet.progress("", 1).as_ref()).expect_err("no library");
     assert!(format!("{err}").contains("need `--library"), "{err}");
 }
+
+#[test]
+fn ending_runs_that_repeat_their_step_leaves_the_map_as_it_is() {
+    let on = Config::default();
+    let off = Config {
+        evaluation: experiments::config::EvaluationConfig { periodic_tolerance: 0.0, ..on.evaluation.clone() },
+        ..on.clone()
+    };
+    let gait = optimize::optimize_gait(&on, 0.5, 0.0, &Quiet).expect("the default gait");
+    // the scaled-metric rule, sampled at the DDP grid from each impact, settles to its orbit
+    let grid = BasinGrid::uniform(Controller::ProposedScaled, 5, 60.0, 2, &on).expect("grid");
+    let maps: Vec<BasinFile> = [&on, &off]
+        .iter()
+        .map(|cfg| BasinFile::compute(&Setup::new(cfg, &gait), &grid, None, &Quiet).expect("map"))
+        .collect();
+    assert_eq!(maps[0].survived, maps[1].survived);
+    assert!(maps[0].survived_count > 0 && maps[0].survived_count < grid.runs(), "{:?}", maps[0].survived);
+    // and a survivor did end early, before the window's end
+    let s = Setup::new(&on, &gait);
+    let (j, p) = grid.run(2);
+    let start = grid.at + p * gait.period;
+    let push = sim::Push::impulse(start, grid.push_duration, biped5::HipForce::new(j, 0.0));
+    let until = sim::Until::time(start + grid.window).or_periodic(on.evaluation.periodic_tolerance);
+    let run = s.simulate_until(Controller::ProposedScaled, 0.0, &[push], until, false).expect("run");
+    assert!(matches!(run.outcome, sim::Outcome::Periodic { time } if time < start + grid.window), "{:?}", run.outcome);
+}

@@ -186,25 +186,61 @@ pub struct Start<const NX: usize> {
 
 /// When a run ends: after `duration` seconds, or, [`Outcome::Completed`],
 /// right after the `max_events`-th event (its post-event state is the final
-/// state and the policy is not asked for a control there).
+/// state and the policy is not asked for a control there), or,
+/// [`Outcome::Periodic`], once it repeats its step ([`Until::or_periodic`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Until {
     /// Longest duration \[s\].
     pub duration: f64,
     /// Number of events after which the run ends.
     pub max_events: usize,
+    /// End the run as periodic when two successive steps repeat the one
+    /// before to this tolerance (see [`Until::or_periodic`]); `None`: never.
+    pub periodic: Option<f64>,
 }
 
 impl Until {
     /// After `duration` seconds, whatever the events.
     pub fn time(duration: f64) -> Self {
-        Self { duration, max_events: usize::MAX }
+        Self { duration, max_events: usize::MAX, periodic: None }
     }
 
     /// Right after the next event (one step of a walker), or after `duration` seconds.
     pub fn next_event(duration: f64) -> Self {
-        Self { duration, max_events: 1 }
+        Self { duration, max_events: 1, periodic: None }
     }
+
+    /// Also end the run, [`Outcome::Periodic`], right after an event whose
+    /// post-event state and the two before it agree to `tolerance` in the
+    /// max norm, and whose two steps' durations agree to `tolerance`
+    /// seconds, all three events after every push has ended: the closed loop
+    /// is on a periodic orbit (to `tolerance`), and the rest of the run would
+    /// repeat its last step. For a survival test of a time-invariant policy
+    /// (one that is a function of the state and the time since the last
+    /// event, or of a clock whose period is the step's), which then need not
+    /// simulate the repetitions.
+    pub fn or_periodic(self, tolerance: f64) -> Self {
+        Self { periodic: Some(tolerance), ..self }
+    }
+}
+
+/// Whether the last three events' post-event states agree to `tol` (max
+/// norm) and the two steps between them last the same to `tol` seconds,
+/// with every push over before the first of them.
+fn repeats_its_step<const NX: usize, Frame, F>(
+    events: &[EventRecord<NX, Frame>],
+    pushes: &[Push<F>],
+    tol: f64,
+) -> bool {
+    let [a, b, c] = match events {
+        [.., a, b, c] => [a, b, c],
+        _ => return false,
+    };
+    let agree = |p: &[f64; NX], q: &[f64; NX]| p.iter().zip(q).all(|(u, v)| (u - v).abs() <= tol);
+    pushes.iter().all(|p| p.start + p.duration < a.time)
+        && ((c.time - b.time) - (b.time - a.time)).abs() <= tol
+        && agree(&a.x_plus, &b.x_plus)
+        && agree(&b.x_plus, &c.x_plus)
 }
 
 /// One event of a run of a model whose reference frame is a `Frame`.
@@ -251,17 +287,23 @@ pub enum Outcome {
         /// Time of the sample \[s\].
         time: f64,
     },
+    /// The run repeated its step ([`Until::or_periodic`]) at the event at
+    /// `time`, before its duration: survived, as the periodic rest would.
+    Periodic {
+        /// Time of the event \[s\].
+        time: f64,
+    },
 }
 
 impl Outcome {
-    /// Whether the run completed.
+    /// Whether the run completed (or ended periodic).
     pub fn survived(&self) -> bool {
-        matches!(self, Outcome::Completed)
+        matches!(self, Outcome::Completed | Outcome::Periodic { .. })
     }
     /// The failure reason, if any.
     pub fn reason(&self) -> Option<&str> {
         match self {
-            Outcome::Completed => None,
+            Outcome::Completed | Outcome::Periodic { .. } => None,
             Outcome::Failed { reason, .. } | Outcome::Penetration { reason, .. } => Some(reason),
             Outcome::Stopped { .. } => Some("stopped by the caller's watch"),
         }
@@ -421,7 +463,7 @@ impl<Sys> Simulator<'_, Sys> {
         P: Policy<NX, NU> + ?Sized,
     {
         let (x0, time_since_event) = (&start.state, start.time_since_event);
-        let Until { duration, max_events } = until;
+        let Until { duration, max_events, .. } = until;
         let dt = self.settings.dt;
         let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
         let names = self.sys.output_names();
@@ -558,6 +600,11 @@ impl<Sys> Simulator<'_, Sys> {
                     fresh = true;
                     if st.events >= max_events && failure.is_none() {
                         return self.finish(run, st, Outcome::Completed);
+                    }
+                    if failure.is_none() && until.periodic.is_some_and(|tol| repeats_its_step(&run.events, pushes, tol))
+                    {
+                        let time = st.t;
+                        return self.finish(run, st, Outcome::Periodic { time });
                     }
                     let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
                     (u, saturated) = command(policy, st.t, &st.x, &ctx, &mut run);

@@ -41,8 +41,12 @@ fn run_from_ends_right_after_the_requested_event() {
     let full = sim.run(&mut ZeroControl, &vector![1.0, 0.0], 2.5, &[]);
     let expected = bounce_times(1.0, &ball, 3);
     for n in 1..=3 {
-        let run =
-            sim.run_from(&mut ZeroControl, start(vector![1.0, 0.0], 0.0), Until { duration: 2.5, max_events: n }, &[]);
+        let run = sim.run_from(
+            &mut ZeroControl,
+            start(vector![1.0, 0.0], 0.0),
+            Until { max_events: n, ..Until::time(2.5) },
+            &[],
+        );
         assert!(run.outcome.survived());
         assert_eq!(run.events.len(), n);
         assert!(
@@ -427,4 +431,112 @@ fn a_watched_run_is_the_plain_run_until_its_watch_says_stop() {
     let quiet = Simulator::new(&ball, SimSettings { record: false, ..settings }).unwrap();
     let run = quiet.run_watched(&mut ZeroControl, x0, Until::time(2.0), &[], &mut |_| false);
     assert!(run.outcome.survived());
+}
+
+/// A ball kicked up at every bounce: `(y, v) -> (y, -e v + kick)`, so the
+/// post-bounce speed obeys `w' = e w + kick` and tends to `kick / (1 - e)`
+/// geometrically; a unit mass pushed by a vertical force.
+struct KickedBall {
+    restitution: f64,
+    kick: f64,
+}
+
+const G: f64 = 9.81;
+
+impl HybridSystem<2, 1> for KickedBall {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> SVector<S, 2> {
+        SVector::from([x[1], u[0] - G])
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        x[0]
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        SVector::from([x[0], x[1] * (-self.restitution) + self.kick])
+    }
+}
+
+impl SimulationModel<2, 1> for KickedBall {
+    type Force = nalgebra::Vector1<f64>;
+    type Frame = ();
+
+    fn forced_flow(&self, x: &SVector<f64, 2>, u: &SVector<f64, 1>, f: &nalgebra::Vector1<f64>) -> SVector<f64, 2> {
+        let mut d = self.flow(x, u);
+        d[1] += f[0];
+        d
+    }
+}
+
+/// The number of the first bounce (1-based) at which the last three
+/// post-bounce speeds agree to `tol` and so do the two flights between them,
+/// counting only bounces after `after` seconds, from the bounce map and the
+/// ballistic flight times of a ball dropped from `y0` (the first bounce at
+/// `after` or later is `first`, with speed `w`); also the smallest margin by
+/// which any tested difference missed or met `tol` (to keep the case clear of ties).
+fn first_repeated_bounce(ball: &KickedBall, y0: f64, tol: f64) -> (usize, f64) {
+    let mut t = (2.0 * y0 / G).sqrt();
+    let mut w = ball.restitution * (2.0 * G * y0).sqrt() + ball.kick;
+    let (mut times, mut speeds) = (vec![t], vec![w]);
+    let mut margin = f64::INFINITY;
+    loop {
+        t += 2.0 * w / G;
+        w = ball.restitution * w + ball.kick;
+        times.push(t);
+        speeds.push(w);
+        let n = times.len();
+        if n >= 3 {
+            let d = [
+                (speeds[n - 1] - speeds[n - 2]).abs(),
+                (speeds[n - 2] - speeds[n - 3]).abs(),
+                ((times[n - 1] - times[n - 2]) - (times[n - 2] - times[n - 3])).abs(),
+            ];
+            margin = d.iter().fold(margin, |m, d| m.min((d - tol).abs()));
+            if d.iter().all(|d| *d <= tol) {
+                return (n, margin);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_run_that_repeats_its_step_ends_periodic_at_the_bounce_the_map_predicts() {
+    let ball = KickedBall { restitution: 0.5, kick: 2.0 };
+    let settings = SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() };
+    let sim = Simulator::new(&ball, settings).unwrap();
+    let tol = 1e-4;
+    let (n, margin) = first_repeated_bounce(&ball, 1.0, tol);
+    assert!(n > 5 && margin > 1e-7, "the case is clear of ties: bounce {n}, margin {margin}");
+    let x0 = start(vector![1.0, 0.0], 0.0);
+    let full = sim.run_from(&mut ZeroControl, x0, Until::time(30.0), &[]);
+    assert_eq!(full.outcome, sim::Outcome::Completed);
+    let run = sim.run_from(&mut ZeroControl, x0, Until::time(30.0).or_periodic(tol), &[]);
+    assert_eq!(run.events.len(), n);
+    assert_eq!(run.outcome, sim::Outcome::Periodic { time: full.events[n - 1].time });
+    assert!(run.outcome.survived() && run.outcome.reason().is_none());
+    // until it ends it is the plain run
+    assert_eq!(run.events, full.events[..n]);
+    assert_eq!(run.states, full.states[..run.states.len()]);
+    assert_eq!(run.final_state, SVector::from(full.events[n - 1].x_plus));
+    // a run that ends first is not told apart
+    let short = sim.run_from(&mut ZeroControl, x0, Until::time(2.0).or_periodic(tol), &[]);
+    assert_eq!(short.outcome, sim::Outcome::Completed);
+}
+
+#[test]
+fn the_periodic_test_waits_for_three_bounces_after_the_last_push() {
+    let ball = KickedBall { restitution: 0.5, kick: 2.0 };
+    let settings = SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() };
+    let sim = Simulator::new(&ball, settings).unwrap();
+    let x0 = start(vector![1.0, 0.0], 0.0);
+    let until = Until::time(60.0).or_periodic(1e-4);
+    let plain = sim.run_from(&mut ZeroControl, x0, until, &[]);
+    let sim::Outcome::Periodic { time: settled } = plain.outcome else { panic!("{:?}", plain.outcome) };
+    // a push of no force, over before the bounce the plain run ends at but
+    // after the one before it: the orbit is the same, the test must wait
+    let before = plain.events[plain.events.len() - 2].time;
+    let push = Push::impulse(0.5 * (before + settled), 0.01, nalgebra::Vector1::new(0.0));
+    let run = sim.run_from(&mut ZeroControl, x0, until, &[push]);
+    let sim::Outcome::Periodic { time } = run.outcome else { panic!("{:?}", run.outcome) };
+    let after: Vec<f64> = run.events.iter().map(|e| e.time).filter(|t| *t > push.start + push.duration).collect();
+    assert_eq!(after.len(), 3, "it ends at the third bounce after the push: {after:?}");
+    assert!(time == after[2] && time > settled);
 }
