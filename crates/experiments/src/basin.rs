@@ -14,7 +14,7 @@ use sim::Push;
 
 use crate::artifact::{self, GaitFile, ROBOT_ID};
 use crate::config::Config;
-use crate::evaluate::{Controller, Setup};
+use crate::evaluate::{Controller, Setup, Walk};
 use crate::library::Shard;
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
 use crate::{IoContext, Progress, Reporter, bad_input};
@@ -113,12 +113,19 @@ pub fn survival(s: &Setup<'_>, grid: &BasinGrid, runs: &[usize], progress: &dyn 
         return Err(bad_input(format!("basin run {k} is outside the grid's {} runs", grid.runs())));
     }
     s.policy(c, 0.0)?;
+    // the runs of one push start branch from one walk up to it
+    let mut starts: Vec<f64> = runs.iter().map(|k| grid.run(*k).1).collect();
+    starts.sort_by(f64::total_cmp);
+    starts.dedup();
+    let walks: Vec<Walk<'_>> =
+        starts.par_iter().map(|p| s.walk_to(c, grid.at + p * s.gait.period, false)).collect::<crate::Result<_>>()?;
     runs.par_iter()
         .map(|k| {
             let (j, p) = grid.run(*k);
             let start = grid.at + p * s.gait.period;
             let push = Push::impulse(start, grid.push_duration, HipForce::new(j, 0.0));
-            let survived = s.survives(c, 0.0, &[push], start + grid.window, false)?;
+            let walk = &walks[starts.partition_point(|q| *q < p)];
+            let survived = walk.survives(&[push], start + grid.window)?;
             progress.advance("");
             Ok(survived)
         })

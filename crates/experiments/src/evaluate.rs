@@ -151,7 +151,7 @@ impl<'a> Setup<'a> {
 
     /// The policy of controller `c` for a run on a ground of `slope_deg`
     /// (only the terrain-aware library controllers use the slope).
-    pub fn policy(&self, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<NX, NU> + Send>> {
+    pub fn policy(&self, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn BranchPolicy>> {
         policy_of(self, c, slope_deg)
     }
 
@@ -185,6 +185,19 @@ impl<'a> Setup<'a> {
         Ok(sim.run_from(p.as_mut(), start, until, pushes))
     }
 
+    /// The undisturbed walk of `c` on flat ground from the gait's start up
+    /// to `time` (the simulator step boundary at or before it), from which
+    /// runs with pushes that start at `time` or later branch ([`Walk`]);
+    /// `record` as in [`Setup::simulate`].
+    pub fn walk_to(&self, c: Controller, time: f64, record: bool) -> crate::Result<Walk<'_>> {
+        let robot = pipeline::robot(self.cfg, self.gait.speed, 0.0)?;
+        let settings = SimSettings { record, ..self.cfg.simulation };
+        let mut policy = self.policy(c, 0.0)?;
+        let start = sim::Start { state: SVector::from(self.gait.ddp.states[0]), time_since_event: 0.0 };
+        let reached = Simulator::new(&robot, settings)?.checkpoint(policy.as_mut(), start, time);
+        Ok(Walk { setup: self, robot, settings, policy, reached })
+    }
+
     /// Whether `c` survives `duration` on `slope_deg` with `pushes` (with
     /// `contact` also the foot-aware criterion), ending the run early once
     /// it repeats its step (`evaluation.periodic_tolerance`).
@@ -196,9 +209,48 @@ impl<'a> Setup<'a> {
         duration: f64,
         contact: bool,
     ) -> crate::Result<bool> {
-        let tol = self.cfg.evaluation.periodic_tolerance;
-        let until = if tol > 0.0 { Until::time(duration).or_periodic(tol) } else { Until::time(duration) };
+        let until = self.survival_until(duration);
         Ok(survived(&self.simulate_until(c, slope_deg, pushes, until, contact)?, self.cfg, contact))
+    }
+
+    /// A survival test's end: `duration`, or as soon as the run repeats its step.
+    fn survival_until(&self, duration: f64) -> Until {
+        let tol = self.cfg.evaluation.periodic_tolerance;
+        if tol > 0.0 { Until::time(duration).or_periodic(tol) } else { Until::time(duration) }
+    }
+}
+
+/// The undisturbed walk of one controller up to a checkpoint
+/// ([`Setup::walk_to`]). Each run resumed from it (with a copy of the
+/// controller as it was there) is bit for bit the run from the gait's start
+/// with the same pushes; the walk itself is simulated once.
+pub struct Walk<'s> {
+    setup: &'s Setup<'s>,
+    robot: WalkingProblem,
+    settings: SimSettings,
+    policy: Box<dyn BranchPolicy>,
+    reached: sim::Reached<NX, NU, [f64; 2]>,
+}
+
+impl Walk<'_> {
+    /// The run with `pushes` (each starting at the checkpoint or later) to
+    /// `until`.
+    pub fn resume(&self, pushes: &[BipedPush], until: Until) -> crate::Result<BipedRun> {
+        match &self.reached {
+            sim::Reached::Checkpoint(c) => {
+                let mut policy = dyn_clone::clone_box(&*self.policy);
+                Ok(Simulator::new(&self.robot, self.settings)?.resume(policy.as_mut(), c.clone(), until, pushes)?)
+            }
+            // it ended before any push could start
+            sim::Reached::Ended(run) => Ok(run.clone()),
+        }
+    }
+
+    /// [`Setup::survives`] of the run with `pushes` (the walk's `record` is
+    /// the foot-aware criterion's `contact`).
+    pub fn survives(&self, pushes: &[BipedPush], duration: f64) -> crate::Result<bool> {
+        let run = self.resume(pushes, self.setup.survival_until(duration))?;
+        Ok(survived(&run, self.setup.cfg, self.settings.record))
     }
 }
 
@@ -260,11 +312,20 @@ impl Controller {
 }
 
 /// A policy of a gait file on flat ground (no library).
-pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> crate::Result<Box<dyn Policy<NX, NU> + Send>> {
+pub fn policy(g: &GaitFile, cfg: &Config, c: Controller) -> crate::Result<Box<dyn BranchPolicy>> {
     Setup::new(cfg, g).policy(c, 0.0)
 }
 
-fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn Policy<NX, NU> + Send>> {
+/// A controller of the experiments, boxed: a [`Policy`] that can be cloned
+/// through its box, so that the runs branching from one walk
+/// ([`Setup::walk_to`]) each continue a copy of it as it was there.
+pub trait BranchPolicy: Policy<NX, NU> + dyn_clone::DynClone + Send + Sync {}
+
+impl<T: Policy<NX, NU> + Clone + Send + Sync> BranchPolicy for T {}
+
+dyn_clone::clone_trait_object!(BranchPolicy);
+
+fn policy_of(s: &Setup<'_>, c: Controller, slope_deg: f64) -> crate::Result<Box<dyn BranchPolicy>> {
     let (g, cfg) = (s.gait, s.cfg);
     let library =
         || s.library.ok_or_else(|| crate::bad_input("the library controllers need `--library results/library.json`"));
@@ -543,13 +604,6 @@ fn survived(r: &BipedRun, cfg: &Config, contact: bool) -> bool {
     r.outcome.survived() && (!contact || contact_failure(r, cfg, cfg.evaluation.contact_grace).is_none())
 }
 
-/// Whether `c` survives a horizontal push of `impulse` (sign: direction);
-/// with `contact` also the foot-aware criterion.
-fn survives_push(s: &Setup<'_>, c: Controller, impulse: f64, at: f64, window: f64, contact: bool) -> bool {
-    let push = Push::impulse(at, s.cfg.evaluation.push_duration, HipForce::new(impulse, 0.0));
-    s.survives(c, 0.0, &[push], at + window, contact).unwrap_or(false)
-}
-
 /// Whether `c` walks a slope of `deg` for `duration`.
 fn survives_slope(s: &Setup<'_>, c: Controller, deg: f64, duration: f64, contact: bool) -> bool {
     s.survives(c, deg, &[], duration, contact).unwrap_or(false)
@@ -602,7 +656,12 @@ fn push_limits(s: &Setup<'_>, list: &[Controller], at: f64, window: f64, contact
     let res: Vec<f64> = jobs
         .par_iter()
         .map(|(c, sign)| {
-            bisect(e.sweep_push_max, e.sweep_push_resolution, |j| survives_push(s, *c, sign * j, at, window, contact))
+            // every probe branches from the same walk up to the push
+            let Ok(walk) = s.walk_to(*c, at, contact) else { return 0.0 };
+            bisect(e.sweep_push_max, e.sweep_push_resolution, |j| {
+                let push = Push::impulse(at, e.push_duration, HipForce::new(sign * j, 0.0));
+                walk.survives(&[push], at + window).unwrap_or(false)
+            })
         })
         .collect();
     list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()

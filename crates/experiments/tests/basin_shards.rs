@@ -1,5 +1,7 @@
 //! A basin map run in shards and merged is the map of one process; a merge
-//! refuses shards of different grids, runs missing or run twice.
+//! refuses shards of different grids, runs missing or run twice. The runs
+//! branched from one walk up to their push, and ended once they repeat their
+//! step, are the runs from the gait's start.
 
 use experiments::basin::{self, BasinFile, BasinGrid};
 use experiments::evaluate::{Controller, Setup};
@@ -78,4 +80,34 @@ fn ending_runs_that_repeat_their_step_leaves_the_map_as_it_is() {
     let until = sim::Until::time(start + grid.window).or_periodic(on.evaluation.periodic_tolerance);
     let run = s.simulate_until(Controller::ProposedScaled, 0.0, &[push], until, false).expect("run");
     assert!(matches!(run.outcome, sim::Outcome::Periodic { time } if time < start + grid.window), "{:?}", run.outcome);
+}
+
+#[test]
+fn runs_branched_from_a_walk_are_the_runs_from_the_gaits_start() {
+    let cfg = Config::default();
+    let gait = optimize::optimize_gait(&cfg, 0.5, 0.0, &Quiet).expect("the default gait");
+    let s = Setup::new(&cfg, &gait);
+    for c in [Controller::DEFAULT, Controller::ProposedScaled, Controller::PdFf] {
+        let at = 1.0 + 0.37 * gait.period;
+        let walk = s.walk_to(c, at, true).expect("walk");
+        for j in [-40.0, 15.0, 60.0] {
+            let pushes = [sim::Push::impulse(at, cfg.evaluation.push_duration, biped5::HipForce::new(j, 0.0))];
+            let until = sim::Until::time(at + 2.0);
+            let plain = s.simulate_until(c, 0.0, &pushes, until, true).expect("plain run");
+            let branched = walk.resume(&pushes, until).expect("branched run");
+            assert_eq!(
+                (&branched.times, &branched.states, &branched.controls),
+                (&plain.times, &plain.states, &plain.controls)
+            );
+            assert_eq!(
+                (&branched.outputs, &branched.events, &branched.outcome),
+                (&plain.outputs, &plain.events, &plain.outcome)
+            );
+            assert_eq!((branched.torque_cost, branched.final_state), (plain.torque_cost, plain.final_state));
+            assert!(plain.events.len() >= 2, "{} {j}: walked through impacts", c.name());
+        }
+        let early = [sim::Push::impulse(at - 0.1, cfg.evaluation.push_duration, biped5::HipForce::new(5.0, 0.0))];
+        let err = walk.resume(&early, sim::Until::time(at + 1.0)).expect_err("a push before the walk's end");
+        assert!(format!("{err}").contains("before the checkpoint"), "{err}");
+    }
 }

@@ -57,6 +57,14 @@ pub enum Error {
     /// A setting is outside its allowed range.
     #[error("invalid simulator setting {0}")]
     InvalidSetting(#[from] hybrid_core::InvalidSetting),
+    /// A run resumed from a checkpoint with a push that starts before it.
+    #[error("a push starts at {start} s, before the checkpoint at {checkpoint} s it is resumed from")]
+    PushBeforeCheckpoint {
+        /// Start of the push \[s\].
+        start: f64,
+        /// Time of the checkpoint \[s\].
+        checkpoint: f64,
+    },
 }
 
 /// Simulator settings.
@@ -388,12 +396,51 @@ impl<'a, Sys> Simulator<'a, Sys> {
     }
 }
 
+#[derive(Debug, Clone)]
 struct State<const NX: usize, Frame> {
     x: SVector<f64, NX>,
     t: f64,
     last_event: f64,
     events: usize,
     frame: Frame,
+}
+
+/// Where a run stands at the start of one of the simulator's steps, before
+/// any push: its records so far and the simulator's own state
+/// ([`Simulator::checkpoint`]). Runs with different pushes branch from it
+/// ([`Simulator::resume`], each with a clone of the policy as it was there)
+/// instead of each simulating the common start again.
+#[derive(Debug, Clone)]
+pub struct Checkpoint<const NX: usize, const NU: usize, Frame> {
+    run: Run<NX, NU, Frame>,
+    st: State<NX, Frame>,
+    next_sample: Option<f64>,
+    u: SVector<f64, NU>,
+    saturated: bool,
+    g0: f64,
+    fresh: bool,
+    step: usize,
+}
+
+impl<const NX: usize, const NU: usize, Frame> Checkpoint<NX, NU, Frame> {
+    /// Its time (the start of a simulator step) \[s\].
+    pub fn time(&self) -> f64 {
+        self.st.t
+    }
+
+    /// The run up to it.
+    pub fn run(&self) -> &Run<NX, NU, Frame> {
+        &self.run
+    }
+}
+
+/// How far a run got: to a checkpoint, or to its end before it.
+#[derive(Debug, Clone)]
+pub enum Reached<const NX: usize, const NU: usize, Frame> {
+    /// The checkpoint.
+    Checkpoint(Checkpoint<NX, NU, Frame>),
+    /// The run ended before it (a fall, say): the whole run.
+    Ended(Run<NX, NU, Frame>),
 }
 
 impl<Sys> Simulator<'_, Sys> {
@@ -450,22 +497,82 @@ impl<Sys> Simulator<'_, Sys> {
         self.simulate(policy, start, until, pushes, Some(watch))
     }
 
+    /// [`Simulator::run_from`] without pushes up to the start of the last
+    /// simulator step that begins at or before `time`: the checkpoint there,
+    /// or the run if it ended before. Resumed with [`Simulator::resume`], a
+    /// policy in the state this one is left in and pushes that start at or
+    /// after the checkpoint, the run is bit for bit [`Simulator::run_from`]'s
+    /// with those pushes.
+    pub fn checkpoint<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        start: Start<NX>,
+        time: f64,
+    ) -> Reached<NX, NU, Sys::Frame>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
+    {
+        let step = (time / self.settings.dt + 1e-9).floor().max(0.0) as usize;
+        let until = Until::time(step as f64 * self.settings.dt);
+        match self.begin(start, until) {
+            Reached::Checkpoint(c) => self.advance(policy, c, until, &[], None, Some(step)),
+            ended => ended,
+        }
+    }
+
+    /// The run from `checkpoint` to `until` under `policy` (the policy as it
+    /// was at the checkpoint) and `pushes`; `Err` if a push starts before
+    /// the checkpoint.
+    pub fn resume<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        checkpoint: Checkpoint<NX, NU, Sys::Frame>,
+        until: Until,
+        pushes: &[Push<Sys::Force>],
+    ) -> Result<Run<NX, NU, Sys::Frame>, Error>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
+    {
+        if let Some(p) = pushes.iter().find(|p| !(p.start >= checkpoint.time())) {
+            return Err(Error::PushBeforeCheckpoint { start: p.start, checkpoint: checkpoint.time() });
+        }
+        match self.advance(policy, checkpoint, until, pushes, None, None) {
+            Reached::Ended(run) => Ok(run),
+            Reached::Checkpoint(c) => Ok(c.run),
+        }
+    }
+
     fn simulate<P, const NX: usize, const NU: usize>(
         &self,
         policy: &mut P,
         start: Start<NX>,
         until: Until,
         pushes: &[Push<Sys::Force>],
-        mut watch: Option<&mut dyn FnMut(&Run<NX, NU, Sys::Frame>) -> bool>,
+        watch: Option<&mut dyn FnMut(&Run<NX, NU, Sys::Frame>) -> bool>,
     ) -> Run<NX, NU, Sys::Frame>
     where
         Sys: SimulationModel<NX, NU>,
         P: Policy<NX, NU> + ?Sized,
     {
+        let reached = match self.begin(start, until) {
+            Reached::Checkpoint(c) => self.advance(policy, c, until, pushes, watch, None),
+            ended => ended,
+        };
+        match reached {
+            Reached::Ended(run) => run,
+            Reached::Checkpoint(c) => c.run,
+        }
+    }
+
+    /// The state of a run at its start (or the run, failed there).
+    fn begin<const NX: usize, const NU: usize>(&self, start: Start<NX>, until: Until) -> Reached<NX, NU, Sys::Frame>
+    where
+        Sys: SimulationModel<NX, NU>,
+    {
         let (x0, time_since_event) = (&start.state, start.time_since_event);
-        let Until { duration, max_events, .. } = until;
-        let dt = self.settings.dt;
-        let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
+        let steps = (until.duration / self.settings.dt - 1e-9).ceil().max(0.0) as usize;
         let names = self.sys.output_names();
         let nout = names.len();
         let cap = if self.settings.record { steps + 1 } else { 0 };
@@ -485,18 +592,50 @@ impl<Sys> Simulator<'_, Sys> {
             peak_commanded_control: 0.0,
             saturated_time: 0.0,
         };
-        let mut st = State { x: *x0, t: 0.0, last_event: -time_since_event, events: 0, frame: Sys::Frame::default() };
-        let mut outbuf = vec![0.0; nout];
+        let st = State { x: *x0, t: 0.0, last_event: -time_since_event, events: 0, frame: Sys::Frame::default() };
         if let Some(reason) = self.sys.failure(&st.x) {
             run.outcome = Outcome::Failed { time: 0.0, reason: reason.to_string() };
-            return run;
+            return Reached::Ended(run);
         }
-        // the next sample time of a sampled policy (absolute), and the held control
+        Reached::Checkpoint(Checkpoint {
+            run,
+            // the guard at the current state, carried from step to step
+            g0: self.sys.guard(&st.x),
+            st,
+            // the next sample time of a sampled policy (absolute), and the held control
+            next_sample: None,
+            u: SVector::zeros(),
+            saturated: false,
+            // the state is on the surface as an event left it (or as the run
+            // starts): not a penetration while it does not sink further
+            fresh: true,
+            step: 0,
+        })
+    }
+
+    /// The run from `from` to `until`, or to the checkpoint at the start of
+    /// step `stop_at`.
+    fn advance<P, const NX: usize, const NU: usize>(
+        &self,
+        policy: &mut P,
+        from: Checkpoint<NX, NU, Sys::Frame>,
+        until: Until,
+        pushes: &[Push<Sys::Force>],
+        mut watch: Option<&mut dyn FnMut(&Run<NX, NU, Sys::Frame>) -> bool>,
+        stop_at: Option<usize>,
+    ) -> Reached<NX, NU, Sys::Frame>
+    where
+        Sys: SimulationModel<NX, NU>,
+        P: Policy<NX, NU> + ?Sized,
+    {
+        let Until { duration, max_events, .. } = until;
+        let dt = self.settings.dt;
+        let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
+        let nout = self.sys.output_names().len();
+        let mut outbuf = vec![0.0; nout];
+        let Checkpoint { mut run, mut st, mut next_sample, mut u, mut saturated, mut g0, mut fresh, step } = from;
         let sample_after =
             |policy: &P, last_event: f64, t: f64| policy.next_sample(t - last_event).map(|s| last_event + s);
-        let mut next_sample: Option<f64> = None;
-        let mut u = SVector::<f64, NU>::zeros();
-        let mut saturated = false;
         // the policy's command, through the model's actuator limits
         let command =
             |policy: &mut P, t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext, run: &mut Run<NX, NU, Sys::Frame>| {
@@ -505,13 +644,15 @@ impl<Sys> Simulator<'_, Sys> {
                 run.peak_commanded_control = run.peak_commanded_control.max(uc.amax());
                 (ua, ua != uc)
             };
-        // the guard at the current state, carried from step to step
-        let mut g0 = self.sys.guard(&st.x);
-        // the state is on the surface as an event left it (or as the run
-        // starts): not a penetration while it does not sink further
-        let mut fresh = true;
-        for k in 0..steps {
+        let checkpoint = |run, st: State<NX, Sys::Frame>, next_sample, u, saturated, g0, fresh, step| {
+            Reached::Checkpoint(Checkpoint { run, st, next_sample, u, saturated, g0, fresh, step })
+        };
+        for k in step..steps {
             let t0 = k as f64 * dt;
+            if stop_at == Some(k) {
+                st.t = t0;
+                return checkpoint(run, st, next_sample, u, saturated, g0, fresh, k);
+            }
             let t1 = ((k + 1) as f64 * dt).min(duration);
             st.t = t0;
             if next_sample.is_none_or(|ts| ts <= t0 + 1e-12) {
@@ -529,7 +670,7 @@ impl<Sys> Simulator<'_, Sys> {
                 run.frames.push(st.frame);
                 if let Some(w) = watch.as_mut() {
                     if !w(&run) {
-                        return self.finish(run, st, Outcome::Stopped { time: t0 });
+                        return Reached::Ended(self.finish(run, st, Outcome::Stopped { time: t0 }));
                     }
                 }
             }
@@ -571,7 +712,7 @@ impl<Sys> Simulator<'_, Sys> {
                             st.x = x_end;
                             st.t = tb;
                             let (time, reason) = (st.t, self.sys.penetration_reason().to_string());
-                            return self.finish(run, st, Outcome::Penetration { time, reason });
+                            return Reached::Ended(self.finish(run, st, Outcome::Penetration { time, reason }));
                         }
                         Penetration::Event => {
                             let s = self.locate_enabling(&st.x, &u, &force, h);
@@ -599,12 +740,12 @@ impl<Sys> Simulator<'_, Sys> {
                     (g0, failure) = self.sys.guard_and_failure(&st.x);
                     fresh = true;
                     if st.events >= max_events && failure.is_none() {
-                        return self.finish(run, st, Outcome::Completed);
+                        return Reached::Ended(self.finish(run, st, Outcome::Completed));
                     }
                     if failure.is_none() && until.periodic.is_some_and(|tol| repeats_its_step(&run.events, pushes, tol))
                     {
                         let time = st.t;
-                        return self.finish(run, st, Outcome::Periodic { time });
+                        return Reached::Ended(self.finish(run, st, Outcome::Periodic { time }));
                     }
                     let ctx = PolicyContext { time_since_event: 0.0, events: st.events };
                     (u, saturated) = command(policy, st.t, &st.x, &ctx, &mut run);
@@ -622,17 +763,21 @@ impl<Sys> Simulator<'_, Sys> {
                 }
                 if let Some(reason) = failure {
                     let time = st.t;
-                    return self.finish(run, st, Outcome::Failed { time, reason: reason.to_string() });
+                    return Reached::Ended(self.finish(run, st, Outcome::Failed { time, reason: reason.to_string() }));
                 }
             }
             st.t = t1;
             if st.t - st.last_event > self.settings.max_time_without_event {
                 let reason = format!("no impact for {} s", self.settings.max_time_without_event);
                 let time = st.t;
-                return self.finish(run, st, Outcome::Failed { time, reason });
+                return Reached::Ended(self.finish(run, st, Outcome::Failed { time, reason }));
             }
         }
-        self.finish(run, st, Outcome::Completed)
+        if stop_at.is_some_and(|k| k >= steps) {
+            st.t = steps as f64 * dt;
+            return checkpoint(run, st, next_sample, u, saturated, g0, fresh, steps);
+        }
+        Reached::Ended(self.finish(run, st, Outcome::Completed))
     }
 
     fn finish<const NX: usize, const NU: usize>(

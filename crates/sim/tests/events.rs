@@ -540,3 +540,74 @@ fn the_periodic_test_waits_for_three_bounces_after_the_last_push() {
     assert_eq!(after.len(), 3, "it ends at the third bounce after the push: {after:?}");
     assert!(time == after[2] && time > settled);
 }
+
+/// A sampled policy with memory: it integrates the velocity at its samples
+/// (every 0.05 s from each bounce) and pushes back against the integral.
+#[derive(Debug, Clone, PartialEq)]
+struct Integrating {
+    sum: f64,
+    samples: usize,
+}
+
+impl sim::Policy<2, 1> for Integrating {
+    fn control(&mut self, _t: f64, x: &SVector<f64, 2>, _ctx: &sim::PolicyContext) -> SVector<f64, 1> {
+        self.sum += 0.05 * x[1];
+        self.samples += 1;
+        SVector::from([-0.5 * self.sum])
+    }
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        Some(((time_since_event / 0.05 + 1e-9).floor() + 1.0) * 0.05)
+    }
+}
+
+fn same_run(a: &sim::Run<2, 1, ()>, b: &sim::Run<2, 1, ()>) {
+    assert_eq!((&a.times, &a.states, &a.controls, &a.outputs), (&b.times, &b.states, &b.controls, &b.outputs));
+    assert_eq!(
+        (&a.events, &a.outcome, a.final_time, a.final_state),
+        (&b.events, &b.outcome, b.final_time, b.final_state)
+    );
+    assert_eq!(
+        (a.torque_cost, a.peak_control, a.peak_commanded_control, a.saturated_time),
+        (b.torque_cost, b.peak_control, b.peak_commanded_control, b.saturated_time)
+    );
+}
+
+#[test]
+fn runs_resumed_from_a_checkpoint_are_the_plain_runs_bit_for_bit() {
+    let ball = KickedBall { restitution: 0.5, kick: 2.0 };
+    let settings = SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() };
+    let sim = Simulator::new(&ball, settings).unwrap();
+    let x0 = start(vector![1.0, 0.0], 0.0);
+    let until = Until::time(6.0);
+    for time in [0.0, 1.2345, 2.5] {
+        let mut walked = Integrating { sum: 0.0, samples: 0 };
+        let sim::Reached::Checkpoint(checkpoint) = sim.checkpoint(&mut walked, x0, time) else {
+            panic!("no failure before the checkpoint")
+        };
+        assert!(checkpoint.time() <= time && time - checkpoint.time() < settings.dt, "{}", checkpoint.time());
+        for (at, impulse) in [(time, 1.0), (time + 0.3217, -0.7), (time + 1.0, 2.0)] {
+            let pushes = [Push::impulse(at, 0.02, nalgebra::Vector1::new(impulse))];
+            let mut plain_policy = Integrating { sum: 0.0, samples: 0 };
+            let plain = sim.run_from(&mut plain_policy, x0, until, &pushes);
+            let mut branch = walked.clone();
+            let resumed = sim.resume(&mut branch, checkpoint.clone(), until, &pushes).expect("pushes after it");
+            same_run(&resumed, &plain);
+            assert_eq!(branch, plain_policy, "the policy's memory too");
+            assert!(plain.events.len() > 3 && plain_policy.samples > 50);
+        }
+        // a push before it is refused
+        let early = [Push::impulse(checkpoint.time() - 0.01, 0.02, nalgebra::Vector1::new(1.0))];
+        if checkpoint.time() > 0.01 {
+            let err = sim.resume(&mut walked.clone(), checkpoint.clone(), until, &early).expect_err("before");
+            assert!(err.to_string().contains("before the checkpoint"), "{err}");
+        }
+    }
+    // a run that ends before the checkpoint is that run
+    let falls = Simulator::new(&ball, SimSettings { max_time_without_event: 0.3, ..Default::default() }).unwrap();
+    let plain = falls.run_from(&mut Integrating { sum: 0.0, samples: 0 }, x0, until, &[]);
+    assert!(matches!(plain.outcome, sim::Outcome::Failed { .. }), "{:?}", plain.outcome);
+    let sim::Reached::Ended(ended) = falls.checkpoint(&mut Integrating { sum: 0.0, samples: 0 }, x0, 1.0) else {
+        panic!("the run ends before the checkpoint")
+    };
+    same_run(&ended, &plain);
+}
