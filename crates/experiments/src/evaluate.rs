@@ -679,6 +679,19 @@ fn slope_limits(s: &Setup<'_>, list: &[Controller], duration: f64, contact: bool
     list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
 }
 
+/// Each controller's two limits of one sweep.
+type LimitsOf = Vec<(Controller, f64, f64)>;
+
+/// Every controller's limits: [`push_limits`] and [`slope_limits`], without
+/// and with the foot-aware criterion, the four sweeps side by side.
+fn all_limits(s: &Setup<'_>, list: &[Controller], at: f64, window: f64, slope_horizon: f64) -> [LimitsOf; 4] {
+    let ((pl, sl), (plc, slc)) = rayon::join(
+        || rayon::join(|| push_limits(s, list, at, window, false), || slope_limits(s, list, slope_horizon, false)),
+        || rayon::join(|| push_limits(s, list, at, window, true), || slope_limits(s, list, slope_horizon, true)),
+    );
+    [pl, sl, plc, slc]
+}
+
 /// COM horizontal position and velocity relative to the stance ankle and the
 /// CoP of a run, as (t, value) series.
 fn com_series(run: &BipedRun) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>) {
@@ -1196,13 +1209,13 @@ pub fn pd_table(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> c
     let horizon = o.horizon.unwrap_or(e.torque_cost_horizon);
     let at = e.push_at.min(horizon / 2.0);
     let v = rep.wants_lines();
-    let results = paper_cases(s, &s.controllers(), horizon, at)?;
-    let diag = diagnosis(g, cfg)?;
     let window = o.horizon.map_or(e.survival_window, |h| h - at);
-    let pl = push_limits(s, &s.controllers(), at, window, false);
-    let sl = slope_limits(s, &s.controllers(), o.horizon.unwrap_or(e.incline_duration), false);
-    let plc = push_limits(s, &s.controllers(), at, window, true);
-    let slc = slope_limits(s, &s.controllers(), o.horizon.unwrap_or(e.incline_duration), true);
+    let (results, [pl, sl, plc, slc]) = rayon::join(
+        || paper_cases(s, &s.controllers(), horizon, at),
+        || all_limits(s, &s.controllers(), at, window, o.horizon.unwrap_or(e.incline_duration)),
+    );
+    let results = results?;
+    let diag = diagnosis(g, cfg)?;
     let paper = serde_json::json!({
         "normal": {"pd": 16270.0, "proposed": 4588.0},
         "push-5": {"pd": 22676.0, "proposed": 4714.0},
@@ -1524,11 +1537,28 @@ pub fn compare(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
         ("library-step", Controller::LibraryStep),
     ];
     let list: Vec<Controller> = named.iter().map(|(_, c)| *c).collect();
-    let results = paper_cases(s, &list, horizon, at)?;
-    let pl = push_limits(s, &list, at, window, false);
-    let sl = slope_limits(s, &list, slope_horizon, false);
-    let plc = push_limits(s, &list, at, window, true);
-    let slc = slope_limits(s, &list, slope_horizon, true);
+    let basin_list = [
+        ("single", Controller::DEFAULT),
+        ("library-step", Controller::LibraryStep),
+        ("library (lookahead)", Controller::LibraryLookahead),
+        ("single, scaled metric", Controller::ProposedScaled),
+    ];
+    // the sweeps, the basin maps and the selection runs side by side
+    let ((results, [pl, sl, plc, slc]), (basin, selection)) = rayon::join(
+        || rayon::join(|| paper_cases(s, &list, horizon, at), || all_limits(s, &list, at, window, slope_horizon)),
+        || {
+            rayon::join(
+                || basin_figure(s, &basin_list, at, window, &out.join("basin.svg")),
+                || {
+                    [0.0, e.table_incline, e.incline_degrees]
+                        .par_iter()
+                        .map(|s| library_selection(cfg, g, lib, *s, horizon))
+                        .collect::<crate::Result<Vec<SelectionReport>>>()
+                },
+            )
+        },
+    );
+    let (results, basin, selection) = (results?, basin?, selection?);
     let rows: Vec<CompareRow> = named
         .iter()
         .enumerate()
@@ -1602,27 +1632,11 @@ pub fn compare(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
             ));
         }
     }
-    let basin = basin_figure(
-        s,
-        &[
-            ("single", Controller::DEFAULT),
-            ("library-step", Controller::LibraryStep),
-            ("library (lookahead)", Controller::LibraryLookahead),
-            ("single, scaled metric", Controller::ProposedScaled),
-        ],
-        at,
-        window,
-        &out.join("basin.svg"),
-    )?;
     if rep.wants_lines() {
         for (name, n, of) in &basin {
             rep.line(&format!("basin (impulse -60..60 N s x push time over one period): {name} survived {n} of {of}"));
         }
     }
-    let selection: Vec<SelectionReport> = [0.0, e.table_incline, e.incline_degrees]
-        .par_iter()
-        .map(|s| library_selection(cfg, g, lib, *s, horizon))
-        .collect::<crate::Result<_>>()?;
     if rep.wants_lines() {
         rep.line(&format!("gait selection of the library controller (scaled metric) over {horizon} s:"));
         for r in &selection {
