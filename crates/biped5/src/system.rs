@@ -583,27 +583,67 @@ impl SimulationModel<10, 5> for Biped {
             let q: [f64; 5] = std::array::from_fn(|i| x[i]);
             u + self.hip_force_to_joints(&q, &[force[0], force[1]])
         };
+        let (th, om) = model::absolute_state(x);
+        let tr = model::Trig::new(&th);
+        let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(ue.as_slice()));
+        self.write_outputs(&tr, &om, &al, u, force, out);
+    }
+
+    /// The outputs share the flow's sines, cosines and accelerations.
+    fn outputs_and_flow(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        force: &HipForce,
+        out: &mut [f64],
+    ) -> SVector<f64, 10> {
+        if force[0] != 0.0 || force[1] != 0.0 {
+            self.outputs(x, u, force, out);
+            return self.forced_flow(x, u, force);
+        }
+        let (th, om) = model::absolute_state(x);
+        let tr = model::Trig::new(&th);
+        let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(u.as_slice()));
+        self.write_outputs(&tr, &om, &al, u, force, out);
+        state_derivative(x, &al)
+    }
+}
+
+impl Biped {
+    /// The recorded outputs (`output_names`) from the sines and cosines of
+    /// the absolute angles, their rates and accelerations (under the joint
+    /// torques and the hip force's), with `u` the joint torques and `force`
+    /// the hip force.
+    fn write_outputs(
+        &self,
+        tr: &model::Trig<f64>,
+        om: &[f64; 5],
+        al: &[f64; 5],
+        u: &SVector<f64, 5>,
+        force: &HipForce,
+        out: &mut [f64],
+    ) {
+        let ch = self.chain();
         // The ground force balances the hip force too; the stance ankle torque is u1 alone.
-        let mut c = self.contact(x, &ue);
-        c.force[0] -= force[0];
-        c.force[1] -= force[1];
+        let f = ch.ground_force_trig(tr, om, al);
+        let f = [f[0] - force[0], f[1] - force[1]];
         let (n, t) = self.ground_frame();
-        c.normal = c.force[0] * n[0] + c.force[1] * n[1];
-        c.tangential = c.force[0] * t[0] + c.force[1] * t[1];
-        c.cop = u[0] / c.normal;
-        let k = self.kinematics(x);
+        let normal = f[0] * n[0] + f[1] * n[1];
+        let com_l: [f64; 5] = std::array::from_fn(|k| ch.b[k] / ch.total_mass);
+        let (com, com_v) = (model::point(&com_l, tr), model::point_velocity(&com_l, tr, om));
+        let (hip, hip_v) = (model::point(&ch.hip, tr), model::point_velocity(&ch.hip, tr, om));
         let vals = [
-            c.force[0],
-            c.force[1],
-            c.normal,
-            c.tangential,
-            c.cop,
-            k.com.pos[0],
-            k.com.pos[1],
-            k.com.vel[0],
-            k.com.vel[1],
-            k.hip.pos[0],
-            k.hip.vel[0],
+            f[0],
+            f[1],
+            normal,
+            f[0] * t[0] + f[1] * t[1],
+            u[0] / normal,
+            com[0],
+            com[1],
+            com_v[0],
+            com_v[1],
+            hip[0],
+            hip_v[0],
         ];
         out[..vals.len()].copy_from_slice(&vals);
     }

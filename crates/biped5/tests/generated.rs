@@ -3,7 +3,9 @@
 //! the impact the angular momentum about the impact point is conserved and
 //! the foot stops; the relabelling is an involution; and the impact's
 //! admissibility report agrees with an independent check from the momentum
-//! balance. 200 cases each here, 5,000 with `--ignored`.
+//! balance; the recorded outputs computed with the flow are the separate
+//! calls' (and the model's kinematics and contact force). 200-300 cases each
+//! here, 5,000 with `--ignored`.
 
 mod common;
 
@@ -146,4 +148,54 @@ fn impacts_conserve_angular_momentum_and_report_admissibility_as_checked_indepen
 #[ignore = "long mode"]
 fn impacts_long() {
     check_impacts(5_000);
+}
+
+/// Joint torques, and a hip force that is zero in a third of the cases.
+fn torques_and_force() -> impl Strategy<Value = (SVector<f64, 5>, biped5::HipForce)> {
+    (proptest::array::uniform5(-150.0..150.0f64), 0..3u8, -300.0..300.0f64, -300.0..300.0f64).prop_map(
+        |(u, k, fx, fy)| {
+            let f = if k == 0 { biped5::HipForce::zeros() } else { biped5::HipForce::new(fx, fy) };
+            (SVector::from(u), f)
+        },
+    )
+}
+
+fn check_outputs_and_flow(cases: u32) {
+    use hybrid_core::SimulationModel;
+    let robot = Biped::default().with_slope(0.05).expect("a valid slope");
+    let names = robot.output_names();
+    let at = |n: &str| names.iter().position(|m| *m == n).expect("an output");
+    runner(cases, 9)
+        .run(&(state(), torques_and_force()), |(x, (u, f))| {
+            let (mut fused, mut plain) = (vec![0.0; names.len()], vec![0.0; names.len()]);
+            let flow = robot.outputs_and_flow(&x, &u, &f, &mut fused);
+            robot.outputs(&x, &u, &f, &mut plain);
+            let want = if f == biped5::HipForce::zeros() { robot.flow(&x, &u) } else { robot.forced_flow(&x, &u, &f) };
+            prop_assert_eq!(flow, want);
+            prop_assert_eq!(&fused, &plain);
+            // the outputs are the model's kinematics and contact (with the hip force's joint torques)
+            let k = robot.kinematics(&x);
+            prop_assert_eq!(
+                [plain[at("com_x")], plain[at("com_y")], plain[at("com_vx")], plain[at("hip_x")], plain[at("hip_vx")]],
+                [k.com.pos[0], k.com.pos[1], k.com.vel[0], k.hip.pos[0], k.hip.vel[0]]
+            );
+            let q: [f64; 5] = std::array::from_fn(|i| x[i]);
+            let c = robot.contact(&x, &(u + robot.hip_force_to_joints(&q, &[f[0], f[1]])));
+            let tol = 1e-9 * (1.0 + c.force[0].abs() + c.force[1].abs());
+            prop_assert!((plain[at("f1h")] - (c.force[0] - f[0])).abs() <= tol, "{} {}", plain[at("f1h")], c.force[0]);
+            prop_assert!((plain[at("f1v")] - (c.force[1] - f[1])).abs() <= tol, "{} {}", plain[at("f1v")], c.force[1]);
+            Ok(())
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+}
+
+#[test]
+fn the_recorded_outputs_and_the_flow_computed_together_are_the_separate_calls_bit_for_bit() {
+    check_outputs_and_flow(300);
+}
+
+#[test]
+#[ignore = "long mode"]
+fn the_recorded_outputs_and_the_flow_computed_together_are_the_separate_calls_bit_for_bit_long() {
+    check_outputs_and_flow(5_000);
 }

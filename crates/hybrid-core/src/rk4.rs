@@ -210,10 +210,43 @@ impl Rk4 {
         Sys: HybridSystem<NX, NU>,
         S: Scalar,
     {
+        self.step_state_after(sys, x, u, dt, None)
+    }
+
+    /// [`Self::step_state`] given the flow at its start, `k1 = f(x, u)`,
+    /// computed together with other work (a simulator's recorded outputs):
+    /// the same step, one flow evaluation fewer.
+    pub fn step_state_from<Sys, S, const NX: usize, const NU: usize>(
+        &self,
+        sys: &Sys,
+        x: &SVector<S, NX>,
+        u: &SVector<S, NU>,
+        dt: S,
+        k1: &SVector<S, NX>,
+    ) -> SVector<S, NX>
+    where
+        Sys: HybridSystem<NX, NU>,
+        S: Scalar,
+    {
+        self.step_state_after(sys, x, u, dt, Some(*k1))
+    }
+
+    fn step_state_after<Sys, S, const NX: usize, const NU: usize>(
+        &self,
+        sys: &Sys,
+        x: &SVector<S, NX>,
+        u: &SVector<S, NU>,
+        dt: S,
+        mut first: Option<SVector<S, NX>>,
+    ) -> SVector<S, NX>
+    where
+        Sys: HybridSystem<NX, NU>,
+        S: Scalar,
+    {
         let h = dt / self.substeps as f64;
         let mut xs = *x;
         for _ in 0..self.substeps {
-            let k1 = sys.flow(&xs, u);
+            let k1 = first.take().unwrap_or_else(|| sys.flow(&xs, u));
             let k2 = sys.flow(&(xs + k1 * (h * 0.5)), u);
             let k3 = sys.flow(&(xs + k2 * (h * 0.5)), u);
             let k4 = sys.flow(&(xs + k3 * h), u);

@@ -120,6 +120,22 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
     fn outputs(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &Self::Force, out: &mut [f64]) {
         let _ = (x, u, force, out);
     }
+
+    /// [`Self::outputs`] and the flow at `(x, u)` under `force` together,
+    /// bit for bit the two calls' values: [`Self::forced_flow`], or
+    /// [`HybridSystem::flow`] when `force` is the default (no force), as a
+    /// simulator's step evaluates it. Default: the two calls; override it
+    /// when they share work (the biped's accelerations give its ground force).
+    fn outputs_and_flow(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &Self::Force,
+        out: &mut [f64],
+    ) -> SVector<f64, NX> {
+        self.outputs(x, u, force, out);
+        if *force == Self::Force::default() { self.flow(x, u) } else { self.forced_flow(x, u, force) }
+    }
 }
 
 /// A problem is simulated as its system: the task plays no part in a run.
@@ -157,5 +173,14 @@ impl<Sys: SimulationModel<NX, NU>, T: Sync, const NX: usize, const NU: usize> Si
     }
     fn outputs(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>, force: &Self::Force, out: &mut [f64]) {
         self.system.outputs(x, u, force, out)
+    }
+    fn outputs_and_flow(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &Self::Force,
+        out: &mut [f64],
+    ) -> SVector<f64, NX> {
+        self.system.outputs_and_flow(x, u, force, out)
     }
 }

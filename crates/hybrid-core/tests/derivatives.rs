@@ -416,3 +416,20 @@ fn one_system_serves_two_tasks() {
     check_system(&own, &rk4, &at).assert_ok(1e-6);
     check_system(&quadratic, &rk4, &at).assert_ok(1e-6);
 }
+
+#[test]
+fn a_step_given_its_first_slope_is_the_step_bit_for_bit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    for substeps in [1, 3] {
+        let rk4 = Rk4::new(substeps);
+        for _ in 0..20 {
+            let (x, u) = (random_vec::<3>(&mut rng, 1.0), random_vec::<2>(&mut rng, 1.0));
+            let dt = rng.gen_range(1e-4..0.05);
+            let plain = rk4.step_state(&Twisty, &x, &u, dt);
+            assert_eq!(rk4.step_state_from(&Twisty, &x, &u, dt, &Twisty.flow(&x, &u)), plain);
+            // the given slope is the one used: a wrong one changes the step
+            let wrong = Twisty.flow(&x, &u) + SVector::<f64, 3>::repeat(1.0);
+            assert_ne!(rk4.step_state_from(&Twisty, &x, &u, dt, &wrong), plain);
+        }
+    }
+}

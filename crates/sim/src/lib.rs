@@ -660,9 +660,11 @@ impl<Sys> Simulator<'_, Sys> {
                 (u, saturated) = command(policy, t0, &st.x, &ctx, &mut run);
                 next_sample = sample_after(policy, st.last_event, t0);
             }
+            // the flow at the sample, computed with its outputs: the first slope of its step
+            let mut slope: Option<(SVector<f64, NX>, SVector<f64, NU>, Sys::Force, SVector<f64, NX>)> = None;
             if self.settings.record {
                 let f = push_force(pushes, t0);
-                self.sys.outputs(&st.x, &u, &f, &mut outbuf);
+                slope = Some((st.x, u, f, self.sys.outputs_and_flow(&st.x, &u, &f, &mut outbuf)));
                 run.times.push(t0);
                 run.states.push(st.x);
                 run.controls.push(u);
@@ -689,15 +691,16 @@ impl<Sys> Simulator<'_, Sys> {
                 }
                 let force = push_force(pushes, st.t);
                 let h = tb - st.t;
-                let x_end = self.step(&st.x, &u, &force, h);
+                let k1 = slope.as_ref().filter(|(x, v, f, _)| *x == st.x && *v == u && *f == force).map(|s| &s.3);
+                let x_end = self.step(&st.x, &u, &force, h, k1);
                 let (g1, mut failure) = self.sys.guard_and_failure(&x_end);
                 let mut advanced = false;
                 // the event of this substep: a located downward crossing at an
                 // enabled guard, or a penetration taken as the event
                 let mut event: Option<(f64, SVector<f64, NX>)> = None;
                 if g0 > 0.0 && g1 <= 0.0 {
-                    let s = self.locate(&st.x, &u, &force, h, (g0, g1));
-                    let xm = self.step(&st.x, &u, &force, s);
+                    let s = self.locate(&st.x, &u, &force, h, (g0, g1), k1);
+                    let xm = self.step(&st.x, &u, &force, s, k1);
                     if self.sys.guard_enabled(&xm) {
                         event = Some((s, xm));
                     }
@@ -715,8 +718,8 @@ impl<Sys> Simulator<'_, Sys> {
                             return Reached::Ended(self.finish(run, st, Outcome::Penetration { time, reason }));
                         }
                         Penetration::Event => {
-                            let s = self.locate_enabling(&st.x, &u, &force, h);
-                            event = Some((s, self.step(&st.x, &u, &force, s)));
+                            let s = self.locate_enabling(&st.x, &u, &force, h, k1);
+                            event = Some((s, self.step(&st.x, &u, &force, s, k1)));
                         }
                     }
                 }
@@ -801,15 +804,19 @@ impl<Sys> Simulator<'_, Sys> {
         u: &SVector<f64, NU>,
         force: &Sys::Force,
         h: f64,
+        k1: Option<&SVector<f64, NX>>,
     ) -> SVector<f64, NX>
     where
         Sys: SimulationModel<NX, NU>,
     {
         if *force == Sys::Force::default() {
-            return self.rk4.step_state(self.sys, x, u, h);
+            return match k1 {
+                Some(k1) => self.rk4.step_state_from(self.sys, x, u, h, k1),
+                None => self.rk4.step_state(self.sys, x, u, h),
+            };
         }
         let f = |y: &SVector<f64, NX>| self.sys.forced_flow(y, u, force);
-        let k1 = f(x);
+        let k1 = k1.copied().unwrap_or_else(|| f(x));
         let k2 = f(&(x + k1 * (0.5 * h)));
         let k3 = f(&(x + k2 * (0.5 * h)));
         let k4 = f(&(x + k3 * h));
@@ -831,12 +838,13 @@ impl<Sys> Simulator<'_, Sys> {
         force: &Sys::Force,
         h: f64,
         (g_start, g_end): (f64, f64),
+        k1: Option<&SVector<f64, NX>>,
     ) -> f64
     where
         Sys: SimulationModel<NX, NU>,
     {
         let tol = self.settings.event_tolerance;
-        let g = |s: f64| self.sys.guard(&self.step(x, u, force, s));
+        let g = |s: f64| self.sys.guard(&self.step(x, u, force, s, k1));
         let (mut a, mut b) = (0.0, h);
         let (mut ga, mut gb) = (g_start, g_end);
         // which end the previous trial point replaced (Illinois halves the other's value)
@@ -874,12 +882,13 @@ impl<Sys> Simulator<'_, Sys> {
         u: &SVector<f64, NU>,
         force: &Sys::Force,
         h: f64,
+        k1: Option<&SVector<f64, NX>>,
     ) -> f64
     where
         Sys: SimulationModel<NX, NU>,
     {
         let past = |s: f64| {
-            let y = self.step(x, u, force, s);
+            let y = self.step(x, u, force, s, k1);
             self.sys.guard(&y) <= 0.0 && self.sys.guard_enabled(&y)
         };
         if past(0.0) {
