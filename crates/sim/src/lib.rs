@@ -32,6 +32,11 @@
 //!   failure (a fall), or when no event happened for
 //!   [`SimSettings::max_time_without_event`].
 //! * Inadmissible events are recorded with the model's named violations.
+//! * For survival tests: a run can end as soon as it repeats its step
+//!   ([`Until::or_periodic`], [`Outcome::Periodic`]), and runs that differ
+//!   only in pushes after some time branch from one checkpoint there
+//!   ([`Simulator::checkpoint`], [`Simulator::resume`]), bit for bit the
+//!   runs from the start.
 //!
 //! ```
 //! use hybrid_core::systems::BouncingBall;
