@@ -181,8 +181,12 @@ impl<'a> Setup<'a> {
         let settings = SimSettings { record, ..self.cfg.simulation };
         let sim = Simulator::new(&robot, settings)?;
         let mut p = self.policy(c, slope_deg)?;
-        let start = sim::Start { state: SVector::from(self.gait.ddp.states[0]), time_since_event: 0.0 };
-        Ok(sim.run_from(p.as_mut(), start, until, pushes))
+        Ok(sim.run_from(p.as_mut(), self.start(), until, pushes))
+    }
+
+    /// Where every run starts: the gait's `x_0` at an impact.
+    fn start(&self) -> sim::Start<NX> {
+        sim::Start { state: SVector::from(self.gait.ddp.states[0]), time_since_event: 0.0 }
     }
 
     /// The undisturbed walk of `c` on flat ground from the gait's start up
@@ -193,8 +197,7 @@ impl<'a> Setup<'a> {
         let robot = pipeline::robot(self.cfg, self.gait.speed, 0.0)?;
         let settings = SimSettings { record, ..self.cfg.simulation };
         let mut policy = self.policy(c, 0.0)?;
-        let start = sim::Start { state: SVector::from(self.gait.ddp.states[0]), time_since_event: 0.0 };
-        let reached = Simulator::new(&robot, settings)?.checkpoint(policy.as_mut(), start, time);
+        let reached = Simulator::new(&robot, settings)?.checkpoint(policy.as_mut(), self.start(), time);
         Ok(Walk { setup: self, robot, settings, policy, reached })
     }
 
