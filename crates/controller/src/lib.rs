@@ -609,6 +609,10 @@ pub struct LibraryController<const NX: usize, const NU: usize> {
     /// The models' states by component (`columns[j * n + i]` is component
     /// `j` of model `i`), for the within-gait nearest search.
     columns: Vec<f64>,
+    /// Per gait, computed at its first search and shared by the clones:
+    /// `reach[c * blocks + b]`, the least distance (the metric's, not
+    /// squared) from model `c` of the gait to a model of its block `b`.
+    reach: std::sync::Arc<[std::sync::OnceLock<Vec<f64>>]>,
     gait_of_model: Vec<usize>,
     gait_dt: Vec<f64>,
     gait_start: Vec<usize>,
@@ -693,9 +697,11 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         gait_start.push(models.len());
         let inner = LocalModelController::with_options(models, metric, selection)?;
         let columns = (0..NX).flat_map(|j| inner.models.iter().map(move |m| m.x[j])).collect();
+        let reach = (0..gait_dt.len()).map(|_| std::sync::OnceLock::new()).collect();
         Ok(Self {
             inner,
             columns,
+            reach,
             gait_of_model,
             gait_dt,
             gait_start,
@@ -786,45 +792,120 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
     }
 
     /// The model of gait `g` nearest to `x` in the controller's metric (the
-    /// first of equally near ones), by brute force over the gait's models in
-    /// blocks of [`NEAREST_BLOCK`] that the compiler vectorises; the same
-    /// squared distances as [`LocalModelController::distance2`], bit for bit.
+    /// first of equally near ones): [`Self::nearest_in_gait_from`] the gait's
+    /// first model.
     pub fn nearest_in_gait(&self, g: usize, x: &SVector<f64, NX>) -> usize {
+        self.nearest_in_gait_from(g, x, self.gait_start[g])
+    }
+
+    /// The model of gait `g` nearest to `x` in the controller's metric (the
+    /// first of equally near ones), over the gait's models in blocks of
+    /// [`NEAREST_BLOCK`] that the compiler vectorises; the same squared
+    /// distances as [`LocalModelController::distance2`], bit for bit.
+    ///
+    /// `candidate` (a model index, clamped into the gait) only saves work.
+    /// Its block is searched first; with `p` the nearest model found there
+    /// and `r` the least distance found so far, a block all of whose models
+    /// are farther than `|x - p| + r` from `p` holds no model nearer than `r`
+    /// (the triangle inequality) and is skipped. The bound carries a
+    /// relative margin of 1e-9 and an absolute one of 1e-150, far above the
+    /// rounding of the distances, so the model found is the one of the search
+    /// over every block.
+    pub fn nearest_in_gait_from(&self, g: usize, x: &SVector<f64, NX>, candidate: usize) -> usize {
         let (start, end) = (self.gait_start[g], self.gait_start[g + 1]);
+        let blocks = (end - start).div_ceil(NEAREST_BLOCK);
+        let first_block = (candidate.clamp(start, end - 1) - start) / NEAREST_BLOCK;
+        // the least (squared distance, index), the distances ordered by `total_cmp`
+        let mut best = (f64::INFINITY, usize::MAX);
+        let search = |b: usize, best: &mut (f64, usize)| {
+            let (i0, acc) = self.block_distances(start, end, b, x);
+            for (k, d) in acc.iter().enumerate().take(end - i0) {
+                if best.1 == usize::MAX || d.total_cmp(&best.0).then((i0 + k).cmp(&best.1)).is_lt() {
+                    *best = (*d, i0 + k);
+                }
+            }
+        };
+        search(first_block, &mut best);
+        let pivot = best.1;
+        let reach = &self.gait_reach(g)[(pivot - start) * blocks..(pivot - start + 1) * blocks];
+        // NaN for a non-finite x: then no block is skipped
+        let to_pivot = best.0.sqrt();
+        let mut bound = 2.0 * to_pivot * (1.0 + 1e-9) + 1e-150;
+        for (b, far) in reach.iter().enumerate() {
+            if b == first_block || *far > bound {
+                continue;
+            }
+            let before = best.1;
+            search(b, &mut best);
+            if best.1 != before {
+                bound = (to_pivot + best.0.sqrt()) * (1.0 + 1e-9) + 1e-150;
+            }
+        }
+        best.1
+    }
+
+    /// The first index of block `b` of the gait's models `start..end` and
+    /// the squared distances from `x` to them (a short last block padded
+    /// with `x` itself, distance 0).
+    fn block_distances(
+        &self,
+        start: usize,
+        end: usize,
+        b: usize,
+        x: &SVector<f64, NX>,
+    ) -> (usize, [f64; NEAREST_BLOCK]) {
         let n = self.inner.models.len();
         let w = &self.inner.weights;
-        let mut best = (start, f64::INFINITY);
-        let mut first = true;
-        let mut i0 = start;
-        while i0 < end {
-            let len = (end - i0).min(NEAREST_BLOCK);
-            let mut acc = [0.0f64; NEAREST_BLOCK];
-            for j in 0..NX {
-                let col = &self.columns[j * n + i0..j * n + i0 + len];
-                // a short last block is padded with x itself (distance 0, ignored)
-                let mut padded = [x[j]; NEAREST_BLOCK];
-                let block: &[f64; NEAREST_BLOCK] = match col.try_into() {
-                    Ok(b) => b,
-                    Err(_) => {
-                        padded[..len].copy_from_slice(col);
-                        &padded
-                    }
-                };
-                let (xj, wj) = (x[j], w[j]);
-                for k in 0..NEAREST_BLOCK {
-                    let d = (block[k] - xj) * wj;
-                    acc[k] += d * d;
+        let i0 = start + b * NEAREST_BLOCK;
+        let len = (end - i0).min(NEAREST_BLOCK);
+        let mut acc = [0.0f64; NEAREST_BLOCK];
+        for j in 0..NX {
+            let col = &self.columns[j * n + i0..j * n + i0 + len];
+            let mut padded = [x[j]; NEAREST_BLOCK];
+            let block: &[f64; NEAREST_BLOCK] = match col.try_into() {
+                Ok(b) => b,
+                Err(_) => {
+                    padded[..len].copy_from_slice(col);
+                    &padded
                 }
+            };
+            let (xj, wj) = (x[j], w[j]);
+            for k in 0..NEAREST_BLOCK {
+                let d = (block[k] - xj) * wj;
+                acc[k] += d * d;
             }
-            for (k, d) in acc[..len].iter().enumerate() {
-                if first || d.total_cmp(&best.1).is_lt() {
-                    best = (i0 + k, *d);
-                    first = false;
-                }
-            }
-            i0 += len;
         }
-        best.0
+        (i0, acc)
+    }
+
+    /// The model of gait `g` at `time_since_event` on its grid (wrapped
+    /// over the period): the candidate of the within-gait search.
+    fn model_at_phase(&self, g: usize, time_since_event: f64) -> usize {
+        let len = self.gait_start[g + 1] - self.gait_start[g];
+        // saturating: a negative or NaN time gives the first model
+        self.gait_start[g] + ((time_since_event / self.gait_dt[g]).round() as usize) % len
+    }
+
+    /// The model after `i` along gait `g`'s orbit (its first after its last).
+    fn next_in_gait(&self, g: usize, i: usize) -> usize {
+        if i + 1 < self.gait_start[g + 1] { i + 1 } else { self.gait_start[g] }
+    }
+
+    /// The table of gait `g` that [`Self::nearest_in_gait_from`] skips by.
+    fn gait_reach(&self, g: usize) -> &[f64] {
+        self.reach[g].get_or_init(|| {
+            let (start, end) = (self.gait_start[g], self.gait_start[g + 1]);
+            let blocks = (end - start).div_ceil(NEAREST_BLOCK);
+            let mut reach = vec![f64::INFINITY; (end - start) * blocks];
+            for c in start..end {
+                for k in start..end {
+                    let d = self.inner.metric_distance2(&self.inner.models[c].x, &self.inner.models[k].x).sqrt();
+                    let r = &mut reach[(c - start) * blocks + (k - start) / NEAREST_BLOCK];
+                    *r = r.min(d);
+                }
+            }
+            reach
+        })
     }
 
     /// A policy that walks gait `g` (nearest model within it, sampled at the
@@ -832,7 +913,7 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
     /// [`Self::choose_gait`], borrowing the library: the predictions of
     /// [`LookaheadLibrary`].
     pub fn walk_gait(&self, g: usize) -> GaitWalker<'_, NX, NU> {
-        GaitWalker { library: self, gait: g.min(self.gait_dt.len() - 1) }
+        GaitWalker { library: self, gait: g.min(self.gait_dt.len() - 1), last: None }
     }
 
     /// The gait of the model applied last.
@@ -866,7 +947,13 @@ impl<const NX: usize, const NU: usize> Policy<NX, NU> for LibraryController<NX, 
                 g
             }
         };
-        let i = self.nearest_in_gait(gait, x);
+        let last = self.inner.last_model;
+        let candidate = if self.last_gait == gait && self.gait_of_model.get(last) == Some(&gait) {
+            self.next_in_gait(gait, last)
+        } else {
+            self.model_at_phase(gait, ctx.time_since_event)
+        };
+        let i = self.nearest_in_gait_from(gait, x, candidate);
         self.inner.last_model = i;
         self.last_gait = gait;
         self.inner.control_of(i, x)
@@ -892,11 +979,17 @@ pub const NEAREST_BLOCK: usize = 8;
 pub struct GaitWalker<'a, const NX: usize, const NU: usize> {
     library: &'a LibraryController<NX, NU>,
     gait: usize,
+    last: Option<usize>,
 }
 
 impl<const NX: usize, const NU: usize> Policy<NX, NU> for GaitWalker<'_, NX, NU> {
-    fn control(&mut self, _t: f64, x: &SVector<f64, NX>, _ctx: &PolicyContext) -> SVector<f64, NU> {
-        let i = self.library.nearest_in_gait(self.gait, x);
+    fn control(&mut self, _t: f64, x: &SVector<f64, NX>, ctx: &PolicyContext) -> SVector<f64, NU> {
+        let candidate = match self.last {
+            Some(i) => self.library.next_in_gait(self.gait, i),
+            None => self.library.model_at_phase(self.gait, ctx.time_since_event),
+        };
+        let i = self.library.nearest_in_gait_from(self.gait, x, candidate);
+        self.last = Some(i);
         self.library.inner.control_of(i, x)
     }
 

@@ -78,6 +78,56 @@ fn the_within_gait_search_finds_the_first_nearest_model_of_the_gait() {
     }
 }
 
+/// Models along a closed curve, as a gait's are along its orbit: component
+/// `j` of model `k` of `n` is `a_j cos(2 pi k / n + b_j)`.
+fn orbit_models(rng: &mut ChaCha8Rng, n: usize) -> Vec<LocalModel<10, 5>> {
+    let (a, b): (Vec<f64>, Vec<f64>) = (0..10).map(|_| (rng.gen_range(0.2..2.0), rng.gen_range(0.0..6.3))).unzip();
+    let mut models = random_models(rng, n);
+    for (k, m) in models.iter_mut().enumerate() {
+        let phi = std::f64::consts::TAU * k as f64 / n as f64;
+        m.x = SVector::from_fn(|j, _| a[j] * (phi + b[j]).cos());
+    }
+    models
+}
+
+#[test]
+fn the_candidate_of_the_within_gait_search_changes_only_its_work() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let w = [1.0, 2.0, 0.5, 1.0, 1.0, 0.1, 0.2, 0.3, 0.1, 0.1];
+    // orbits of 100 and 13 models, one whose models repeat (equally near
+    // models in different blocks: the first is taken), and random models
+    let orbit = orbit_models(&mut rng, 100);
+    let gaits: Vec<(f64, Vec<LocalModel<10, 5>>)> = vec![
+        (0.01, orbit.clone()),
+        (0.01, orbit_models(&mut rng, 13)),
+        (0.01, orbit.iter().chain(&orbit[..20]).cloned().collect()),
+        (0.01, random_models(&mut rng, 40)),
+    ];
+    let lib =
+        controller::LibraryController::new(gaits.clone(), Metric::Weighted(w.to_vec()), Selection::Nearest).unwrap();
+    let mut offset = 0;
+    for (g, (_, models)) in gaits.iter().enumerate() {
+        let n = models.len();
+        for k in 0..400 {
+            // near the curve at every scale of noise, on a model, and a non-finite state
+            let noise = [0.0, 1e-6, 1e-3, 0.05, 0.3, 3.0][k % 6];
+            let mut q: SVector<f64, 10> = models[k % n].x + SVector::from_fn(|_, _| rng.gen_range(-1.0..1.0)) * noise;
+            if k == 399 {
+                q[3] = f64::NAN;
+            }
+            // the first of the least squared distances of the documented metric
+            let d: Vec<f64> = (0..n).map(|i| lib.models().distance2(offset + i, &q)).collect();
+            let first = (1..n).fold(0, |b, i| if d[i].total_cmp(&d[b]).is_lt() { i } else { b });
+            assert_eq!(lib.nearest_in_gait(g, &q) - offset, first, "gait {g}, query {k}: from the first model");
+            for c in [0, k % n, (k * 7 + 3) % n, n - 1, n + 5] {
+                let i = lib.nearest_in_gait_from(g, &q, offset + c) - offset;
+                assert_eq!(i, first, "gait {g}, query {k} (noise {noise}), candidate {c}: model {i}, not {first}");
+            }
+        }
+        offset += n;
+    }
+}
+
 #[test]
 fn on_the_nominal_states_the_nominal_torques_come_out() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
