@@ -547,24 +547,34 @@ impl SimulationModel<10, 5> for Biped {
     /// The swing-foot height ([`HybridSystem::guard`]) and [`Self::failure`]
     /// from one evaluation of the sines and cosines.
     fn guard_and_failure(&self, x: &SVector<f64, 10>) -> (f64, Option<&'static str>) {
-        let ch = self.chain();
-        let tr = model::Trig::new(&model::to_absolute(&x.as_slice()[..5]));
-        let guard = self.swing_height_trig(&tr);
-        if !x.iter().all(|v| v.is_finite()) {
-            return (guard, Some("non-finite state"));
+        self.guard_and_failure_trig(x, &model::Trig::new(&model::to_absolute(&x.as_slice()[..5])))
+    }
+
+    /// The guard, the failure, the flow and the outputs share the sines,
+    /// cosines and accelerations (without a hip force).
+    fn guard_failure_and_flow(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        force: &HipForce,
+        out: Option<&mut [f64]>,
+    ) -> (f64, Option<&'static str>, SVector<f64, 10>) {
+        if force[0] != 0.0 || force[1] != 0.0 {
+            let (guard, failure) = self.guard_and_failure(x);
+            let flow = match out {
+                Some(out) => self.outputs_and_flow(x, u, force, out),
+                None => self.forced_flow(x, u, force),
+            };
+            return (guard, failure, flow);
         }
-        let failure = if self.height_above_ground(&model::point(&ch.hip, &tr)) < 0.5 {
-            Some("hip below 0.5 m above the ground")
-        } else if (x[0] + x[1] + x[2]).abs() > 1.2 {
-            Some("torso pitched beyond 1.2 rad")
-        } else if self.height_above_ground(&model::point(&ch.stance_knee, &tr)) <= 0.0 {
-            Some("stance knee touched the ground")
-        } else if self.height_above_ground(&model::point(&ch.swing_knee, &tr)) <= 0.0 {
-            Some("swing knee touched the ground")
-        } else {
-            None
-        };
-        (guard, failure)
+        let (th, om) = model::absolute_state(x);
+        let tr = model::Trig::new(&th);
+        let (guard, failure) = self.guard_and_failure_trig(x, &tr);
+        let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(u.as_slice()));
+        if let Some(out) = out {
+            self.write_outputs(&tr, &om, &al, u, force, out);
+        }
+        (guard, failure, state_derivative(x, &al))
     }
 
     fn event_report(&self, x_minus: &SVector<f64, 10>) -> EventReport {
@@ -610,6 +620,28 @@ impl SimulationModel<10, 5> for Biped {
 }
 
 impl Biped {
+    /// [`SimulationModel::guard_and_failure`] from the sines and cosines of
+    /// the absolute angles.
+    fn guard_and_failure_trig(&self, x: &SVector<f64, 10>, tr: &model::Trig<f64>) -> (f64, Option<&'static str>) {
+        let ch = self.chain();
+        let guard = self.swing_height_trig(tr);
+        if !x.iter().all(|v| v.is_finite()) {
+            return (guard, Some("non-finite state"));
+        }
+        let failure = if self.height_above_ground(&model::point(&ch.hip, tr)) < 0.5 {
+            Some("hip below 0.5 m above the ground")
+        } else if (x[0] + x[1] + x[2]).abs() > 1.2 {
+            Some("torso pitched beyond 1.2 rad")
+        } else if self.height_above_ground(&model::point(&ch.stance_knee, tr)) <= 0.0 {
+            Some("stance knee touched the ground")
+        } else if self.height_above_ground(&model::point(&ch.swing_knee, tr)) <= 0.0 {
+            Some("swing knee touched the ground")
+        } else {
+            None
+        };
+        (guard, failure)
+    }
+
     /// The recorded outputs (`output_names`) from the sines and cosines of
     /// the absolute angles, their rates and accelerations (under the joint
     /// torques and the hip force's), with `u` the joint torques and `force`

@@ -173,6 +173,13 @@ fn check_outputs_and_flow(cases: u32) {
             let want = if f == biped5::HipForce::zeros() { robot.flow(&x, &u) } else { robot.forced_flow(&x, &u, &f) };
             prop_assert_eq!(flow, want);
             prop_assert_eq!(&fused, &plain);
+            // and with the guard and the failure, with and without the outputs
+            let (guard, failure) = robot.guard_and_failure(&x);
+            prop_assert_eq!(guard, robot.guard(&x));
+            let mut with_guard = vec![0.0; names.len()];
+            prop_assert_eq!(robot.guard_failure_and_flow(&x, &u, &f, Some(&mut with_guard)), (guard, failure, want));
+            prop_assert_eq!(&with_guard, &plain);
+            prop_assert_eq!(robot.guard_failure_and_flow(&x, &u, &f, None), (guard, failure, want));
             // the outputs are the model's kinematics and contact (with the hip force's joint torques)
             let k = robot.kinematics(&x);
             prop_assert_eq!(
@@ -190,12 +197,12 @@ fn check_outputs_and_flow(cases: u32) {
 }
 
 #[test]
-fn the_recorded_outputs_and_the_flow_computed_together_are_the_separate_calls_bit_for_bit() {
+fn the_outputs_the_guard_and_the_flow_computed_together_are_the_separate_calls_bit_for_bit() {
     check_outputs_and_flow(300);
 }
 
 #[test]
 #[ignore = "long mode"]
-fn the_recorded_outputs_and_the_flow_computed_together_are_the_separate_calls_bit_for_bit_long() {
+fn the_outputs_the_guard_and_the_flow_computed_together_are_the_separate_calls_bit_for_bit_long() {
     check_outputs_and_flow(5_000);
 }

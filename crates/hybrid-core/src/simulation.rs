@@ -136,6 +136,29 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
         self.outputs(x, u, force, out);
         if *force == Self::Force::default() { self.flow(x, u) } else { self.forced_flow(x, u, force) }
     }
+
+    /// [`Self::guard_and_failure`] at `x` together with the flow there under
+    /// `u` and `force` and, if `out` is given, [`Self::outputs`]: a
+    /// simulator asks for them at the end of a step whose successor starts
+    /// there with the same control and force, the flow being that step's
+    /// first slope. Bit for bit the separate calls' values (the flow as in
+    /// [`Self::outputs_and_flow`]). Default: the separate calls; override it
+    /// when they share work (the biped's share the sines and cosines).
+    fn guard_failure_and_flow(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &Self::Force,
+        out: Option<&mut [f64]>,
+    ) -> (f64, Option<&'static str>, SVector<f64, NX>) {
+        let (guard, failure) = self.guard_and_failure(x);
+        let flow = match out {
+            Some(out) => self.outputs_and_flow(x, u, force, out),
+            None if *force == Self::Force::default() => self.flow(x, u),
+            None => self.forced_flow(x, u, force),
+        };
+        (guard, failure, flow)
+    }
 }
 
 /// A problem is simulated as its system: the task plays no part in a run.
@@ -182,5 +205,14 @@ impl<Sys: SimulationModel<NX, NU>, T: Sync, const NX: usize, const NU: usize> Si
         out: &mut [f64],
     ) -> SVector<f64, NX> {
         self.system.outputs_and_flow(x, u, force, out)
+    }
+    fn guard_failure_and_flow(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &Self::Force,
+        out: Option<&mut [f64]>,
+    ) -> (f64, Option<&'static str>, SVector<f64, NX>) {
+        self.system.guard_failure_and_flow(x, u, force, out)
     }
 }

@@ -652,6 +652,11 @@ impl<Sys> Simulator<'_, Sys> {
         let checkpoint = |run, st: State<NX, Sys::Frame>, next_sample, u, saturated, g0, fresh, step| {
             Reached::Checkpoint(Checkpoint { run, st, next_sample, u, saturated, g0, fresh, step })
         };
+        // the flow at the end of the last step (with its outputs in `carried_out`
+        // when recording), computed with its guard for a step expected to
+        // start there with the same control and force; used only if it does
+        let mut carried: Option<Slope<NX, NU, Sys::Force>> = None;
+        let mut carried_out = vec![0.0; nout];
         for k in step..steps {
             let t0 = k as f64 * dt;
             if stop_at == Some(k) {
@@ -666,10 +671,17 @@ impl<Sys> Simulator<'_, Sys> {
                 next_sample = sample_after(policy, st.last_event, t0);
             }
             // the flow at the sample, computed with its outputs: the first slope of its step
-            let mut slope: Option<(SVector<f64, NX>, SVector<f64, NU>, Sys::Force, SVector<f64, NX>)> = None;
+            let mut slope = carried.take();
             if self.settings.record {
                 let f = push_force(pushes, t0);
-                slope = Some((st.x, u, f, self.sys.outputs_and_flow(&st.x, &u, &f, &mut outbuf)));
+                let flow = match slope.filter(|(x, v, g, _)| *x == st.x && *v == u && *g == f) {
+                    Some((.., flow)) => {
+                        std::mem::swap(&mut outbuf, &mut carried_out);
+                        flow
+                    }
+                    None => self.sys.outputs_and_flow(&st.x, &u, &f, &mut outbuf),
+                };
+                slope = Some((st.x, u, f, flow));
                 run.times.push(t0);
                 run.states.push(st.x);
                 run.controls.push(u);
@@ -698,7 +710,21 @@ impl<Sys> Simulator<'_, Sys> {
                 let h = tb - st.t;
                 let k1 = slope.as_ref().filter(|(x, v, f, _)| *x == st.x && *v == u && *f == force).map(|s| &s.3);
                 let x_end = self.step(&st.x, &u, &force, h, k1);
-                let (g1, mut failure) = self.sys.guard_and_failure(&x_end);
+                // the next step starts at x_end with this control and force
+                // unless an event, a sample or a push boundary comes first
+                let next_t0 = (k + 1) as f64 * dt;
+                let carries = tb == t1
+                    && k + 1 < steps
+                    && next_sample.is_some_and(|ts| ts > next_t0 + 1e-12)
+                    && push_force(pushes, next_t0) == force;
+                let (g1, mut failure) = if carries {
+                    let out = if self.settings.record { Some(&mut carried_out[..]) } else { None };
+                    let (g1, failure, flow) = self.sys.guard_failure_and_flow(&x_end, &u, &force, out);
+                    carried = Some((x_end, u, force, flow));
+                    (g1, failure)
+                } else {
+                    self.sys.guard_and_failure(&x_end)
+                };
                 let mut advanced = false;
                 // the event of this substep: a located downward crossing at an
                 // enabled guard, or a penetration taken as the event
@@ -911,6 +937,9 @@ impl<Sys> Simulator<'_, Sys> {
         b
     }
 }
+
+/// A state, the control and force there, and the flow: a step's first slope.
+type Slope<const NX: usize, const NU: usize, F> = (SVector<f64, NX>, SVector<f64, NU>, F, SVector<f64, NX>);
 
 fn push_force<F: Copy + Default + std::ops::Add<Output = F>>(pushes: &[Push<F>], t: f64) -> F {
     let mut f = F::default();

@@ -436,6 +436,7 @@ fn a_watched_run_is_the_plain_run_until_its_watch_says_stop() {
 /// A ball kicked up at every bounce: `(y, v) -> (y, -e v + kick)`, so the
 /// post-bounce speed obeys `w' = e w + kick` and tends to `kick / (1 - e)`
 /// geometrically; a unit mass pushed by a vertical force.
+#[derive(Clone, Copy)]
 struct KickedBall {
     restitution: f64,
     kick: f64,
@@ -610,4 +611,93 @@ fn runs_resumed_from_a_checkpoint_are_the_plain_runs_bit_for_bit() {
         panic!("the run ends before the checkpoint")
     };
     same_run(&ended, &plain);
+}
+
+/// The kicked ball counting its flow evaluations and the simulator's calls
+/// of the guard, the failure and the flow together, with one output.
+struct CountingKicked {
+    ball: KickedBall,
+    flows: std::sync::atomic::AtomicUsize,
+    fused: std::sync::atomic::AtomicUsize,
+}
+
+impl HybridSystem<2, 1> for CountingKicked {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 2>, u: &SVector<S, 1>) -> SVector<S, 2> {
+        self.flows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.ball.flow(x, u)
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        self.ball.guard(x)
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        self.ball.reset(x)
+    }
+}
+
+impl SimulationModel<2, 1> for CountingKicked {
+    type Force = nalgebra::Vector1<f64>;
+    type Frame = ();
+
+    fn forced_flow(&self, x: &SVector<f64, 2>, u: &SVector<f64, 1>, f: &nalgebra::Vector1<f64>) -> SVector<f64, 2> {
+        let mut d = self.flow(x, u);
+        d[1] += f[0];
+        d
+    }
+    fn output_names(&self) -> &'static [&'static str] {
+        &["speed"]
+    }
+    fn outputs(&self, x: &SVector<f64, 2>, _u: &SVector<f64, 1>, _f: &nalgebra::Vector1<f64>, out: &mut [f64]) {
+        out[0] = x[1];
+    }
+    fn guard_failure_and_flow(
+        &self,
+        x: &SVector<f64, 2>,
+        u: &SVector<f64, 1>,
+        force: &nalgebra::Vector1<f64>,
+        out: Option<&mut [f64]>,
+    ) -> (f64, Option<&'static str>, SVector<f64, 2>) {
+        self.fused.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        if let Some(out) = out {
+            self.outputs(x, u, force, out);
+        }
+        (self.guard(x), None, self.forced_flow(x, u, force))
+    }
+}
+
+#[test]
+fn a_step_starting_where_the_last_one_ended_takes_its_first_slope_from_the_end_of_that_step() {
+    use std::sync::atomic::Ordering::Relaxed;
+    let ball = KickedBall { restitution: 0.5, kick: 2.0 };
+    for record in [false, true] {
+        let counting = CountingKicked { ball, flows: 0.into(), fused: 0.into() };
+        let settings = SimSettings { max_time_without_event: f64::INFINITY, record, ..Default::default() };
+        let pushes = [Push::impulse(1.2345, 0.1, nalgebra::Vector1::new(1.0))];
+        let x0 = start(vector![1.0, 0.0], 0.0);
+        let mut policy = Integrating { sum: 0.0, samples: 0 };
+        let run = Simulator::new(&counting, settings).unwrap().run_from(&mut policy, x0, Until::time(6.0), &pushes);
+        let plain = Simulator::new(&ball, settings).unwrap().run_from(
+            &mut Integrating { sum: 0.0, samples: 0 },
+            x0,
+            Until::time(6.0),
+            &pushes,
+        );
+        // the same run as the ball's, which computes every first slope at its step
+        assert_eq!((&run.times, &run.states, &run.events), (&plain.times, &plain.states, &plain.events));
+        assert_eq!((run.final_state, run.torque_cost), (plain.final_state, plain.torque_cost));
+        if record {
+            let speeds: Vec<f64> = run.states.iter().map(|x| x[1]).collect();
+            assert_eq!(run.outputs, speeds, "the outputs recorded from the end of the step before");
+        }
+        // 6000 steps: every step that ends before the next sample (every
+        // 0.05 s from a bounce, so mostly within a step, which it splits)
+        // and away from the push's ends and the bounces carries its flow to
+        // the next, which takes it: four flows a step and a split, not five,
+        // besides the event location's few steps
+        let (steps, events, samples) = (6000, run.events.len(), policy.samples);
+        let fused = counting.fused.load(Relaxed);
+        assert!(fused + samples + 2 * events + 2 >= steps && fused < steps, "{fused} carried of {steps} steps");
+        let flows = counting.flows.load(Relaxed);
+        assert!(events > 5 && samples > 100, "{events} bounces, {samples} samples");
+        assert!(flows <= 4 * (steps + samples) + 20 * events, "{flows} flows: {steps} steps, {samples} samples");
+    }
 }
