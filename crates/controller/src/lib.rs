@@ -119,9 +119,11 @@ pub enum Selection {
 /// The local-model controller of eq. (30).
 #[derive(Debug, Clone)]
 pub struct LocalModelController<const NX: usize, const NU: usize> {
-    models: Vec<LocalModel<NX, NU>>,
+    /// The models and their tree, shared by the clones (a policy is cloned
+    /// for every run branched from a walk).
+    models: std::sync::Arc<[LocalModel<NX, NU>]>,
     weights: SVector<f64, NX>,
-    tree: ImmutableKdTree<f64, NX>,
+    tree: std::sync::Arc<ImmutableKdTree<f64, NX>>,
     selection: Selection,
     /// Index of the model used at the last call.
     pub last_model: usize,
@@ -155,8 +157,8 @@ impl<const NX: usize, const NU: usize> LocalModelController<NX, NU> {
             return Err(Error::Invalid("blending needs k >= 1".into()));
         }
         let points: Vec<[f64; NX]> = models.iter().map(|m| std::array::from_fn(|i| m.x[i] * weights[i])).collect();
-        let tree = ImmutableKdTree::new_from_slice(&points);
-        Ok(Self { models, weights, tree, selection, last_model: 0 })
+        let tree = std::sync::Arc::new(ImmutableKdTree::new_from_slice(&points));
+        Ok(Self { models: models.into(), weights, tree, selection, last_model: 0 })
     }
 
     /// The models.
@@ -274,8 +276,9 @@ pub type PhaseCoordinate<const NX: usize> = std::sync::Arc<dyn Fn(&SVector<f64, 
 /// the orbit; RESULTS.md, "Why the paper's Euclidean rule fails here").
 #[derive(Clone)]
 pub struct PhaseInterpolated<const NX: usize, const NU: usize> {
-    models: Vec<LocalModel<NX, NU>>,
-    coordinates: Vec<f64>,
+    /// Shared by the clones, as [`LocalModelController`]'s.
+    models: std::sync::Arc<[LocalModel<NX, NU>]>,
+    coordinates: std::sync::Arc<[f64]>,
     phase: PhaseCoordinate<NX>,
     held_feedforward: bool,
     end: Option<(SVector<f64, NX>, f64)>,
@@ -315,7 +318,14 @@ impl<const NX: usize, const NU: usize> PhaseInterpolated<NX, NU> {
                 coordinates[k]
             )));
         }
-        Ok(Self { models, coordinates, phase, held_feedforward: true, end: None, last_model: 0 })
+        Ok(Self {
+            models: models.into(),
+            coordinates: coordinates.into(),
+            phase,
+            held_feedforward: true,
+            end: None,
+            last_model: 0,
+        })
     }
 
     /// The orbit ends at `x_end` (the state after the last model's
@@ -608,7 +618,7 @@ pub struct LibraryController<const NX: usize, const NU: usize> {
     inner: LocalModelController<NX, NU>,
     /// The models' states by component (`columns[j * n + i]` is component
     /// `j` of model `i`), for the within-gait nearest search.
-    columns: Vec<f64>,
+    columns: std::sync::Arc<[f64]>,
     /// Per gait, computed at its first search and shared by the clones:
     /// `reach[c * blocks + b]`, the least distance (the metric's, not
     /// squared) from model `c` of the gait to a model of its block `b`.
