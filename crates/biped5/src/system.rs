@@ -551,7 +551,7 @@ impl SimulationModel<10, 5> for Biped {
     }
 
     /// The guard, the failure, the flow and the outputs share the sines,
-    /// cosines and accelerations (without a hip force).
+    /// cosines and accelerations.
     fn guard_failure_and_flow(
         &self,
         x: &SVector<f64, 10>,
@@ -559,18 +559,8 @@ impl SimulationModel<10, 5> for Biped {
         force: &HipForce,
         out: Option<&mut [f64]>,
     ) -> (f64, Option<&'static str>, SVector<f64, 10>) {
-        if force[0] != 0.0 || force[1] != 0.0 {
-            let (guard, failure) = self.guard_and_failure(x);
-            let flow = match out {
-                Some(out) => self.outputs_and_flow(x, u, force, out),
-                None => self.forced_flow(x, u, force),
-            };
-            return (guard, failure, flow);
-        }
-        let (th, om) = model::absolute_state(x);
-        let tr = model::Trig::new(&th);
+        let (tr, om, al) = self.trig_and_accelerations(x, u, force);
         let (guard, failure) = self.guard_and_failure_trig(x, &tr);
-        let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(u.as_slice()));
         if let Some(out) = out {
             self.write_outputs(&tr, &om, &al, u, force, out);
         }
@@ -587,15 +577,7 @@ impl SimulationModel<10, 5> for Biped {
     }
 
     fn outputs(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &HipForce, out: &mut [f64]) {
-        let ue = if force[0] == 0.0 && force[1] == 0.0 {
-            *u
-        } else {
-            let q: [f64; 5] = std::array::from_fn(|i| x[i]);
-            u + self.hip_force_to_joints(&q, &[force[0], force[1]])
-        };
-        let (th, om) = model::absolute_state(x);
-        let tr = model::Trig::new(&th);
-        let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(ue.as_slice()));
+        let (tr, om, al) = self.trig_and_accelerations(x, u, force);
         self.write_outputs(&tr, &om, &al, u, force, out);
     }
 
@@ -607,19 +589,35 @@ impl SimulationModel<10, 5> for Biped {
         force: &HipForce,
         out: &mut [f64],
     ) -> SVector<f64, 10> {
-        if force[0] != 0.0 || force[1] != 0.0 {
-            self.outputs(x, u, force, out);
-            return self.forced_flow(x, u, force);
-        }
-        let (th, om) = model::absolute_state(x);
-        let tr = model::Trig::new(&th);
-        let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(u.as_slice()));
+        let (tr, om, al) = self.trig_and_accelerations(x, u, force);
         self.write_outputs(&tr, &om, &al, u, force, out);
         state_derivative(x, &al)
     }
 }
 
 impl Biped {
+    /// The sines and cosines of the absolute angles at `x`, their rates and
+    /// the accelerations under the joint torques `u` and the hip force
+    /// `force` (its joint torques `J_hip^T F` added, as in `forced_flow`):
+    /// the same operations as the flow's, so its values bit for bit.
+    fn trig_and_accelerations(
+        &self,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        force: &HipForce,
+    ) -> (model::Trig<f64>, [f64; 5], [f64; 5]) {
+        let ue = if force[0] == 0.0 && force[1] == 0.0 {
+            *u
+        } else {
+            let q: [f64; 5] = std::array::from_fn(|i| x[i]);
+            u + self.hip_force_to_joints(&q, &[force[0], force[1]])
+        };
+        let (th, om) = model::absolute_state(x);
+        let tr = model::Trig::new(&th);
+        let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(ue.as_slice()));
+        (tr, om, al)
+    }
+
     /// [`SimulationModel::guard_and_failure`] from the sines and cosines of
     /// the absolute angles.
     fn guard_and_failure_trig(&self, x: &SVector<f64, 10>, tr: &model::Trig<f64>) -> (f64, Option<&'static str>) {
