@@ -60,7 +60,7 @@ impl Options {
 }
 
 /// The controllers compared.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 pub enum Controller {
     /// The default: eq. (30) as a function of the state alone, the local
     /// models interpolated along the orbit at the state's phase (the hip's
@@ -212,8 +212,21 @@ impl<'a> Setup<'a> {
         duration: f64,
         contact: bool,
     ) -> crate::Result<bool> {
+        Ok(self.survival(c, slope_deg, pushes, duration, contact)?.meets(contact).unwrap_or(false))
+    }
+
+    /// [`Setup::survives`]'s run judged by both criteria (the foot-aware one
+    /// only with `contact`, which records the run).
+    pub fn survival(
+        &self,
+        c: Controller,
+        slope_deg: f64,
+        pushes: &[BipedPush],
+        duration: f64,
+        contact: bool,
+    ) -> crate::Result<Survival> {
         let until = self.survival_until(duration);
-        Ok(survived(&self.simulate_until(c, slope_deg, pushes, until, contact)?, self.cfg, contact))
+        Ok(Survival::of(&self.simulate_until(c, slope_deg, pushes, until, contact)?, self.cfg, contact))
     }
 
     /// A survival test's end: `duration`, or as soon as the run repeats its step.
@@ -252,8 +265,40 @@ impl Walk<'_> {
     /// [`Setup::survives`] of the run with `pushes` (the walk's `record` is
     /// the foot-aware criterion's `contact`).
     pub fn survives(&self, pushes: &[BipedPush], duration: f64) -> crate::Result<bool> {
+        Ok(self.survival(pushes, duration)?.meets(self.settings.record).unwrap_or(false))
+    }
+
+    /// [`Walk::survives`]'s run judged by both criteria (the foot-aware one
+    /// only if the walk records).
+    pub fn survival(&self, pushes: &[BipedPush], duration: f64) -> crate::Result<Survival> {
         let run = self.resume(pushes, self.setup.survival_until(duration))?;
-        Ok(survived(&run, self.setup.cfg, self.settings.record))
+        Ok(Survival::of(&run, self.setup.cfg, self.settings.record))
+    }
+}
+
+/// A survival test's run judged by the fall criterion and, if it was
+/// recorded, the foot-aware one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Survival {
+    /// The run did not fall.
+    pub survived: bool,
+    /// Its contact stayed feasible ([`contact_failure`] with
+    /// `evaluation.contact_grace`; `None`: not recorded).
+    pub contact_feasible: Option<bool>,
+}
+
+impl Survival {
+    fn of(run: &BipedRun, cfg: &Config, recorded: bool) -> Self {
+        Self {
+            survived: run.outcome.survived(),
+            contact_feasible: recorded.then(|| contact_failure(run, cfg, cfg.evaluation.contact_grace).is_none()),
+        }
+    }
+
+    /// Whether the run meets the fall criterion (`contact`: and the
+    /// foot-aware one), if it answers that: a fall fails both.
+    pub fn meets(self, contact: bool) -> Option<bool> {
+        if contact && self.survived { self.contact_feasible } else { Some(self.survived) }
     }
 }
 
@@ -603,13 +648,43 @@ fn case_result(case: &str, c: Controller, run: &BipedRun, cfg: &Config) -> CaseR
     }
 }
 
-fn survived(r: &BipedRun, cfg: &Config, contact: bool) -> bool {
-    r.outcome.survived() && (!contact || contact_failure(r, cfg, cfg.evaluation.contact_grace).is_none())
-}
+/// The runs of one set of limit sweeps (one push time and window, one
+/// slope duration), by controller, sweep and signed magnitude. The sweeps
+/// with and without the foot-aware criterion probe many of the same runs
+/// (the first bisection steps, where both criteria agree): a recorded run
+/// answers both, and a fall answers both, so such a run is simulated once.
+/// Run the foot-aware sweeps first: their runs answer the others'.
+#[derive(Debug, Default)]
+struct SweepRuns(std::sync::Mutex<std::collections::HashMap<(Controller, bool, u64), Survival>>);
 
-/// Whether `c` walks a slope of `deg` for `duration`.
-fn survives_slope(s: &Setup<'_>, c: Controller, deg: f64, duration: f64, contact: bool) -> bool {
-    s.survives(c, deg, &[], duration, contact).unwrap_or(false)
+impl SweepRuns {
+    /// Whether `c` survives the push (`slope`: the slope) of signed
+    /// magnitude `m`, by `contact`'s criterion: from an earlier run that
+    /// answers it, else from `run` (a run that cannot be simulated fails).
+    fn survives(
+        &self,
+        c: Controller,
+        slope: bool,
+        m: f64,
+        contact: bool,
+        run: impl FnOnce() -> crate::Result<Survival>,
+    ) -> bool {
+        let key = (c, slope, m.to_bits());
+        let known = self.lock().get(&key).and_then(|v| v.meets(contact));
+        if let Some(ok) = known {
+            return ok;
+        }
+        let Ok(v) = run() else { return false };
+        self.lock()
+            .entry(key)
+            .and_modify(|old| old.contact_feasible = old.contact_feasible.or(v.contact_feasible))
+            .or_insert(v);
+        v.meets(contact).unwrap_or(false)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, std::collections::HashMap<(Controller, bool, u64), Survival>> {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
 }
 
 /// The largest value in [0, max] up to which `ok` holds, by bisection to
@@ -653,7 +728,14 @@ pub struct Limits {
     pub downhill: f64,
 }
 
-fn push_limits(s: &Setup<'_>, list: &[Controller], at: f64, window: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+fn push_limits(
+    s: &Setup<'_>,
+    list: &[Controller],
+    at: f64,
+    window: f64,
+    contact: bool,
+    runs: &SweepRuns,
+) -> Vec<(Controller, f64, f64)> {
     let e = &s.cfg.evaluation;
     let jobs: Vec<(Controller, f64)> = list.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
     let res: Vec<f64> = jobs
@@ -662,21 +744,30 @@ fn push_limits(s: &Setup<'_>, list: &[Controller], at: f64, window: f64, contact
             // every probe branches from the same walk up to the push
             let Ok(walk) = s.walk_to(*c, at, contact) else { return 0.0 };
             bisect(e.sweep_push_max, e.sweep_push_resolution, |j| {
-                let push = Push::impulse(at, e.push_duration, HipForce::new(sign * j, 0.0));
-                walk.survives(&[push], at + window).unwrap_or(false)
+                runs.survives(*c, false, sign * j, contact, || {
+                    walk.survival(&[Push::impulse(at, e.push_duration, HipForce::new(sign * j, 0.0))], at + window)
+                })
             })
         })
         .collect();
     list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
 }
 
-fn slope_limits(s: &Setup<'_>, list: &[Controller], duration: f64, contact: bool) -> Vec<(Controller, f64, f64)> {
+fn slope_limits(
+    s: &Setup<'_>,
+    list: &[Controller],
+    duration: f64,
+    contact: bool,
+    runs: &SweepRuns,
+) -> Vec<(Controller, f64, f64)> {
     let e = &s.cfg.evaluation;
     let jobs: Vec<(Controller, f64)> = list.iter().flat_map(|c| [(*c, 1.0), (*c, -1.0)]).collect();
     let res: Vec<f64> = jobs
         .par_iter()
         .map(|(c, sign)| {
-            bisect(e.sweep_slope_max, e.sweep_slope_resolution, |d| survives_slope(s, *c, sign * d, duration, contact))
+            bisect(e.sweep_slope_max, e.sweep_slope_resolution, |d| {
+                runs.survives(*c, true, sign * d, contact, || s.survival(*c, sign * d, &[], duration, contact))
+            })
         })
         .collect();
     list.iter().enumerate().map(|(i, c)| (*c, res[2 * i], res[2 * i + 1])).collect()
@@ -686,11 +777,19 @@ fn slope_limits(s: &Setup<'_>, list: &[Controller], duration: f64, contact: bool
 type LimitsOf = Vec<(Controller, f64, f64)>;
 
 /// Every controller's limits: [`push_limits`] and [`slope_limits`], without
-/// and with the foot-aware criterion, the four sweeps side by side.
+/// and with the foot-aware criterion, the pushes beside the slopes, each
+/// foot-aware sweep before the plain one ([`SweepRuns`]).
 fn all_limits(s: &Setup<'_>, list: &[Controller], at: f64, window: f64, slope_horizon: f64) -> [LimitsOf; 4] {
-    let ((pl, sl), (plc, slc)) = rayon::join(
-        || rayon::join(|| push_limits(s, list, at, window, false), || slope_limits(s, list, slope_horizon, false)),
-        || rayon::join(|| push_limits(s, list, at, window, true), || slope_limits(s, list, slope_horizon, true)),
+    let runs = SweepRuns::default();
+    let ((pl, plc), (sl, slc)) = rayon::join(
+        || {
+            let plc = push_limits(s, list, at, window, true, &runs);
+            (push_limits(s, list, at, window, false, &runs), plc)
+        },
+        || {
+            let slc = slope_limits(s, list, slope_horizon, true, &runs);
+            (slope_limits(s, list, slope_horizon, false, &runs), slc)
+        },
     );
     [pl, sl, plc, slc]
 }
@@ -815,19 +914,21 @@ struct LimitsReport<'a> {
 
 impl LimitsReport<'_> {
     /// With `run`, the limits of every controller under the fall criterion
-    /// and under the feasible-contact one (`limits(contact)`), reported and
-    /// returned as JSON; without, none.
+    /// and under the feasible-contact one (`limits(contact, runs)`, the
+    /// latter first, sharing their runs), reported and returned as JSON;
+    /// without, none.
     fn sweep(
         &self,
         run: bool,
-        limits: impl Fn(bool) -> Vec<(Controller, f64, f64)>,
+        limits: impl Fn(bool, &SweepRuns) -> Vec<(Controller, f64, f64)>,
         rep: &dyn Reporter,
     ) -> (Option<serde_json::Value>, Option<serde_json::Value>) {
         if !run {
             return (None, None);
         }
-        let (lim, limc) = (limits(false), limits(true));
-        self.emit(&lim, &limc, rep)
+        let runs = SweepRuns::default();
+        let limc = limits(true, &runs);
+        self.emit(&limits(false, &runs), &limc, rep)
     }
 
     /// Reports the limits under the fall criterion beside those
@@ -1056,7 +1157,7 @@ pub fn push(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> crate
         width: 6,
         paper: "PD 5 N s, proposed 36 N s",
     }
-    .sweep(o.sweep, |contact| push_limits(s, &s.controllers(), at, window, contact), rep);
+    .sweep(o.sweep, |contact, runs| push_limits(s, &s.controllers(), at, window, contact, runs), rep);
     let art = PushArtifact {
         schema: "evaluate-push/2",
         default_controller: Controller::DEFAULT.name(),
@@ -1144,7 +1245,7 @@ pub fn incline(s: &Setup<'_>, o: &Options, out: &Path, rep: &dyn Reporter) -> cr
         width: 5,
         paper: "PD 3 degrees, proposed 30 degrees",
     }
-    .sweep(o.sweep, |contact| slope_limits(s, &s.controllers(), duration, contact), rep);
+    .sweep(o.sweep, |contact, runs| slope_limits(s, &s.controllers(), duration, contact, runs), rep);
     let art = InclineArtifact {
         schema: "evaluate-incline/2",
         default_controller: Controller::DEFAULT.name(),
@@ -1749,6 +1850,43 @@ mod tests {
             peak_commanded_control: 0.0,
             saturated_time: 0.0,
         }
+    }
+
+    /// A run of the foot-aware sweep answers the plain one; a fall answers
+    /// both; a plain survivor does not answer the foot-aware sweep; each
+    /// controller, sweep and signed magnitude is its own run.
+    #[test]
+    fn the_sweeps_share_the_runs_that_answer_both_criteria() {
+        let runs = SweepRuns::default();
+        let count = std::cell::Cell::new(0);
+        let run = |survived: bool, contact_feasible: Option<bool>| {
+            let count = &count;
+            move || {
+                count.set(count.get() + 1);
+                Ok(Survival { survived, contact_feasible })
+            }
+        };
+        let c = Controller::DEFAULT;
+        // survives, but its contact fails: the plain sweep's answer is true
+        assert!(!runs.survives(c, false, 30.0, true, run(true, Some(false))));
+        assert!(runs.survives(c, false, 30.0, false, run(true, None)));
+        // the same magnitude backward, or as a slope, or another controller: new runs
+        assert!(runs.survives(c, false, -30.0, false, run(true, None)));
+        assert!(!runs.survives(c, true, 30.0, false, run(false, None)));
+        assert!(runs.survives(Controller::Pd, false, 30.0, false, run(true, None)));
+        assert_eq!(count.get(), 4);
+        // a fall answers the foot-aware sweep without a recorded run
+        assert!(!runs.survives(c, true, 30.0, true, run(true, Some(true))));
+        assert_eq!(count.get(), 4);
+        // a plain survivor does not: its run is recorded now, and kept
+        assert!(runs.survives(c, false, -30.0, true, run(true, Some(true))));
+        assert_eq!(count.get(), 5);
+        assert!(runs.survives(c, false, -30.0, true, run(false, Some(false))));
+        assert_eq!(count.get(), 5);
+        // a run that cannot be simulated fails, and is not kept
+        assert!(!runs.survives(c, false, 5.0, false, || Err(crate::bad_input("no robot"))));
+        assert!(runs.survives(c, false, 5.0, false, run(true, None)));
+        assert_eq!(count.get(), 6);
     }
 
     proptest! {
