@@ -690,10 +690,12 @@ impl SweepRuns {
 /// The largest value in [0, max] up to which `ok` holds, by bisection to
 /// `resolution`. `ok(0)` is assumed. Survival need not be monotone in the
 /// magnitude (a library controller may fall on 3 degrees and walk 20), so
-/// the bisection's answer is checked at eight evenly spaced magnitudes below
+/// the bisection's answer is checked at the seven magnitudes 1/8 to 7/8 of
 /// it; at the first failure the boundary is bisected again below it. The
 /// result is then the first failure found, not a lucky survivor above one.
-fn bisect(max: f64, resolution: f64, ok: impl Fn(f64) -> bool) -> f64 {
+/// The checks below it run side by side (the first failure in order is the
+/// one taken, whichever finishes first).
+fn bisect(max: f64, resolution: f64, ok: impl Fn(f64) -> bool + Sync) -> f64 {
     let between = |mut lo: f64, mut hi: f64| {
         while hi - lo > resolution {
             let m = 0.5 * (lo + hi);
@@ -706,13 +708,11 @@ fn bisect(max: f64, resolution: f64, ok: impl Fn(f64) -> bool) -> f64 {
         lo
     };
     let top = if ok(max) { max } else { between(0.0, max) };
-    for i in 1..8 {
-        let x = top * i as f64 / 8.0;
-        if x > resolution && !ok(x) {
-            return between(top * (i - 1) as f64 / 8.0, x);
-        }
+    let below = |i: usize| top * i as f64 / 8.0;
+    match (1..8).into_par_iter().position_first(|i| below(i) > resolution && !ok(below(i))) {
+        Some(k) => between(below(k), below(k + 1)),
+        None => top,
     }
-    top
 }
 
 /// Limits of each controller: largest forward/backward push, steepest up/down slope.
@@ -1896,6 +1896,37 @@ mod tests {
             rng_seed: proptest::test_runner::RngSeed::Fixed(5),
             ..ProptestConfig::default()
         })]
+        /// Against falls on random intervals of magnitudes (each wider than
+        /// the resolution; survival not monotone): the limit survives (or is
+        /// 0), a fall lies within one resolution above it unless it is the
+        /// maximum, and it is the limit of the checks made one after the
+        /// other, the first failing one rebisected.
+        #[test]
+        fn the_limit_is_a_survivor_with_a_fall_just_above_it(
+            falls in proptest::collection::vec((0.0f64..100.0, 0.6f64..30.0), 0..4),
+        ) {
+            let (max, resolution) = (100.0, 0.5);
+            let ok = |x: f64| !falls.iter().any(|(a, w)| (*a..=a + w).contains(&x));
+            let limit = bisect(max, resolution, ok);
+            prop_assert!((0.0..=max).contains(&limit));
+            prop_assert!(limit == 0.0 || ok(limit), "the limit {} falls", limit);
+            if limit < max {
+                let above = (1..=100).map(|k| limit + resolution * k as f64 / 100.0);
+                prop_assert!(above.clone().any(|x| !ok(x)), "no fall within {} above {}", resolution, limit);
+            }
+            let between = |mut lo: f64, mut hi: f64| {
+                while hi - lo > resolution {
+                    let m = 0.5 * (lo + hi);
+                    if ok(m) { lo = m } else { hi = m }
+                }
+                lo
+            };
+            let top = if ok(max) { max } else { between(0.0, max) };
+            let below = |i: usize| top * i as f64 / 8.0;
+            let first = (1..8).find(|i| below(*i) > resolution && !ok(below(*i)));
+            prop_assert_eq!(limit, first.map_or(top, |i| between(below(i - 1), below(i))));
+        }
+
         /// The step watch fires first at the sample whose time the whole-run
         /// test reports, and never for a run that passes it.
         #[test]
