@@ -701,3 +701,50 @@ fn a_step_starting_where_the_last_one_ended_takes_its_first_slope_from_the_end_o
         assert!(flows <= 4 * (steps + samples) + 20 * events, "{flows} flows: {steps} steps, {samples} samples");
     }
 }
+
+/// Recording keeps the time series and nothing else changes: a run with a
+/// sampled policy, a push and a periodic end, and the same run resumed from
+/// a checkpoint, end at the same time in the same state after the same
+/// events with the same cost, recorded or not (survival tests judge a
+/// recorded run by both of their criteria on that).
+#[test]
+fn a_recorded_run_is_the_unrecorded_run_with_its_time_series() {
+    let ball = KickedBall { restitution: 0.5, kick: 2.0 };
+    let pushes = [Push::impulse(1.2345, 0.1, nalgebra::Vector1::new(1.0))];
+    let x0 = start(vector![1.0, 0.0], 0.0);
+    let until = Until::time(30.0).or_periodic(1e-6);
+    let runs = [false, true].map(|record| {
+        let settings = SimSettings { max_time_without_event: f64::INFINITY, record, ..Default::default() };
+        let sim = Simulator::new(&ball, settings).unwrap();
+        let whole = sim.run_from(&mut Damping, x0, until, &pushes);
+        let mut policy = Damping;
+        let resumed = match sim.checkpoint(&mut policy, x0, 1.0) {
+            sim::Reached::Checkpoint(c) => sim.resume(&mut policy, c, until, &pushes).unwrap(),
+            sim::Reached::Ended(_) => panic!("the ball bounces on past 1 s"),
+        };
+        (whole, resumed, record)
+    });
+    let summary = |r: &sim::Run<2, 1, ()>| {
+        (r.outcome.clone(), r.final_time, r.final_state, r.events.clone(), r.torque_cost, r.peak_control)
+    };
+    let (plain, recorded) = (&runs[0], &runs[1]);
+    assert!(matches!(plain.0.outcome, sim::Outcome::Periodic { .. }), "{:?}", plain.0.outcome);
+    assert!(plain.0.events.len() > 10 && plain.0.times.is_empty() && recorded.0.times.len() > 1000);
+    for (a, b) in [(&plain.0, &recorded.0), (&plain.1, &recorded.1), (&plain.0, &plain.1)] {
+        assert_eq!(summary(a), summary(b));
+    }
+    assert_eq!(recorded.0.states, recorded.1.states);
+}
+
+/// Velocity feedback sampled every 0.05 s from a bounce: time-invariant.
+#[derive(Clone, Copy)]
+struct Damping;
+
+impl sim::Policy<2, 1> for Damping {
+    fn control(&mut self, _t: f64, x: &SVector<f64, 2>, _ctx: &sim::PolicyContext) -> SVector<f64, 1> {
+        SVector::from([-0.3 * x[1]])
+    }
+    fn next_sample(&self, time_since_event: f64) -> Option<f64> {
+        Some(((time_since_event / 0.05 + 1e-9).floor() + 1.0) * 0.05)
+    }
+}
