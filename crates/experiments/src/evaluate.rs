@@ -201,22 +201,11 @@ impl<'a> Setup<'a> {
         Ok(Walk { setup: self, robot, settings, policy, reached })
     }
 
-    /// Whether `c` survives `duration` on `slope_deg` with `pushes` (with
-    /// `contact` also the foot-aware criterion), ending the run early once
-    /// it repeats its step (`evaluation.periodic_tolerance`).
-    pub fn survives(
-        &self,
-        c: Controller,
-        slope_deg: f64,
-        pushes: &[BipedPush],
-        duration: f64,
-        contact: bool,
-    ) -> crate::Result<bool> {
-        Ok(self.survival(c, slope_deg, pushes, duration, contact)?.meets(contact).unwrap_or(false))
-    }
-
-    /// [`Setup::survives`]'s run judged by both criteria (the foot-aware one
-    /// only with `contact`, which records the run).
+    /// The survival test of `c` for `duration` on `slope_deg` with `pushes`,
+    /// the run ending early once it repeats its step
+    /// (`evaluation.periodic_tolerance`): judged by the fall criterion and,
+    /// with `contact` (which records the run), the foot-aware one
+    /// ([`Survival::meets`]).
     pub fn survival(
         &self,
         c: Controller,
@@ -262,8 +251,8 @@ impl Walk<'_> {
         }
     }
 
-    /// [`Setup::survives`] of the run with `pushes` (the walk's `record` is
-    /// the foot-aware criterion's `contact`).
+    /// Whether the run with `pushes` passes [`Setup::survival`]'s test (the
+    /// walk's `record` is the foot-aware criterion's `contact`).
     pub fn survives(&self, pushes: &[BipedPush], duration: f64) -> crate::Result<bool> {
         Ok(self.survival(pushes, duration)?.meets(self.settings.record).unwrap_or(false))
     }
