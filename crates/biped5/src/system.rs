@@ -512,11 +512,7 @@ impl SimulationModel<10, 5> for Biped {
 
     /// The flow under a force `(F_h, F_v)` \[N\] on the hip: `u + J_hip^T F`.
     fn forced_flow(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &HipForce) -> SVector<f64, 10> {
-        if force[0] == 0.0 && force[1] == 0.0 {
-            return self.flow(x, u);
-        }
-        let q: [f64; 5] = std::array::from_fn(|i| x[i]);
-        self.flow(x, &(u + self.hip_force_to_joints(&q, &[force[0], force[1]])))
+        self.flow(x, &self.joint_torques(x, u, force))
     }
 
     /// The new stance ankle: the swing foot at the impact.
@@ -596,22 +592,26 @@ impl SimulationModel<10, 5> for Biped {
 }
 
 impl Biped {
+    /// The joint torques `u` plus those of the hip force, `J_hip^T F` (`u`
+    /// itself without a force).
+    fn joint_torques(&self, x: &SVector<f64, 10>, u: &SVector<f64, 5>, force: &HipForce) -> SVector<f64, 5> {
+        if force[0] == 0.0 && force[1] == 0.0 {
+            return *u;
+        }
+        let q: [f64; 5] = std::array::from_fn(|i| x[i]);
+        u + self.hip_force_to_joints(&q, &[force[0], force[1]])
+    }
+
     /// The sines and cosines of the absolute angles at `x`, their rates and
-    /// the accelerations under the joint torques `u` and the hip force
-    /// `force` (its joint torques `J_hip^T F` added, as in `forced_flow`):
-    /// the same operations as the flow's, so its values bit for bit.
+    /// the accelerations under [`Biped::joint_torques`]: the same operations
+    /// as `forced_flow`'s, so its values bit for bit.
     fn trig_and_accelerations(
         &self,
         x: &SVector<f64, 10>,
         u: &SVector<f64, 5>,
         force: &HipForce,
     ) -> (model::Trig<f64>, [f64; 5], [f64; 5]) {
-        let ue = if force[0] == 0.0 && force[1] == 0.0 {
-            *u
-        } else {
-            let q: [f64; 5] = std::array::from_fn(|i| x[i]);
-            u + self.hip_force_to_joints(&q, &[force[0], force[1]])
-        };
+        let ue = self.joint_torques(x, u, force);
         let (th, om) = model::absolute_state(x);
         let tr = model::Trig::new(&th);
         let al = self.chain().accel_trig(&tr, &om, &model::torques_to_absolute(ue.as_slice()));

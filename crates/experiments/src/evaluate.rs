@@ -644,7 +644,10 @@ fn case_result(case: &str, c: Controller, run: &BipedRun, cfg: &Config) -> CaseR
 /// answers both, and a fall answers both, so such a run is simulated once.
 /// Run the foot-aware sweeps first: their runs answer the others'.
 #[derive(Debug, Default)]
-struct SweepRuns(std::sync::Mutex<std::collections::HashMap<(Controller, bool, u64), Survival>>);
+struct SweepRuns(std::sync::Mutex<SweepRunMap>);
+
+/// [`SweepRuns`]' answers by (controller, slope sweep, magnitude's bits).
+type SweepRunMap = std::collections::HashMap<(Controller, bool, u64), Survival>;
 
 impl SweepRuns {
     /// Whether `c` survives the push (`slope`: the slope) of signed
@@ -671,7 +674,7 @@ impl SweepRuns {
         v.meets(contact).unwrap_or(false)
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, std::collections::HashMap<(Controller, bool, u64), Survival>> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, SweepRunMap> {
         self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
