@@ -9,8 +9,13 @@ from the same start.
 (the venv as in scripts/ipopt_hock_schittkowski.py). IPOPT runs with its
 default options; its time is reported without the function evaluations
 (which cross a pipe here): IPOPT's own "Total CPU secs in IPOPT (w/o function
-evaluations)". The SQP's time is its wall time inside the server, function
-evaluations included. Medians of --repeat runs.
+evaluations)", and with them as compiled functions: that plus the time the
+server spent computing its `eval` and `hess` replies (the same compiled
+Rust the SQP calls, without the pipe and the text). The SQP's time is its
+wall time inside the server, function evaluations included, from the one
+start and for the whole of stage one (every start of the multi-start in
+parallel, the best kept, as `cargo xtask optimize` runs it). Medians of
+--repeat runs; each ratio is the median of the ratios of one run.
 """
 import argparse
 import json
@@ -60,12 +65,19 @@ def ipopt_once(s, start):
     nlp.add_option("output_file", log)
     nlp.add_option("file_print_level", 3)
     nlp.add_option("print_timing_statistics", "yes")
+    s.ask("clock")
     x, info = nlp.solve(x0)
+    evaluation_seconds, evaluations = s.ask("clock")[0].split()
     text = open(log).read()
     os.unlink(log)
     m = re.search(r"Total CPU secs in IPOPT \(w/o function evaluations\)\s*=\s*([0-9.]+)", text)
+    if m is None:
+        raise RuntimeError("IPOPT printed no timing statistics")
+    own = float(m.group(1))
     return {"status": int(info["status"]), "iterations": g.iterations, "objective": float(info["obj_val"]),
-            "seconds_without_evaluations": float(m.group(1)) if m else None,
+            "seconds_without_evaluations": own,
+            "evaluation_seconds": float(evaluation_seconds), "evaluation_requests": int(evaluations),
+            "seconds_with_compiled_evaluations": own + float(evaluation_seconds),
             "max_violation": float(np.max(np.concatenate([np.abs(info["g"][:g.m_e]),
                                                            np.maximum(info["g"][g.m_e:], 0)])))}
 
@@ -82,16 +94,28 @@ def main():
     for _ in range(a.repeat):
         status, its, f, sec = s.ask(f"sqp {a.start}")[0].split()
         sqp = {"status": status, "iterations": int(its), "objective": float(f), "seconds": float(sec)}
-        runs.append({"sqp": sqp, "ipopt": ipopt_once(s, a.start)})
+        status, its, f, sec, label = s.ask("stage1")[0].split(maxsplit=4)
+        stage1 = {"status": status, "iterations": int(its), "objective": float(f), "seconds": float(sec),
+                  "best_start": label}
+        runs.append({"sqp": sqp, "stage1": stage1, "ipopt": ipopt_once(s, a.start)})
         print(json.dumps(runs[-1]), flush=True)
     med = lambda xs: statistics.median(xs)
     summary = {
         "speed": a.speed, "start": a.start, "repeat": a.repeat,
         "sqp": {"status": runs[0]["sqp"]["status"], "iterations": runs[0]["sqp"]["iterations"],
                 "objective": runs[0]["sqp"]["objective"], "median_seconds": med([r["sqp"]["seconds"] for r in runs])},
+        "stage1": {"status": runs[0]["stage1"]["status"], "iterations": runs[0]["stage1"]["iterations"],
+                   "objective": runs[0]["stage1"]["objective"], "best_start": runs[0]["stage1"]["best_start"],
+                   "median_seconds": med([r["stage1"]["seconds"] for r in runs])},
         "ipopt": {"status": runs[0]["ipopt"]["status"], "iterations": runs[0]["ipopt"]["iterations"],
                   "objective": runs[0]["ipopt"]["objective"],
-                  "median_seconds_without_evaluations": med([r["ipopt"]["seconds_without_evaluations"] for r in runs])},
+                  "evaluation_requests": runs[0]["ipopt"]["evaluation_requests"],
+                  "median_seconds_without_evaluations": med([r["ipopt"]["seconds_without_evaluations"] for r in runs]),
+                  "median_seconds_with_compiled_evaluations":
+                      med([r["ipopt"]["seconds_with_compiled_evaluations"] for r in runs])},
+        "median_ratio": {
+            f"ipopt_{w}_to_{b}": med([r["ipopt"][f"seconds_{w}"] / r[b]["seconds"] for r in runs])
+            for w in ("without_evaluations", "with_compiled_evaluations") for b in ("sqp", "stage1")},
     }
     print(json.dumps(summary, indent=1))
     if a.json:

@@ -18,7 +18,14 @@
 //! - `hess SIGMA Y... X...`: the lower-triangle Hessian values of `SIGMA f +
 //!   Y'c` in its structure's order;
 //! - `sqp NAME`: the SQP from that start with the default settings: status,
-//!   iterations, objective, its own wall time in seconds.
+//!   iterations, objective, its own wall time in seconds;
+//! - `stage1`: the whole of stage one as `cargo xtask optimize` runs it
+//!   (the SQP from every start of the multi-start, in parallel, the best
+//!   kept): the best start's status, iterations and objective, the wall
+//!   time in seconds, then the best start's label;
+//! - `clock`: the seconds spent computing the replies to `eval` and `hess`
+//!   since the last `clock` (the compiled functions' share of another
+//!   solver's time, without the pipe and the text), and how many there were.
 //!
 //! `cargo run --release -p experiments --example gait_nlp_server [-- SPEED]`
 
@@ -95,6 +102,7 @@ fn main() -> Result<(), String> {
     let mut hel: Vec<HessianElement> =
         elements.iter().map(|v| HessianElement { vars: v.clone(), values: vec![0.0; v.len() * v.len()] }).collect();
     let mut ev = Evaluation::new(n, m_e + m_i, jac.len());
+    let (mut evaluation_seconds, mut evaluations) = (0.0, 0usize);
     let stdin = std::io::stdin();
     let mut out = std::io::stdout().lock();
     for line in stdin.lock().lines() {
@@ -117,7 +125,10 @@ fn main() -> Result<(), String> {
             }
             "hessian_structure" => Ok(format!("{}\n{}", indices(&pattern.rows), indices(&pattern.cols))),
             "eval" => numbers(args).map(|x| {
+                let t0 = Instant::now();
                 tr.evaluate(&x, &mut ev);
+                evaluation_seconds += t0.elapsed().as_secs_f64();
+                evaluations += 1;
                 let mut v = vec![ev.objective];
                 v.extend(&ev.gradient);
                 v.extend(&ev.constraints);
@@ -129,6 +140,7 @@ fn main() -> Result<(), String> {
                 if v.len() != 1 + m + n {
                     return Err(format!("hess SIGMA Y({m}) X({n}): {} numbers", v.len()));
                 }
+                let t0 = Instant::now();
                 tr.hessian(&v[1 + m..], v[0], &v[1..1 + m], &mut hel);
                 let mut h = vec![0.0; pattern.rows.len()];
                 for (el, slots) in hel.iter().zip(&pattern.slots) {
@@ -136,6 +148,8 @@ fn main() -> Result<(), String> {
                         h[slot] += el.values[k];
                     }
                 }
+                evaluation_seconds += t0.elapsed().as_secs_f64();
+                evaluations += 1;
                 Ok(words(&h))
             }),
             "sqp" => args.first().ok_or("sqp NAME".to_string()).and_then(|s| start(s)).and_then(|w0| {
@@ -144,6 +158,19 @@ fn main() -> Result<(), String> {
                     .map_err(|e| e.to_string())?;
                 Ok(format!("{} {} {:e} {:e}", sol.status, sol.iterations, sol.objective, t0.elapsed().as_secs_f64()))
             }),
+            "stage1" => {
+                let t0 = Instant::now();
+                pipeline::multi_start_collocation(&robot, &cfg).map_err(|e| e.to_string()).map(|one| {
+                    let seconds = t0.elapsed().as_secs_f64();
+                    let s = &one.sqp;
+                    format!("{} {} {:e} {seconds:e} {}", s.status, s.iterations, s.objective, one.record.start)
+                })
+            }
+            "clock" => {
+                let reply = format!("{evaluation_seconds:e} {evaluations}");
+                (evaluation_seconds, evaluations) = (0.0, 0);
+                Ok(reply)
+            }
             _ => Err(format!("unknown request {verb}")),
         };
         let text = reply.unwrap_or_else(|e| format!("error {e}"));
