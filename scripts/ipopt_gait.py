@@ -28,7 +28,8 @@ import tempfile
 import numpy as np
 import cyipopt
 
-from nlp_client import PipedNlp, Server, floats, ints, write_json
+from nlp_client import PipedNlp, Server, floats, ints
+from results_json import write_json
 
 INF = 2e19
 

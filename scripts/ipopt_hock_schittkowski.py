@@ -21,7 +21,8 @@ import sys
 import numpy as np
 import cyipopt
 
-from nlp_client import PipedNlp, Server, floats, write_json
+from nlp_client import PipedNlp, Server, floats
+from results_json import write_json
 
 INF = 2e19
 

@@ -71,12 +71,3 @@ class PipedNlp:
     def intermediate(self, alg_mod, iter_count, *args):
         self.iterations = iter_count
         return True
-
-
-def write_json(path, document):
-    """`document` with `schema_version: 1`, written atomically to `path`."""
-    import json
-    import os
-    with open(path + ".tmp", "w") as fh:
-        json.dump({"schema_version": 1, **document}, fh, indent=1)
-    os.replace(path + ".tmp", path)
