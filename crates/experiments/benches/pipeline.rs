@@ -3,7 +3,11 @@
 //! order) and the whole refinement at N = 100, a 10 s closed-loop simulation
 //! with the local-model controller, one decision of the lookahead library
 //! controller and a 10 s run with it. Run:
-//! `cargo bench -p experiments --bench pipeline`.
+//! `cargo bench -p experiments --bench pipeline`; with
+//! `PIPELINE_BENCH_CONFIG=FILE` (a `--config` TOML file of the command line)
+//! every row runs at that configuration instead of the default, e.g.
+//! `configs/l1-merit-proximal.toml` to compare with code whose defaults
+//! were those.
 
 use std::hint::black_box;
 
@@ -17,8 +21,20 @@ use nalgebra::SVector;
 use sim::{Policy, PolicyContext, SimSettings, Simulator};
 
 fn bench(c: &mut Criterion) {
-    let cfg = Config::default();
-    let robot = pipeline::robot(&cfg, cfg.cost.desired_speed, 0.0).expect("default config");
+    let cfg = match std::env::var_os("PIPELINE_BENCH_CONFIG") {
+        Some(path) => match std::fs::read_to_string(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|text| Config::from_toml(&text).map_err(|e| e.to_string()))
+        {
+            Ok(cfg) => cfg,
+            Err(e) => {
+                eprintln!("error: PIPELINE_BENCH_CONFIG {path:?}: {e}");
+                std::process::exit(2);
+            }
+        },
+        None => Config::default(),
+    };
+    let robot = pipeline::robot(&cfg, cfg.cost.desired_speed, 0.0).expect("a valid configuration");
     let guess = pipeline::initial_guess(&robot, &cfg);
 
     let mut g = c.benchmark_group("biped");

@@ -40,3 +40,20 @@ fn the_commented_default_is_the_default_and_comments_each_key() {
     assert!(text.contains("\"fallback\": Every point from the default guess"), "{text}");
     assert!(!text.contains("\\["), "rustdoc escapes left in the comments");
 }
+
+#[test]
+fn every_shipped_configuration_parses_and_differs_from_the_default() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .expect("the configs directory")
+        .map(|e| e.expect("an entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 3, "{files:?}");
+    for f in &files {
+        let text = std::fs::read_to_string(f).expect("readable");
+        let cfg = Config::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        assert_ne!(cfg, Config::default(), "{} sets nothing", f.display());
+    }
+}
