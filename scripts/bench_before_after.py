@@ -13,7 +13,9 @@ of the pairs' ratios, after / before.
 
 --filter is passed to every bench binary (criterion's name filter). A
 benchmark present at one commit only is listed with a dash. The JSON
-(schema_version 1) keeps every run's median in seconds. The worktrees and
+(schema_version 1) keeps every run's median in seconds and is rewritten
+after every bench binary, so a run that stops keeps what it measured
+(`rounds_done`: the rounds complete). The worktrees and
 their builds stay under --work and are reused by the next run (`git
 worktree remove` them when done). Progress goes to stderr.
 """
@@ -109,6 +111,9 @@ def main():
                     runs[w].setdefault(bench, []).append(v)
                     if bench not in order:
                         order.append(bench)
+                if a.json:
+                    write_json(a.json, {"commits": commits, "rounds": a.rounds, "rounds_done": r,
+                                        "filter": a.filter, "median_seconds": runs})
     print("| benchmark | before | after | ratio |\n|---|---|---|---|")
     for bench in order:
         b, f = runs["before"].get(bench, []), runs["after"].get(bench, [])
@@ -117,7 +122,8 @@ def main():
         ratio = f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})" if ratios else "-"
         print(f"| {bench} | {cells[0]} | {cells[1]} | {ratio} |")
     if a.json:
-        write_json(a.json, {"commits": commits, "rounds": a.rounds, "filter": a.filter, "median_seconds": runs})
+        write_json(a.json, {"commits": commits, "rounds": a.rounds, "rounds_done": a.rounds,
+                            "filter": a.filter, "median_seconds": runs})
 
 
 if __name__ == "__main__":
