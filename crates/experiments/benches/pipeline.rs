@@ -4,7 +4,7 @@
 //! with the local-model controller, one decision of the lookahead library
 //! controller and a 10 s run with it. Run:
 //! `cargo bench -p experiments --bench pipeline`; with
-//! `PIPELINE_BENCH_CONFIG=FILE` (a `--config` TOML file of the command line)
+//! `PIPELINE_BENCH_CONFIG=FILE` (what `--config` takes: a TOML file or an artifact)
 //! every row runs at that configuration instead of the default, e.g.
 //! `configs/l1-merit-proximal.toml` to compare with code whose defaults
 //! were those.
@@ -13,7 +13,6 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use ddp::DdpSettings;
-use experiments::config::Config;
 use experiments::evaluate::{Controller, lookahead_controller, policy};
 use experiments::library::LibraryFile;
 use experiments::pipeline;
@@ -21,19 +20,11 @@ use nalgebra::SVector;
 use sim::{Policy, PolicyContext, SimSettings, Simulator};
 
 fn bench(c: &mut Criterion) {
-    let cfg = match std::env::var_os("PIPELINE_BENCH_CONFIG") {
-        Some(path) => match std::fs::read_to_string(&path)
-            .map_err(|e| e.to_string())
-            .and_then(|text| Config::from_toml(&text).map_err(|e| e.to_string()))
-        {
-            Ok(cfg) => cfg,
-            Err(e) => {
-                eprintln!("error: PIPELINE_BENCH_CONFIG {path:?}: {e}");
-                std::process::exit(2);
-            }
-        },
-        None => Config::default(),
-    };
+    let path = std::env::var_os("PIPELINE_BENCH_CONFIG").map(std::path::PathBuf::from);
+    let cfg = experiments::load_config(path.as_deref()).unwrap_or_else(|e| {
+        eprintln!("error: PIPELINE_BENCH_CONFIG: {e}");
+        std::process::exit(2);
+    });
     let robot = pipeline::robot(&cfg, cfg.cost.desired_speed, 0.0).expect("a valid configuration");
     let guess = pipeline::initial_guess(&robot, &cfg);
 

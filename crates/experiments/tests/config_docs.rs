@@ -52,8 +52,7 @@ fn every_shipped_configuration_parses_and_differs_from_the_default() {
     files.sort();
     assert!(files.len() >= 3, "{files:?}");
     for f in &files {
-        let text = std::fs::read_to_string(f).expect("readable");
-        let cfg = Config::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let cfg = experiments::load_config(Some(f)).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         assert_ne!(cfg, Config::default(), "{} sets nothing", f.display());
     }
 }
