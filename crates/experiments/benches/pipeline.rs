@@ -2,7 +2,8 @@
 //! the N = 20 gait solve, one DDP iteration (Gauss-Newton and full second
 //! order) and the whole refinement at N = 100, a 10 s closed-loop simulation
 //! with the local-model controller, one decision of the lookahead library
-//! controller and a 10 s run with it. Run:
+//! controller and a 10 s run with it (whether each closed-loop run walks
+//! the 10 s or falls, and when, is printed on stderr). Run:
 //! `cargo bench -p experiments --bench pipeline`; with
 //! `PIPELINE_BENCH_CONFIG=FILE` (what `--config` takes: a TOML file or an artifact)
 //! every row runs at that configuration instead of the default, e.g.
@@ -96,6 +97,8 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("closed loop");
     g.sample_size(30);
     for ctl in [Controller::Proposed, Controller::ProposedScaled, Controller::Pd] {
+        let run = sim.run(&mut *policy(&file, &cfg, ctl).expect("valid models"), &x0, 10.0, &[]);
+        report_outcome(ctl.name(), &run.outcome, run.final_time);
         g.bench_function(format!("10 s at 1 ms, {} controller, no recording", ctl.name()), |b| {
             b.iter(|| {
                 let mut p = policy(&file, &cfg, ctl).expect("valid models");
@@ -124,6 +127,8 @@ fn bench(c: &mut Criterion) {
             black_box(la.control(0.0, &x0, &PolicyContext { time_since_event: 0.0, events }))
         })
     });
+    let run = sim.run(&mut lookahead_controller(&lib, &file, &cfg, 0.0).expect("valid library"), &x0, 10.0, &[]);
+    report_outcome("lookahead library", &run.outcome, run.final_time);
     g.bench_function("10 s at 1 ms, lookahead library controller over 7 gaits, no recording", |b| {
         b.iter(|| {
             let mut p = lookahead_controller(&lib, &file, &cfg, 0.0).expect("valid library");
@@ -131,6 +136,15 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.finish();
+}
+
+/// Whether a timed closed-loop run walks its 10 s (a run that falls is
+/// timed to its fall), on stderr beside criterion's rows.
+fn report_outcome(controller: &str, outcome: &sim::Outcome, end: f64) {
+    match outcome.reason() {
+        None => eprintln!("closed loop, {controller} controller: walks the 10 s"),
+        Some(reason) => eprintln!("closed loop, {controller} controller: ends at {end:.3} s ({reason})"),
+    }
 }
 
 criterion_group!(benches, bench);
