@@ -1,6 +1,6 @@
-//! The lookahead library controller's predictions at a coarser simulator
-//! step (`library.lookahead_dt`): from the orbit start and from pushed
-//! states, a prediction on the controller's sample grid ends where the one
+//! The lookahead library controller's predictions at one simulator step per
+//! sample of the gait's grid (`library.lookahead_steps_per_sample = 1`): from
+//! the orbit start and from pushed states, such a prediction ends where the one
 //! at the plant's 1 ms step does, to well below the distance between
 //! neighbouring gaits' orbit starts, which the choice between gaits compares,
 //! and to a thousandth of its score.
@@ -27,7 +27,7 @@ fn a_prediction_on_the_sample_grid_scores_as_the_one_at_the_plant_step() {
     };
     let grid = r.file.period / cfg.ddp.grid as f64;
     let mut coarse_cfg = cfg.clone();
-    coarse_cfg.library.lookahead_dt = grid;
+    coarse_cfg.library.lookahead_steps_per_sample = 1;
     let fine = lookahead_controller(&lib, &r.file, cfg, 0.0).expect("a valid library");
     let coarse = lookahead_controller(&lib, &r.file, &coarse_cfg, 0.0).expect("a valid library");
     // 0.065: the scaled distance between neighbouring flat gaits' orbit starts

@@ -779,6 +779,12 @@ impl<const NX: usize, const NU: usize> LibraryController<NX, NU> {
         self.gait_dt.len()
     }
 
+    /// Grid step of gait `g` \[s\]: the interval between its models, at which
+    /// the controller samples while walking it.
+    pub fn gait_dt(&self, g: usize) -> f64 {
+        self.gait_dt[g]
+    }
+
     /// Period of gait `g` \[s\] (its grid step times its number of models).
     pub fn gait_period(&self, g: usize) -> f64 {
         self.gait_dt[g] * (self.gait_start[g + 1] - self.gait_start[g]) as f64
@@ -1046,8 +1052,11 @@ pub struct LookaheadLibrary<Sys: hybrid_core::SimulationModel<NX, NU>, const NX:
     step_check: Option<StepCheck<NX, NU, Sys::Frame>>,
     step_watch: Option<StepCheck<NX, NU, Sys::Frame>>,
     redecide_threshold: Option<f64>,
-    plan: Option<(f64, Vec<SVector<f64, NX>>)>,
+    /// The chosen gait's prediction: its start (time since the event), its
+    /// simulator step and its states at those steps.
+    plan: Option<(f64, f64, Vec<SVector<f64, NX>>)>,
     preference: Option<(Vec<usize>, f64)>,
+    steps_per_sample: usize,
 }
 
 /// One gait choice of [`LookaheadLibrary`].
@@ -1112,6 +1121,7 @@ where
             redecide_threshold: None,
             plan: None,
             preference: None,
+            steps_per_sample: 0,
         })
     }
 
@@ -1169,6 +1179,30 @@ where
         Ok(self)
     }
 
+    /// Simulate each gait's prediction at `k` steps per sample of that
+    /// gait's grid ([`LibraryController::gait_dt`] / `k`) instead of at the
+    /// simulator step of the settings (`k` = 0, the default): the control
+    /// is held between samples, and a prediction that starts on the grid (at
+    /// an impact, or at a sample) then steps from sample to sample. Refused
+    /// when a gait's step fails [`SimSettings::validate`].
+    pub fn steps_per_sample(mut self, k: usize) -> Result<Self, Error> {
+        for g in (0..self.applied.num_gaits()).filter(|_| k > 0) {
+            SimSettings { dt: self.applied.gait_dt(g) / k as f64, ..self.settings }
+                .validate()
+                .map_err(|e| Error::Invalid(format!("gait {g} at {k} steps per sample: {e}")))?;
+        }
+        self.steps_per_sample = k;
+        Ok(self)
+    }
+
+    /// The simulator settings of gait `g`'s predictions.
+    fn prediction_settings(&self, g: usize) -> SimSettings {
+        match self.steps_per_sample {
+            0 => self.settings,
+            k => SimSettings { dt: self.applied.gait_dt(g) / k as f64, ..self.settings },
+        }
+    }
+
     /// Hysteresis (>= 1; default 1): see the type's docs.
     pub fn switch_margin(mut self, margin: f64) -> Result<Self, Error> {
         if !(margin.is_finite() && margin >= 1.0) {
@@ -1201,7 +1235,7 @@ where
         time_since_event: f64,
         watched: bool,
     ) -> (f64, bool, Vec<SVector<f64, NX>>, bool) {
-        let Ok(sim) = Simulator::new(&self.system, self.settings) else {
+        let Ok(sim) = Simulator::new(&self.system, self.prediction_settings(g)) else {
             return (f64::INFINITY, false, Vec::new(), false);
         };
         let horizon = self.horizon_periods * self.applied.gait_period(g);
@@ -1251,7 +1285,8 @@ where
             (None, Some(b), Some(prev)) if scores[prev] <= self.margin * self.margin * scores[b] => Some(prev),
             (None, b, _) => b,
         };
-        self.plan = choice.map(|g| (ctx.time_since_event, std::mem::take(&mut predicted[g].2)));
+        self.plan =
+            choice.map(|g| (ctx.time_since_event, self.prediction_settings(g).dt, std::mem::take(&mut predicted[g].2)));
         self.decisions.push(LookaheadDecision {
             events: ctx.events,
             time_since_event: ctx.time_since_event,
@@ -1265,8 +1300,8 @@ where
     /// `time_since_event` (linear between the simulator's steps); `None`
     /// without a plan or past its end.
     fn deviation(&self, x: &SVector<f64, NX>, time_since_event: f64) -> Option<f64> {
-        let (t0, states) = self.plan.as_ref()?;
-        let s = (time_since_event - t0) / self.settings.dt;
+        let (t0, dt, states) = self.plan.as_ref()?;
+        let s = (time_since_event - t0) / dt;
         let k = s.floor();
         if !(k >= 0.0) || k as usize + 1 >= states.len() {
             return None;

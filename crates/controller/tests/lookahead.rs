@@ -113,15 +113,26 @@ fn it_decides_again_within_a_step_only_when_the_state_leaves_the_prediction() {
     let ball = BouncingBall::default();
     let x0 = vector![1.0, 0.0];
     let gaits = || vec![gait(0.0, take_off_speed(&ball, 0.0, 1.0)), gait(2.0, 2.0)];
-    for (plant_gravity, mid_step) in [(ball.gravity, false), (ball.gravity + 1.0, true)] {
+    // predicted at the settings' 1 ms (k = 0) and at 50 ms (k = 10 steps per 0.5 s sample)
+    for (plant_gravity, mid_step, k) in [
+        (ball.gravity, false, 0),
+        (ball.gravity + 1.0, true, 0),
+        (ball.gravity, false, 10),
+        (ball.gravity + 1.0, true, 10),
+    ] {
         let plant = BouncingBall { gravity: plant_gravity, ..ball };
         let sim = Simulator::new(&plant, SimSettings { max_time_without_event: f64::INFINITY, ..Default::default() })
             .unwrap();
-        let mut la = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().redecide(Some(0.05)).unwrap();
+        let mut la = LookaheadLibrary::new(library(gaits()), ball, settings())
+            .unwrap()
+            .redecide(Some(0.05))
+            .unwrap()
+            .steps_per_sample(k)
+            .unwrap();
         let run = sim.run(&mut la, &x0, 2.0, &[]);
         assert!(run.events.len() >= 2);
         let within = la.decisions.iter().filter(|d| d.time_since_event > 0.0).count();
-        assert_eq!(within > 0, mid_step, "gravity {plant_gravity}: {:?}", la.decisions);
+        assert_eq!(within > 0, mid_step, "gravity {plant_gravity}, k = {k}: {:?}", la.decisions);
         // one decision at the start and at every event, plus the mid-step ones
         assert_eq!(la.decisions.len(), run.events.len() + 1 + within);
     }
@@ -195,4 +206,38 @@ fn a_step_watch_stops_failing_predictions_and_leaves_the_decisions_alone() {
         // two steps fail at 3.5 (one passes), all three at 1.0 (then simulated again for their scores)
         assert_eq!(stopped.load(Ordering::Relaxed), if limit > 3.0 { 2 } else { 3 }, "limit {limit}");
     }
+}
+
+#[test]
+fn predictions_at_steps_per_sample_of_the_grid_land_where_the_closed_form_does() {
+    let ball = BouncingBall::default();
+    let (h, x0) = (1.0, vector![1.0, 0.0]);
+    let v0 = take_off_speed(&ball, 0.0, h);
+    let v5 = take_off_speed(&ball, 5.0, h);
+    let gaits = || vec![gait(0.0, v0), gait(5.0, 1.0)];
+    // gait 1's control 5 leaves an acceleration g - 5
+    let landing = (2.0 * h / (ball.gravity - 5.0)).sqrt();
+    // gait 1 lands at (0, v5), nearest to gait 0's start (0, v0)
+    let expected = (v0 - v5).powi(2).min((1.0 - v5).powi(2));
+    // 0: the settings' 1 ms; 10 and 5: the 0.5 s grid step / k
+    for (k, dt) in [(0, 1e-3), (10, DT / 10.0), (5, DT / 5.0)] {
+        let la = LookaheadLibrary::new(library(gaits()), ball, settings())
+            .unwrap()
+            .redecide(Some(0.05))
+            .unwrap()
+            .steps_per_sample(k)
+            .unwrap();
+        let (score, passes, states) = la.predict(1, &x0, 0.0);
+        assert!(passes);
+        assert!((score - expected).abs() < 1e-9, "k = {k}: {score} vs {expected}");
+        assert_eq!(
+            states.len(),
+            (landing / dt).ceil() as usize,
+            "k = {k}: one recorded state per step before the impact"
+        );
+        assert!(la.predict(0, &x0, 0.0).0 < 1e-12, "k = {k}: gait 0 lands on its own start");
+    }
+    // 0.5 s (k = 1) is beyond the simulator's 0.1 s limit
+    let refused = LookaheadLibrary::new(library(gaits()), ball, settings()).unwrap().steps_per_sample(1);
+    assert!(refused.is_err_and(|e| e.to_string().contains("gait 0 at 1 steps per sample")));
 }

@@ -264,15 +264,16 @@ pub struct LibraryConfig {
     /// start, so that it returns to the nominal speed after a push; 0: the
     /// best-scored gait always. Default 0.
     pub lookahead_home: f64,
-    /// The simulator step of `library-lookahead`'s predictions \[s\]; 0:
-    /// the plant's (`simulation.dt`). Default 0. A prediction's RK4 steps
-    /// still end at the controller's samples and at the impact. Measured
-    /// with 0.0067 (`configs/lookahead-grid.toml`, about one step per sample
-    /// of the gait's grid): a decision takes 0.28 of the time and `evaluate
-    /// compare` 0.69; the predicted scores agree to about 1e-4 of
-    /// themselves, but the lookahead's decisions and results change
-    /// (RESULTS.md, "Beyond the paper").
-    pub lookahead_dt: f64,
+    /// `library-lookahead` simulates each gait's prediction at this many
+    /// steps per sample of that gait's grid (its models' interval, a period
+    /// / `ddp.grid`: 6.3 ms at 0.5 m/s; stage one's own RK4 steps are 7.9
+    /// ms); 0: at the plant's `simulation.dt`. Default 0. Measured with 1
+    /// (`configs/lookahead-grid.toml`): a decision takes 0.20 of the time and
+    /// `evaluate compare` 0.54; the predicted scores agree with the 1 ms ones
+    /// to about 1e-4 of themselves, but the lookahead's decisions and results
+    /// change, the feasible backward push from 38.7 to 21.2 N s (RESULTS.md,
+    /// "Beyond the paper").
+    pub lookahead_steps_per_sample: usize,
     /// How gaits are warm-started. Default `always`.
     pub continuation: Continuation,
 }
@@ -291,7 +292,7 @@ impl Default for LibraryConfig {
             lookahead_contact: true,
             lookahead_redecide: 0.05,
             lookahead_home: 0.0,
-            lookahead_dt: 0.0,
+            lookahead_steps_per_sample: 0,
             continuation: Continuation::Always,
         }
     }
@@ -436,12 +437,6 @@ impl Config {
         range("library.lookahead_home", l.lookahead_home, l.lookahead_home >= 0.0, ">= 0 (0: off)")?;
         range("library.lookahead_redecide", l.lookahead_redecide, l.lookahead_redecide >= 0.0, ">= 0 (0: off)")?;
         range("library.lookahead_margin", l.lookahead_margin, l.lookahead_margin >= 1.0, ">= 1")?;
-        range(
-            "library.lookahead_dt",
-            l.lookahead_dt,
-            (0.0..=0.1).contains(&l.lookahead_dt),
-            "in [0, 0.1] s (0: the plant's simulation.dt)",
-        )?;
         range(
             "library.interpolation_step",
             l.interpolation_step,

@@ -444,10 +444,9 @@ pub fn lookahead_controller(
     let robot = pipeline::robot(cfg, g.speed, slope_deg)?;
     let names = hybrid_core::SimulationModel::output_names(&robot.system);
     let contact = ContactTest::new(names, cfg).filter(|_| l.lookahead_contact);
-    let predicted =
-        if l.lookahead_dt > 0.0 { SimSettings { dt: l.lookahead_dt, ..cfg.simulation } } else { cfg.simulation };
-    let la = controller::LookaheadLibrary::new(lc, robot.system, predicted)
+    let la = controller::LookaheadLibrary::new(lc, robot.system, cfg.simulation)
         .and_then(|c| c.switch_margin(l.lookahead_margin))
+        .and_then(|c| c.steps_per_sample(l.lookahead_steps_per_sample))
         .and_then(|c| c.redecide((l.lookahead_redecide > 0.0).then_some(l.lookahead_redecide)))
         .and_then(|c| {
             if l.lookahead_home > 0.0 {
