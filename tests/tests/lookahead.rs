@@ -28,6 +28,10 @@ fn a_prediction_on_the_sample_grid_scores_as_the_one_at_the_plant_step() {
     let grid = r.file.period / cfg.ddp.grid as f64;
     let mut coarse_cfg = cfg.clone();
     coarse_cfg.library.lookahead_steps_per_sample = 1;
+    let mut too_fine = cfg.clone();
+    too_fine.library.lookahead_steps_per_sample = 1_000_000_000_000;
+    let refused = lookahead_controller(&lib, &r.file, &too_fine, 0.0).map(|_| ()).unwrap_err().to_string();
+    assert!(refused.contains("`library.lookahead_steps_per_sample` = 1000000000000"), "{refused}");
     let fine = lookahead_controller(&lib, &r.file, cfg, 0.0).expect("a valid library");
     let coarse = lookahead_controller(&lib, &r.file, &coarse_cfg, 0.0).expect("a valid library");
     // 0.065: the scaled distance between neighbouring flat gaits' orbit starts

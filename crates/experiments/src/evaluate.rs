@@ -446,7 +446,6 @@ pub fn lookahead_controller(
     let contact = ContactTest::new(names, cfg).filter(|_| l.lookahead_contact);
     let la = controller::LookaheadLibrary::new(lc, robot.system, cfg.simulation)
         .and_then(|c| c.switch_margin(l.lookahead_margin))
-        .and_then(|c| c.steps_per_sample(l.lookahead_steps_per_sample))
         .and_then(|c| c.redecide((l.lookahead_redecide > 0.0).then_some(l.lookahead_redecide)))
         .and_then(|c| {
             if l.lookahead_home > 0.0 {
@@ -459,6 +458,10 @@ pub fn lookahead_controller(
             }
         })
         .map_err(|e| crate::bad_input(e.to_string()))?;
+    let k = l.lookahead_steps_per_sample;
+    let la = la.steps_per_sample(k).map_err(|e| {
+        crate::bad_input(format!("config key `library.lookahead_steps_per_sample` = {k} is out of range: {e}"))
+    })?;
     Ok(if let Some(test) = contact {
         let grace = cfg.evaluation.contact_grace;
         la.step_check(std::sync::Arc::new(move |run| test.first_failure(run, grace).is_none()))
