@@ -14,17 +14,7 @@ use nalgebra::SVector;
 fn a_prediction_on_the_sample_grid_scores_as_the_one_at_the_plant_step() {
     let r = refined_gait(0.5);
     let cfg = &r.gait.cfg;
-    let lib = LibraryFile {
-        schema: "library/2".into(),
-        robot: r.file.robot.clone(),
-        speeds: vec![cfg.cost.desired_speed],
-        slopes: vec![0.0],
-        gaits: vec![r.file.clone()],
-        failures: Vec::new(),
-        seconds: 0.0,
-        config: String::new(),
-        created_unix: 0,
-    };
+    let lib = LibraryFile::repeated(&r.file, 1);
     let grid = r.file.period / cfg.ddp.grid as f64;
     let mut coarse_cfg = cfg.clone();
     coarse_cfg.library.lookahead_steps_per_sample = 1;

@@ -1186,12 +1186,12 @@ where
     /// an impact, or at a sample) then steps from sample to sample. Refused
     /// when a gait's step fails [`SimSettings::validate`].
     pub fn steps_per_sample(mut self, k: usize) -> Result<Self, Error> {
-        for g in (0..self.applied.num_gaits()).filter(|_| k > 0) {
-            SimSettings { dt: self.applied.gait_dt(g) / k as f64, ..self.settings }
+        self.steps_per_sample = k;
+        for g in 0..self.applied.num_gaits() {
+            self.prediction_settings(g)
                 .validate()
                 .map_err(|e| Error::Invalid(format!("gait {g} at {k} steps per sample: {e}")))?;
         }
-        self.steps_per_sample = k;
         Ok(self)
     }
 

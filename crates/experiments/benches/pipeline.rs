@@ -108,17 +108,7 @@ fn bench(c: &mut Criterion) {
     }
     // the lookahead library controller over 7 gaits (copies of this gait: a
     // decision costs one predicted step per gait whatever the gaits are)
-    let lib = LibraryFile {
-        schema: "library/2".into(),
-        robot: file.robot.clone(),
-        speeds: vec![cfg.cost.desired_speed],
-        slopes: vec![0.0],
-        gaits: vec![file.clone(); 7],
-        failures: Vec::new(),
-        seconds: 0.0,
-        config: String::new(),
-        created_unix: 0,
-    };
+    let lib = LibraryFile::repeated(&file, 7);
     let mut la = lookahead_controller(&lib, &file, &cfg, 0.0).expect("valid library");
     let mut events = 0;
     g.bench_function("one lookahead decision over 7 gaits (7 predicted steps, contact check)", |b| {

@@ -566,6 +566,25 @@ impl Grid {
     }
 }
 
+impl LibraryFile {
+    /// A library of `copies` copies of `gait` (at its speed and slope), e.g.
+    /// to time a library controller whatever its gaits are, or to compare it
+    /// with the single gait.
+    pub fn repeated(gait: &GaitFile, copies: usize) -> Self {
+        Self {
+            schema: LIBRARY_SCHEMA.into(),
+            robot: gait.robot.clone(),
+            speeds: vec![gait.speed],
+            slopes: vec![gait.slope_degrees],
+            gaits: vec![gait.clone(); copies],
+            failures: Vec::new(),
+            seconds: 0.0,
+            config: String::new(),
+            created_unix: 0,
+        }
+    }
+}
+
 /// Builds the library over `cfg.library.speeds` x `cfg.library.slopes`.
 pub fn build(cfg: &Config, rep: &dyn Reporter, checkpoints: Option<&Checkpoints>) -> crate::Result<LibraryFile> {
     let t0 = Instant::now();
