@@ -14,6 +14,13 @@
 //!   is in the old coordinates), and the rest of the step is integrated. An
 //!   event exactly at a step boundary is taken once: a crossing needs a
 //!   strictly positive guard at the start of a (sub)step.
+//! * A guard positive at both ends of a substep may have dipped below zero
+//!   inside it (a foot touching the ground and rising again between two
+//!   samples, likelier the longer the step). When the guard is within one
+//!   substep's change of zero (this substep's or the last one's) and its
+//!   rates along the flow (exact, by a dual number) fall at the start and
+//!   rise at the end, the minimum inside is searched by golden section; a
+//!   dip to zero or below brackets the first crossing, located as above.
 //! * Actuator limits belong to the model: every control a policy commands
 //!   passes through [`SimulationModel::saturate`] before it reaches the
 //!   plant; a run reports the commanded and the applied peaks and the time
@@ -54,7 +61,18 @@
 use nalgebra::SVector;
 use serde::Serialize;
 
+use hybrid_core::num_dual::Dual64;
 use hybrid_core::{InvalidSetting, Penetration, Rk4, SimulationModel};
+
+/// `d g(x(t)) / dt` along the flow `xdot` at `x`: the guard's directional
+/// derivative, exact by a dual number.
+fn guard_rate<Sys: SimulationModel<NX, NU>, const NX: usize, const NU: usize>(
+    sys: &Sys,
+    x: &SVector<f64, NX>,
+    xdot: &SVector<f64, NX>,
+) -> f64 {
+    sys.guard(&SVector::<Dual64, NX>::from_fn(|i, _| Dual64::new(x[i], xdot[i]))).eps
+}
 
 /// Errors of this crate (misuse only: a fall is an [`Outcome`], not an error).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -423,6 +441,7 @@ pub struct Checkpoint<const NX: usize, const NU: usize, Frame> {
     u: SVector<f64, NU>,
     saturated: bool,
     g0: f64,
+    g_rate: f64,
     fresh: bool,
     step: usize,
 }
@@ -606,6 +625,8 @@ impl<Sys> Simulator<'_, Sys> {
             run,
             // the guard at the current state, carried from step to step
             g0: self.sys.guard(&st.x),
+            // the guard's last change per second (unknown: infinite)
+            g_rate: f64::INFINITY,
             st,
             // the next sample time of a sampled policy (absolute), and the held control
             next_sample: None,
@@ -638,7 +659,8 @@ impl<Sys> Simulator<'_, Sys> {
         let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
         let nout = self.sys.output_names().len();
         let mut outbuf = vec![0.0; nout];
-        let Checkpoint { mut run, mut st, mut next_sample, mut u, mut saturated, mut g0, mut fresh, step } = from;
+        let Checkpoint { mut run, mut st, mut next_sample, mut u, mut saturated, mut g0, mut g_rate, mut fresh, step } =
+            from;
         let sample_after =
             |policy: &P, last_event: f64, t: f64| policy.next_sample(t - last_event).map(|s| last_event + s);
         // the policy's command, through the model's actuator limits
@@ -649,8 +671,8 @@ impl<Sys> Simulator<'_, Sys> {
                 run.peak_commanded_control = run.peak_commanded_control.max(uc.amax());
                 (ua, ua != uc)
             };
-        let checkpoint = |run, st: State<NX, Sys::Frame>, next_sample, u, saturated, g0, fresh, step| {
-            Reached::Checkpoint(Checkpoint { run, st, next_sample, u, saturated, g0, fresh, step })
+        let checkpoint = |run, st: State<NX, Sys::Frame>, next_sample, u, saturated, g0, g_rate, fresh, step| {
+            Reached::Checkpoint(Checkpoint { run, st, next_sample, u, saturated, g0, g_rate, fresh, step })
         };
         // the flow at the end of the last step (with its outputs in `carried_out`
         // when recording), computed with its guard for a step expected to
@@ -661,7 +683,7 @@ impl<Sys> Simulator<'_, Sys> {
             let t0 = k as f64 * dt;
             if stop_at == Some(k) {
                 st.t = t0;
-                return checkpoint(run, st, next_sample, u, saturated, g0, fresh, k);
+                return checkpoint(run, st, next_sample, u, saturated, g0, g_rate, fresh, k);
             }
             let t1 = ((k + 1) as f64 * dt).min(duration);
             st.t = t0;
@@ -729,8 +751,18 @@ impl<Sys> Simulator<'_, Sys> {
                 // the event of this substep: a located downward crossing at an
                 // enabled guard, or a penetration taken as the event
                 let mut event: Option<(f64, SVector<f64, NX>)> = None;
-                if g0 > 0.0 && g1 <= 0.0 {
-                    let s = self.locate(&st.x, &u, &force, h, (g0, g1), k1);
+                // a crossing, or a dip below the surface and back within the
+                // substep when the guard is within one substep's change of it
+                let bracket = if g0 > 0.0 && g1 <= 0.0 {
+                    Some((h, g1))
+                } else if g0 > 0.0 && g1 > 0.0 && g0.min(g1) <= (g1 - g0).abs().max(g_rate * h) {
+                    let f_end = carried.as_ref().map(|c| &c.3);
+                    self.dip(&st.x, &u, &force, h, k1, (&x_end, f_end))
+                } else {
+                    None
+                };
+                if let Some((b, gb)) = bracket {
+                    let s = self.locate(&st.x, &u, &force, b, (g0, gb), k1);
                     let xm = self.step(&st.x, &u, &force, s, k1);
                     if self.sys.guard_enabled(&xm) {
                         event = Some((s, xm));
@@ -772,6 +804,7 @@ impl<Sys> Simulator<'_, Sys> {
                     });
                     st.x = xp;
                     (g0, failure) = self.sys.guard_and_failure(&st.x);
+                    g_rate = f64::INFINITY;
                     fresh = true;
                     if st.events >= max_events && failure.is_none() {
                         return Reached::Ended(self.finish(run, st, Outcome::Completed));
@@ -793,6 +826,7 @@ impl<Sys> Simulator<'_, Sys> {
                     if g1 > 0.0 || (fresh && g1 <= 0.0 && !self.sys.guard_enabled(&st.x)) {
                         fresh = false;
                     }
+                    g_rate = (g1 - g0).abs() / h;
                     g0 = g1;
                 }
                 if let Some(reason) = failure {
@@ -809,7 +843,7 @@ impl<Sys> Simulator<'_, Sys> {
         }
         if stop_at.is_some_and(|k| k >= steps) {
             st.t = steps as f64 * dt;
-            return checkpoint(run, st, next_sample, u, saturated, g0, fresh, steps);
+            return checkpoint(run, st, next_sample, u, saturated, g0, g_rate, fresh, steps);
         }
         Reached::Ended(self.finish(run, st, Outcome::Completed))
     }
@@ -903,6 +937,63 @@ impl<Sys> Simulator<'_, Sys> {
 }
 
 impl<Sys> Simulator<'_, Sys> {
+    /// A dip of the guard below the surface and back inside a substep of
+    /// length `h` from `x` to `x_end` (the guard positive at both ends; the
+    /// flows at the ends `k1` and `f_end`, computed when not given): when
+    /// the guard's rates along the flow say it has a minimum inside (falling
+    /// at the start, rising at the end) and the guard is enabled at an end,
+    /// that minimum of
+    /// `s -> g(RK4(x, u, s))` is searched by golden section to the event
+    /// tolerance, stopping at the first `s` where the guard is at or below
+    /// zero. Returns that `s` and the guard there: a bracket for
+    /// [`Self::locate`].
+    fn dip<const NX: usize, const NU: usize>(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &Sys::Force,
+        h: f64,
+        k1: Option<&SVector<f64, NX>>,
+        (x_end, f_end): (&SVector<f64, NX>, Option<&SVector<f64, NX>>),
+    ) -> Option<(f64, f64)>
+    where
+        Sys: SimulationModel<NX, NU>,
+    {
+        let f0 = k1.copied().unwrap_or_else(|| self.sys.forced_flow(x, u, force));
+        if !(guard_rate(self.sys, x, &f0) < 0.0) {
+            return None;
+        }
+        let f1 = f_end.copied().unwrap_or_else(|| self.sys.forced_flow(x_end, u, force));
+        if !(guard_rate(self.sys, x_end, &f1) > 0.0) || !(self.sys.guard_enabled(x) || self.sys.guard_enabled(x_end)) {
+            return None;
+        }
+        let g = |s: f64| self.sys.guard(&self.step(x, u, force, s, k1));
+        let r = 0.5 * (5f64.sqrt() - 1.0);
+        let (mut a, mut b) = (0.0, h);
+        let (mut c, mut d) = (b - r * h, a + r * h);
+        let (mut gc, mut gd) = (g(c), g(d));
+        loop {
+            if gc <= 0.0 {
+                return Some((c, gc));
+            }
+            if gd <= 0.0 {
+                return Some((d, gd));
+            }
+            if !(b - a > self.settings.event_tolerance) {
+                return None;
+            }
+            if gc < gd {
+                (b, d, gd) = (d, c, gc);
+                c = b - r * (b - a);
+                gc = g(c);
+            } else {
+                (a, c, gc) = (c, d, gd);
+                d = a + r * (b - a);
+                gd = g(d);
+            }
+        }
+    }
+
     /// The first `s` in `[0, h]` at which the state `RK4(x, u, s)` is past
     /// the surface with its guard enabled (bisection to the event
     /// tolerance; 0 if it already is at `s = 0`), for a penetration taken

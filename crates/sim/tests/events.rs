@@ -112,6 +112,54 @@ fn events_next_to_a_step_boundary_are_taken_exactly_once() {
     }
 }
 
+/// A unit oscillator `p'' = -p` over a floor at `p = -depth`: started at
+/// rest at `p = 1` it follows `cos t`, so a floor just above its lowest point
+/// is passed below and back within `2 arccos(depth)` around `t = pi`. The
+/// floor bounces it back at half the speed.
+struct FloorOscillator {
+    depth: f64,
+}
+
+impl HybridSystem<2, 1> for FloorOscillator {
+    fn flow<S: Scalar>(&self, x: &SVector<S, 2>, _u: &SVector<S, 1>) -> SVector<S, 2> {
+        SVector::from([x[1], -x[0]])
+    }
+    fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
+        x[0] + self.depth
+    }
+    fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
+        SVector::from([x[0], x[1] * (-0.5)])
+    }
+}
+
+impl SimulationModel<2, 1> for FloorOscillator {
+    type Force = hybrid_core::NoForce;
+    type Frame = ();
+}
+
+fn floor_run(depth: f64, dt: f64) -> sim::Run<2, 1, ()> {
+    let sys = FloorOscillator { depth };
+    let settings = SimSettings { dt, max_time_without_event: f64::INFINITY, ..Default::default() };
+    Simulator::new(&sys, settings).unwrap().run(&mut ZeroControl, &vector![1.0, 0.0], 3.3, &[])
+}
+
+#[test]
+fn a_guard_that_dips_below_the_surface_and_back_within_one_step_is_an_event() {
+    // below the floor for 0.6 ms around t = pi, inside the 1 ms step from 3.141 s
+    let half: f64 = 3e-4;
+    let run = floor_run(half.cos(), 1e-3);
+    let expected = std::f64::consts::PI - half;
+    let step_start = (expected / 1e-3).floor() * 1e-3;
+    assert!(expected + 2.0 * half < step_start + 1e-3, "the dip must lie inside one step");
+    assert_eq!(run.events.len(), 1, "{:?}", run.outcome);
+    assert!((run.events[0].time - expected).abs() < 1e-9, "event at {} expected {expected}", run.events[0].time);
+    // the same crossing seen by steps short enough to end inside the dip
+    let fine = floor_run(half.cos(), 1e-4);
+    assert!((fine.events[0].time - run.events[0].time).abs() < 1e-9);
+    // a floor 1e-9 below the lowest point is never reached
+    assert!(floor_run(1.0 + 1e-9, 1e-3).events.is_empty());
+}
+
 #[test]
 fn open_loop_thrust_holds_the_ball() {
     let ball = BouncingBall::default();
@@ -264,10 +312,12 @@ fn bad_settings_are_refused() {
     assert!(e.to_string().contains("event_tolerance"));
 }
 
-/// The bouncing ball, counting its guard evaluations.
+/// The bouncing ball, counting its guard evaluations: values (`f64`) and,
+/// apart, rates along the flow (a dual number, twice the size).
 struct CountingBall {
     ball: BouncingBall,
     guards: std::sync::atomic::AtomicUsize,
+    rates: std::sync::atomic::AtomicUsize,
 }
 
 impl HybridSystem<2, 1> for CountingBall {
@@ -275,7 +325,8 @@ impl HybridSystem<2, 1> for CountingBall {
         self.ball.flow(x, u)
     }
     fn guard<S: Scalar>(&self, x: &SVector<S, 2>) -> S {
-        self.guards.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let count = if std::mem::size_of::<S>() == std::mem::size_of::<f64>() { &self.guards } else { &self.rates };
+        count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.ball.guard(x)
     }
     fn reset<S: Scalar>(&self, x: &SVector<S, 2>) -> SVector<S, 2> {
@@ -290,7 +341,7 @@ impl SimulationModel<2, 1> for CountingBall {
 
 #[test]
 fn event_location_closes_its_bracket_in_a_few_guard_evaluations() {
-    let counting = CountingBall { ball: BouncingBall::default(), guards: 0.into() };
+    let counting = CountingBall { ball: BouncingBall::default(), guards: 0.into(), rates: 0.into() };
     let settings = SimSettings { max_time_without_event: f64::INFINITY, record: false, ..Default::default() };
     let sim = Simulator::new(&counting, settings).unwrap();
     let run = sim.run(&mut ZeroControl, &vector![1.0, 0.0], 2.5, &[]);
@@ -304,6 +355,11 @@ fn event_location_closes_its_bracket_in_a_few_guard_evaluations() {
     let steps = 2500;
     let locate = counting.guards.load(std::sync::atomic::Ordering::Relaxed) - steps;
     assert!(locate <= 8 * run.events.len(), "{locate} guard evaluations for {} events", run.events.len());
+    // the test for a dip within a step takes the guard's rate only where the
+    // ball is within one step's fall of the ground (the step before each
+    // impact, the step after it), never on the way up or at the apex
+    let rates = counting.rates.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(rates <= 3 * run.events.len() + 1, "{rates} guard rates for {} events", run.events.len());
 }
 
 /// A toy walker whose "foot" height `y` falls at 1 m/s while its guard is
