@@ -917,6 +917,10 @@ impl<Sys> Simulator<'_, Sys> {
         while b - a > tol {
             let secant = b - gb * (b - a) / (gb - ga);
             let m = if secant.is_finite() { secant.clamp(a + 0.5 * tol, b - 0.5 * tol) } else { 0.5 * (a + b) };
+            if !(a < m && m < b) {
+                // the bracket is as narrow as the clock resolves (a tolerance below it)
+                break;
+            }
             let gm = g(m);
             if gm > 0.0 {
                 (a, ga) = (m, gm);
@@ -972,7 +976,9 @@ impl<Sys> Simulator<'_, Sys> {
         let (mut a, mut b) = (0.0, h);
         let (mut c, mut d) = (b - r * h, a + r * h);
         let (mut gc, mut gd) = (g(c), g(d));
-        loop {
+        // each iteration shrinks the bracket by r; the cap ends a search whose
+        // tolerance is below the step's floating-point resolution
+        for _ in 0..200 {
             if gc <= 0.0 {
                 return Some((c, gc));
             }
@@ -980,7 +986,7 @@ impl<Sys> Simulator<'_, Sys> {
                 return Some((d, gd));
             }
             if !(b - a > self.settings.event_tolerance) {
-                return None;
+                break;
             }
             if gc < gd {
                 (b, d, gd) = (d, c, gc);
@@ -992,6 +998,7 @@ impl<Sys> Simulator<'_, Sys> {
                 gd = g(d);
             }
         }
+        None
     }
 
     /// The first `s` in `[0, h]` at which the state `RK4(x, u, s)` is past
@@ -1019,6 +1026,9 @@ impl<Sys> Simulator<'_, Sys> {
         let (mut a, mut b) = (0.0, h);
         while b - a > self.settings.event_tolerance {
             let m = 0.5 * (a + b);
+            if !(a < m && m < b) {
+                break;
+            }
             if past(m) {
                 b = m;
             } else {

@@ -804,3 +804,27 @@ impl sim::Policy<2, 1> for Damping {
         Some(((time_since_event / 0.05 + 1e-9).floor() + 1.0) * 0.05)
     }
 }
+
+#[test]
+fn an_event_tolerance_below_the_clock_resolution_still_ends_each_location() {
+    let ball = BouncingBall::default();
+    let settings = SimSettings { event_tolerance: 1e-300, max_time_without_event: f64::INFINITY, ..Default::default() };
+    let run = Simulator::new(&ball, settings).unwrap().run(&mut ZeroControl, &vector![1.0, 0.0], 1.2, &[]);
+    let expected = bounce_times(1.0, &ball, 10);
+    assert_eq!(run.events.len(), expected.iter().filter(|t| **t < 1.2).count());
+    for (e, t) in run.events.iter().zip(&expected) {
+        assert!((e.time - t).abs() < 1e-9, "event at {} expected {t}", e.time);
+    }
+    let half: f64 = 3e-4;
+    let sys = FloorOscillator { depth: half.cos() };
+    let run = Simulator::new(&sys, settings).unwrap().run(&mut ZeroControl, &vector![1.0, 0.0], 3.3, &[]);
+    assert!((run.events[0].time - (std::f64::consts::PI - half)).abs() < 1e-9);
+}
+
+#[test]
+fn a_penetration_event_is_located_with_a_tolerance_below_the_clock_resolution() {
+    let sys = LateGuard { penetration: hybrid_core::Penetration::Event };
+    let settings = SimSettings { event_tolerance: 1e-300, max_time_without_event: f64::INFINITY, ..Default::default() };
+    let run = Simulator::new(&sys, settings).unwrap().run(&mut ZeroControl, &vector![0.2, -0.5], 0.7, &[]);
+    assert!((run.events[0].time - 0.5).abs() < 1e-9, "event at {}", run.events[0].time);
+}
