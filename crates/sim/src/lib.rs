@@ -895,7 +895,8 @@ impl<Sys> Simulator<'_, Sys> {
     /// bisection's 24 for a 1 ms step), each trial point kept at least half
     /// the tolerance inside the bracket so that it closes to the tolerance;
     /// a bisection step when the secant point is not finite (a non-finite
-    /// guard). Returns `b`.
+    /// guard), and an end when no trial point lies strictly inside the
+    /// bracket (a tolerance below the clock's resolution). Returns `b`.
     fn locate<const NX: usize, const NU: usize>(
         &self,
         x: &SVector<f64, NX>,
