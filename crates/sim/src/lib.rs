@@ -947,11 +947,10 @@ impl<Sys> Simulator<'_, Sys> {
     /// flows at the ends `k1` and `f_end`, computed when not given): when
     /// the guard's rates along the flow say it has a minimum inside (falling
     /// at the start, rising at the end) and the guard is enabled at an end,
-    /// that minimum of
-    /// `s -> g(RK4(x, u, s))` is searched by golden section to the event
-    /// tolerance, stopping at the first `s` where the guard is at or below
-    /// zero. Returns that `s` and the guard there: a bracket for
-    /// [`Self::locate`].
+    /// that minimum of `s -> g(RK4(x, u, s))` is searched by golden section
+    /// to the event tolerance, stopping at the first `s` where the guard is
+    /// at or below zero. Returns that `s` and the guard there: a bracket
+    /// for [`Self::locate`].
     fn dip<const NX: usize, const NU: usize>(
         &self,
         x: &SVector<f64, NX>,
