@@ -138,9 +138,40 @@ impl SimulationModel<2, 1> for FloorOscillator {
 }
 
 fn floor_run(depth: f64, dt: f64) -> sim::Run<2, 1, ()> {
+    floor_run_from(depth, dt, 0.0)
+}
+
+/// The oscillator started at the phase `phase` of `cos t` (`p = cos(t + phase)`).
+fn floor_run_from(depth: f64, dt: f64, phase: f64) -> sim::Run<2, 1, ()> {
     let sys = FloorOscillator { depth };
     let settings = SimSettings { dt, max_time_without_event: f64::INFINITY, ..Default::default() };
-    Simulator::new(&sys, settings).unwrap().run(&mut ZeroControl, &vector![1.0, 0.0], 3.3, &[])
+    let x0 = vector![phase.cos(), -phase.sin()];
+    Simulator::new(&sys, settings).unwrap().run(&mut ZeroControl, &x0, 3.3, &[])
+}
+
+#[test]
+fn generated_floors_are_reached_at_the_first_touch_whatever_the_step() {
+    // dips of 2 ms to 0.6 s (half-widths 1e-3 to 0.3 rad, depths 5e-7 to
+    // 0.045) against steps of 0.1 to 20 ms, from phases 0 to 1 rad: inside
+    // one step or spanning several, the first touch at pi - w - phase (to
+    // the RK4 error, below 1e-7 s here); a floor 1e-6 to 1e-2 beyond the
+    // lowest point is never reached
+    let config = proptest::test_runner::Config { cases: 300, failure_persistence: None, ..Default::default() };
+    let seed = proptest::test_runner::TestRng::from_seed(proptest::test_runner::RngAlgorithm::ChaCha, &[7; 32]);
+    let mut runner = proptest::test_runner::TestRunner::new_with_rng(config, seed);
+    let cases = (1e-3..0.3f64, 1e-4..2e-2f64, 0.0..1.0f64, 1e-6..1e-2f64);
+    runner
+        .run(&cases, |(w, dt, phase, beyond)| {
+            let run = floor_run_from(w.cos(), dt, phase);
+            let expected = std::f64::consts::PI - w - phase;
+            proptest::prop_assert!(!run.events.is_empty(), "no event: w {w}, dt {dt}, phase {phase}");
+            let t = run.events[0].time;
+            proptest::prop_assert!((t - expected).abs() < 1e-6, "event at {t}, expected {expected} (w {w}, dt {dt})");
+            let missed = floor_run_from(1.0 + beyond, dt, phase);
+            proptest::prop_assert!(missed.events.is_empty(), "a floor {beyond} beyond reach, dt {dt}");
+            Ok(())
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
 }
 
 #[test]
