@@ -731,7 +731,8 @@ impl<Sys> Simulator<'_, Sys> {
                 let force = push_force(pushes, st.t);
                 let h = tb - st.t;
                 let k1 = slope.as_ref().filter(|(x, v, f, _)| *x == st.x && *v == u && *f == force).map(|s| &s.3);
-                let x_end = self.step(&st.x, &u, &force, h, k1);
+                let start = SubstepStart { x: &st.x, u: &u, force: &force, k1 };
+                let x_end = self.step(&start, h);
                 // the next step starts at x_end with this control and force
                 // unless an event, a sample or a push boundary comes first
                 let next_t0 = (k + 1) as f64 * dt;
@@ -757,13 +758,13 @@ impl<Sys> Simulator<'_, Sys> {
                     Some((h, g1))
                 } else if g0 > 0.0 && g1 > 0.0 && g0.min(g1) <= (g1 - g0).abs().max(g_rate * h) {
                     let f_end = carried.as_ref().map(|c| &c.3);
-                    self.dip(&st.x, &u, &force, h, k1, (&x_end, f_end))
+                    self.dip(&start, h, (&x_end, f_end))
                 } else {
                     None
                 };
                 if let Some((b, gb)) = bracket {
-                    let s = self.locate(&st.x, &u, &force, b, (g0, gb), k1);
-                    let xm = self.step(&st.x, &u, &force, s, k1);
+                    let s = self.locate(&start, b, (g0, gb));
+                    let xm = self.step(&start, s);
                     if self.sys.guard_enabled(&xm) {
                         event = Some((s, xm));
                     }
@@ -781,8 +782,8 @@ impl<Sys> Simulator<'_, Sys> {
                             return Reached::Ended(self.finish(run, st, Outcome::Penetration { time, reason }));
                         }
                         Penetration::Event => {
-                            let s = self.locate_enabling(&st.x, &u, &force, h, k1);
-                            event = Some((s, self.step(&st.x, &u, &force, s, k1)));
+                            let s = self.locate_enabling(&start, h);
+                            event = Some((s, self.step(&start, s)));
                         }
                     }
                 }
@@ -863,17 +864,16 @@ impl<Sys> Simulator<'_, Sys> {
         run
     }
 
+    /// The RK4 step of length `h` from `start`.
     fn step<const NX: usize, const NU: usize>(
         &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        force: &Sys::Force,
+        start: &SubstepStart<'_, NX, NU, Sys::Force>,
         h: f64,
-        k1: Option<&SVector<f64, NX>>,
     ) -> SVector<f64, NX>
     where
         Sys: SimulationModel<NX, NU>,
     {
+        let SubstepStart { x, u, force, k1 } = *start;
         if *force == Sys::Force::default() {
             return match k1 {
                 Some(k1) => self.rk4.step_state_from(self.sys, x, u, h, k1),
@@ -899,18 +899,15 @@ impl<Sys> Simulator<'_, Sys> {
     /// bracket (a tolerance below the clock's resolution). Returns `b`.
     fn locate<const NX: usize, const NU: usize>(
         &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        force: &Sys::Force,
+        start: &SubstepStart<'_, NX, NU, Sys::Force>,
         h: f64,
         (g_start, g_end): (f64, f64),
-        k1: Option<&SVector<f64, NX>>,
     ) -> f64
     where
         Sys: SimulationModel<NX, NU>,
     {
         let tol = self.settings.event_tolerance;
-        let g = |s: f64| self.sys.guard(&self.step(x, u, force, s, k1));
+        let g = |s: f64| self.sys.guard(&self.step(start, s));
         let (mut a, mut b) = (0.0, h);
         let (mut ga, mut gb) = (g_start, g_end);
         // which end the previous trial point replaced (Illinois halves the other's value)
@@ -953,16 +950,14 @@ impl<Sys> Simulator<'_, Sys> {
     /// for [`Self::locate`].
     fn dip<const NX: usize, const NU: usize>(
         &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        force: &Sys::Force,
+        start: &SubstepStart<'_, NX, NU, Sys::Force>,
         h: f64,
-        k1: Option<&SVector<f64, NX>>,
         (x_end, f_end): (&SVector<f64, NX>, Option<&SVector<f64, NX>>),
     ) -> Option<(f64, f64)>
     where
         Sys: SimulationModel<NX, NU>,
     {
+        let SubstepStart { x, u, force, k1 } = *start;
         let f0 = k1.copied().unwrap_or_else(|| self.sys.forced_flow(x, u, force));
         if !(guard_rate(self.sys, x, &f0) < 0.0) {
             return None;
@@ -971,7 +966,7 @@ impl<Sys> Simulator<'_, Sys> {
         if !(guard_rate(self.sys, x_end, &f1) > 0.0) || !(self.sys.guard_enabled(x) || self.sys.guard_enabled(x_end)) {
             return None;
         }
-        let g = |s: f64| self.sys.guard(&self.step(x, u, force, s, k1));
+        let g = |s: f64| self.sys.guard(&self.step(start, s));
         let r = 0.5 * (5f64.sqrt() - 1.0);
         let (mut a, mut b) = (0.0, h);
         let (mut c, mut d) = (b - r * h, a + r * h);
@@ -1007,17 +1002,14 @@ impl<Sys> Simulator<'_, Sys> {
     /// as the event.
     fn locate_enabling<const NX: usize, const NU: usize>(
         &self,
-        x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
-        force: &Sys::Force,
+        start: &SubstepStart<'_, NX, NU, Sys::Force>,
         h: f64,
-        k1: Option<&SVector<f64, NX>>,
     ) -> f64
     where
         Sys: SimulationModel<NX, NU>,
     {
         let past = |s: f64| {
-            let y = self.step(x, u, force, s, k1);
+            let y = self.step(start, s);
             self.sys.guard(&y) <= 0.0 && self.sys.guard_enabled(&y)
         };
         if past(0.0) {
@@ -1037,6 +1029,18 @@ impl<Sys> Simulator<'_, Sys> {
         }
         b
     }
+}
+
+/// Where a substep starts: the state, the held control, the push force
+/// and, when known, the flow there (the first RK4 slope). Steps of any
+/// length from it are [`Simulator::step`]'s, the event searches' trial
+/// points among them.
+#[derive(Clone, Copy)]
+struct SubstepStart<'a, const NX: usize, const NU: usize, F> {
+    x: &'a SVector<f64, NX>,
+    u: &'a SVector<f64, NU>,
+    force: &'a F,
+    k1: Option<&'a SVector<f64, NX>>,
 }
 
 /// A state, the control and force there, and the flow: a step's first slope.
