@@ -19,7 +19,9 @@ impl Policy<NX, NU> for Constant {
 fn a_controller_commanding_1000_n_m_gets_300_n_m_at_the_plant() {
     let robot = Biped::default();
     assert_eq!(robot.torque_limit(), 300.0);
-    let sim = Simulator::new(&robot, SimSettings::default()).unwrap();
+    // the pinned-foot model: 300 N m on every joint breaks the physical limits at once
+    let settings = SimSettings { physical_limits: false, ..SimSettings::default() };
+    let sim = Simulator::new(&robot, settings).unwrap();
     let x0 = SVector::<f64, 10>::from([0.1, 0.3, -0.2, 0.2, -0.4, 0.5, -0.5, 0.2, 0.0, 0.0]);
     let command = SVector::<f64, 5>::from([1000.0, -1000.0, 1000.0, 150.0, -1000.0]);
     let applied = SVector::<f64, 5>::from([300.0, -300.0, 300.0, 150.0, -300.0]);
@@ -39,7 +41,7 @@ fn a_controller_commanding_1000_n_m_gets_300_n_m_at_the_plant() {
     assert_eq!(direct.saturated_time, 0.0);
     // a higher limit lets more through
     let strong = Biped::default().with_torque_limit(2000.0).unwrap();
-    let run = Simulator::new(&strong, SimSettings::default()).unwrap().run(&mut Constant(command), &x0, horizon, &[]);
+    let run = Simulator::new(&strong, settings).unwrap().run(&mut Constant(command), &x0, horizon, &[]);
     assert_eq!(run.controls[0], command);
     assert!(Biped::default().with_torque_limit(f64::NAN).is_err());
     assert!(Biped::default().with_torque_limit(0.0).is_err());

@@ -27,7 +27,12 @@ fn nominal() -> &'static Refined {
 
 fn check(cases: u32) {
     let r = nominal();
-    let cfg = r.gait.cfg.clone();
+    // the events on a ground line of one slope (the guard checked below is that line's), of the
+    // pinned-foot model (a broken physical limit would end a run at a sample, which the two clocks
+    // do not share)
+    let mut cfg = r.gait.cfg.clone();
+    cfg.evaluation.incline_ground = experiments::config::InclineGround::Sloped;
+    cfg.simulation.physical_limits = false;
     let mut fine = cfg.clone();
     fine.simulation.dt = cfg.simulation.dt / 10.0;
     let config = RunnerConfig { cases, failure_persistence: None, ..RunnerConfig::default() };

@@ -101,6 +101,10 @@ enum Command {
         /// A gait library (`cargo xtask library`): its controllers join the comparison.
         #[arg(long)]
         library: Option<PathBuf>,
+        /// The paper's literal method's gait (its row `paper-literal`); default
+        /// gait-paper-literal.json beside --gait, which `cargo xtask optimize` writes.
+        #[arg(long)]
+        literal: Option<PathBuf>,
         #[command(flatten)]
         common: Common,
     },
@@ -210,6 +214,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let rep = common.output().reporter();
             let g = experiments::optimize::optimize_gait(&cfg, speed, slope, rep.as_ref())?;
             let res = experiments::optimize::write_gait(&g, &cfg, &common.out, rep.as_ref());
+            experiments::optimize::write_literal_gait(&cfg, speed, slope, &common.out, rep.as_ref())?;
             if common.json {
                 println!(
                     "{}",
@@ -299,6 +304,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             sweep,
             horizon,
             library,
+            literal,
             common,
         } => {
             let cfg = experiments::load_config(common.config.as_deref())?;
@@ -337,10 +343,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             let g = experiments::artifact::read_gait(&gait)?;
             let lib = library.as_deref().map(experiments::library::read_library).transpose()?;
-            let setup = match &lib {
+            let mut setup = match &lib {
                 Some(l) => Setup::new(&cfg, &g).with_library(l),
                 None => Setup::new(&cfg, &g),
             };
+            let literal = experiments::artifact::read_literal(&gait, literal.as_deref(), &cfg)?;
+            if let Some((lcfg, lg)) = &literal {
+                setup = setup.with_literal(lcfg, lg);
+            } else if rep.wants_lines() && !cfg.is_paper_literal() {
+                rep.line(&format!(
+                    "(no `paper-literal` row: {} is missing beside the gait; `cargo xtask optimize` writes it)",
+                    experiments::optimize::LITERAL_GAIT
+                ));
+            }
             let (out, rep) = (&common.out, rep.as_ref());
             Ok(match which {
                 Experiment::Compare => experiments::evaluate::compare(&setup, &opts, out, rep),

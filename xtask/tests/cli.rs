@@ -85,20 +85,27 @@ fn evaluate(which: &str, extra: &[&str]) -> (Output, tempfile::TempDir) {
 #[test]
 fn evaluate_push_writes_its_artifact() {
     let (o, dir) = evaluate("push", &["--horizon", "4"]);
-    // the default controller survives the paper's 30 N s push (its limit is
-    // above 100 N s) and the literal Euclidean rule falls (limit about 2 N s)
+    // the default controller survives the paper's 30 N s push by the physical
+    // test (its limit is about 40 N s) and the literal Euclidean rule does not
+    // (about 2 N s), nor the paper's method taken literally
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let out = dir.path();
     let a = json(&out.join("evaluate-push.json"));
-    assert_eq!(a["schema"], "evaluate-push/2");
+    assert_eq!(a["schema"], "evaluate-push/3");
     assert_eq!(a["default_controller"], "phase-interpolated");
-    assert_eq!(a["paper_pd_controller"], "pd+ff");
+    assert_eq!(a["paper_pd_controller"], "pd");
     assert_eq!(a["impulse"], 30.0);
     let cases = a["cases"].as_array().expect("cases");
-    assert_eq!(cases.len(), 8, "every controller");
+    assert_eq!(cases.len(), 9, "every controller and the paper's literal method");
     for c in cases {
         assert!(c["torque_cost"].as_f64().expect("torque cost") > 0.0);
-        assert!(c["survived"].is_boolean());
+        assert!(c["survived"].is_boolean() && c["survived_pinned_foot"].is_boolean());
+        // a run that ended on a broken limit names it, and its pinned-foot twin is judged apart
+        assert_eq!(
+            c["broken_limit"].is_object(),
+            !c["survived"].as_bool().unwrap()
+                && c["fall_reason"].as_str().is_some_and(|r| r.contains("beyond its bound"))
+        );
         // the robot's actuators saturate at 300 N m whatever is commanded
         let applied = c["peak_applied_torque"].as_f64().expect("applied peak");
         assert!(applied <= 300.0 + 1e-9 && applied <= c["peak_commanded_torque"].as_f64().expect("commanded"));
@@ -107,6 +114,7 @@ fn evaluate_push_writes_its_artifact() {
     assert_eq!(case("phase-interpolated")["survived"], true);
     assert_eq!(case("paper-euclidean")["survived"], false);
     assert!(case("paper-euclidean")["fall_reason"].as_str().is_some_and(|r| !r.is_empty()));
+    assert_eq!(case("paper-literal")["survived"], false);
     for f in ["fig3a.svg", "fig3a.png", "fig3b.svg", "fig3b.png", "evaluate-push-phase-interpolated.csv"] {
         assert!(out.join(f).exists(), "{f} missing");
     }
@@ -115,28 +123,19 @@ fn evaluate_push_writes_its_artifact() {
 #[test]
 fn evaluate_incline_writes_its_artifact() {
     let (o, dir) = evaluate("incline", &["--horizon", "3", "--degrees", "10"]);
-    // the default controller walks the paper's 10 degrees with its foot flat
-    // on the ground; the Euclidean rule falls, or walks on a contact the
-    // foot could not make (lifting, slipping or rolling) for over 5% of it
+    // the default controller walks onto the paper's 10 degrees within its
+    // physical limits; the Euclidean rule does not
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let out = dir.path();
     let a = json(&out.join("evaluate-incline.json"));
-    assert_eq!(a["schema"], "evaluate-incline/2");
+    assert_eq!(a["schema"], "evaluate-incline/3");
     assert_eq!(a["degrees"], 10.0);
+    assert!(a["ground"].as_str().is_some_and(|g| g.contains("bending into the slope")), "{}", a["ground"]);
     let cases = a["cases"].as_array().expect("cases");
-    assert_eq!(cases.len(), 8);
+    assert_eq!(cases.len(), 9);
     let case = |name: &str| cases.iter().find(|c| c["controller"] == name).expect("the controller ran");
-    let infeasible = |name: &str| -> f64 {
-        let f = &case(name)["feasibility"];
-        ["pulling", "slipping", "cop_outside"].iter().map(|k| f[*k].as_f64().expect("a fraction")).sum()
-    };
     assert_eq!(case("phase-interpolated")["survived"], true);
-    assert_eq!(infeasible("phase-interpolated"), 0.0);
-    assert!(
-        case("paper-euclidean")["survived"] == false || infeasible("paper-euclidean") > 0.05,
-        "the Euclidean rule walks the incline with feasible contact: {}",
-        case("paper-euclidean")
-    );
+    assert_eq!(case("paper-euclidean")["survived"], false);
     for f in ["fig4a.svg", "fig4a.png", "fig4b.svg", "fig4b.png", "evaluate-incline-pd.csv"] {
         assert!(out.join(f).exists(), "{f} missing");
     }
@@ -147,23 +146,41 @@ fn evaluate_pd_writes_the_table_and_the_limits() {
     let (o, dir) = evaluate("pd", &["--horizon", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let a = json(&dir.path().join("evaluate-pd.json"));
-    assert_eq!(a["schema"], "evaluate-pd/2");
+    assert_eq!(a["schema"], "evaluate-pd/3");
     assert_eq!(a["default_controller"], "phase-interpolated");
-    assert_eq!(a["paper_pd_controller"], "pd+ff");
+    assert_eq!(a["paper_pd_controller"], "pd");
     assert_eq!(a["horizon"], 2.0);
     let cases = a["cases"].as_array().expect("cases");
-    assert_eq!(cases.len(), 24, "three cases for eight controllers");
-    for key in ["max_push", "max_incline", "max_push_contact", "max_incline_contact"] {
-        assert!(a[key]["pd"].is_object(), "{key}");
+    assert_eq!(cases.len(), 27, "three cases for eight controllers and the paper's literal method");
+    for key in ["max_push", "max_incline", "max_push_pinned_foot", "max_incline_pinned_foot"] {
+        for c in ["pd", "pd+ff", "pd-reset", "pd-reset+ff", "paper-literal"] {
+            assert!(a[key][c].is_object(), "{key} {c}");
+        }
     }
+    // the PD servos again without the torque limit: their cases and limits
+    let free = &a["no_torque_limit"];
+    assert_eq!(free["cases"].as_array().expect("cases").len(), 12);
+    assert!(free["cases"].as_array().unwrap().iter().all(|c| c["torque_limit"].is_null()));
+    assert!(cases.iter().all(|c| c["torque_limit"] == 300.0));
+    assert!(free["max_push_pinned_foot"]["pd"].is_object());
+    // the goals, each with what was measured
+    let goals = a["goals"].as_array().expect("goals");
+    assert!(goals.len() >= 6 && goals.iter().all(|g| g["met"].is_boolean() && g["measured"].is_string()));
     // the table's columns are the cases of the variants they name
     let cost = |case: &str, c: &serde_json::Value| {
         cases.iter().find(|r| r["case"] == case && r["controller"] == *c).expect("case")["torque_cost"].as_f64()
     };
     let (default, pd) = (&a["default_controller"], &a["paper_pd_controller"]);
+    let survived = |case: &str, c: &serde_json::Value| {
+        cases.iter().find(|r| r["case"] == case && r["controller"] == *c).expect("case")["survived"] == true
+    };
     for case in ["normal", "push-5", "incline-3"] {
         let (d, p) = (cost(case, default).expect("cost"), cost(case, pd).expect("cost"));
-        assert!(d > 0.0 && p > d, "{case}: the PD servo costs more than the default ({p} against {d})");
+        assert!(survived(case, default), "{case}: the default survives");
+        assert!(
+            !survived(case, pd) || p > d,
+            "{case}: the PD servo survives at less than the default ({p} against {d})"
+        );
     }
 }
 
@@ -172,7 +189,7 @@ fn a_push_the_default_controller_cannot_take_exits_1_and_keeps_the_artifact() {
     // 300 N s is beyond every controller's limit (the sweep stops at 120)
     let (o, dir) = evaluate("push", &["--horizon", "4", "--impulse", "300"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains("fell after the 300 N s push"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("did not survive the 300 N s push"), "{}", stderr(&o));
     let a = json(&dir.path().join("evaluate-push.json"));
     let default = &a["default_controller"];
     let case = a["cases"].as_array().expect("cases").iter().find(|c| c["controller"] == *default).expect("default");

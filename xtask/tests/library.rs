@@ -82,11 +82,11 @@ fn a_one_gait_library_controller_is_the_single_gait_controller() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let a = json(&out.join("evaluate-compare.json"));
-    assert_eq!(a["schema"], "evaluate-compare/2");
+    assert_eq!(a["schema"], "evaluate-compare/3");
     assert_eq!(a["default_controller"], "phase-interpolated");
     let rows = a["rows"].as_array().expect("rows");
     let names: Vec<&str> = rows.iter().map(|r| r["controller"].as_str().expect("name")).collect();
-    assert_eq!(names, ["single", "library", "pd", "pd+ff"]);
+    assert_eq!(names, ["single", "library", "pd", "pd+ff", "pd-reset", "pd-reset+ff"]);
     assert_eq!(rows[0]["implementation"], "phase-interpolated", "single is the default controller");
     assert_eq!(rows[1]["implementation"], "library-lookahead");
     let extra = a["extra_rows"].as_array().expect("extra rows");
@@ -94,6 +94,7 @@ fn a_one_gait_library_controller_is_the_single_gait_controller() {
     assert_eq!(
         extra_names,
         [
+            "paper-literal",
             "single-euclidean",
             "single-scaled",
             "library-nearest",
@@ -104,16 +105,16 @@ fn a_one_gait_library_controller_is_the_single_gait_controller() {
     );
     // the library controllers are built on the nearest-model rule with the
     // scaled metric: over one gait they are the single gait under that rule
-    let scaled = &extra[1];
-    for key in ["max_push_forward", "max_push_backward", "max_uphill", "max_downhill", "torque_cost", "survived"] {
+    let row = |name: &str| extra.iter().find(|r| r["controller"] == name).expect("the row");
+    let scaled = row("single-scaled");
+    for key in ["physical", "pinned_foot", "torque_cost", "survived"] {
         assert_eq!(scaled[key], rows[1][key], "{key}: single-scaled {} vs library {}", scaled[key], rows[1][key]);
         assert!(!rows[2][key].is_null(), "pd has {key}");
     }
-    assert_eq!(extra[0]["torque_cost"], extra[3]["torque_cost"], "the Euclidean variants agree too");
-    for r in &extra[2..] {
-        if r["controller"] != "library-euclidean" {
-            assert_eq!(r["max_push_forward"], scaled["max_push_forward"], "{}", r["controller"]);
-        }
+    let euclidean = row("single-euclidean");
+    assert_eq!(euclidean["torque_cost"], row("library-euclidean")["torque_cost"], "the Euclidean variants agree too");
+    for name in ["library-nearest", "library-terrain", "library-step"] {
+        assert_eq!(row(name)["physical"][0], scaled["physical"][0], "{name}");
     }
     let basin = a["basin"].as_array().expect("basin");
     assert_eq!(basin.len(), 4);

@@ -27,6 +27,25 @@ pub struct GaitBounds {
     pub friction: f64,
     /// `|x_cop| <=` this \[m\], default 0.1.
     pub cop_limit: f64,
+    /// How the gait keeps the centre of pressure on the foot and the ground
+    /// force in the friction cone. Default `constrained`.
+    pub cop_and_friction: CopAndFriction,
+}
+
+/// How the walking task keeps the centre of pressure on the foot and the
+/// ground force in the friction cone (docs/model.md section 7).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CopAndFriction {
+    /// Hard constraints `|f_t| <= mu f_n` and `|u1| <= d f_n` at every
+    /// interval (ours).
+    #[default]
+    Constrained,
+    /// No constraints: the cost's penalties on the ankle torque (`W_u`'s
+    /// 1e-2) and on the horizontal ground force (`w_r`) keep them, as the
+    /// paper's section 3.3 writes. `f_n >= 0` stays a constraint.
+    Penalised,
 }
 
 impl Default for GaitBounds {
@@ -40,6 +59,7 @@ impl Default for GaitBounds {
             period_max: 1.5,
             friction: 0.8,
             cop_limit: 0.1,
+            cop_and_friction: CopAndFriction::Constrained,
         }
     }
 }

@@ -162,10 +162,15 @@ impl Biped {
     /// impulse, the old stance foot's velocity and any admissibility violations.
     pub fn impact(&self, x_minus: &SVector<f64, 10>) -> Impact {
         let m = self.impact_map(x_minus);
-        let (n, t) = self.ground_frame();
+        // the impulse acts on the landing foot, along the ground where it lands
+        let th = model::to_absolute(&x_minus.as_slice()[..5]);
+        let landing = self.chain().point(&self.chain().swing_foot, &th);
+        let (n, t) = self.ground_frame_at(landing[0]);
         let fnorm = m.impulse[0] * n[0] + m.impulse[1] * n[1];
         let ftan = m.impulse[0] * t[0] + m.impulse[1] * t[1];
-        let vn = m.foot_velocity[0] * n[0] + m.foot_velocity[1] * n[1];
+        // the old stance foot leaves the ground under it
+        let (n0, _) = self.ground_frame();
+        let vn = m.foot_velocity[0] * n0[0] + m.foot_velocity[1] * n0[1];
         let mut violations = Vec::new();
         if !(fnorm > 0.0) {
             violations.push(ContactViolation::PullingImpulse);

@@ -22,7 +22,8 @@
 //!   components, literally as docs/model.md section 6 writes them;
 //! * path constraints are written `b(x, u) <= 0` in this order:
 //!   `-f_n`, `f_t - mu f_n`, `-f_t - mu f_n`, `u1 - d f_n`, `-u1 - d f_n`
-//!   (`d` = [`ContactParams::cop_limit`]);
+//!   (`d` = [`ContactParams::cop_limit`]; the first alone with
+//!   [`CopAndFriction::Penalised`], the paper's reading);
 //! * impact constraints (`<= 0` at the pre-impact state): `gdot(x)` (the
 //!   foot moves down through the ground line) and `-p2h` (the foot is ahead).
 //!
@@ -53,11 +54,11 @@ mod system;
 use hybrid_core::settings::require;
 use nalgebra::{SMatrix, SVector};
 
-pub use gait::{GaitBounds, GaitGuess};
+pub use gait::{CopAndFriction, GaitBounds, GaitGuess};
 pub use impact::{ContactViolation, Impact};
 use model::Chain;
 pub use model::NQ;
-pub use params::{BipedParams, ContactParams, CostWeights, Link};
+pub use params::{BipedParams, ContactParams, CostWeights, Link, MechanicalLimits};
 pub use system::{HipForce, WalkingProblem, WalkingTask};
 
 /// State dimension.
@@ -86,19 +87,70 @@ impl From<hybrid_core::InvalidSetting> for Error {
     }
 }
 
-/// The five-link biped on a ground line of slope `slope` (radians, uphill
-/// positive), with its contact limits: the dynamics alone. The cost of
-/// walking is the [`WalkingTask`] posed on it.
+/// The ground the biped walks on (docs/model.md section 5), in the world
+/// frame whose origin is the first stance ankle.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Ground {
+    /// The line `y = x tan(slope)` through every stance ankle (radians,
+    /// uphill positive): the same slope under every step, from the start.
+    Slope(f64),
+    /// Flat ground that bends into a slope at the world position `onset`
+    /// \[m\] ahead of the first stance ankle: `y = 0` before it,
+    /// `y = (x - onset) tan(slope)` beyond. The robot walks onto the slope;
+    /// the stance foot's ground is the part under its ankle.
+    OntoSlope {
+        /// Where the slope begins \[m\] (world x).
+        onset: f64,
+        /// The slope beyond it \[rad\], uphill positive.
+        slope: f64,
+    },
+}
+
+impl Ground {
+    /// The ground's height \[m\] at the world position `x`.
+    pub fn height(&self, x: f64) -> f64 {
+        match *self {
+            Ground::Slope(a) => x * a.tan(),
+            Ground::OntoSlope { onset, slope } => (x - onset).max(0.0) * slope.tan(),
+        }
+    }
+
+    /// The slope \[rad\] of the part of the ground at the world position `x`
+    /// (the slope's own at the bend).
+    pub fn slope_at(&self, x: f64) -> f64 {
+        match *self {
+            Ground::Slope(a) => a,
+            Ground::OntoSlope { onset, slope } => {
+                if x >= onset {
+                    slope
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// The five-link biped on a ground of slope `slope` (radians, uphill
+/// positive; [`Ground`]), with its contact and mechanical limits: the
+/// dynamics alone. The cost of walking is the [`WalkingTask`] posed on it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Biped {
     /// Physical parameters (Table 1).
     pub params: BipedParams,
     /// Contact limits (the ground's friction, the foot's length).
     pub contact: ContactParams,
+    /// The joints' ranges and speed limit, and how long a contact or speed
+    /// violation may last (docs/model.md section 10).
+    pub limits: MechanicalLimits,
     /// Every joint torque saturates at `|u_i| <=` this \[N m\] before it
     /// reaches the plant in a simulation (docs/model.md section 10; default the
     /// gait bound of section 7, 300 N m). See [`Biped::with_torque_limit`].
     torque_limit: f64,
+    ground: Ground,
+    /// The stance ankle's world position (the step frame's origin).
+    origin: [f64; 2],
+    /// The slope of the ground under the stance foot.
     slope: f64,
     tan_slope: f64,
     chain: Chain,
@@ -157,14 +209,69 @@ impl Biped {
         contact.validate()?;
         require("slope", slope, slope.is_finite() && slope.abs() < 1.2, "must be an angle in (-1.2, 1.2) rad")?;
         let torque_limit = GaitBounds::default().torque_limit;
-        Ok(Self { chain: Chain::new(&params), params, contact, torque_limit, slope, tan_slope: slope.tan() })
+        Ok(Self {
+            chain: Chain::new(&params),
+            params,
+            contact,
+            limits: MechanicalLimits::default(),
+            torque_limit,
+            ground: Ground::Slope(slope),
+            origin: [0.0; 2],
+            slope,
+            tan_slope: slope.tan(),
+        })
     }
 
-    /// The same robot whose actuators saturate at `|u_i| <= limit` \[N m\].
+    /// The same robot whose actuators saturate at `|u_i| <= limit` \[N m\]
+    /// (infinity: no saturation).
     pub fn with_torque_limit(mut self, limit: f64) -> Result<Self, Error> {
-        require("torque_limit", limit, limit.is_finite() && limit > 0.0, "must be a positive number of N m")?;
+        require("torque_limit", limit, limit > 0.0, "must be a positive number of N m (inf: none)")?;
         self.torque_limit = limit;
         Ok(self)
+    }
+
+    /// The same robot with the mechanical limits `limits`.
+    pub fn with_limits(mut self, limits: MechanicalLimits) -> Result<Self, Error> {
+        limits.validate()?;
+        self.limits = limits;
+        Ok(self)
+    }
+
+    /// The same robot on the ground `ground`, standing at its world origin.
+    pub fn with_ground(&self, ground: Ground) -> Result<Self, Error> {
+        let slope = match ground {
+            Ground::Slope(a) => a,
+            Ground::OntoSlope { onset, slope } => {
+                require("onset", onset, onset.is_finite(), "must be a finite position in m")?;
+                slope
+            }
+        };
+        let b = self.with_slope(slope)?;
+        let local = ground.slope_at(0.0);
+        Ok(Self { ground, slope: local, tan_slope: local.tan(), ..b })
+    }
+
+    /// The ground.
+    pub fn ground(&self) -> &Ground {
+        &self.ground
+    }
+
+    /// The stance ankle's world position \[m\] (for [`Ground::Slope`] always
+    /// the origin: that ground is the same under every step).
+    pub fn origin(&self) -> [f64; 2] {
+        self.origin
+    }
+
+    /// The same robot with its stance ankle at the world position `origin`
+    /// (on the ground there): its ground under the stance foot and around it.
+    pub fn at(&self, origin: [f64; 2]) -> Self {
+        match self.ground {
+            Ground::Slope(_) => self.clone(),
+            Ground::OntoSlope { .. } => {
+                let slope = self.ground.slope_at(origin[0]);
+                Self { origin, slope, tan_slope: slope.tan(), ..self.clone() }
+            }
+        }
     }
 
     /// The actuators' torque limit \[N m\].
@@ -172,17 +279,22 @@ impl Biped {
         self.torque_limit
     }
 
-    /// The same robot on another slope \[rad\].
+    /// The same robot on another slope \[rad\] ([`Ground::Slope`]).
     pub fn with_slope(&self, slope: f64) -> Result<Self, Error> {
-        Self::new(self.params, self.contact, slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
+        Self::new(self.params, self.contact, slope).map(|b| Self {
+            torque_limit: self.torque_limit,
+            limits: self.limits,
+            ..b
+        })
     }
 
     /// The same robot with other contact limits.
     pub fn with_contact(&self, contact: ContactParams) -> Result<Self, Error> {
-        Self::new(self.params, contact, self.slope).map(|b| Self { torque_limit: self.torque_limit, ..b })
+        contact.validate()?;
+        Ok(Self { contact, ..self.clone() })
     }
 
-    /// Ground slope \[rad\], uphill positive.
+    /// The slope of the ground under the stance foot \[rad\], uphill positive.
     pub fn slope(&self) -> f64 {
         self.slope
     }
@@ -272,9 +384,29 @@ impl Biped {
         ]
     }
 
-    /// Height of a point above the ground line (vertical offset).
+    /// Height of a point `p` of the step frame above the ground (vertical offset).
     pub fn height_above_ground(&self, p: &[f64; 2]) -> f64 {
-        p[1] - self.tan_slope * p[0]
+        p[1] - self.ground_height(p[0])
+    }
+
+    /// The ground's height at the step frame's horizontal position `x`
+    /// (relative to the stance ankle), for every scalar (the guard's).
+    pub(crate) fn ground_height<S: hybrid_core::Scalar>(&self, x: S) -> S {
+        match self.ground {
+            Ground::Slope(_) => x * self.tan_slope,
+            Ground::OntoSlope { onset, slope } => {
+                let [x0, y0] = self.origin;
+                let beyond = x + (x0 - onset);
+                let h = if beyond.re() > 0.0 { beyond * slope.tan() } else { S::zero() };
+                h - y0
+            }
+        }
+    }
+
+    /// Ground normal and tangent at the step frame's horizontal position `x`.
+    pub(crate) fn ground_frame_at(&self, x: f64) -> ([f64; 2], [f64; 2]) {
+        let (s, c) = self.ground.slope_at(self.origin[0] + x).sin_cos();
+        ([-s, c], [c, s])
     }
 
     /// Ground reaction force, its ground-frame components and the CoP.

@@ -211,3 +211,84 @@ impl ContactParams {
         check("cop_limit", self.cop_limit, self.cop_limit > 0.0, "must be > 0 m")
     }
 }
+
+/// The robot's mechanical limits (docs/model.md section 10): what the
+/// machine can do, apart from the bounds the gait is optimised within
+/// (section 7). A simulation that enforces them ends a run that breaks one
+/// (`sim::SimSettings::physical_limits`).
+///
+/// The paper gives no numbers (its robot is modelled on a Sarcos hydraulic
+/// humanoid). The joint ranges are those of a human-size hydraulic humanoid,
+/// Boston Dynamics' DRC Atlas (its public model: ankle pitch -1.0 to 0.7
+/// rad, knee 0 to 2.356 rad, hip pitch -1.61 to 0.66 rad), whose knee range
+/// is also the human knee's 135 degrees; a straight knee is on its stop, and
+/// since the model has no stop, a knee may bend backwards by the stop's give
+/// ([`Self::knee_hyperextension`]) before it counts as broken. The actuator
+/// speed limit is twice the gait's planning bound of 10 rad/s. A stance
+/// contact that is infeasible (the pinned foot pulling, slipping, or its
+/// centre of pressure off the foot) and a joint faster than its actuator
+/// count only once they last longer than [`Self::grace`]: a briefer
+/// violation moves the robot by a negligible amount; a joint past its stop
+/// counts at once.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MechanicalLimits {
+    /// Dorsiflexion of the stance ankle \[rad\]: the calf leaning forward over
+    /// the flat foot, from the ground normal (`alpha - q1`), default 1.0.
+    pub ankle_dorsiflexion: f64,
+    /// Plantarflexion of the stance ankle \[rad\] (`q1 - alpha`), default 0.7.
+    pub ankle_plantarflexion: f64,
+    /// Knee flexion \[rad\] (stance `q2`, swing `-q5`), default 2.356 (135 degrees).
+    pub knee_flexion: f64,
+    /// How far a straight knee may bend backwards \[rad\] (stance `-q2`, swing
+    /// `q5`), the give of its stop, default 0.087 (5 degrees).
+    pub knee_hyperextension: f64,
+    /// Hip flexion \[rad\]: the thigh forward of the torso (stance `-q3`, swing
+    /// `q4`), default 1.61.
+    pub hip_flexion: f64,
+    /// Hip extension \[rad\] (stance `q3`, swing `-q4`), default 0.66.
+    pub hip_extension: f64,
+    /// Largest joint speed of the actuators, `|qdot_i|` [rad/s], default 20.
+    pub joint_speed: f64,
+    /// How long an infeasible stance contact or a joint beyond its speed
+    /// limit may last before it counts \[s\], default 0.02.
+    pub grace: f64,
+}
+
+impl Default for MechanicalLimits {
+    fn default() -> Self {
+        Self {
+            ankle_dorsiflexion: 1.0,
+            ankle_plantarflexion: 0.7,
+            knee_flexion: 2.356,
+            knee_hyperextension: 0.087,
+            hip_flexion: 1.61,
+            hip_extension: 0.66,
+            joint_speed: 20.0,
+            grace: 0.02,
+        }
+    }
+}
+
+impl MechanicalLimits {
+    /// Refuses negative or NaN values, naming the field (infinity: no limit).
+    pub fn validate(&self) -> Result<(), Error> {
+        let angle = |name: &'static str, v: f64| {
+            hybrid_core::settings::require(name, v, v >= 0.0, "must be an angle >= 0 rad (inf: none)")
+        };
+        angle("ankle_dorsiflexion", self.ankle_dorsiflexion)?;
+        angle("ankle_plantarflexion", self.ankle_plantarflexion)?;
+        angle("knee_flexion", self.knee_flexion)?;
+        angle("knee_hyperextension", self.knee_hyperextension)?;
+        angle("hip_flexion", self.hip_flexion)?;
+        angle("hip_extension", self.hip_extension)?;
+        hybrid_core::settings::require(
+            "joint_speed",
+            self.joint_speed,
+            self.joint_speed > 0.0,
+            "must be a speed > 0 rad/s (inf: none)",
+        )?;
+        check("grace", self.grace, self.grace >= 0.0, "must be a time >= 0 s")
+    }
+}

@@ -4,29 +4,36 @@
 use nalgebra::{SMatrix, SVector};
 
 use hybrid_core::{
-    CostResidualRows, EventReport, HessianBlocks, HybridSystem, Problem, Scalar, SimulationModel, StageFirstOrder,
-    StageWeights, Task,
+    CostResidualRows, EventReport, HessianBlocks, HybridSystem, LimitViolation, Problem, Scalar, SimulationModel,
+    StageFirstOrder, StageWeights, Task,
 };
 
 use crate::expansion::{Expansion, ForceFunctional, NZ, to_joint_gradient, to_joint_hessian};
 use crate::model::{self, NQ};
-use crate::{Biped, CostWeights, Error};
+use crate::{Biped, CopAndFriction, CostWeights, Error, Ground};
 
 /// The task of walking (docs/model.md sections 6-7): the running and impact
 /// costs of Table 2 with their desired speed and discount, and the
 /// constraints of a step: the contact constraints on the stance foot (with
-/// the robot's friction and foot length, [`Biped::contact`]), the swing foot
+/// the robot's friction and foot length, [`Biped::contact`]; the centre of
+/// pressure and friction ones as [`CopAndFriction`] says), the swing foot
 /// above the ground, and an admissible impact.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct WalkingTask {
     cost: CostWeights,
+    cop_and_friction: CopAndFriction,
 }
 
 impl WalkingTask {
     /// The task with the cost weights `cost`, refused when a weight is invalid.
     pub fn new(cost: CostWeights) -> Result<Self, Error> {
         cost.validate()?;
-        Ok(Self { cost })
+        Ok(Self { cost, cop_and_friction: CopAndFriction::Constrained })
+    }
+
+    /// The same task keeping the centre of pressure and the friction cone as `how` says.
+    pub fn with_cop_and_friction(self, how: CopAndFriction) -> Self {
+        Self { cop_and_friction: how, ..self }
     }
 
     /// The cost weights.
@@ -36,7 +43,7 @@ impl WalkingTask {
 
     /// The same task at another desired speed [m/s].
     pub fn with_speed(&self, speed: f64) -> Result<Self, Error> {
-        Self::new(CostWeights { desired_speed: speed, ..self.cost })
+        Ok(Self::new(CostWeights { desired_speed: speed, ..self.cost })?.with_cop_and_friction(self.cop_and_friction))
     }
 }
 
@@ -72,7 +79,7 @@ impl Biped {
 
     fn swing_height_trig<S: Scalar>(&self, tr: &model::Trig<S>) -> S {
         let p = model::point(&self.chain().swing_foot, tr);
-        p[1] - p[0] * self.tan_slope
+        p[1] - self.ground_height(p[0])
     }
 
     /// Flow, cost and first derivatives; returns the cost terms (for the
@@ -304,8 +311,12 @@ impl Task<Biped, 10, 5> for WalkingTask {
         self.cost.discount
     }
 
+    /// All five rows, or with [`CopAndFriction::Penalised`] the first (`-f_n <= 0`) alone.
     fn num_path_constraints(&self) -> usize {
-        NUM_PATH
+        match self.cop_and_friction {
+            CopAndFriction::Constrained => NUM_PATH,
+            CopAndFriction::Penalised => 1,
+        }
     }
 
     fn path_constraints<S: Scalar>(&self, sys: &Biped, x: &SVector<S, 10>, u: &SVector<S, 5>, out: &mut [S]) {
@@ -314,7 +325,8 @@ impl Task<Biped, 10, 5> for WalkingTask {
         let tau = model::torques_to_absolute(u.as_slice());
         let al = ch.accel_abs(&th, &om, &tau);
         let f1 = ch.ground_force(&th, &om, &al);
-        for (i, (g, cu)) in sys.path_rows().iter().enumerate() {
+        let rows = sys.path_rows();
+        for (i, (g, cu)) in rows[..self.num_path_constraints()].iter().enumerate() {
             out[i] = f1[0] * g.gh + f1[1] * g.gv + u[0] * *cu;
         }
     }
@@ -492,7 +504,8 @@ impl Task<Biped, 10, 5> for WalkingTask {
     ) {
         let ch = sys.chain();
         let e = sys.expansion(x, u);
-        for (i, (g, cu)) in sys.path_rows().iter().enumerate() {
+        let rows = sys.path_rows();
+        for (i, (g, cu)) in rows[..self.num_path_constraints()].iter().enumerate() {
             b[i] = g.value(ch, &e) + cu * u[0];
             let gr = to_joint_gradient(&g.gradient(ch, &e));
             jx[i * 10..(i + 1) * 10].copy_from_slice(&gr[..10]);
@@ -561,6 +574,78 @@ impl SimulationModel<10, 5> for Biped {
             self.write_outputs(&tr, &om, &al, u, force, out);
         }
         (guard, failure, state_derivative(x, &al))
+    }
+
+    /// docs/model.md section 10: the joints' stops ([`crate::MechanicalLimits`]:
+    /// the knees bent backwards, then the knees', hips' and stance ankle's
+    /// ranges; they count at once), the joints' speeds, and the stance
+    /// contact (the foot pulling, its centre of pressure off the foot,
+    /// slipping); these two with [`crate::MechanicalLimits::grace`].
+    fn limit_groups(&self) -> &'static [&'static str] {
+        &["joint stops", "joint speeds", "stance contact"]
+    }
+
+    /// The first limit of `group` broken, in [`Self::limit_groups`]' order.
+    fn limit_violation(
+        &self,
+        group: usize,
+        x: &SVector<f64, 10>,
+        u: &SVector<f64, 5>,
+        force: &HipForce,
+    ) -> Option<LimitViolation> {
+        let l = &self.limits;
+        let broken = |limit, quantity, value: f64, bound: f64, unit, grace| {
+            // NaN breaks every limit
+            (!(value <= bound)).then_some(LimitViolation { limit, quantity, value, bound, unit, grace })
+        };
+        match group {
+            0 => {
+                let ankle = x[0] - self.slope();
+                let stops = [
+                    ("stance knee bent backwards", "-q2", -x[1], l.knee_hyperextension),
+                    ("swing knee bent backwards", "q5", x[4], l.knee_hyperextension),
+                    ("stance knee beyond its flexion", "q2", x[1], l.knee_flexion),
+                    ("swing knee beyond its flexion", "-q5", -x[4], l.knee_flexion),
+                    ("stance hip beyond its flexion", "-q3", -x[2], l.hip_flexion),
+                    ("stance hip beyond its extension", "q3", x[2], l.hip_extension),
+                    ("swing hip beyond its flexion", "q4", x[3], l.hip_flexion),
+                    ("swing hip beyond its extension", "-q4", -x[3], l.hip_extension),
+                    ("stance ankle beyond its dorsiflexion", "slope - q1", -ankle, l.ankle_dorsiflexion),
+                    ("stance ankle beyond its plantarflexion", "q1 - slope", ankle, l.ankle_plantarflexion),
+                ];
+                stops.iter().find_map(|(limit, q, value, bound)| broken(*limit, *q, *value, *bound, "rad", 0.0))
+            }
+            1 => {
+                const SPEEDS: [(&str, &str); 5] = [
+                    ("stance ankle faster than its actuator", "|qdot1|"),
+                    ("stance knee faster than its actuator", "|qdot2|"),
+                    ("stance hip faster than its actuator", "|qdot3|"),
+                    ("swing hip faster than its actuator", "|qdot4|"),
+                    ("swing knee faster than its actuator", "|qdot5|"),
+                ];
+                SPEEDS
+                    .iter()
+                    .enumerate()
+                    .find_map(|(i, (limit, q))| broken(*limit, *q, x[5 + i].abs(), l.joint_speed, "rad/s", l.grace))
+            }
+            2 => {
+                let (tr, om, al) = self.trig_and_accelerations(x, u, force);
+                let (_, normal, tangential) = self.stance_force(&tr, &om, &al, force);
+                let (mu, half_foot) = (self.contact.friction, self.contact.cop_limit);
+                let cop = (u[0] / normal).abs();
+                let slip = (tangential / normal).abs();
+                broken("stance foot pulling on the ground", "-f_n", -normal, 0.0, "N", l.grace)
+                    .or_else(|| broken("centre of pressure off the foot", "|u1 / f_n|", cop, half_foot, "m", l.grace))
+                    .or_else(|| broken("stance foot slipping", "|f_t / f_n|", slip, mu, "", l.grace))
+            }
+            _ => None,
+        }
+    }
+
+    /// The robot on the ground as it is around the stance ankle at `frame`
+    /// (only a ground that bends depends on it).
+    fn in_frame(&self, frame: &[f64; 2]) -> Option<Self> {
+        matches!(self.ground(), Ground::OntoSlope { .. }).then(|| self.at(*frame))
     }
 
     fn event_report(&self, x_minus: &SVector<f64, 10>) -> EventReport {
@@ -644,6 +729,22 @@ impl Biped {
     /// the absolute angles, their rates and accelerations (under the joint
     /// torques and the hip force's), with `u` the joint torques and `force`
     /// the hip force.
+    /// The stance foot's ground force in the world frame and along the
+    /// normal and the tangent of the ground under it (it balances the hip
+    /// force too).
+    fn stance_force(
+        &self,
+        tr: &model::Trig<f64>,
+        om: &[f64; 5],
+        al: &[f64; 5],
+        force: &HipForce,
+    ) -> ([f64; 2], f64, f64) {
+        let f = self.chain().ground_force_trig(tr, om, al);
+        let f = [f[0] - force[0], f[1] - force[1]];
+        let (n, t) = self.ground_frame();
+        (f, f[0] * n[0] + f[1] * n[1], f[0] * t[0] + f[1] * t[1])
+    }
+
     fn write_outputs(
         &self,
         tr: &model::Trig<f64>,
@@ -654,27 +755,13 @@ impl Biped {
         out: &mut [f64],
     ) {
         let ch = self.chain();
-        // The ground force balances the hip force too; the stance ankle torque is u1 alone.
-        let f = ch.ground_force_trig(tr, om, al);
-        let f = [f[0] - force[0], f[1] - force[1]];
-        let (n, t) = self.ground_frame();
-        let normal = f[0] * n[0] + f[1] * n[1];
+        // the stance ankle torque is u1 alone
+        let (f, normal, tangential) = self.stance_force(tr, om, al, force);
         let com_l: [f64; 5] = std::array::from_fn(|k| ch.b[k] / ch.total_mass);
         let (com, com_v) = (model::point(&com_l, tr), model::point_velocity(&com_l, tr, om));
         let (hip, hip_v) = (model::point(&ch.hip, tr), model::point_velocity(&ch.hip, tr, om));
-        let vals = [
-            f[0],
-            f[1],
-            normal,
-            f[0] * t[0] + f[1] * t[1],
-            u[0] / normal,
-            com[0],
-            com[1],
-            com_v[0],
-            com_v[1],
-            hip[0],
-            hip_v[0],
-        ];
+        let vals =
+            [f[0], f[1], normal, tangential, u[0] / normal, com[0], com[1], com_v[0], com_v[1], hip[0], hip_v[0]];
         out[..vals.len()].copy_from_slice(&vals);
     }
 }

@@ -65,10 +65,11 @@ fn main() -> anyhow::Result<()> {
         None => println!(
             "{impulse} N s at {} s: under the single gait there is no impact after the push ({}), so no choice made at an impact can help",
             e.push_at,
-            reference.outcome.reason().unwrap_or("it ends before one")
+            reference.outcome.reason().unwrap_or_else(|| "it ends before one".into())
         ),
     }
-    let r = experiments::evaluate::lookahead_report(&cfg, &g, &lib, String::new(), 0.0, &push, window)?;
+    let setup = experiments::evaluate::Setup::new(&cfg, &g).with_library(&lib);
+    let r = experiments::evaluate::lookahead_report(&setup, String::new(), 0.0, &push, window)?;
     let path: Vec<String> =
         r.switches.iter().map(|(t, v, _, mid)| format!("{t:.2}{} {v:.1}", if *mid { "*" } else { "" })).collect();
     println!(

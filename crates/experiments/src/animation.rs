@@ -15,7 +15,7 @@ use crate::artifact;
 pub struct Lane<'a> {
     /// Label shown above the lane (e.g. the controller).
     pub label: String,
-    /// The robot (its slope sets the ground line).
+    /// The robot (its ground is drawn).
     pub robot: &'a Biped,
     /// Sample times \[s\].
     pub times: &'a [f64],
@@ -84,17 +84,25 @@ pub fn write_filmstrip(svg_path: &Path, title: &str, lanes: &[Lane<'_>], every: 
             t += every;
         }
         if xmin.is_finite() {
-            let s = lane.robot.slope().tan();
-            panel.series.push(Series::line(
-                "ground",
-                vec![(xmin - 0.2, (xmin - 0.2) * s), (xmax + 0.2, (xmax + 0.2) * s)],
-                PALETTE[2],
-            ));
+            panel.series.push(Series::line("ground", ground_line(lane.robot, xmin - 0.2, xmax + 0.2), PALETTE[2]));
         }
         panels.push(panel);
     }
     let fig = Figure { panels, columns: 1, panel_size: (1400, 330) };
     save(&fig, svg_path)
+}
+
+/// The robot's ground from `x0` to `x1` (world x), as a polyline: its ends and its bend.
+fn ground_line(robot: &Biped, x0: f64, x1: f64) -> Vec<(f64, f64)> {
+    let ground = robot.ground();
+    let mut xs = vec![x0];
+    if let biped5::Ground::OntoSlope { onset, .. } = ground {
+        if (x0..x1).contains(onset) {
+            xs.push(*onset);
+        }
+    }
+    xs.push(x1);
+    xs.into_iter().map(|x| (x, ground.height(x))).collect()
 }
 
 const LANE_HEIGHT: f64 = 1.9;
@@ -168,9 +176,8 @@ pub fn write_svg(path: &Path, title: &str, lanes: &[Lane<'_>], push: Option<Push
                 xml(o)
             );
         }
-        // ground line through the first stance ankle
-        let s = lane.robot.slope().tan();
-        let g = [(xmin, xmin * s), (xmax, xmax * s)];
+        // the ground, in the world frame of the first stance ankle
+        let g = ground_line(lane.robot, xmin, xmax);
         let _ =
             writeln!(svg, r##"<polyline points="{}" stroke="#555" stroke-width="2" fill="none"/>"##, fmt_points(&g));
         let (mut legs, mut swing, mut arrow_x) = (Vec::new(), Vec::new(), Vec::new());

@@ -173,6 +173,40 @@ pub fn read_gait(path: &Path) -> crate::Result<GaitFile> {
     Ok(g)
 }
 
+/// The paper's literal method for the experiments on the gait at `gait`:
+/// its configuration (stored in its gait file) and its gait, read from
+/// `explicit`, or else from `gait-paper-literal.json` beside `gait` if it
+/// is there (`None` if not, or if `cfg` already is that method). Refused
+/// when its speed or slope is not the gait's.
+pub fn read_literal(
+    gait: &Path,
+    explicit: Option<&Path>,
+    cfg: &crate::config::Config,
+) -> crate::Result<Option<(crate::config::Config, GaitFile)>> {
+    let sibling = gait.with_file_name(crate::optimize::LITERAL_GAIT);
+    let path = match explicit {
+        Some(p) => p.to_path_buf(),
+        None if cfg.is_paper_literal() || !sibling.exists() => return Ok(None),
+        None => sibling,
+    };
+    let lg = read_gait(&path)?;
+    let lcfg = crate::config::Config::from_toml(&lg.config)
+        .map_err(|e| bad_input(format!("{}: its stored configuration: {e}", path.display())))?;
+    let g = read_gait(gait)?;
+    if (lg.speed - g.speed).abs() > 1e-9 || (lg.slope_degrees - g.slope_degrees).abs() > 1e-9 {
+        return Err(bad_input(format!(
+            "{} is a gait at {} m/s on {} degrees, {} one at {} m/s on {} degrees: optimise both with the same --speed and --slope",
+            path.display(),
+            lg.speed,
+            lg.slope_degrees,
+            gait.display(),
+            g.speed,
+            g.slope_degrees
+        )));
+    }
+    Ok(Some((lcfg, lg)))
+}
+
 fn finite_rows<const N: usize>(name: &str, rows: &[[f64; N]]) -> Result<(), String> {
     match rows.iter().enumerate().find_map(|(k, r)| r.iter().position(|v| !v.is_finite()).map(|i| (k, i))) {
         Some((k, i)) => Err(format!("`{name}[{k}][{i}]` is not a finite number")),

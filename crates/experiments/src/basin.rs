@@ -1,6 +1,6 @@
 //! Basin-of-attraction maps: whether a controller survives a push on the
-//! hip, over a grid of (impulse, push start within one period of the gait
-//! after `at`). Every run is independent, so a map splits into shards of
+//! hip by the physical test (docs/model.md section 10), over a grid of
+//! (impulse, push start within one period of the gait after `at`). Every run is independent, so a map splits into shards of
 //! runs ([`Shard`]: `cargo xtask basin --shard i/n`, or tasks of a Dask
 //! client from Python) whose merge ([`merge`]) is the map of one process.
 
@@ -14,13 +14,13 @@ use sim::Push;
 
 use crate::artifact::{self, GaitFile, ROBOT_ID};
 use crate::config::Config;
-use crate::evaluate::{Controller, Setup, Walk};
+use crate::evaluate::{Controller, Criterion, Setup, Walk};
 use crate::library::Shard;
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
 use crate::{IoContext, Progress, Reporter, bad_input};
 
 /// Schema of `basin.json` and of its shards.
-pub const BASIN_SCHEMA: &str = "basin/1";
+pub const BASIN_SCHEMA: &str = "basin/2";
 
 /// The runs of a basin map: run `k` pushes with `impulses[k / phases.len()]`
 /// at `at + phases[k % phases.len()] * period`.
@@ -117,8 +117,10 @@ pub fn survival(s: &Setup<'_>, grid: &BasinGrid, runs: &[usize], progress: &dyn 
     let mut starts: Vec<f64> = runs.iter().map(|k| grid.run(*k).1).collect();
     starts.sort_by(f64::total_cmp);
     starts.dedup();
-    let walks: Vec<Walk<'_>> =
-        starts.par_iter().map(|p| s.walk_to(c, grid.at + p * s.gait.period, false)).collect::<crate::Result<_>>()?;
+    let walks: Vec<Walk<'_>> = starts
+        .par_iter()
+        .map(|p| s.walk_to(c, grid.at + p * s.gait.period, s.settings(false, Criterion::Physical)))
+        .collect::<crate::Result<_>>()?;
     runs.par_iter()
         .map(|k| {
             let (j, p) = grid.run(*k);
@@ -155,7 +157,7 @@ impl GaitId {
 /// `basin.json`, or one shard of it (`basin-shard-i-of-n.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BasinFile {
-    /// `"basin/1"`.
+    /// `"basin/2"`.
     pub schema: String,
     /// The robot model.
     pub robot: String,

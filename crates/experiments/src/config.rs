@@ -2,7 +2,7 @@
 //! defaults of docs/model.md for everything absent. Unknown keys, wrong types and
 //! out-of-range values are refused with a message naming the key.
 
-use biped5::{BipedParams, CostWeights, GaitBounds};
+use biped5::{BipedParams, CostWeights, GaitBounds, MechanicalLimits};
 use collocation::SqpSettings;
 pub use controller::GaitChoice;
 use ddp::DdpSettings;
@@ -92,6 +92,18 @@ pub enum ModelSelection {
     Blend,
 }
 
+/// The ground of the incline runs (docs/model.md section 11).
+#[derive(schemars::JsonSchema, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InclineGround {
+    /// Flat ground that bends into the slope `evaluation.incline_onset`
+    /// ahead of the starting stance ankle: the robot walks onto the slope.
+    OntoSlope,
+    /// The ground sloped from t = 0, through the starting stance ankle (the
+    /// flat gait's trailing foot then starts inside a downslope).
+    Sloped,
+}
+
 /// How the library's gaits are warm-started.
 #[derive(schemars::JsonSchema, Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -120,6 +132,13 @@ pub struct EvaluationConfig {
     pub survival_window: f64,
     /// Incline \[degrees\], default 10.
     pub incline_degrees: f64,
+    /// The ground of every incline run (Fig. 4, the slope sweeps, the
+    /// table's incline). Default `onto_slope`.
+    pub incline_ground: InclineGround,
+    /// Where the ground bends into the slope \[m\] ahead of the starting
+    /// stance ankle, for `onto_slope`: default 0.5, so the first step lands
+    /// on flat ground (about 0.30 m ahead) and the second beyond the bend.
+    pub incline_onset: f64,
     /// Length of incline runs \[s\], default 10.
     pub incline_duration: f64,
     /// Horizon of the torque cost (integral of u^T u) \[s\], default 6.
@@ -136,10 +155,18 @@ pub struct EvaluationConfig {
     pub sweep_push_max: f64,
     /// Steepest slope a sweep tries \[degrees\], default 45.
     pub sweep_slope_max: f64,
-    /// Resolution of the push bisection [N s], default 0.5.
+    /// Step of the push sweeps [N s]: every multiple of it is tried from
+    /// the smallest up, and a limit is the last one below the first failure.
+    /// Default 0.5.
     pub sweep_push_resolution: f64,
-    /// Resolution of the slope bisection \[degrees\], default 0.5.
+    /// Step of the slope sweeps \[degrees\], as the pushes'. Default 0.5.
     pub sweep_slope_resolution: f64,
+    /// Step of the push sweeps of the pinned-foot model [N s], the
+    /// secondary column (its survivors run the whole window, the physical
+    /// test's end at their first broken limit). Default 2.
+    pub sweep_push_resolution_pinned_foot: f64,
+    /// Step of the slope sweeps of the pinned-foot model \[degrees\]. Default 2.
+    pub sweep_slope_resolution_pinned_foot: f64,
     /// Sample the nearest-model controllers of eq. (30) (`paper-euclidean`,
     /// `proposed-scaled`, `proposed-phase`) at the DDP grid step from each
     /// impact (held in between), the
@@ -161,9 +188,10 @@ pub struct EvaluationConfig {
     /// Weights of the state components in the model-selection distance
     /// (10 positive numbers); empty (the default) is the paper's Euclidean distance.
     pub metric_weights: Vec<f64>,
-    /// The foot-aware criterion: a run also fails when the contact is
-    /// infeasible for longer than this without interruption \[s\]. Default 0.02.
-    pub contact_grace: f64,
+    /// The controller whose results are the headline of every experiment
+    /// (the first row, the goals, the exit code). Default
+    /// `phase-interpolated`.
+    pub controller: crate::evaluate::Controller,
     /// The survival tests (the sweeps' bisections, the basin maps) end a
     /// run once it repeats its step: three successive post-impact states
     /// agree to this tolerance (max norm) and the two steps' durations to
@@ -182,6 +210,8 @@ impl Default for EvaluationConfig {
             push_duration: 0.01,
             survival_window: 10.0,
             incline_degrees: 10.0,
+            incline_ground: InclineGround::OntoSlope,
+            incline_onset: 0.5,
             incline_duration: 10.0,
             torque_cost_horizon: 6.0,
             table_push: 5.0,
@@ -192,12 +222,14 @@ impl Default for EvaluationConfig {
             sweep_slope_max: 45.0,
             sweep_push_resolution: 0.5,
             sweep_slope_resolution: 0.5,
+            sweep_push_resolution_pinned_foot: 2.0,
+            sweep_slope_resolution_pinned_foot: 2.0,
             sample_at_ddp_grid: true,
             selection: ModelSelection::Nearest,
             phase_window_steps: 2.5,
             blend_k: 3,
             metric_weights: Vec::new(),
-            contact_grace: 0.02,
+            controller: crate::evaluate::Controller::PhaseInterpolated,
             periodic_tolerance: 1e-4,
         }
     }
@@ -244,15 +276,12 @@ pub struct LibraryConfig {
     /// 39.4 N s, the downhill limit rises from 24.8 to 28.1 degrees; the
     /// other limits and the basin (156 of 170) are unchanged.
     pub lookahead_margin: f64,
-    /// `library-lookahead` prefers predicted steps whose contact stays
-    /// feasible (`evaluate::contact_failure` with `evaluation.contact_grace`).
-    /// Default true. Measured without it (`evaluate compare` on the default
-    /// library): the backward push with feasible contact falls from 51.6 to
-    /// 39.4 N s and the downhill slope with feasible contact from 4.9 to 3.9
-    /// degrees, while the plain backward limit moves from 94.2 to 93.8 N s
-    /// and the downhill one from 24.8 to 27.4 degrees; the forward and
-    /// uphill limits and the basin (156 of 170) are unchanged.
-    pub lookahead_contact: bool,
+    /// `library-lookahead` prefers predicted steps that keep the robot
+    /// within its physical limits (`physical::PhysicalTest` on the
+    /// predicted step of the pinned-foot model: the stance contact and the
+    /// joints, `[limits]`); among those that do not, the best-scored step
+    /// that does not fall. Default true.
+    pub lookahead_physical: bool,
     /// `library-lookahead` decides again within a step when the state has
     /// left the chosen gait's prediction by more than this (scaled metric);
     /// 0: only at impacts. Default 0.05, below the 0.065 between
@@ -289,7 +318,7 @@ impl Default for LibraryConfig {
             switch_margin: 3.0,
             gait_choice: GaitChoice::NearestStart,
             lookahead_margin: 1.0,
-            lookahead_contact: true,
+            lookahead_physical: true,
             lookahead_redecide: 0.05,
             lookahead_home: 0.0,
             lookahead_steps_per_sample: 0,
@@ -304,6 +333,9 @@ impl Default for LibraryConfig {
 pub struct Config {
     /// The robot (Table 1).
     pub robot: BipedParams,
+    /// The robot's mechanical limits and how long a contact or speed
+    /// violation may last (docs/model.md section 10).
+    pub limits: MechanicalLimits,
     /// The cost weights, discount and desired speed (Table 2).
     pub cost: CostWeights,
     /// Joint, velocity, torque, period and contact bounds (docs/model.md section 7).
@@ -329,6 +361,33 @@ fn range(key: &str, v: f64, ok: bool, allowed: &str) -> crate::Result<()> {
 }
 
 impl Config {
+    /// The paper's method taken literally where this configuration departs
+    /// from it (`configs/paper-literal.toml` is this applied to the
+    /// defaults): the centre of pressure and the friction cone kept by the
+    /// cost's penalties on the ankle torque and the horizontal ground force,
+    /// not by hard constraints (section 3.3); proximal terms on the
+    /// deviation from the start in the DDP's iterations (section 2.3:
+    /// states 1e-3, controls 1e-6); eqs. (25)-(26)'s `H_x` for the local
+    /// models instead of the saltation matrix; eq. (30)'s nearest Euclidean
+    /// model, sampled on the DDP grid, as the controller.
+    pub fn paper_literal(&self) -> Self {
+        let mut c = self.clone();
+        c.bounds.cop_and_friction = biped5::CopAndFriction::Penalised;
+        c.ddp.solver.penalties.deviation_state = 1e-3;
+        c.ddp.solver.penalties.deviation_control = 1e-6;
+        c.ddp.solver.impact_jacobian = ddp::ImpactJacobian::Reset;
+        c.evaluation.controller = crate::evaluate::Controller::Proposed;
+        c.evaluation.selection = ModelSelection::Nearest;
+        c.evaluation.metric_weights = Vec::new();
+        c.evaluation.sample_at_ddp_grid = true;
+        c
+    }
+
+    /// Whether this configuration is already the paper's method taken literally.
+    pub fn is_paper_literal(&self) -> bool {
+        *self == self.paper_literal()
+    }
+
     /// Parses a TOML text, naming any unknown key or wrong type.
     pub fn from_toml(text: &str) -> crate::Result<Self> {
         let cfg: Config = serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
@@ -352,6 +411,7 @@ impl Config {
     pub fn validate(&self) -> crate::Result<()> {
         let pre = |sec: &str, e: &dyn std::fmt::Display| bad_input(format!("config section `{sec}`: {e}"));
         self.robot.validate().map_err(|e| pre("robot", &e))?;
+        self.limits.validate().map_err(|e| pre("limits", &e))?;
         self.cost.validate().map_err(|e| pre("cost", &e))?;
         self.bounds.validate().map_err(|e| pre("bounds", &e))?;
         let c = &self.collocation;
@@ -402,6 +462,18 @@ impl Config {
         )?;
         range("evaluation.sweep_push_resolution", e.sweep_push_resolution, e.sweep_push_resolution > 0.0, "> 0 N s")?;
         range(
+            "evaluation.sweep_push_resolution_pinned_foot",
+            e.sweep_push_resolution_pinned_foot,
+            e.sweep_push_resolution_pinned_foot > 0.0,
+            "> 0 N s",
+        )?;
+        range(
+            "evaluation.sweep_slope_resolution_pinned_foot",
+            e.sweep_slope_resolution_pinned_foot,
+            e.sweep_slope_resolution_pinned_foot > 0.0,
+            "> 0 degrees",
+        )?;
+        range(
             "evaluation.sweep_slope_resolution",
             e.sweep_slope_resolution,
             e.sweep_slope_resolution > 0.0,
@@ -416,7 +488,12 @@ impl Config {
                 e.metric_weights
             )));
         }
-        range("evaluation.contact_grace", e.contact_grace, e.contact_grace >= 0.0, ">= 0 s")?;
+        range(
+            "evaluation.incline_onset",
+            e.incline_onset,
+            e.incline_onset.abs() < 1e3,
+            "a position in (-1000, 1000) m",
+        )?;
         range("evaluation.periodic_tolerance", e.periodic_tolerance, e.periodic_tolerance >= 0.0, ">= 0 (0: off)")?;
         if e.blend_k == 0 {
             return Err(bad_input("config key `evaluation.blend_k` must be >= 1".to_string()));

@@ -26,6 +26,7 @@ pub mod evaluate;
 pub mod figures;
 pub mod library;
 pub mod optimize;
+pub mod physical;
 pub mod pipeline;
 pub mod plots;
 mod report;

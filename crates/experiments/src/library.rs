@@ -1170,9 +1170,10 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, rep: &dyn Repor
     let inner = LibraryController::new(gaits, metric, Selection::Nearest)?.per_step();
     let robot = pipeline::robot(cfg, start.speed, 0.0)?;
     let veto = if cfg.library.speed_veto > 0.0 {
-        let (c, grace) = (cfg.clone(), cfg.evaluation.contact_grace);
-        let la = controller::LookaheadLibrary::new(inner.clone(), robot.system.clone(), cfg.simulation)?
-            .step_check(std::sync::Arc::new(move |run| crate::evaluate::contact_failure(run, &c, grace).is_none()));
+        let plant = robot.system.clone();
+        let predictions = SimSettings { physical_limits: false, ..cfg.simulation };
+        let la = controller::LookaheadLibrary::new(inner.clone(), robot.system.clone(), predictions)?
+            .step_check(std::sync::Arc::new(move |run| crate::physical::recheck(run, &plant).is_none()));
         Some((la, cfg.library.speed_veto * cfg.library.speed_veto))
     } else {
         None
@@ -1210,7 +1211,7 @@ pub fn speed_change(cfg: &Config, lib: &LibraryFile, out: &Path, rep: &dyn Repor
         schema: "evaluate-speed/3",
         duration,
         survived: run.outcome.survived(),
-        fall_reason: run.outcome.reason().map(str::to_string),
+        fall_reason: run.outcome.reason(),
         steps,
         gait_speeds: policy.chosen.iter().map(|(t, v)| [*t, *v]).collect(),
         gaits: speeds.len(),

@@ -317,9 +317,7 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
         .map(|c| evaluate::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
         .collect::<crate::Result<_>>()?;
     evaluate::animate_runs(
-        cfg,
-        g,
-        g.slope_degrees,
+        &evaluate::Setup::new(cfg, g).plant(g.slope_degrees)?,
         &runs,
         &format!("optimal gait at {} m/s under the local-model controller", g.speed),
         None,
@@ -344,4 +342,38 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
         )));
     }
     Ok(())
+}
+
+/// The file of the paper's literal method's gait, beside the default's.
+pub const LITERAL_GAIT: &str = "gait-paper-literal.json";
+
+/// The gait of the paper's method taken literally ([`Config::paper_literal`]
+/// of `cfg`) at `speed` on `slope_deg`, written to [`LITERAL_GAIT`] in `out`
+/// for the experiments' `paper-literal` row; `None` (nothing written) when
+/// `cfg` already is that method.
+pub fn write_literal_gait(
+    cfg: &Config,
+    speed: f64,
+    slope_deg: f64,
+    out: &Path,
+    rep: &dyn Reporter,
+) -> crate::Result<Option<GaitFile>> {
+    if cfg.is_paper_literal() {
+        return Ok(None);
+    }
+    let literal = cfg.paper_literal();
+    let g = optimize_gait(&literal, speed, slope_deg, &crate::Quiet)?;
+    artifact::write_json(&out.join(LITERAL_GAIT), &g)?;
+    if rep.wants_lines() {
+        rep.line(&format!(
+            "the paper's method taken literally (configs/paper-literal.toml): stage 1 {} (J = {:.6}, T = {:.4} s), stage 2 {} (V = {}); wrote {}/{LITERAL_GAIT}",
+            g.collocation.status,
+            g.collocation.cost,
+            g.period,
+            g.ddp.status.map_or("not run".to_string(), |s| s.to_string()),
+            g.ddp.value.map_or("-".to_string(), |v| format!("{v:.6}")),
+            out.display()
+        ));
+    }
+    Ok(Some(g))
 }

@@ -4,7 +4,7 @@
 //! step, are the runs from the gait's start.
 
 use experiments::basin::{self, BasinFile, BasinGrid};
-use experiments::evaluate::{Controller, Setup};
+use experiments::evaluate::{Controller, Criterion, Setup};
 use experiments::library::Shard;
 use experiments::{Quiet, Reporter, config::Config, optimize};
 
@@ -78,7 +78,8 @@ fn ending_runs_that_repeat_their_step_leaves_the_map_as_it_is() {
     let start = grid.at + p * gait.period;
     let push = sim::Push::impulse(start, grid.push_duration, biped5::HipForce::new(j, 0.0));
     let until = sim::Until::time(start + grid.window).or_periodic(on.evaluation.periodic_tolerance);
-    let run = s.simulate_until(Controller::ProposedScaled, 0.0, &[push], until, false).expect("run");
+    let settings = s.settings(false, Criterion::Physical);
+    let run = s.run(Controller::ProposedScaled, 0.0, &[push], until, settings).expect("run");
     assert!(matches!(run.outcome, sim::Outcome::Periodic { time } if time < start + grid.window), "{:?}", run.outcome);
 }
 
@@ -87,13 +88,19 @@ fn runs_branched_from_a_walk_are_the_runs_from_the_gaits_start() {
     let cfg = Config::default();
     let gait = optimize::optimize_gait(&cfg, 0.5, 0.0, &Quiet).expect("the default gait");
     let s = Setup::new(&cfg, &gait);
-    for c in [Controller::DEFAULT, Controller::ProposedScaled, Controller::PdFf] {
+    for (c, criterion) in [
+        (Controller::DEFAULT, Criterion::Physical),
+        (Controller::DEFAULT, Criterion::PinnedFoot),
+        (Controller::ProposedScaled, Criterion::PinnedFoot),
+        (Controller::PdFf, Criterion::PinnedFoot),
+    ] {
         let at = 1.0 + 0.37 * gait.period;
-        let walk = s.walk_to(c, at, true).expect("walk");
+        let settings = s.settings(true, criterion);
+        let walk = s.walk_to(c, at, settings).expect("walk");
         for j in [-40.0, 15.0, 60.0] {
             let pushes = [sim::Push::impulse(at, cfg.evaluation.push_duration, biped5::HipForce::new(j, 0.0))];
             let until = sim::Until::time(at + 2.0);
-            let plain = s.simulate_until(c, 0.0, &pushes, until, true).expect("plain run");
+            let plain = s.run(c, 0.0, &pushes, until, settings).expect("plain run");
             let branched = walk.resume(&pushes, until).expect("branched run");
             assert_eq!(
                 (&branched.times, &branched.states, &branched.controls),
@@ -104,7 +111,9 @@ fn runs_branched_from_a_walk_are_the_runs_from_the_gaits_start() {
                 (&plain.outputs, &plain.events, &plain.outcome)
             );
             assert_eq!((branched.torque_cost, branched.final_state), (plain.torque_cost, plain.final_state));
-            assert!(plain.events.len() >= 2, "{} {j}: walked through impacts", c.name());
+            // through impacts, or to the broken limit that ended it
+            let through = plain.events.len() >= 2 || matches!(plain.outcome, sim::Outcome::Violated { .. });
+            assert!(through, "{} {j}: {:?}", c.name(), plain.outcome);
         }
         let early = [sim::Push::impulse(at - 0.1, cfg.evaluation.push_duration, biped5::HipForce::new(5.0, 0.0))];
         let err = walk.resume(&early, sim::Until::time(at + 1.0)).expect_err("a push before the walk's end");

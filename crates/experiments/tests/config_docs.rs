@@ -56,3 +56,17 @@ fn every_shipped_configuration_parses_and_differs_from_the_default() {
         assert_ne!(cfg, Config::default(), "{} sets nothing", f.display());
     }
 }
+
+#[test]
+fn the_shipped_paper_literal_configuration_is_the_literal_method_of_the_default() {
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/paper-literal.toml");
+    let literal = experiments::load_config(Some(&file)).expect("configs/paper-literal.toml");
+    assert_eq!(literal, Config::default().paper_literal());
+    assert!(literal.is_paper_literal() && !Config::default().is_paper_literal());
+    // each of the four departures is one key of it
+    let d = Config::default();
+    assert_ne!(literal.bounds, d.bounds);
+    assert_ne!(literal.ddp.solver.penalties, d.ddp.solver.penalties);
+    assert_ne!(literal.ddp.solver.impact_jacobian, d.ddp.solver.impact_jacobian);
+    assert_ne!(literal.evaluation.controller, d.evaluation.controller);
+}

@@ -24,7 +24,7 @@
 //! * [`linalg`]: small dense LDL^T solvers for every scalar;
 //! * [`numdiff`]: the finite-difference checker every model's tests call;
 //! * [`SimulationModel`]: optional hooks (external forces, failure detection,
-//!   event reports, recorded outputs) for the `sim` crate;
+//!   physical limits, event reports, recorded outputs) for the `sim` crate;
 //! * [`systems`]: two tiny hybrid systems (a bouncing ball, a linear system
 //!   with a linear reset) that prove the abstraction is not tied to the biped.
 //!
@@ -58,7 +58,7 @@ pub use policy::{Policy, PolicyContext};
 pub use rk4::{Rk4, StepData, StepHessian, StepSecondDerivatives};
 pub use scalar::Scalar;
 pub use settings::InvalidSetting;
-pub use simulation::{EventReport, NoForce, Penetration, SimulationModel};
+pub use simulation::{EventReport, LimitViolation, NoForce, Penetration, SimulationModel};
 pub use system::{
     CostResidualRows, HybridSystem, MAX_COST_RESIDUALS, OptimalControlProblem, Problem, StageFirstOrder, StageWeights,
     Task,

@@ -1,5 +1,6 @@
 //! Optional hooks a model offers to a simulator: external forces, failure
-//! detection, event reports, a moving reference frame and recorded outputs.
+//! detection, physical limits, event reports, a moving reference frame and
+//! recorded outputs.
 //! The `sim` crate drives any [`SimulationModel`]; apart from the force and
 //! frame types, the defaults make every [`HybridSystem`] one.
 
@@ -14,6 +15,37 @@ pub struct EventReport {
     pub impulse: Vec<f64>,
     /// Named violations of the event's admissibility conditions (empty: admissible).
     pub violations: Vec<&'static str>,
+}
+
+/// A physical limit that a state and the control applied there break: what
+/// a real machine could not do although the model computes it (a pinned
+/// foot pulling on the ground, a knee bent backwards, a joint faster than
+/// its actuator). A simulator that enforces the limits ends a run once a
+/// violation of one group of limits ([`SimulationModel::limit_groups`]) has
+/// lasted longer than its [`LimitViolation::grace`]
+/// (`sim::Outcome::Violated`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LimitViolation {
+    /// What is broken, in words ("stance foot pulling on the ground").
+    pub limit: &'static str,
+    /// The quantity the limit bounds, with its symbol ("f_n").
+    pub quantity: &'static str,
+    /// Its value at the sample.
+    pub value: f64,
+    /// The bound it passed.
+    pub bound: f64,
+    /// The unit of both ("N", "rad", "rad/s", "m", "" for a ratio).
+    pub unit: &'static str,
+    /// How long a violation of this limit may last before it counts \[s\]
+    /// (0: at once).
+    pub grace: f64,
+}
+
+impl std::fmt::Display for LimitViolation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let unit = if self.unit.is_empty() { String::new() } else { format!(" {}", self.unit) };
+        write!(f, "{}: {} = {:.4}{unit} beyond its bound {}{unit}", self.limit, self.quantity, self.value, self.bound)
+    }
 }
 
 /// The external force of a model without one: [`SimulationModel::Force`] of
@@ -105,6 +137,44 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
         (self.guard(x), self.failure(x))
     }
 
+    /// The model's groups of physical limits, by name (a walker's: its
+    /// joints' stops, its joints' speeds, its stance contact). The limits of
+    /// one group count as one violation while any of them is broken (a foot
+    /// pulling on the ground, then slipping: one infeasible contact); each
+    /// group's violation lasts on its own. Default: none.
+    fn limit_groups(&self) -> &'static [&'static str] {
+        &[]
+    }
+
+    /// The limit of group `group` ([`Self::limit_groups`]) that the state
+    /// `x` with the applied control `u` (after [`Self::saturate`]) under
+    /// `force` breaks, if any. A simulator that enforces the limits asks at
+    /// every sample and ends the run once a group has been broken without
+    /// interruption for longer than the grace of its violation. Default: none.
+    fn limit_violation(
+        &self,
+        group: usize,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &Self::Force,
+    ) -> Option<LimitViolation> {
+        let _ = (group, x, u, force);
+        None
+    }
+
+    /// The model as it is when its frame is at `frame` in the world, for a
+    /// model whose flow, guard, failures or limits depend on where it is (a
+    /// walker on a ground that is not the same everywhere); `None` (the
+    /// default): the model is the same everywhere. A simulator asks at the
+    /// start of a run and after every event ([`Self::next_frame`]).
+    fn in_frame(&self, frame: &Self::Frame) -> Option<Self>
+    where
+        Self: Sized,
+    {
+        let _ = frame;
+        None
+    }
+
     /// The report of an event at the pre-event state `x_minus`. Default: empty.
     fn event_report(&self, x_minus: &SVector<f64, NX>) -> EventReport {
         let _ = x_minus;
@@ -162,7 +232,7 @@ pub trait SimulationModel<const NX: usize, const NU: usize>: HybridSystem<NX, NU
 }
 
 /// A problem is simulated as its system: the task plays no part in a run.
-impl<Sys: SimulationModel<NX, NU>, T: Sync, const NX: usize, const NU: usize> SimulationModel<NX, NU>
+impl<Sys: SimulationModel<NX, NU>, T: Sync + Clone, const NX: usize, const NU: usize> SimulationModel<NX, NU>
     for Problem<Sys, T>
 {
     type Force = Sys::Force;
@@ -187,6 +257,21 @@ impl<Sys: SimulationModel<NX, NU>, T: Sync, const NX: usize, const NU: usize> Si
     }
     fn guard_and_failure(&self, x: &SVector<f64, NX>) -> (f64, Option<&'static str>) {
         self.system.guard_and_failure(x)
+    }
+    fn limit_groups(&self) -> &'static [&'static str] {
+        self.system.limit_groups()
+    }
+    fn limit_violation(
+        &self,
+        group: usize,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        force: &Self::Force,
+    ) -> Option<LimitViolation> {
+        self.system.limit_violation(group, x, u, force)
+    }
+    fn in_frame(&self, frame: &Self::Frame) -> Option<Self> {
+        self.system.in_frame(frame).map(|system| Problem { system, task: self.task.clone() })
     }
     fn event_report(&self, x_minus: &SVector<f64, NX>) -> EventReport {
         self.system.event_report(x_minus)

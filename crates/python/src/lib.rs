@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use biped5::{Biped, HipForce, NU, NX};
 use experiments::artifact::{self, GaitFile};
 use experiments::config::Config;
-use experiments::evaluate::{Controller, Options, Setup};
+use experiments::evaluate::{BrokenLimit, Controller, Criterion, Options, Setup};
 use experiments::library::{self, LibraryFile};
 use experiments::{Error, Quiet, basin, pipeline};
 use hybrid_core::HybridSystem;
@@ -479,9 +479,13 @@ fn controller_named(name: &str) -> PyResult<Controller> {
 /// Simulates `controller` on `gait` for `horizon` seconds on `slope`
 /// [degrees] from the gait's start (or `x0`), with `pushes` on the hip, each
 /// `(impulse [N s], start [s], duration [s])` (a negative impulse pushes
-/// backward). Returns the time series as numpy arrays.
+/// backward). With `physical` (the default) the run ends when the robot
+/// breaks one of its physical limits (the stance contact, the joints'
+/// ranges and speeds; `broken_limit` says which, when and by how much);
+/// without, the pinned-foot model only falls. Returns the time series as
+/// numpy arrays.
 #[pyfunction]
-#[pyo3(signature = (gait, controller = "phase-interpolated", horizon = 10.0, slope = 0.0, pushes = Vec::new(), x0 = None, library = None, config = None))]
+#[pyo3(signature = (gait, controller = "phase-interpolated", horizon = 10.0, slope = 0.0, pushes = Vec::new(), x0 = None, library = None, config = None, physical = true))]
 fn simulate<'py>(
     py: Python<'py>,
     gait: &Gait,
@@ -492,7 +496,9 @@ fn simulate<'py>(
     x0: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>>,
     library: Option<&Library>,
     config: Option<&str>,
+    physical: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let criterion = if physical { Criterion::Physical } else { Criterion::PinnedFoot };
     let cfg = match config {
         Some(c) => config_of(Some(c))?,
         None => Config::from_toml(&gait.inner.config).map_err(to_py)?,
@@ -527,12 +533,12 @@ fn simulate<'py>(
     let run = py
         .detach(|| {
             let setup = setup_of(&cfg, gait, library);
+            let settings = setup.settings(true, criterion);
             match start {
-                None => setup.simulate(c, slope, &ps, horizon, true),
+                None => setup.run(c, slope, &ps, sim::Until::time(horizon), settings),
                 Some(x) => {
-                    let robot = pipeline::robot(&cfg, gait.inner.speed, slope)?;
-                    let settings = sim::SimSettings { record: true, ..cfg.simulation };
-                    let simulator = sim::Simulator::new(&robot, settings)?;
+                    let plant = setup.plant(slope)?;
+                    let simulator = sim::Simulator::new(&plant, settings)?;
                     let mut p = setup.policy(c, slope)?;
                     Ok(simulator.run(p.as_mut(), &x, horizon, &ps))
                 }
@@ -553,6 +559,21 @@ fn simulate<'py>(
     d.set_item("impact_times", run.events.iter().map(|e| e.time).collect::<Vec<f64>>())?;
     d.set_item("survived", run.outcome.survived())?;
     d.set_item("fall_reason", run.outcome.reason())?;
+    let broken = match BrokenLimit::of(&run) {
+        Some(b) => {
+            let e = PyDict::new(py);
+            e.set_item("limit", b.limit)?;
+            e.set_item("quantity", b.quantity)?;
+            e.set_item("value", b.value)?;
+            e.set_item("bound", b.bound)?;
+            e.set_item("unit", b.unit)?;
+            e.set_item("since", b.since)?;
+            e.set_item("time", b.time)?;
+            Some(e)
+        }
+        None => None,
+    };
+    d.set_item("broken_limit", broken)?;
     d.set_item("final_time", run.final_time)?;
     d.set_item("torque_cost", run.torque_cost)?;
     d.set_item("peak_torque", run.peak_control)?;

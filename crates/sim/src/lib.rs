@@ -38,6 +38,16 @@
 //! * The run stops early with a named reason when the model reports a
 //!   failure (a fall), or when no event happened for
 //!   [`SimSettings::max_time_without_event`].
+//! * Physical limits ([`SimSettings::physical_limits`], default on): at
+//!   every sample the model says which of its groups of limits the state
+//!   and the applied control break ([`SimulationModel::limit_violation`]: a
+//!   foot pulling on the ground, a knee bent backwards); a group's
+//!   violation that lasts longer than its grace ends the run,
+//!   [`Outcome::Violated`], naming the limit, when it began, and by how much.
+//! * A model whose flow, guard or limits depend on where its frame is in
+//!   the world (a walker on a ground that bends) is asked for itself in the
+//!   current frame at the start and after every event
+//!   ([`SimulationModel::in_frame`]).
 //! * Inadmissible events are recorded with the model's named violations.
 //! * For survival tests: a run can end as soon as it repeats its step
 //!   ([`Until::or_periodic`], [`Outcome::Periodic`]), and runs that differ
@@ -62,7 +72,7 @@ use nalgebra::SVector;
 use serde::Serialize;
 
 use hybrid_core::num_dual::Dual64;
-use hybrid_core::{InvalidSetting, Penetration, Rk4, SimulationModel};
+use hybrid_core::{InvalidSetting, LimitViolation, Penetration, Rk4, SimulationModel};
 
 /// `d g(x(t)) / dt` along the flow `xdot` at `x`: the guard's directional
 /// derivative, exact by a dual number.
@@ -105,11 +115,18 @@ pub struct SimSettings {
     /// Record the state, control and outputs at every step (default true);
     /// false keeps only the events, the outcome and the integrals (for sweeps).
     pub record: bool,
+    /// End a run when the model's physical limits are broken for longer
+    /// than their grace ([`SimulationModel::limit_violation`],
+    /// [`Outcome::Violated`]), default true; false simulates the model as it
+    /// is, whatever it asks of the machine (for the biped: a pinned foot
+    /// that may pull on the ground, joints without stops), and only falls
+    /// end a run.
+    pub physical_limits: bool,
 }
 
 impl Default for SimSettings {
     fn default() -> Self {
-        Self { dt: 1e-3, event_tolerance: 1e-10, max_time_without_event: 2.0, record: true }
+        Self { dt: 1e-3, event_tolerance: 1e-10, max_time_without_event: 2.0, record: true, physical_limits: true }
     }
 }
 
@@ -324,6 +341,17 @@ pub enum Outcome {
         /// Time of the event \[s\].
         time: f64,
     },
+    /// A physical limit of the model ([`SimSettings::physical_limits`]) was
+    /// broken from the sample at `since` without interruption until the
+    /// sample at `time`, longer than its grace.
+    Violated {
+        /// The sample at which the violation had lasted longer than its grace \[s\].
+        time: f64,
+        /// The first sample of the uninterrupted violation \[s\].
+        since: f64,
+        /// The limit broken at `time`, and by how much.
+        violation: LimitViolation,
+    },
 }
 
 impl Outcome {
@@ -332,11 +360,20 @@ impl Outcome {
         matches!(self, Outcome::Completed | Outcome::Periodic { .. })
     }
     /// The failure reason, if any.
-    pub fn reason(&self) -> Option<&str> {
+    pub fn reason(&self) -> Option<String> {
         match self {
             Outcome::Completed | Outcome::Periodic { .. } => None,
-            Outcome::Failed { reason, .. } | Outcome::Penetration { reason, .. } => Some(reason),
-            Outcome::Stopped { .. } => Some("stopped by the caller's watch"),
+            Outcome::Failed { reason, .. } | Outcome::Penetration { reason, .. } => Some(reason.clone()),
+            Outcome::Stopped { .. } => Some("stopped by the caller's watch".to_string()),
+            Outcome::Violated { since, violation, .. } => Some(format!("{violation} (from {since:.3} s)")),
+        }
+    }
+
+    /// The physical limit that ended the run, if one did.
+    pub fn violation(&self) -> Option<&LimitViolation> {
+        match self {
+            Outcome::Violated { violation, .. } => Some(violation),
+            _ => None,
         }
     }
 }
@@ -403,14 +440,13 @@ impl<const NX: usize, const NU: usize, Frame> Run<NX, NU, Frame> {
 pub struct Simulator<'a, Sys> {
     sys: &'a Sys,
     settings: SimSettings,
-    rk4: Rk4,
 }
 
 impl<'a, Sys> Simulator<'a, Sys> {
     /// A simulator with validated settings.
     pub fn new(sys: &'a Sys, settings: SimSettings) -> Result<Self, Error> {
         settings.validate()?;
-        Ok(Self { sys, settings, rk4: Rk4::new(1) })
+        Ok(Self { sys, settings })
     }
 
     /// The settings.
@@ -443,6 +479,8 @@ pub struct Checkpoint<const NX: usize, const NU: usize, Frame> {
     g0: f64,
     g_rate: f64,
     fresh: bool,
+    /// The first sample of the violation under way of each group of physical limits.
+    violated_since: Vec<Option<f64>>,
     step: usize,
 }
 
@@ -617,14 +655,16 @@ impl<Sys> Simulator<'_, Sys> {
             saturated_time: 0.0,
         };
         let st = State { x: *x0, t: 0.0, last_event: -time_since_event, events: 0, frame: Sys::Frame::default() };
-        if let Some(reason) = self.sys.failure(&st.x) {
+        let framed = self.sys.in_frame(&st.frame);
+        let sys = framed.as_ref().unwrap_or(self.sys);
+        if let Some(reason) = sys.failure(&st.x) {
             run.outcome = Outcome::Failed { time: 0.0, reason: reason.to_string() };
             return Reached::Ended(run);
         }
         Reached::Checkpoint(Checkpoint {
             run,
             // the guard at the current state, carried from step to step
-            g0: self.sys.guard(&st.x),
+            g0: sys.guard(&st.x),
             // the guard's last change per second (unknown: infinite)
             g_rate: f64::INFINITY,
             st,
@@ -635,6 +675,7 @@ impl<Sys> Simulator<'_, Sys> {
             // the state is on the surface as an event left it (or as the run
             // starts): not a penetration while it does not sink further
             fresh: true,
+            violated_since: vec![None; sys.limit_groups().len()],
             step: 0,
         })
     }
@@ -659,8 +700,25 @@ impl<Sys> Simulator<'_, Sys> {
         let steps = (duration / dt - 1e-9).ceil().max(0.0) as usize;
         let nout = self.sys.output_names().len();
         let mut outbuf = vec![0.0; nout];
-        let Checkpoint { mut run, mut st, mut next_sample, mut u, mut saturated, mut g0, mut g_rate, mut fresh, step } =
-            from;
+        let Checkpoint {
+            mut run,
+            mut st,
+            mut next_sample,
+            mut u,
+            mut saturated,
+            mut g0,
+            mut g_rate,
+            mut fresh,
+            mut violated_since,
+            step,
+        } = from;
+        // the model in the current frame (for one that depends on it), renewed after every event
+        let mut framed = self.sys.in_frame(&st.frame);
+        macro_rules! sys {
+            () => {
+                framed.as_ref().unwrap_or(self.sys)
+            };
+        }
         let sample_after =
             |policy: &P, last_event: f64, t: f64| policy.next_sample(t - last_event).map(|s| last_event + s);
         // the policy's command, through the model's actuator limits
@@ -671,9 +729,21 @@ impl<Sys> Simulator<'_, Sys> {
                 run.peak_commanded_control = run.peak_commanded_control.max(uc.amax());
                 (ua, ua != uc)
             };
-        let checkpoint = |run, st: State<NX, Sys::Frame>, next_sample, u, saturated, g0, g_rate, fresh, step| {
-            Reached::Checkpoint(Checkpoint { run, st, next_sample, u, saturated, g0, g_rate, fresh, step })
-        };
+        let checkpoint =
+            |run, st: State<NX, Sys::Frame>, next_sample, u, saturated, g0, g_rate, fresh, violated_since, step| {
+                Reached::Checkpoint(Checkpoint {
+                    run,
+                    st,
+                    next_sample,
+                    u,
+                    saturated,
+                    g0,
+                    g_rate,
+                    fresh,
+                    violated_since,
+                    step,
+                })
+            };
         // the flow at the end of the last step (with its outputs in `carried_out`
         // when recording), computed with its guard for a step expected to
         // start there with the same control and force; used only if it does
@@ -683,7 +753,7 @@ impl<Sys> Simulator<'_, Sys> {
             let t0 = k as f64 * dt;
             if stop_at == Some(k) {
                 st.t = t0;
-                return checkpoint(run, st, next_sample, u, saturated, g0, g_rate, fresh, k);
+                return checkpoint(run, st, next_sample, u, saturated, g0, g_rate, fresh, violated_since, k);
             }
             let t1 = ((k + 1) as f64 * dt).min(duration);
             st.t = t0;
@@ -701,7 +771,7 @@ impl<Sys> Simulator<'_, Sys> {
                         std::mem::swap(&mut outbuf, &mut carried_out);
                         flow
                     }
-                    None => self.sys.outputs_and_flow(&st.x, &u, &f, &mut outbuf),
+                    None => sys!().outputs_and_flow(&st.x, &u, &f, &mut outbuf),
                 };
                 slope = Some((st.x, u, f, flow));
                 run.times.push(t0);
@@ -712,6 +782,23 @@ impl<Sys> Simulator<'_, Sys> {
                 if let Some(w) = watch.as_mut() {
                     if !w(&run) {
                         return Reached::Ended(self.finish(run, st, Outcome::Stopped { time: t0 }));
+                    }
+                }
+            }
+            if self.settings.physical_limits {
+                let force = push_force(pushes, t0);
+                violated_since.resize(sys!().limit_groups().len(), None);
+                for (group, since) in violated_since.iter_mut().enumerate() {
+                    match sys!().limit_violation(group, &st.x, &u, &force) {
+                        Some(violation) => {
+                            let since = *since.get_or_insert(t0);
+                            // longer than the grace on the clock (its resolution as for the samples)
+                            if violation.grace <= 0.0 || t0 - since > violation.grace + 1e-12 {
+                                let outcome = Outcome::Violated { time: t0, since, violation };
+                                return Reached::Ended(self.finish(run, st, outcome));
+                            }
+                        }
+                        None => *since = None,
                     }
                 }
             }
@@ -731,8 +818,8 @@ impl<Sys> Simulator<'_, Sys> {
                 let force = push_force(pushes, st.t);
                 let h = tb - st.t;
                 let k1 = slope.as_ref().filter(|(x, v, f, _)| *x == st.x && *v == u && *f == force).map(|s| &s.3);
-                let start = SubstepStart { x: &st.x, u: &u, force: &force, k1 };
-                let x_end = self.step(&start, h);
+                let start = SubstepStart { sys: sys!(), x: &st.x, u: &u, force: &force, k1 };
+                let x_end = rk4_step(&start, h);
                 // the next step starts at x_end with this control and force
                 // unless an event, a sample or a push boundary comes first
                 let next_t0 = (k + 1) as f64 * dt;
@@ -742,11 +829,11 @@ impl<Sys> Simulator<'_, Sys> {
                     && push_force(pushes, next_t0) == force;
                 let (g1, mut failure) = if carries {
                     let out = if self.settings.record { Some(&mut carried_out[..]) } else { None };
-                    let (g1, failure, flow) = self.sys.guard_failure_and_flow(&x_end, &u, &force, out);
+                    let (g1, failure, flow) = sys!().guard_failure_and_flow(&x_end, &u, &force, out);
                     carried = Some((x_end, u, force, flow));
                     (g1, failure)
                 } else {
-                    self.sys.guard_and_failure(&x_end)
+                    sys!().guard_and_failure(&x_end)
                 };
                 let mut advanced = false;
                 // the event of this substep: a located downward crossing at an
@@ -764,34 +851,35 @@ impl<Sys> Simulator<'_, Sys> {
                 };
                 if let Some((b, gb)) = bracket {
                     let s = self.locate(&start, b, (g0, gb));
-                    let xm = self.step(&start, s);
-                    if self.sys.guard_enabled(&xm) {
+                    let xm = rk4_step(&start, s);
+                    if sys!().guard_enabled(&xm) {
                         event = Some((s, xm));
                     }
                 }
                 // past the surface at an enabled guard without a crossing: the
                 // state just reset onto the surface may stay there while it
                 // does not sink further (`fresh`)
-                if event.is_none() && g1 < 0.0 && !(fresh && g1 >= g0) && self.sys.guard_enabled(&x_end) {
-                    match self.sys.penetration() {
+                if event.is_none() && g1 < 0.0 && !(fresh && g1 >= g0) && sys!().guard_enabled(&x_end) {
+                    match sys!().penetration() {
                         Penetration::Fail => {
                             run.charge(&u, saturated, h);
                             st.x = x_end;
                             st.t = tb;
-                            let (time, reason) = (st.t, self.sys.penetration_reason().to_string());
+                            let (time, reason) = (st.t, sys!().penetration_reason().to_string());
                             return Reached::Ended(self.finish(run, st, Outcome::Penetration { time, reason }));
                         }
                         Penetration::Event => {
                             let s = self.locate_enabling(&start, h);
-                            event = Some((s, self.step(&start, s)));
+                            event = Some((s, rk4_step(&start, s)));
                         }
                     }
                 }
                 if let Some((s, xm)) = event {
                     run.charge(&u, saturated, s);
-                    let report = self.sys.event_report(&xm);
-                    let xp = self.sys.reset(&xm);
-                    st.frame = self.sys.next_frame(&st.frame, &xm);
+                    let report = sys!().event_report(&xm);
+                    let xp = sys!().reset(&xm);
+                    st.frame = sys!().next_frame(&st.frame, &xm);
+                    framed = self.sys.in_frame(&st.frame);
                     st.t += s;
                     st.last_event = st.t;
                     st.events += 1;
@@ -804,7 +892,7 @@ impl<Sys> Simulator<'_, Sys> {
                         frame: st.frame,
                     });
                     st.x = xp;
-                    (g0, failure) = self.sys.guard_and_failure(&st.x);
+                    (g0, failure) = sys!().guard_and_failure(&st.x);
                     g_rate = f64::INFINITY;
                     fresh = true;
                     if st.events >= max_events && failure.is_none() {
@@ -824,7 +912,7 @@ impl<Sys> Simulator<'_, Sys> {
                     run.charge(&u, saturated, h);
                     st.x = x_end;
                     st.t = tb;
-                    if g1 > 0.0 || (fresh && g1 <= 0.0 && !self.sys.guard_enabled(&st.x)) {
+                    if g1 > 0.0 || (fresh && g1 <= 0.0 && !sys!().guard_enabled(&st.x)) {
                         fresh = false;
                     }
                     g_rate = (g1 - g0).abs() / h;
@@ -844,7 +932,7 @@ impl<Sys> Simulator<'_, Sys> {
         }
         if stop_at.is_some_and(|k| k >= steps) {
             st.t = steps as f64 * dt;
-            return checkpoint(run, st, next_sample, u, saturated, g0, g_rate, fresh, steps);
+            return checkpoint(run, st, next_sample, u, saturated, g0, g_rate, fresh, violated_since, steps);
         }
         Reached::Ended(self.finish(run, st, Outcome::Completed))
     }
@@ -864,30 +952,6 @@ impl<Sys> Simulator<'_, Sys> {
         run
     }
 
-    /// The RK4 step of length `h` from `start`.
-    fn step<const NX: usize, const NU: usize>(
-        &self,
-        start: &SubstepStart<'_, NX, NU, Sys::Force>,
-        h: f64,
-    ) -> SVector<f64, NX>
-    where
-        Sys: SimulationModel<NX, NU>,
-    {
-        let SubstepStart { x, u, force, k1 } = *start;
-        if *force == Sys::Force::default() {
-            return match k1 {
-                Some(k1) => self.rk4.step_state_from(self.sys, x, u, h, k1),
-                None => self.rk4.step_state(self.sys, x, u, h),
-            };
-        }
-        let f = |y: &SVector<f64, NX>| self.sys.forced_flow(y, u, force);
-        let k1 = k1.copied().unwrap_or_else(|| f(x));
-        let k2 = f(&(x + k1 * (0.5 * h)));
-        let k3 = f(&(x + k2 * (0.5 * h)));
-        let k4 = f(&(x + k3 * h));
-        x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
-    }
-
     /// The crossing time of `s -> g(RK4(x, u, s))` in `(0, h]`, given the
     /// guard at both ends (`g_start > 0 >= g_end`): a bracket
     /// `g(a) > 0 >= g(b)` shrunk by the Illinois variant of regula falsi
@@ -899,7 +963,7 @@ impl<Sys> Simulator<'_, Sys> {
     /// bracket (a tolerance below the clock's resolution). Returns `b`.
     fn locate<const NX: usize, const NU: usize>(
         &self,
-        start: &SubstepStart<'_, NX, NU, Sys::Force>,
+        start: &SubstepStart<'_, Sys, NX, NU>,
         h: f64,
         (g_start, g_end): (f64, f64),
     ) -> f64
@@ -907,7 +971,7 @@ impl<Sys> Simulator<'_, Sys> {
         Sys: SimulationModel<NX, NU>,
     {
         let tol = self.settings.event_tolerance;
-        let g = |s: f64| self.sys.guard(&self.step(start, s));
+        let g = |s: f64| start.sys.guard(&rk4_step(start, s));
         let (mut a, mut b) = (0.0, h);
         let (mut ga, mut gb) = (g_start, g_end);
         // which end the previous trial point replaced (Illinois halves the other's value)
@@ -950,23 +1014,23 @@ impl<Sys> Simulator<'_, Sys> {
     /// for [`Self::locate`].
     fn dip<const NX: usize, const NU: usize>(
         &self,
-        start: &SubstepStart<'_, NX, NU, Sys::Force>,
+        start: &SubstepStart<'_, Sys, NX, NU>,
         h: f64,
         (x_end, f_end): (&SVector<f64, NX>, Option<&SVector<f64, NX>>),
     ) -> Option<(f64, f64)>
     where
         Sys: SimulationModel<NX, NU>,
     {
-        let SubstepStart { x, u, force, k1 } = *start;
-        let f0 = k1.copied().unwrap_or_else(|| self.sys.forced_flow(x, u, force));
-        if !(guard_rate(self.sys, x, &f0) < 0.0) {
+        let SubstepStart { sys, x, u, force, k1 } = *start;
+        let f0 = k1.copied().unwrap_or_else(|| sys.forced_flow(x, u, force));
+        if !(guard_rate(sys, x, &f0) < 0.0) {
             return None;
         }
-        let f1 = f_end.copied().unwrap_or_else(|| self.sys.forced_flow(x_end, u, force));
-        if !(guard_rate(self.sys, x_end, &f1) > 0.0) || !(self.sys.guard_enabled(x) || self.sys.guard_enabled(x_end)) {
+        let f1 = f_end.copied().unwrap_or_else(|| sys.forced_flow(x_end, u, force));
+        if !(guard_rate(sys, x_end, &f1) > 0.0) || !(sys.guard_enabled(x) || sys.guard_enabled(x_end)) {
             return None;
         }
-        let g = |s: f64| self.sys.guard(&self.step(start, s));
+        let g = |s: f64| start.sys.guard(&rk4_step(start, s));
         let r = 0.5 * (5f64.sqrt() - 1.0);
         let (mut a, mut b) = (0.0, h);
         let (mut c, mut d) = (b - r * h, a + r * h);
@@ -1000,17 +1064,13 @@ impl<Sys> Simulator<'_, Sys> {
     /// the surface with its guard enabled (bisection to the event
     /// tolerance; 0 if it already is at `s = 0`), for a penetration taken
     /// as the event.
-    fn locate_enabling<const NX: usize, const NU: usize>(
-        &self,
-        start: &SubstepStart<'_, NX, NU, Sys::Force>,
-        h: f64,
-    ) -> f64
+    fn locate_enabling<const NX: usize, const NU: usize>(&self, start: &SubstepStart<'_, Sys, NX, NU>, h: f64) -> f64
     where
         Sys: SimulationModel<NX, NU>,
     {
         let past = |s: f64| {
-            let y = self.step(start, s);
-            self.sys.guard(&y) <= 0.0 && self.sys.guard_enabled(&y)
+            let y = rk4_step(start, s);
+            start.sys.guard(&y) <= 0.0 && start.sys.guard_enabled(&y)
         };
         if past(0.0) {
             return 0.0;
@@ -1031,16 +1091,44 @@ impl<Sys> Simulator<'_, Sys> {
     }
 }
 
-/// Where a substep starts: the state, the held control, the push force
-/// and, when known, the flow there (the first RK4 slope). Steps of any
-/// length from it are [`Simulator::step`]'s, the event searches' trial
-/// points among them.
-#[derive(Clone, Copy)]
-struct SubstepStart<'a, const NX: usize, const NU: usize, F> {
+/// Where a substep starts: the model (in the current frame), the state,
+/// the held control, the push force and, when known, the flow there (the
+/// first RK4 slope). Steps of any length from it are [`rk4_step`]'s, the event
+/// searches' trial points among them.
+struct SubstepStart<'a, Sys: SimulationModel<NX, NU>, const NX: usize, const NU: usize> {
+    sys: &'a Sys,
     x: &'a SVector<f64, NX>,
     u: &'a SVector<f64, NU>,
-    force: &'a F,
+    force: &'a Sys::Force,
     k1: Option<&'a SVector<f64, NX>>,
+}
+
+impl<Sys: SimulationModel<NX, NU>, const NX: usize, const NU: usize> Clone for SubstepStart<'_, Sys, NX, NU> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<Sys: SimulationModel<NX, NU>, const NX: usize, const NU: usize> Copy for SubstepStart<'_, Sys, NX, NU> {}
+
+/// The RK4 step of length `h` from `start`.
+fn rk4_step<Sys: SimulationModel<NX, NU>, const NX: usize, const NU: usize>(
+    start: &SubstepStart<'_, Sys, NX, NU>,
+    h: f64,
+) -> SVector<f64, NX> {
+    let SubstepStart { sys, x, u, force, k1 } = *start;
+    if *force == Sys::Force::default() {
+        return match k1 {
+            Some(k1) => Rk4::new(1).step_state_from(sys, x, u, h, k1),
+            None => Rk4::new(1).step_state(sys, x, u, h),
+        };
+    }
+    let f = |y: &SVector<f64, NX>| sys.forced_flow(y, u, force);
+    let k1 = k1.copied().unwrap_or_else(|| f(x));
+    let k2 = f(&(x + k1 * (0.5 * h)));
+    let k3 = f(&(x + k2 * (0.5 * h)));
+    let k4 = f(&(x + k3 * h));
+    x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
 }
 
 /// A state, the control and force there, and the flow: a step's first slope.

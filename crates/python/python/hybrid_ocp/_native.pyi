@@ -142,6 +142,7 @@ def simulate(
     x0: Optional[npt.ArrayLike] = ...,
     library: Optional[Library] = ...,
     config: Optional[str] = ...,
+    physical: bool = ...,
 ) -> dict[str, Any]: ...
 def evaluate(
     experiment: str,
