@@ -108,3 +108,23 @@ fn the_literal_selection_alone_reproduces_the_paper_euclidean_row() {
         assert_eq!((a.torque_cost, &a.outcome, a.final_time), (b.torque_cost, &b.outcome, b.final_time));
     }
 }
+
+#[test]
+fn the_configurations_limits_and_contact_constraints_reach_the_plant_and_the_task() {
+    use hybrid_core::OptimalControlProblem;
+    let r = nominal();
+    let mut cfg = r.gait.cfg.clone();
+    cfg.limits.joint_speed = 7.5;
+    cfg.limits.grace = 0.004;
+    cfg.bounds.cop_and_friction = biped5::CopAndFriction::Penalised;
+    let plant = Setup::new(&cfg, &r.file).plant(0.0).expect("plant");
+    assert_eq!(plant.limits, cfg.limits);
+    let robot = experiments::pipeline::robot(&cfg, 0.5, 0.0).expect("robot");
+    assert_eq!(robot.system.limits, cfg.limits);
+    assert_eq!(robot.num_path_constraints(), 1, "only f_n >= 0 with the CoP and friction penalised");
+    assert_eq!(experiments::pipeline::robot(&r.gait.cfg, 0.5, 0.0).expect("robot").num_path_constraints(), 5);
+    // and they decide: the nominal gait's swing knee at 10 rad/s breaks a 7.5 rad/s limit
+    let run = Setup::new(&cfg, &r.file).simulate(Controller::PhaseInterpolated, 0.0, &[], 2.0, false).expect("run");
+    let v = run.outcome.violation().expect("a broken limit");
+    assert!(v.limit.contains("faster than its actuator") && v.bound == 7.5, "{v}");
+}

@@ -70,7 +70,9 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Run an experiment with the gait's controller (push, incline, pd).
+    /// Run an experiment with the gait's controllers (push, incline, pd), judged by
+    /// the physical test (the robot's contact and joint limits), the pinned-foot
+    /// model beside it.
     Evaluate {
         /// Which experiment.
         which: Experiment,
@@ -89,10 +91,11 @@ enum Command {
         /// Push direction (push).
         #[arg(long, value_enum, default_value_t = Direction::Forward)]
         direction: Direction,
-        /// Slope [degrees] (incline).
+        /// Slope [degrees] (incline), uphill positive.
         #[arg(long, allow_hyphen_values = true)]
         degrees: Option<f64>,
-        /// Also find each controller's limit by bisection (push, incline).
+        /// Also find each controller's limits, by the physical test and with the
+        /// pinned-foot model, scanning upward from 0 (push, incline; `pd` always does).
         #[arg(long)]
         sweep: bool,
         /// Simulated time [s] of the runs (shortens the experiments, e.g. for tests).
@@ -170,7 +173,9 @@ enum Command {
 enum Experiment {
     /// A push on the hip (Fig. 3).
     Push,
-    /// Walking onto a slope (Fig. 4).
+    /// Walking onto a slope from flat ground (Fig. 4; the ground bends into it
+    /// evaluation.incline_onset ahead of the start, or is sloped from t = 0
+    /// with evaluation.incline_ground = "sloped").
     Incline,
     /// The torque table against the PD servo.
     Pd,

@@ -325,9 +325,8 @@ impl Task<Biped, 10, 5> for WalkingTask {
         let tau = model::torques_to_absolute(u.as_slice());
         let al = ch.accel_abs(&th, &om, &tau);
         let f1 = ch.ground_force(&th, &om, &al);
-        let rows = sys.path_rows();
-        for (i, (g, cu)) in rows[..self.num_path_constraints()].iter().enumerate() {
-            out[i] = f1[0] * g.gh + f1[1] * g.gv + u[0] * *cu;
+        for ((g, cu), out) in sys.path_rows().iter().zip(&mut out[..self.num_path_constraints()]) {
+            *out = f1[0] * g.gh + f1[1] * g.gv + u[0] * *cu;
         }
     }
 
@@ -464,8 +463,7 @@ impl Task<Biped, 10, 5> for WalkingTask {
             h[NQ + 2][NQ + 2] += 2.0 * wc * w.torso_rate;
         }
         if !weights.path.is_empty() {
-            for (i, (g, _)) in sys.path_rows().iter().enumerate() {
-                let lam = weights.path[i];
+            for ((g, _), &lam) in sys.path_rows().iter().zip(weights.path) {
                 if lam != 0.0 {
                     g.add_direct_hessian(ch, &e, lam, &mut h);
                     let fa = g.alpha_coefficients(ch, &e);
@@ -504,8 +502,7 @@ impl Task<Biped, 10, 5> for WalkingTask {
     ) {
         let ch = sys.chain();
         let e = sys.expansion(x, u);
-        let rows = sys.path_rows();
-        for (i, (g, cu)) in rows[..self.num_path_constraints()].iter().enumerate() {
+        for (i, (g, cu)) in sys.path_rows().iter().take(self.num_path_constraints()).enumerate() {
             b[i] = g.value(ch, &e) + cu * u[0];
             let gr = to_joint_gradient(&g.gradient(ch, &e));
             jx[i * 10..(i + 1) * 10].copy_from_slice(&gr[..10]);

@@ -3,7 +3,7 @@
 
 mod common;
 
-use biped5::{Biped, WalkingProblem};
+use biped5::{Biped, CopAndFriction, WalkingProblem, WalkingTask};
 use common::{ad_twin, random_control, random_state};
 use hybrid_core::numdiff::{CheckPoint, check_system};
 use hybrid_core::{CostResidualRows, HessianBlocks, OptimalControlProblem, Rk4, StageFirstOrder, StageWeights};
@@ -11,12 +11,17 @@ use nalgebra::SVector;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// The walking task on three slopes, and with the centre of pressure and
+/// friction penalised instead of constrained (one path constraint).
 fn robots() -> Vec<WalkingProblem> {
     let flat = Biped::default();
-    [flat.clone(), flat.with_slope(0.17).unwrap(), flat.with_slope(-0.1).unwrap()]
+    let mut v: Vec<WalkingProblem> = [flat.clone(), flat.with_slope(0.17).unwrap(), flat.with_slope(-0.1).unwrap()]
         .into_iter()
         .map(|robot| WalkingProblem::new(robot, Default::default()))
-        .collect()
+        .collect();
+    let penalised = WalkingTask::default().with_cop_and_friction(CopAndFriction::Penalised);
+    v.push(WalkingProblem::new(flat.with_slope(0.1).unwrap(), penalised));
+    v
 }
 
 #[test]
@@ -54,7 +59,7 @@ fn analytic_hooks_equal_automatic_differentiation() {
             }
 
             let mu = SVector::<f64, 10>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
-            let path: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let path: Vec<f64> = (0..robot.num_path_constraints()).map(|_| rng.gen_range(-1.0..1.0)).collect();
             let w = StageWeights { flow: mu, cost: rng.gen_range(0.1..2.0), path: &path };
             let mut ha = HessianBlocks::zeros();
             let mut hb = HessianBlocks::zeros();
@@ -73,7 +78,7 @@ fn analytic_hooks_equal_automatic_differentiation() {
             let mut jub = [0.0; 25];
             robot.path_jacobian(&x, &u, &mut ba, &mut jxa, &mut jua);
             ad.path_jacobian(&x, &u, &mut bb, &mut jxb, &mut jub);
-            for i in 0..5 {
+            for i in 0..robot.num_path_constraints() {
                 assert!((ba[i] - bb[i]).abs() < 1e-9 * bb[i].abs().max(1.0));
             }
             let sc = jxb.iter().chain(jub.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
@@ -94,7 +99,7 @@ fn every_derivative_matches_finite_differences() {
                 let x = random_state(&mut rng);
                 let u = random_control(&mut rng);
                 let mu = SVector::<f64, 10>::from_fn(|_, _| rng.gen_range(-1.0..1.0));
-                let path: Vec<f64> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                let path: Vec<f64> = (0..robot.num_path_constraints()).map(|_| rng.gen_range(-1.0..1.0)).collect();
                 let dt = rng.gen_range(0.005..0.03);
                 let rep = check_system(
                     &robot,

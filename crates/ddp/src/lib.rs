@@ -187,11 +187,13 @@ pub struct DdpSettings {
     /// The Jacobian that pulls the value back through the impact in the
     /// backward pass that gives the local models of the result (the feedback
     /// law). Default [`ImpactJacobian::Saltation`]: a labelled deviation from
-    /// eqs. (25)-(26), which use `H_x` ([`ImpactJacobian::Reset`]): the
-    /// event-triggered local models cost 2 to 200 times less torque on
-    /// inclines and need a tenth of the terminal penalty weights (measured
-    /// on 2026-12-14 when the option was added; that comparison is not in
-    /// RESULTS.md and was not repeated since).
+    /// eqs. (25)-(26), which use `H_x` ([`ImpactJacobian::Reset`]). On the
+    /// biped at 0.5 m/s under the physical survival test (RESULTS.md, "What
+    /// each departure buys", `configs/literal-impact-jacobian.toml`) the
+    /// event-triggered models survive forward pushes up to 41.0 N s against
+    /// 37.0 N s with `H_x` and 10.0 degrees uphill against 9.5, at 0.04% to
+    /// 0.7% more torque (normal walking 4722 against 4720, 3 degrees 7383
+    /// against 7329); they do not save torque on inclines.
     /// The iterations themselves always use `H_x`, the derivative of the
     /// merit they minimise (the grid's impact is at step N whatever the
     /// state): with the saltation matrix their expected improvement is not the

@@ -28,8 +28,12 @@ pub fn robot(cfg: &Config, speed: f64, slope_deg: f64) -> crate::Result<WalkingP
     let contact = ContactParams { friction: cfg.bounds.friction, cop_limit: cfg.bounds.cop_limit };
     let biped = Biped::new(cfg.robot, contact, slope_deg.to_radians())
         .and_then(|b| b.with_torque_limit(cfg.bounds.torque_limit))
+        .and_then(|b| b.with_limits(cfg.limits))
         .map_err(|e| bad_input(e.to_string()))?;
-    let task = WalkingTask::new(cfg.cost).and_then(|t| t.with_speed(speed)).map_err(|e| bad_input(e.to_string()))?;
+    let task = WalkingTask::new(cfg.cost)
+        .and_then(|t| t.with_speed(speed))
+        .map(|t| t.with_cop_and_friction(cfg.bounds.cop_and_friction))
+        .map_err(|e| bad_input(e.to_string()))?;
     Ok(WalkingProblem::new(biped, task))
 }
 
