@@ -173,11 +173,10 @@ pub struct EvaluationConfig {
     /// rate its local models were computed for; false evaluates it at every
     /// simulator step. Default true. The default controller,
     /// `phase-interpolated`, is a function of the state alone and always
-    /// runs at every simulator step. Measured with false (`evaluate
-    /// compare`): `paper-euclidean` falls in normal walking (torque cost
-    /// 78583 against 4635, every limit 0) and the scaled-metric single gait
-    /// keeps none of the 170 basin runs (62 sampled); the library rules,
-    /// sampled on their own gaits' grids, are unchanged.
+    /// runs at every simulator step. Evaluated at every step, the nearest
+    /// model switches within a grid step and injects `K (x - x_bar)` for a
+    /// whole step's motion along the orbit (RESULTS.md, "Why the paper's
+    /// Euclidean rule fails").
     pub sample_at_ddp_grid: bool,
     /// Model selection of the `paper-euclidean` controller. Default `nearest`.
     pub selection: ModelSelection,
@@ -192,13 +191,11 @@ pub struct EvaluationConfig {
     /// (the first row, the goals, the exit code). Default
     /// `phase-interpolated`.
     pub controller: crate::evaluate::Controller,
-    /// The survival tests (the sweeps' bisections, the basin maps) end a
+    /// The survival tests (the sweeps, the basin maps) end a
     /// run once it repeats its step: three successive post-impact states
     /// agree to this tolerance (max norm) and the two steps' durations to
     /// this many seconds, after the push. Such a run survives, as its
     /// periodic rest would. 0 simulates every run to its end. Default 1e-4.
-    /// Measured (`evaluate compare`): every limit and basin is the same with
-    /// 0, 1e-6, 1e-4 and 1e-3.
     pub periodic_tolerance: f64,
 }
 
@@ -261,20 +258,15 @@ pub struct LibraryConfig {
     /// Hysteresis of the per-step gait choice (`library-step`): keep the
     /// last step's gait unless another gait's orbit start is nearer by more
     /// than this factor (1: always the nearest). Default 3: with 1 the
-    /// controller switches speed gaits after pushes and falls where the
-    /// single gait survives (forward push 30.5 against 37.5 N s, basin 98
-    /// against 135 of 170); from 3 on it equals the single gait on pushes
-    /// and walks the steepest slopes (RESULTS.md, "Beyond the paper").
+    /// controller switches speed gaits after pushes (RESULTS.md, "Beyond the
+    /// paper").
     pub switch_margin: f64,
     /// How `library-step` chooses the gait of each step (in the scaled
     /// metric for `nearest_start`). Default `nearest_start`.
     pub gait_choice: GaitChoice,
     /// Hysteresis of `library-lookahead`: keep the last step's gait unless
     /// another's predicted score is lower by more than this factor squared.
-    /// Default 1 (none). Measured with 2 (`evaluate compare` on the default
-    /// library): the backward push with feasible contact falls from 51.6 to
-    /// 39.4 N s, the downhill limit rises from 24.8 to 28.1 degrees; the
-    /// other limits and the basin (156 of 170) are unchanged.
+    /// Default 1 (none).
     pub lookahead_margin: f64,
     /// `library-lookahead` prefers predicted steps that keep the robot
     /// within its physical limits (`physical::PhysicalTest` on the
@@ -296,12 +288,11 @@ pub struct LibraryConfig {
     /// `library-lookahead` simulates each gait's prediction at this many
     /// steps per sample of that gait's grid (its models' interval, a period
     /// / `ddp.grid`: 6.3 ms at 0.5 m/s; stage one's own RK4 steps are 7.9
-    /// ms); 0: at the plant's `simulation.dt`. Default 0. Measured with 1
-    /// (`configs/lookahead-grid.toml`): a decision takes 0.20 of the time and
-    /// `evaluate compare` 0.54; the predicted scores agree with the 1 ms ones
-    /// to about 1e-4 of themselves, but the lookahead's decisions and results
-    /// change, the feasible backward push from 38.7 to 21.2 N s (RESULTS.md,
-    /// "Beyond the paper").
+    /// ms); 0: at the plant's `simulation.dt`. Default 0. With 1
+    /// (`configs/lookahead-grid.toml`) a decision is about five times
+    /// cheaper and the predicted scores agree with the 1 ms ones to about
+    /// 1e-4 of themselves, but the lookahead's decisions and results change
+    /// (BENCHMARKS.md, "The lookahead's prediction step").
     pub lookahead_steps_per_sample: usize,
     /// How gaits are warm-started. Default `always`.
     pub continuation: Continuation,

@@ -1,5 +1,6 @@
 //! Speed of closed-loop simulation (a 6 s run at dt = 1 ms with a
-//! linear feedback policy). Run: `cargo bench -p sim --bench sim`.
+//! linear feedback policy), with the physical limits checked at every
+//! sample (the default) and without. Run: `cargo bench -p sim --bench sim`.
 
 use std::hint::black_box;
 
@@ -20,17 +21,19 @@ fn bench(c: &mut Criterion) {
         gain[(i, i)] = 1000.0;
         gain[(i, 5 + i)] = 50.0;
     }
-    let x0 = x_ref + SVector::from_fn(|i, _| if i < 5 { 0.02 } else { 0.0 });
-    for record in [true, false] {
-        let settings = SimSettings { max_time_without_event: f64::INFINITY, record, ..Default::default() };
+    // perturbed at every joint but the ankle, whose torque then keeps the centre of pressure on the foot
+    let x0 = x_ref + SVector::from_fn(|i, _| if (1..5).contains(&i) { 0.02 } else { 0.0 });
+    for (record, physical_limits) in [(true, true), (false, true), (false, false)] {
+        let settings =
+            SimSettings { max_time_without_event: f64::INFINITY, record, physical_limits, ..Default::default() };
         let sim = Simulator::new(&robot, settings).unwrap();
         let mut policy = LinearFeedback { x_ref, u_ref, gain };
         let run = sim.run(&mut policy, &x0, 6.0, &[]);
         assert!(run.outcome.survived(), "the fixture must stand for 6 s: {:?}", run.outcome);
-        let name = if record {
-            "6 s closed loop, linear feedback, recording"
-        } else {
-            "6 s closed loop, linear feedback, no recording"
+        let name = match (record, physical_limits) {
+            (true, _) => "6 s closed loop, linear feedback, recording",
+            (false, true) => "6 s closed loop, linear feedback, no recording",
+            (false, false) => "6 s closed loop, linear feedback, no recording, no physical limits (pinned foot)",
         };
         c.bench_function(name, |b| b.iter(|| black_box(sim.run(&mut policy, black_box(&x0), 6.0, &[]).final_state[0])));
     }
