@@ -583,9 +583,12 @@ fn simulate<'py>(
 /// Runs an experiment (`"push"`, `"incline"`, `"pd"` or `"compare"`, the
 /// last with a library) and returns the JSON text of the artifact the CLI
 /// writes (`evaluate-<experiment>.json`); `out` keeps the artifacts, CSVs
-/// and figures (a temporary directory otherwise).
+/// and figures (a temporary directory otherwise). `literal`, the gait of
+/// the paper's literal method (`gait-paper-literal.json`, or
+/// `optimize_gait` with the configuration of `configs/paper-literal.toml`),
+/// adds its `paper-literal` row.
 #[pyfunction]
-#[pyo3(signature = (experiment, gait, library = None, config = None, out = None, sweep = false, horizon = None, impulse = None, at = None, duration = None, backward = false, degrees = None))]
+#[pyo3(signature = (experiment, gait, library = None, config = None, out = None, sweep = false, horizon = None, impulse = None, at = None, duration = None, backward = false, degrees = None, literal = None))]
 fn evaluate(
     py: Python<'_>,
     experiment: &str,
@@ -600,8 +603,10 @@ fn evaluate(
     duration: Option<f64>,
     backward: bool,
     degrees: Option<f64>,
+    literal: Option<&Gait>,
 ) -> PyResult<String> {
     let cfg = config_of(config)?;
+    let literal_cfg = literal.map(|g| Config::from_toml(&g.inner.config)).transpose().map_err(to_py)?;
     let opts = Options { impulse, at, duration, backward, degrees, sweep, horizon };
     opts.validate().map_err(to_py)?;
     let run: fn(&Setup<'_>, &Options, &Path, &dyn experiments::Reporter) -> experiments::Result<()> = match experiment {
@@ -626,7 +631,10 @@ fn evaluate(
         std::fs::create_dir_all(&dir)
             .map_err(|e| experiments::bad_input(format!("cannot create {}: {e}", dir.display())))?;
         let _lock = artifact::OutputLock::acquire(&dir)?;
-        let setup = setup_of(&cfg, gait, library);
+        let mut setup = setup_of(&cfg, gait, library);
+        if let (Some(lg), Some(lc)) = (literal, &literal_cfg) {
+            setup = setup.with_literal(lc, &lg.inner);
+        }
         run(&setup, &opts, &dir, &Quiet)
     });
     // a missed goal still wrote the artifact: the caller gets the error

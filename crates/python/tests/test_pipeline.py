@@ -34,8 +34,11 @@ def test_an_experiment_is_the_clis_json(cli_gait_dir, py_gait, tmp_path):
     out = tmp_path / "cli"
     xtask("evaluate", "pd", "--horizon", "2", "--gait", str(cli_gait_dir / "gait.json"), "--out", str(out))
     cli = without_timings(read_json(out / "evaluate-pd.json"))
-    mine = without_timings(ho.evaluate("pd", py_gait, horizon=2.0))
+    # the CLI finds the paper's literal method's gait beside the gait; Python is given it
+    literal = ho.Gait.load(cli_gait_dir / "gait-paper-literal.json")
+    mine = without_timings(ho.evaluate("pd", py_gait, horizon=2.0, literal=literal))
     assert mine == cli
+    assert any(c["controller"] == "paper-literal" for c in mine["cases"])
 
 
 def test_a_simulation_is_the_experiments_run(py_gait):
@@ -93,3 +96,14 @@ def test_long_calls_let_other_python_threads_run():
     # with the interpreter held for the whole solve (about 0.5 s) the loop
     # would run only between the thread's start and the call
     assert ticks > 100_000, f"the main thread ran {ticks} times during the solve"
+
+
+def test_a_run_that_breaks_a_physical_limit_says_which_and_the_pinned_foot_walks_on(py_gait):
+    push = [(60.0, 3.0, 0.01)]
+    run = ho.simulate(py_gait, "phase-interpolated", horizon=8.0, pushes=push)
+    assert not run["survived"]
+    b = run["broken_limit"]
+    assert b["limit"] in run["fall_reason"]
+    assert 3.0 <= b["since"] <= b["time"] == run["final_time"] and b["value"] > b["bound"]
+    pinned = ho.simulate(py_gait, "phase-interpolated", horizon=8.0, pushes=push, physical=False)
+    assert pinned["survived"] and pinned["broken_limit"] is None and pinned["final_time"] == 8.0

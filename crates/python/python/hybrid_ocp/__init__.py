@@ -100,13 +100,19 @@ def simulate(
     x0: Any = None,
     library: Optional[Library] = None,
     config: Config = None,
+    physical: bool = True,
 ) -> dict:
     """Simulates a controller on the gait; ``pushes`` are ``(impulse [N s], start [s], duration [s])``.
 
+    With ``physical`` (the default) the run ends when the robot breaks one of its physical
+    limits (the stance contact, the joints' ranges and speeds): ``broken_limit`` says which,
+    when and by how much; ``physical=False`` simulates the pinned-foot model, which only falls.
+
     Returns ``t``, ``x``, ``u`` (numpy arrays), ``outputs`` and ``output_names``,
-    ``impact_times``, ``survived``, ``fall_reason``, ``final_time``, ``torque_cost``, ``peak_torque``.
+    ``impact_times``, ``survived``, ``fall_reason``, ``broken_limit``, ``final_time``, ``torque_cost``,
+    ``peak_torque``.
     """
-    return _native.simulate(gait, controller, horizon, slope, list(pushes), x0, library, _config(config))
+    return _native.simulate(gait, controller, horizon, slope, list(pushes), x0, library, _config(config), physical)
 
 
 def evaluate(
@@ -120,8 +126,9 @@ def evaluate(
     """Runs ``push``, ``incline``, ``pd`` or ``compare``; returns the dict of its ``evaluate-*.json``.
 
     ``options``: ``sweep``, ``horizon``, ``impulse``, ``at``, ``duration``, ``backward``, ``degrees``
-    (the CLI's flags). Raises ``GoalFailed`` when the default controller misses the goal
-    (the artifact is written to ``out`` all the same).
+    (the CLI's flags), ``literal`` (the paper's literal method's ``Gait``: its ``paper-literal``
+    row). Raises ``GoalFailed`` when the default controller misses the goal (the artifact is
+    written to ``out`` all the same).
     """
     return json.loads(_native.evaluate(experiment, gait, library, _config(config), out, **options))
 

@@ -157,4 +157,5 @@ def evaluate(
     duration: Optional[float] = ...,
     backward: bool = ...,
     degrees: Optional[float] = ...,
+    literal: Optional[Gait] = ...,
 ) -> str: ...
