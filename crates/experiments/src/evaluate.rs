@@ -1544,15 +1544,16 @@ fn own_slope(s: &Setup<'_>, horizon: f64, path: &Path) -> crate::Result<OwnSlope
     let ratio = at.and_then(|i| Some(flat_gait[i]? / own_gait[i]?));
     let points = |v: &[Option<f64>]| slopes.iter().zip(v).filter_map(|(x, y)| y.map(|y| (*x, y))).collect();
     let panel = Panel {
-        title: format!(
-            "torque cost over {horizon} s against slope ({}): the flat gait's {} against each slope's own optimal gait",
-            ground_form(cfg),
-            d.name()
-        ),
+        title: format!("torque cost over {horizon} s against slope, {} controller", d.name()),
         xlabel: "slope [degrees]".into(),
         ylabel: "integral of u^T u dt".into(),
         series: vec![
-            Series { label: "flat gait".into(), points: points(&flat_gait), color: PALETTE[0], style: Style::Line },
+            Series {
+                label: "the flat gait, walked onto the slope".into(),
+                points: points(&flat_gait),
+                color: PALETTE[0],
+                style: Style::Line,
+            },
             Series {
                 label: "the slope's own gait, on its own slope".into(),
                 points: points(&own_gait),
