@@ -600,19 +600,12 @@ pub fn feasibility(run: &BipedRun, cfg: &Config) -> Feasibility {
     }
 }
 
-/// The physical limit that ended a run, with when and by how much.
+/// The physical limit that ended a run, by how much, and when.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BrokenLimit {
-    /// What was broken ("stance foot pulling on the ground").
-    pub limit: &'static str,
-    /// The quantity and its value at `time`, and the bound it passed.
-    pub quantity: &'static str,
-    /// Its value.
-    pub value: f64,
-    /// The bound.
-    pub bound: f64,
-    /// Their unit.
-    pub unit: &'static str,
+    /// The limit broken at `time`, its quantity, value, bound and grace.
+    #[serde(flatten)]
+    pub violation: hybrid_core::LimitViolation,
     /// When the uninterrupted violation began \[s\].
     pub since: f64,
     /// When it had lasted longer than its grace, ending the run \[s\].
@@ -623,15 +616,9 @@ impl BrokenLimit {
     /// The broken limit of a run that ended on one.
     pub fn of(run: &BipedRun) -> Option<Self> {
         match &run.outcome {
-            sim::Outcome::Violated { time, since, violation: v } => Some(Self {
-                limit: v.limit,
-                quantity: v.quantity,
-                value: v.value,
-                bound: v.bound,
-                unit: v.unit,
-                since: *since,
-                time: *time,
-            }),
+            sim::Outcome::Violated { time, since, violation } => {
+                Some(Self { violation: *violation, since: *since, time: *time })
+            }
             _ => None,
         }
     }

@@ -562,11 +562,13 @@ fn simulate<'py>(
     let broken = match BrokenLimit::of(&run) {
         Some(b) => {
             let e = PyDict::new(py);
-            e.set_item("limit", b.limit)?;
-            e.set_item("quantity", b.quantity)?;
-            e.set_item("value", b.value)?;
-            e.set_item("bound", b.bound)?;
-            e.set_item("unit", b.unit)?;
+            let v = &b.violation;
+            e.set_item("limit", v.limit)?;
+            e.set_item("quantity", v.quantity)?;
+            e.set_item("value", v.value)?;
+            e.set_item("bound", v.bound)?;
+            e.set_item("unit", v.unit)?;
+            e.set_item("grace", v.grace)?;
             e.set_item("since", b.since)?;
             e.set_item("time", b.time)?;
             Some(e)
