@@ -128,3 +128,27 @@ fn the_configurations_limits_and_contact_constraints_reach_the_plant_and_the_tas
     let v = run.outcome.violation().expect("a broken limit");
     assert!(v.limit.contains("faster than its actuator") && v.bound == 7.5, "{v}");
 }
+
+#[test]
+fn a_run_that_survives_the_physical_test_is_its_pinned_foot_run_bit_for_bit() {
+    let r = nominal();
+    let s = Setup::new(&r.gait.cfg, &r.file);
+    for (impulse, slope) in [(0.0, 0.0), (30.0, 0.0), (-60.0, 0.0), (0.0, 10.0)] {
+        let pushes = if impulse == 0.0 { vec![] } else { vec![Push::impulse(3.0, 0.01, HipForce::new(impulse, 0.0))] };
+        let run = |criterion| {
+            let settings = s.settings(true, criterion);
+            s.run(Controller::PhaseInterpolated, slope, &pushes, Until::time(6.0), settings).expect("run")
+        };
+        let (physical, pinned) = (run(Criterion::Physical), run(Criterion::PinnedFoot));
+        assert!(physical.outcome.survived(), "{impulse} N s on {slope} degrees: {:?}", physical.outcome);
+        assert_eq!(
+            (&physical.times, &physical.states, &physical.controls),
+            (&pinned.times, &pinned.states, &pinned.controls)
+        );
+        assert_eq!(
+            (&physical.outputs, &physical.events, &physical.outcome),
+            (&pinned.outputs, &pinned.events, &pinned.outcome)
+        );
+        assert_eq!(physical.torque_cost, pinned.torque_cost);
+    }
+}

@@ -678,7 +678,9 @@ pub fn simulate(
     Setup::new(cfg, g).simulate(c, slope_deg, pushes, duration, record)
 }
 
-/// A case's two runs, recorded: under the physical test and with the pinned-foot model.
+/// A case's two runs, recorded: under the physical test and with the
+/// pinned-foot model (the physical run itself when it survived: the limits
+/// only end a run, so until then the two are the same).
 fn case_runs(
     s: &Setup<'_>,
     c: Controller,
@@ -688,7 +690,11 @@ fn case_runs(
 ) -> crate::Result<(BipedRun, BipedRun)> {
     let until = Until::time(horizon);
     let physical = s.run(c, slope_deg, pushes, until, s.settings(true, Criterion::Physical))?;
-    let pinned = s.run(c, slope_deg, pushes, until, s.settings(true, Criterion::PinnedFoot))?;
+    let pinned = if physical.outcome.survived() {
+        physical.clone()
+    } else {
+        s.run(c, slope_deg, pushes, until, s.settings(true, Criterion::PinnedFoot))?
+    };
     Ok((physical, pinned))
 }
 
