@@ -13,7 +13,7 @@ use biped5::HipForce;
 use std::sync::OnceLock;
 
 use e2e_tests::{Refined, refined_gait};
-use experiments::evaluate::{Controller, simulate};
+use experiments::closed_loop::{Controller, simulate};
 use hybrid_core::HybridSystem;
 use nalgebra::SVector;
 use proptest::prelude::*;

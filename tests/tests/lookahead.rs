@@ -6,8 +6,8 @@
 //! and to a thousandth of its score.
 
 use e2e_tests::refined_gait;
-use experiments::evaluate::lookahead_controller;
-use experiments::library::LibraryFile;
+use experiments::artifact::LibraryFile;
+use experiments::closed_loop::lookahead_controller;
 use nalgebra::SVector;
 
 #[test]

@@ -9,8 +9,8 @@ use std::sync::OnceLock;
 
 use biped5::HipForce;
 use e2e_tests::{Refined, refined_gait};
+use experiments::closed_loop::{Controller, Criterion, Setup};
 use experiments::config::{Config, InclineGround};
-use experiments::evaluate::{Controller, Criterion, Setup};
 use experiments::physical::recheck;
 use rayon::prelude::*;
 use sim::{Outcome, Push, Until};

@@ -7,7 +7,7 @@
 
 use ddp::DdpStatus;
 use e2e_tests::{Refined, refined_gait};
-use experiments::evaluate::{Controller, policy};
+use experiments::closed_loop::{Controller, policy};
 use nalgebra::SVector;
 use sim::{PolicyContext, SimSettings, Simulator};
 use std::sync::OnceLock;

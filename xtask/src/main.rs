@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use experiments::{Error, evaluate::Setup};
+use experiments::{Error, closed_loop::Setup};
 use reporters::Output;
 
 #[derive(Parser)]
@@ -75,7 +75,8 @@ enum Command {
     /// model beside it.
     Evaluate {
         /// Which experiment.
-        which: Experiment,
+        #[arg(value_parser = experiment_names())]
+        which: String,
         /// The gait file.
         #[arg(long, default_value = "results/gait.json")]
         gait: PathBuf,
@@ -168,21 +169,13 @@ enum Command {
     },
 }
 
-/// The experiments.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum Experiment {
-    /// A push on the hip (Fig. 3).
-    Push,
-    /// Walking onto a slope from flat ground (Fig. 4; the ground bends into it
-    /// evaluation.incline_onset ahead of the start, or is sloped from t = 0
-    /// with evaluation.incline_ground = "sloped").
-    Incline,
-    /// The torque table against the PD servo.
-    Pd,
-    /// Single-gait controller vs library controller vs PD (needs --library).
-    Compare,
-    /// The speed-change run of the library controller (needs --library).
-    Speed,
+/// The experiments of the registry (`experiments::experiment::EXPERIMENTS`), as clap's values.
+fn experiment_names() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(
+        experiments::experiment::EXPERIMENTS
+            .iter()
+            .map(|e| clap::builder::PossibleValue::new(e.name()).help(e.about())),
+    )
 }
 
 /// What `merge` assembles.
@@ -265,7 +258,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Basin { controller, impulses, max_impulse, phases, shard, gait, library, common } => {
             let cfg = experiments::load_config(common.config.as_deref())?;
-            let c = experiments::evaluate::Controller::named(&controller)?;
+            let c = experiments::closed_loop::Controller::named(&controller)?;
             let grid = experiments::basin::BasinGrid::uniform(c, impulses, max_impulse, phases, &cfg)?;
             let lock = match shard {
                 Some(s) => format!("xtask-basin-{}-of-{}", s.index, s.count),
@@ -273,7 +266,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let _lock = experiments::artifact::OutputLock::acquire_named(&common.out, &lock)?;
             let g = experiments::artifact::read_gait(&gait)?;
-            let lib = library.as_deref().map(experiments::library::read_library).transpose()?;
+            let lib = library.as_deref().map(experiments::artifact::read_library).transpose()?;
             let setup = match &lib {
                 Some(l) => Setup::new(&cfg, &g).with_library(l),
                 None => Setup::new(&cfg, &g),
@@ -313,7 +306,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             common,
         } => {
             let cfg = experiments::load_config(common.config.as_deref())?;
-            let opts = experiments::evaluate::Options {
+            let opts = experiments::experiment::Options {
                 impulse,
                 at,
                 duration,
@@ -324,51 +317,32 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let rep = common.output().reporter();
             opts.validate()?;
+            let experiment = experiments::experiment::experiment(&which)?;
             let _lock = experiments::artifact::OutputLock::acquire(&common.out)?;
-            if matches!(which, Experiment::Compare | Experiment::Speed) && library.is_none() {
-                return Err(bad_input(
-                    "`evaluate compare` and `evaluate speed` need `--library results/library.json` (run `cargo xtask library`)",
-                ));
+            if experiment.needs_library() && library.is_none() {
+                return Err(bad_input(format!(
+                    "`evaluate {which}` needs `--library results/library.json` (run `cargo xtask library`)"
+                )));
             }
-            if which == Experiment::Speed {
-                let lib = experiments::library::read_library(library.as_deref().expect("checked above"))?;
-                let r = experiments::library::speed_change(&cfg, &lib, &common.out, rep.as_ref())?;
-                rep.summary(&serde_json::to_value(&r)?);
-                return if r.survived {
-                    Ok(())
-                } else {
-                    Err(experiments::goal_failed(
-                        "the speed-change run fell; without the predicted-step veto (`library.speed_veto = 0`) \
-                     that is expected on the default library: its flat gaits have two swing patterns that do \
-                     not blend, and one family (`cargo xtask library --config configs/speed-family.toml`) \
-                     walks it (RESULTS.md)",
-                    )
-                    .into())
-                };
-            }
-            let g = experiments::artifact::read_gait(&gait)?;
-            let lib = library.as_deref().map(experiments::library::read_library).transpose()?;
-            let mut setup = match &lib {
-                Some(l) => Setup::new(&cfg, &g).with_library(l),
-                None => Setup::new(&cfg, &g),
+            let lib = library.as_deref().map(experiments::artifact::read_library).transpose()?;
+            let g = experiment.needs_gait().then(|| experiments::artifact::read_gait(&gait)).transpose()?;
+            let literal = match g {
+                Some(_) => experiments::artifact::read_literal(&gait, literal.as_deref(), &cfg)?,
+                None => None,
             };
-            let literal = experiments::artifact::read_literal(&gait, literal.as_deref(), &cfg)?;
-            if let Some((lcfg, lg)) = &literal {
-                setup = setup.with_literal(lcfg, lg);
-            } else if rep.wants_lines() && !cfg.is_paper_literal() {
+            if g.is_some() && literal.is_none() && rep.wants_lines() && !cfg.is_paper_literal() {
                 rep.line(&format!(
                     "(no `paper-literal` row: {} is missing beside the gait; `cargo xtask optimize` writes it)",
-                    experiments::optimize::LITERAL_GAIT
+                    experiments::artifact::LITERAL_GAIT
                 ));
             }
-            let (out, rep) = (&common.out, rep.as_ref());
-            Ok(match which {
-                Experiment::Compare => experiments::evaluate::compare(&setup, &opts, out, rep),
-                Experiment::Push => experiments::evaluate::push(&setup, &opts, out, rep),
-                Experiment::Incline => experiments::evaluate::incline(&setup, &opts, out, rep),
-                Experiment::Pd => experiments::evaluate::pd_table(&setup, &opts, out, rep),
-                Experiment::Speed => unreachable!("handled above"),
-            }?)
+            let ctx = experiments::experiment::Context {
+                cfg: &cfg,
+                gait: g.as_ref(),
+                library: lib.as_ref(),
+                literal: literal.as_ref().map(|(c, g)| (c, g)),
+            };
+            Ok(experiments::experiment::run(&which, &ctx, &opts, &common.out, rep.as_ref())?)
         }
         Command::Config { print_default, check } => {
             if let Some(p) = check {

@@ -14,8 +14,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use ddp::DdpSettings;
-use experiments::evaluate::{Controller, lookahead_controller, policy};
-use experiments::library::LibraryFile;
+use experiments::artifact::LibraryFile;
+use experiments::closed_loop::{Controller, lookahead_controller, policy};
 use experiments::pipeline;
 use nalgebra::SVector;
 use sim::{Policy, PolicyContext, SimSettings, Simulator};

@@ -43,11 +43,11 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let impulse: f64 = args.get(1).context("usage: forced_gait IMPULSE [library.json] [gait.json]")?.parse()?;
     let lib =
-        experiments::library::read_library(Path::new(args.get(2).map_or("results/library.json", String::as_str)))?;
+        experiments::artifact::read_library(Path::new(args.get(2).map_or("results/library.json", String::as_str)))?;
     let g = experiments::artifact::read_gait(Path::new(args.get(3).map_or("results/gait.json", String::as_str)))?;
     let cfg = experiments::load_config(None)?;
     let e = &cfg.evaluation;
-    let flat = experiments::library::gaits_on(&lib, Some(0.0));
+    let flat = experiments::closed_loop::gaits_on(&lib, Some(0.0));
     let single = flat
         .iter()
         .position(|f| (f.speed - g.speed).abs() < 1e-9)
@@ -58,8 +58,12 @@ fn main() -> anyhow::Result<()> {
     let push = [Push::impulse(e.push_at, e.push_duration, HipForce::new(impulse, 0.0))];
     let window = e.push_at + e.survival_window;
     // the impact after the push, under the single gait
-    let reference =
-        sim.run(&mut experiments::library::controller(&lib, &cfg, true, Some(0.0))?.per_step(), &x0, window, &push);
+    let reference = sim.run(
+        &mut experiments::closed_loop::library_controller(&lib, &cfg, true, Some(0.0))?.per_step(),
+        &x0,
+        window,
+        &push,
+    );
     match reference.events.iter().position(|ev| ev.time > e.push_at) {
         Some(after) => forced_runs(&cfg, &lib, &g, &sim, &push, window, after, single, &reference)?,
         None => println!(
@@ -68,8 +72,8 @@ fn main() -> anyhow::Result<()> {
             reference.outcome.reason().unwrap_or_else(|| "it ends before one".into())
         ),
     }
-    let setup = experiments::evaluate::Setup::new(&cfg, &g).with_library(&lib);
-    let r = experiments::evaluate::lookahead_report(&setup, String::new(), 0.0, &push, window)?;
+    let setup = experiments::closed_loop::Setup::new(&cfg, &g).with_library(&lib);
+    let r = experiments::experiment::lookahead_report(&setup, String::new(), 0.0, &push, window)?;
     let path: Vec<String> =
         r.switches.iter().map(|(t, v, _, mid)| format!("{t:.2}{} {v:.1}", if *mid { "*" } else { "" })).collect();
     println!(
@@ -84,7 +88,7 @@ fn main() -> anyhow::Result<()> {
 #[allow(clippy::too_many_arguments)]
 fn forced_runs(
     cfg: &experiments::config::Config,
-    lib: &experiments::library::LibraryFile,
+    lib: &experiments::artifact::LibraryFile,
     g: &experiments::artifact::GaitFile,
     sim: &Simulator<'_, biped5::Biped>,
     push: &[BipedPush],
@@ -94,13 +98,13 @@ fn forced_runs(
     reference: &BipedRun,
 ) -> anyhow::Result<()> {
     let (e, impulse, flat) =
-        (&cfg.evaluation, push[0].force[0] * push[0].duration, experiments::library::gaits_on(lib, Some(0.0)));
+        (&cfg.evaluation, push[0].force[0] * push[0].duration, experiments::closed_loop::gaits_on(lib, Some(0.0)));
     let x0 = SVector::from(g.ddp.states[0]);
     let x_impact = SVector::from(reference.events[after].x_plus);
-    let scoring = experiments::library::controller(lib, cfg, true, Some(0.0))?;
+    let scoring = experiments::closed_loop::library_controller(lib, cfg, true, Some(0.0))?;
     let nearest = (0..scoring.num_gaits())
         .min_by(|a, b| scoring.start_score(*a, &x_impact).total_cmp(&scoring.start_score(*b, &x_impact)));
-    let mut la = experiments::evaluate::lookahead_controller(lib, g, cfg, 0.0)?;
+    let mut la = experiments::closed_loop::lookahead_controller(lib, g, cfg, 0.0)?;
     let _ = la.control(0.0, &x_impact, &PolicyContext { time_since_event: 0.0, events: 0 });
     let lookahead = la.decisions[0].gait;
     println!(
@@ -109,7 +113,7 @@ fn forced_runs(
     );
     for (k, f) in flat.iter().enumerate() {
         let mut p = Forced {
-            library: experiments::library::controller(lib, cfg, true, Some(0.0))?.per_step(),
+            library: experiments::closed_loop::library_controller(lib, cfg, true, Some(0.0))?.per_step(),
             single,
             gait: k,
             switch_at_event: after + 1,

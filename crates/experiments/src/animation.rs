@@ -10,6 +10,8 @@ use biped5::Biped;
 use nalgebra::SVector;
 
 use crate::artifact;
+use crate::controllers::Controller;
+use crate::pipeline::BipedRun;
 
 /// One animated run.
 pub struct Lane<'a> {
@@ -232,4 +234,28 @@ pub fn write_svg(path: &Path, title: &str, lanes: &[Lane<'_>], push: Option<Push
 
 fn xml(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// Writes the animation of `runs` (one lane per controller) to `path`, on `plant`'s ground.
+pub fn animate_runs(
+    plant: &Biped,
+    runs: &[(Controller, BipedRun)],
+    title: &str,
+    push: Option<PushMark>,
+    path: &Path,
+) -> crate::Result<()> {
+    let lanes: Vec<Lane<'_>> = runs
+        .iter()
+        .map(|(c, r)| Lane {
+            label: c.name().to_string(),
+            robot: plant,
+            times: &r.times,
+            states: &r.states,
+            stance: &r.frames,
+            outcome: r.outcome.reason().map(|why| format!("ended at {:.2} s: {why}", r.final_time)),
+        })
+        .collect();
+    write_svg(path, title, &lanes, push)?;
+    let stem = path.file_stem().map_or("animation".into(), |s| s.to_string_lossy().into_owned());
+    write_filmstrip(&path.with_file_name(format!("{stem}-frames.svg")), title, &lanes, 0.25)
 }

@@ -92,7 +92,7 @@ pub struct CollocationPart {
     pub start: String,
     /// Every distinct local optimum of the multi-start, best first.
     #[serde(default)]
-    pub local_optima: Vec<crate::pipeline::LocalOptimum>,
+    pub local_optima: Vec<LocalOptimum>,
 }
 
 /// The DDP part of the gait file (docs/model.md section 12).
@@ -173,6 +173,9 @@ pub fn read_gait(path: &Path) -> crate::Result<GaitFile> {
     Ok(g)
 }
 
+/// The file of the paper's literal method's gait, beside the default's.
+pub const LITERAL_GAIT: &str = "gait-paper-literal.json";
+
 /// The paper's literal method for the experiments on the gait at `gait`:
 /// its configuration (stored in its gait file) and its gait, read from
 /// `explicit`, or else from `gait-paper-literal.json` beside `gait` if it
@@ -183,7 +186,7 @@ pub fn read_literal(
     explicit: Option<&Path>,
     cfg: &crate::config::Config,
 ) -> crate::Result<Option<(crate::config::Config, GaitFile)>> {
-    let sibling = gait.with_file_name(crate::optimize::LITERAL_GAIT);
+    let sibling = gait.with_file_name(LITERAL_GAIT);
     let path = match explicit {
         Some(p) => p.to_path_buf(),
         None if cfg.is_paper_literal() || !sibling.exists() => return Ok(None),
@@ -391,4 +394,108 @@ fn process_alive(pid: u32) -> bool {
         return true;
     }
     proc_dir.join(pid.to_string()).exists()
+}
+
+/// Schema of the library file.
+pub const LIBRARY_SCHEMA: &str = "library/2";
+
+/// A grid point that did not give a gait.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Failure {
+    /// Speed [m/s].
+    pub speed: f64,
+    /// Slope \[degrees\].
+    pub slope: f64,
+    /// Why it was left out.
+    pub reason: String,
+}
+
+/// The library file `results/library.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LibraryFile {
+    /// `"library/2"` (its gaits are `gait/2`).
+    pub schema: String,
+    /// The robot model.
+    pub robot: String,
+    /// The speed grid [m/s].
+    pub speeds: Vec<f64>,
+    /// The slope grid \[degrees\].
+    pub slopes: Vec<f64>,
+    /// The gaits kept, each as in `gait.json`.
+    pub gaits: Vec<GaitFile>,
+    /// The grid points left out.
+    pub failures: Vec<Failure>,
+    /// Build time \[s\] (of a merge of shards: the merge's).
+    pub seconds: f64,
+    /// The resolved configuration (TOML).
+    pub config: String,
+    /// When the file was written (seconds since the Unix epoch).
+    pub created_unix: u64,
+}
+
+impl LibraryFile {
+    /// A library of `copies` copies of `gait` (at its speed and slope), e.g.
+    /// to time a library controller whatever its gaits are, or to compare it
+    /// with the single gait.
+    pub fn repeated(gait: &GaitFile, copies: usize) -> Self {
+        Self {
+            schema: LIBRARY_SCHEMA.into(),
+            robot: gait.robot.clone(),
+            speeds: vec![gait.speed],
+            slopes: vec![gait.slope_degrees],
+            gaits: vec![gait.clone(); copies],
+            failures: Vec::new(),
+            seconds: 0.0,
+            config: String::new(),
+            created_unix: 0,
+        }
+    }
+}
+
+/// Reads a library file, refusing a missing file, another schema, another
+/// robot or inconsistent gaits with a message saying what to do.
+pub fn read_library(path: &Path) -> crate::Result<LibraryFile> {
+    let lib: LibraryFile = read_artifact(path, LIBRARY_SCHEMA, "library", "cargo xtask library")?;
+    if lib.gaits.is_empty() {
+        return Err(bad_input(format!("{} holds no gait; run `cargo xtask library`", path.display())));
+    }
+    for (i, g) in lib.gaits.iter().enumerate() {
+        let why = if g.schema != GAIT_SCHEMA { Err(format!("schema `{}`", g.schema)) } else { g.validate() };
+        if let Err(why) = why {
+            return Err(bad_input(format!(
+                "{}: `gaits[{i}]`: {why}; run `cargo xtask library` to write a new one",
+                path.display()
+            )));
+        }
+    }
+    for (name, grid, lo, hi) in [("speeds", &lib.speeds, 0.0, 10.0), ("slopes", &lib.slopes, -60.0, 60.0)] {
+        if let Some(v) = grid.iter().find(|v| !(v.is_finite() && **v > lo && **v < hi)) {
+            return Err(bad_input(format!(
+                "{}: `{name}` holds {v}, outside ({lo}, {hi}); run `cargo xtask library` to write a new one",
+                path.display()
+            )));
+        }
+    }
+    Ok(lib)
+}
+
+/// One local optimum found by the stage-1 multi-start.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LocalOptimum {
+    /// The starts that reached it.
+    pub starts: Vec<String>,
+    /// Solver status.
+    pub status: collocation::SqpStatus,
+    /// The cost J (eqs. 8-9).
+    pub cost: f64,
+    /// Period T \[s\].
+    pub period: f64,
+    /// Step length \[m\].
+    pub step_length: f64,
+    /// Largest constraint violation.
+    pub max_violation: f64,
+    /// SQP iterations.
+    pub iterations: usize,
+    /// The swing pattern, e.g. "swing knee flexes once".
+    pub swing_pattern: String,
 }

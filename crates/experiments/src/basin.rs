@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 use sim::Push;
 
 use crate::artifact::{self, GaitFile, ROBOT_ID};
+use crate::closed_loop::{Controller, Criterion, Setup, Walk};
 use crate::config::Config;
-use crate::evaluate::{Controller, Criterion, Setup, Walk};
 use crate::library::Shard;
 use crate::plots::{Figure, PALETTE, Panel, Series, save};
 use crate::{IoContext, Progress, Reporter, bad_input};

@@ -190,7 +190,7 @@ pub struct EvaluationConfig {
     /// The controller whose results are the headline of every experiment
     /// (the first row, the goals, the exit code). Default
     /// `phase-interpolated`.
-    pub controller: crate::evaluate::Controller,
+    pub controller: crate::controllers::Controller,
     /// The survival tests (the sweeps, the basin maps) end a
     /// run once it repeats its step: three successive post-impact states
     /// agree to this tolerance (max norm) and the two steps' durations to
@@ -226,7 +226,7 @@ impl Default for EvaluationConfig {
             phase_window_steps: 2.5,
             blend_k: 3,
             metric_weights: Vec::new(),
-            controller: crate::evaluate::Controller::PhaseInterpolated,
+            controller: crate::controllers::Controller::PhaseInterpolated,
             periodic_tolerance: 1e-4,
         }
     }
@@ -367,7 +367,7 @@ impl Config {
         c.ddp.solver.penalties.deviation_state = 1e-3;
         c.ddp.solver.penalties.deviation_control = 1e-6;
         c.ddp.solver.impact_jacobian = ddp::ImpactJacobian::Reset;
-        c.evaluation.controller = crate::evaluate::Controller::Proposed;
+        c.evaluation.controller = crate::controllers::Controller::Proposed;
         c.evaluation.selection = ModelSelection::Nearest;
         c.evaluation.metric_weights = Vec::new();
         c.evaluation.sample_at_ddp_grid = true;

@@ -20,9 +20,11 @@
 pub mod animation;
 pub mod artifact;
 pub mod basin;
+pub mod closed_loop;
 pub mod config;
+pub mod controllers;
 mod error;
-pub mod evaluate;
+pub mod experiment;
 pub mod figures;
 pub mod library;
 pub mod optimize;
@@ -30,6 +32,7 @@ pub mod physical;
 pub mod pipeline;
 pub mod plots;
 mod report;
+pub mod sweeps;
 
 pub(crate) use error::IoContext;
 pub use error::{Error, Result, bad_input, goal_failed};

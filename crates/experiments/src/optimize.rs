@@ -8,7 +8,8 @@ use crate::artifact::{self, GaitFile};
 use crate::config::Config;
 use collocation::transcription::PeriodicTrajectory;
 
-use crate::evaluate::{self, Controller};
+use crate::animation::animate_runs;
+use crate::closed_loop::{self, Controller};
 use crate::pipeline::{self, BipedRun};
 use crate::{Reporter, goal_failed};
 
@@ -314,10 +315,10 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
     // the closed loop of the default controller, and of the paper's Euclidean rule, for 4 s
     let runs: Vec<(Controller, BipedRun)> = [Controller::PhaseInterpolated, Controller::Proposed]
         .into_iter()
-        .map(|c| evaluate::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
+        .map(|c| closed_loop::simulate(cfg, g, c, g.slope_degrees, &[], 4.0, true).map(|r| (c, r)))
         .collect::<crate::Result<_>>()?;
-    evaluate::animate_runs(
-        &evaluate::Setup::new(cfg, g).plant(g.slope_degrees)?,
+    animate_runs(
+        &closed_loop::Setup::new(cfg, g).plant(g.slope_degrees)?,
         &runs,
         &format!("optimal gait at {} m/s under the local-model controller", g.speed),
         None,
@@ -344,11 +345,8 @@ pub fn write_gait(g: &GaitFile, cfg: &Config, out: &Path, rep: &dyn Reporter) ->
     Ok(())
 }
 
-/// The file of the paper's literal method's gait, beside the default's.
-pub const LITERAL_GAIT: &str = "gait-paper-literal.json";
-
 /// The gait of the paper's method taken literally ([`Config::paper_literal`]
-/// of `cfg`) at `speed` on `slope_deg`, written to [`LITERAL_GAIT`] in `out`
+/// of `cfg`) at `speed` on `slope_deg`, written to [`artifact::LITERAL_GAIT`] in `out`
 /// for the experiments' `paper-literal` row; `None` (nothing written) when
 /// `cfg` already is that method.
 pub fn write_literal_gait(
@@ -363,16 +361,17 @@ pub fn write_literal_gait(
     }
     let literal = cfg.paper_literal();
     let g = optimize_gait(&literal, speed, slope_deg, &crate::Quiet)?;
-    artifact::write_json(&out.join(LITERAL_GAIT), &g)?;
+    artifact::write_json(&out.join(artifact::LITERAL_GAIT), &g)?;
     if rep.wants_lines() {
         rep.line(&format!(
-            "the paper's method taken literally (configs/paper-literal.toml): stage 1 {} (J = {:.6}, T = {:.4} s), stage 2 {} (V = {}); wrote {}/{LITERAL_GAIT}",
+            "the paper's method taken literally (configs/paper-literal.toml): stage 1 {} (J = {:.6}, T = {:.4} s), stage 2 {} (V = {}); wrote {}/{}",
             g.collocation.status,
             g.collocation.cost,
             g.period,
             g.ddp.status.map_or("not run".to_string(), |s| s.to_string()),
             g.ddp.value.map_or("-".to_string(), |v| format!("{v:.6}")),
-            out.display()
+            out.display(),
+            artifact::LITERAL_GAIT
         ));
     }
     Ok(Some(g))

@@ -9,7 +9,7 @@ use ddp::{DdpIteration, DdpSolution, PeriodicProblem};
 use hybrid_core::{HybridSystem, OptimalControlProblem};
 use nalgebra::{SMatrix, SVector};
 
-use crate::artifact::{self, CollocationPart, DdpPart, GaitFile};
+use crate::artifact::{self, CollocationPart, DdpPart, GaitFile, LocalOptimum};
 use crate::bad_input;
 use crate::config::Config;
 
@@ -290,27 +290,6 @@ pub fn controller_models(g: &GaitFile) -> Vec<controller::LocalModel<NX, NU>> {
 /// Whether a collocation status counts as success.
 pub fn collocation_ok(s: SqpStatus) -> bool {
     s == SqpStatus::Converged
-}
-
-/// One local optimum found by the stage-1 multi-start.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct LocalOptimum {
-    /// The starts that reached it.
-    pub starts: Vec<String>,
-    /// Solver status.
-    pub status: SqpStatus,
-    /// The cost J (eqs. 8-9).
-    pub cost: f64,
-    /// Period T \[s\].
-    pub period: f64,
-    /// Step length \[m\].
-    pub step_length: f64,
-    /// Largest constraint violation.
-    pub max_violation: f64,
-    /// SQP iterations.
-    pub iterations: usize,
-    /// The swing pattern, e.g. "swing knee flexes once".
-    pub swing_pattern: String,
 }
 
 /// How often the swing knee flexes over a step: the local minima of `q5`

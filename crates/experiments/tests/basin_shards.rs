@@ -4,7 +4,7 @@
 //! step, are the runs from the gait's start.
 
 use experiments::basin::{self, BasinFile, BasinGrid};
-use experiments::evaluate::{Controller, Criterion, Setup};
+use experiments::closed_loop::{Controller, Criterion, Setup};
 use experiments::library::Shard;
 use experiments::{Quiet, Reporter, config::Config, optimize};
 

@@ -11,8 +11,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::OnceLock;
 
 use experiments::artifact::GaitFile;
+use experiments::closed_loop::{self, Controller};
 use experiments::config::Config;
-use experiments::evaluate::{self, Controller};
 use proptest::prelude::*;
 use proptest::test_runner::{Config as RunnerConfig, RngAlgorithm, TestRng, TestRunner};
 use serde_json::Value;
@@ -132,7 +132,7 @@ fn sound(g: &GaitFile) -> Result<(), String> {
 /// with a named failure.
 fn use_gait(cfg: &Config, g: &GaitFile) -> Result<(), String> {
     for c in Controller::ALL {
-        let run = match evaluate::simulate(cfg, g, c, 0.0, &[], 0.05, true) {
+        let run = match closed_loop::simulate(cfg, g, c, 0.0, &[], 0.05, true) {
             Ok(r) => r,
             // refused by name (e.g. models whose phase does not increase)
             Err(e) => {
@@ -221,7 +221,7 @@ fn mutated_gait_files_long() {
 fn check_library_mutations(cases: u32) {
     let gait: GaitFile = serde_json::from_value(gait_json().clone()).expect("a gait");
     let lib = serde_json::json!({
-        "schema": experiments::library::LIBRARY_SCHEMA,
+        "schema": experiments::artifact::LIBRARY_SCHEMA,
         "robot": experiments::artifact::ROBOT_ID,
         "speeds": [0.5],
         "slopes": [0.0],
@@ -233,9 +233,9 @@ fn check_library_mutations(cases: u32) {
     });
     let cfg = Config::default();
     let (_, refused) = check_mutations(&lib, "library.json", "cargo xtask library", 29, cases, &|path| {
-        let l = experiments::library::read_library(path)?;
+        let l = experiments::artifact::read_library(path)?;
         // a library the reader accepts but the controller refuses must say why
-        Ok(match experiments::library::controller(&l, &cfg, true, None) {
+        Ok(match experiments::closed_loop::library_controller(&l, &cfg, true, None) {
             Err(e) if format!("{e:#}").is_empty() => Err("an empty error".to_string()),
             _ => Ok(()),
         })

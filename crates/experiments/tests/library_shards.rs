@@ -17,7 +17,7 @@ fn config() -> experiments::config::Config {
 }
 
 /// The library file as JSON without its wall times and creation time.
-fn without_timings(lib: &library::LibraryFile) -> serde_json::Value {
+fn without_timings(lib: &experiments::artifact::LibraryFile) -> serde_json::Value {
     fn strip(v: &mut serde_json::Value) {
         match v {
             serde_json::Value::Object(m) => {

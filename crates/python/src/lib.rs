@@ -13,10 +13,12 @@
 use std::path::{Path, PathBuf};
 
 use biped5::{Biped, HipForce, NU, NX};
+use experiments::artifact::LibraryFile;
 use experiments::artifact::{self, GaitFile};
+use experiments::closed_loop::{BrokenLimit, Controller, Criterion, Setup};
 use experiments::config::Config;
-use experiments::evaluate::{BrokenLimit, Controller, Criterion, Options, Setup};
-use experiments::library::{self, LibraryFile};
+use experiments::experiment::Options;
+use experiments::library;
 use experiments::{Error, Quiet, basin, pipeline};
 use hybrid_core::HybridSystem;
 use nalgebra::SVector;
@@ -374,7 +376,7 @@ impl Library {
     /// Reads a `library.json` written by `cargo xtask library` or [`Library::save`].
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
-        Ok(Self { inner: library::read_library(&path).map_err(to_py)? })
+        Ok(Self { inner: artifact::read_library(&path).map_err(to_py)? })
     }
     /// Writes the library as `library.json` (atomically, schema `library/2`).
     fn save(&self, path: PathBuf) -> PyResult<()> {
@@ -611,33 +613,24 @@ fn evaluate(
     let literal_cfg = literal.map(|g| Config::from_toml(&g.inner.config)).transpose().map_err(to_py)?;
     let opts = Options { impulse, at, duration, backward, degrees, sweep, horizon };
     opts.validate().map_err(to_py)?;
-    let run: fn(&Setup<'_>, &Options, &Path, &dyn experiments::Reporter) -> experiments::Result<()> = match experiment {
-        "push" => experiments::evaluate::push,
-        "incline" => experiments::evaluate::incline,
-        "pd" => experiments::evaluate::pd_table,
-        "compare" => experiments::evaluate::compare,
-        other => {
-            return Err(bad(format!("unknown experiment `{other}`; the experiments are push, incline, pd, compare")));
-        }
-    };
-    if experiment == "compare" && library.is_none() {
-        return Err(bad("the `compare` experiment needs a library (build_library() or Library.load(path))"));
-    }
+    let named = experiments::experiment::experiment(experiment).map_err(to_py)?;
     let tmp = match out {
         Some(_) => None,
         None => Some(tempfile::tempdir().map_err(|e| PyOSError::new_err(format!("a temporary directory: {e}")))?),
     };
     let dir = out.unwrap_or_else(|| tmp.as_ref().expect("made above").path().to_path_buf());
-    let file = dir.join(format!("evaluate-{experiment}.json"));
+    let file = dir.join(named.artifact());
     let result = py.detach(|| {
         std::fs::create_dir_all(&dir)
             .map_err(|e| experiments::bad_input(format!("cannot create {}: {e}", dir.display())))?;
         let _lock = artifact::OutputLock::acquire(&dir)?;
-        let mut setup = setup_of(&cfg, gait, library);
-        if let (Some(lg), Some(lc)) = (literal, &literal_cfg) {
-            setup = setup.with_literal(lc, &lg.inner);
-        }
-        run(&setup, &opts, &dir, &Quiet)
+        let ctx = experiments::experiment::Context {
+            cfg: &cfg,
+            gait: Some(&gait.inner),
+            library: library.map(|l| &l.inner),
+            literal: literal.zip(literal_cfg.as_ref()).map(|(g, c)| (c, &g.inner)),
+        };
+        experiments::experiment::run(experiment, &ctx, &opts, &dir, &Quiet)
     });
     // a missed goal still wrote the artifact: the caller gets the error
     result.map_err(to_py)?;
