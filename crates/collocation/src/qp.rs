@@ -19,15 +19,52 @@
 //! [`Clarabel`] (answers every QP, with its status). Elastic mode is not a
 //! third backend of the same QP: it is a relaxed QP, with slack columns and
 //! an l1 penalty on them, built and solved by a chain of its own when the
-//! regular QP has no solution (`sqp::compute_direction`).
+//! regular QP has no solution (`sqp::subproblem::compute_direction`).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus as QpStatus, SupportedConeT};
+use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::active_set::ActiveSet;
 use crate::sparse::PatternMatrix;
-use crate::sqp::SqpSettings;
+
+/// clarabel's direct solver of the QP's KKT system.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpDirectSolver {
+    /// faer's supernodal LDL^T (the default).
+    Faer,
+    /// QDLDL, clarabel's own simplicial LDL^T: on the biped's gait the same
+    /// optimum as faer, in 8 iterations against 10 (clarabel answers the
+    /// first QPs of each start, and its answers differ below its
+    /// tolerance), stage 1 in 0.16 s against 0.17 s (one run each).
+    Qdldl,
+}
+
+impl QpDirectSolver {
+    /// The name clarabel's settings take.
+    pub(crate) fn clarabel_name(self) -> &'static str {
+        match self {
+            Self::Faer => "faer",
+            Self::Qdldl => "qdldl",
+        }
+    }
+}
+
+/// What the backends take from the SQP's settings (`qp_tolerance`,
+/// `qp_max_iterations`, `qp_direct_solver` of [`crate::SqpSettings`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct QpSettings {
+    /// clarabel's feasibility and gap tolerance; the shortcut's KKT test is
+    /// 10 times it.
+    pub tolerance: f64,
+    /// clarabel's iteration limit.
+    pub max_iterations: u32,
+    /// clarabel's direct solver.
+    pub direct_solver: QpDirectSolver,
+}
 
 /// The data of one QP, borrowed from the SQP's pattern matrices.
 #[derive(Clone, Copy)]
@@ -77,7 +114,7 @@ impl QpSolution {
 /// the values change).
 pub(crate) trait QpBackend {
     /// Solves the QP, or declines it (`None`): the next backend is asked.
-    fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<Option<QpSolution>, Error>;
+    fn solve(&mut self, qp: QpData<'_>, settings: &QpSettings) -> Result<Option<QpSolution>, Error>;
 
     /// A solution another backend of the chain found for the same QP.
     fn observe(&mut self, _solution: &QpSolution) {}
@@ -94,9 +131,9 @@ pub(crate) struct ActiveSetShortcut {
 }
 
 impl QpBackend for ActiveSetShortcut {
-    fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<Option<QpSolution>, Error> {
+    fn solve(&mut self, qp: QpData<'_>, settings: &QpSettings) -> Result<Option<QpSolution>, Error> {
         let act = self.active.get_or_insert_with(|| ActiveSet::new(qp.p, qp.a, qp.equality_rows()));
-        Ok(act.solve(qp.p, qp.a, qp.q, qp.b, 10.0 * settings.qp_tolerance).map(|(x, z, s)| QpSolution {
+        Ok(act.solve(qp.p, qp.a, qp.q, qp.b, 10.0 * settings.tolerance).map(|(x, z, s)| QpSolution {
             status: QpStatus::Solved,
             x,
             z,
@@ -124,16 +161,16 @@ impl QpBackend for ActiveSetShortcut {
 pub(crate) struct Clarabel;
 
 impl QpBackend for Clarabel {
-    fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<Option<QpSolution>, Error> {
+    fn solve(&mut self, qp: QpData<'_>, settings: &QpSettings) -> Result<Option<QpSolution>, Error> {
         let qs = DefaultSettings::<f64> {
             verbose: false,
             presolve_enable: false,
             input_sparse_dropzeros: false,
-            direct_solve_method: settings.qp_direct_solver.clarabel_name().into(),
-            max_iter: settings.qp_max_iterations,
-            tol_feas: settings.qp_tolerance,
-            tol_gap_abs: settings.qp_tolerance,
-            tol_gap_rel: settings.qp_tolerance,
+            direct_solve_method: settings.direct_solver.clarabel_name().into(),
+            max_iter: settings.max_iterations,
+            tol_feas: settings.tolerance,
+            tol_gap_abs: settings.tolerance,
+            tol_gap_rel: settings.tolerance,
             ..Default::default()
         };
         let p: CscMatrix<f64> = qp.p.to_clarabel();
@@ -172,7 +209,7 @@ impl BackendChain {
     /// The first answer of the chain; every other backend observes it.
     /// `Err` if no backend answers (a chain without a backend that answers
     /// every QP) or a backend refuses the data.
-    pub(crate) fn solve(&mut self, qp: QpData<'_>, settings: &SqpSettings) -> Result<QpSolution, Error> {
+    pub(crate) fn solve(&mut self, qp: QpData<'_>, settings: &QpSettings) -> Result<QpSolution, Error> {
         for k in 0..self.links.len() {
             if let Some(solution) = self.links[k].solve(qp, settings)? {
                 for (j, other) in self.links.iter_mut().enumerate() {
@@ -215,7 +252,7 @@ mod tests {
     fn the_shortcut_answers_a_first_qp_from_the_rows_active_at_the_iterate() {
         let (p, a, q, b, cones) = small_qp();
         let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
-        let set = SqpSettings::default();
+        let set = crate::SqpSettings::default().qp();
         let mut chain = BackendChain::new(true);
         for _ in 0..2 {
             let sol = chain.solve(qp, &set).unwrap();
@@ -247,7 +284,7 @@ mod tests {
     fn a_qp_the_shortcut_cannot_finish_goes_to_clarabel_whose_working_set_it_then_uses() {
         let (p, a, q, b, cones) = a_staircase_qp();
         let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
-        let set = SqpSettings::default();
+        let set = crate::SqpSettings::default().qp();
         let mut chain = BackendChain::new(true);
         // clarabel's gap tolerance is relative to an objective of about 3^13
         let check = |sol: &QpSolution, tol: f64| {
@@ -273,7 +310,7 @@ mod tests {
         let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
         let mut chain = BackendChain::new(false);
         for _ in 0..2 {
-            let sol = chain.solve(qp, &SqpSettings::default()).unwrap();
+            let sol = chain.solve(qp, &crate::SqpSettings::default().qp()).unwrap();
             assert_eq!(sol.backend, Backend::Clarabel);
             assert_optimum(&sol);
         }
@@ -285,7 +322,7 @@ mod tests {
         let (p, a) = crate::active_set::tests::one_variable(&[1.0, -1.0]);
         let (q, b, cones) = (vec![0.0], vec![0.5, -0.6], vec![SupportedConeT::NonnegativeConeT(2)]);
         let qp = QpData { p: &p, a: &a, q: &q, b: &b, cones: &cones };
-        let sol = BackendChain::new(true).solve(qp, &SqpSettings::default()).unwrap();
+        let sol = BackendChain::new(true).solve(qp, &crate::SqpSettings::default().qp()).unwrap();
         assert_eq!(sol.backend, Backend::Clarabel);
         assert!(
             matches!(sol.status, QpStatus::PrimalInfeasible | QpStatus::AlmostPrimalInfeasible),
